@@ -119,7 +119,7 @@ def lights_from_labels(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray,
         of label ``i`` closest to the stratum's luminance-weighted mean direction (its
         solid-angle-weighted mean when the stratum is black), so it lies inside the stratum.
     """
-    from ._kernels import light_sums
+    from ._light_kernels import light_sums
 
     h = labels.shape[0]
     n = int(np.asarray(ids).size)
@@ -156,7 +156,7 @@ def representative_directions(
     ndarray
         ``(n, 3)`` unit directions, each the centre of a pixel of its stratum.
     """
-    from ._kernels import representative_pixels
+    from ._light_kernels import representative_pixels
 
     best = representative_pixels(dirs, lab, weight, sa, n)
     out = np.zeros((n, 3))

@@ -120,7 +120,7 @@ def label_adjacency(labels: np.ndarray) -> np.ndarray:
     other through the pole, and so do those of the bottom row; we connect each polar pixel to the
     one half a turn away, which is its true neighbour across the pole.
     """
-    from ._kernels import label_pair_keys
+    from ._sphere_kernels import label_pair_keys
 
     lab = np.ascontiguousarray(labels, dtype=np.int64)
     n = int(lab.max()) + 1 if lab.size else 0
@@ -165,7 +165,7 @@ def connected_components(labels: np.ndarray) -> tuple[np.ndarray, int]:
     n : int
         Number of components.
     """
-    from ._kernels import sphere_components
+    from ._sphere_kernels import sphere_components
 
     comp, n = sphere_components(np.ascontiguousarray(labels, dtype=np.int64))
     return comp, int(n)
@@ -189,6 +189,6 @@ def unique_inverse(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if hi - lo > 4 * values.size + 4096:
         uniq, inv = np.unique(values, return_inverse=True)
         return uniq, inv.astype(np.int64)
-    from ._kernels import dense_unique_inverse
+    from ._sphere_kernels import dense_unique_inverse
 
     return dense_unique_inverse(values, lo, hi)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mi_tspenv import _kernels as k
+from mi_tspenv import _light_kernels as lk
 from mi_tspenv.sphere import (
     connected_components,
     label_adjacency,
@@ -14,6 +14,9 @@ from mi_tspenv.sphere import (
     row_solid_angles,
     unique_inverse,
 )
+from mi_tspenv.tsp import _flow_kernels as fk
+from mi_tspenv.tsp import _strata_kernels as stk
+from mi_tspenv.tsp import _superpixel_kernels as spk
 from mi_tspenv.tsp.flow import warp_labels
 from mi_tspenv.tsp.superpixels import fill_unlabelled
 
@@ -157,7 +160,7 @@ def test_refine_equals_the_numpy_code(n_iter):
     w = np.repeat(row_solid_angles(h), 2 * h)
     args = (n_iter, 0.05, 4.0, 1.0 / (4 * np.pi / 40))
     a, b = lab.copy(), lab.copy()
-    k.refine(a, feats, x, w, h, *args)
+    spk.refine(a, feats, x, w, h, *args)
     ref_refine(b, feats, x, w, neighbour_indices(h), *args)
     np.testing.assert_array_equal(a, b)
 
@@ -180,27 +183,27 @@ def test_per_label_sums_selections_and_groups():
     rgb = rng.random((lab.size, 3)).astype(np.float32)
     ref = np.multiply(rgb, w[:, None], dtype=np.float64)
     for labels in (lab, np.sort(lab)):  # the second in runs of one label, as in label maps
-        weighted, power, solid_angle = k.light_sums(labels, rgb, w, 50)
+        weighted, power, solid_angle = lk.light_sums(labels, rgb, w, 50)
         np.testing.assert_array_equal(weighted, ref)
         np.testing.assert_array_equal(solid_angle, np.bincount(labels, w, minlength=50))
         for c in range(3):
             np.testing.assert_array_equal(power[:, c],
                                           np.bincount(labels, ref[:, c], minlength=50))
-        np.testing.assert_array_equal(k.weighted_label_sums(lab, w, vals, 50)[:, c],
+        np.testing.assert_array_equal(stk.weighted_label_sums(lab, w, vals, 50)[:, c],
                                       np.bincount(lab, w * vals[:, c], minlength=50))
     score = np.round(rng.random(lab.size), 2)  # many ties
     order = np.lexsort((-score, lab))
     first = np.ones(order.size, bool)
     first[1:] = lab[order[1:]] != lab[order[:-1]]
-    arg = k.first_argmax(score, lab, 50)
+    arg = spk.first_argmax(score, lab, 50)
     np.testing.assert_array_equal(arg[lab[order[first]]], order[first])
     assert arg[13] == -1
-    lo, hi = k.label_min_max(score, lab, 50)
+    lo, hi = spk.label_min_max(score, lab, 50)
     ref_hi = np.full(50, -np.inf)
     np.maximum.at(ref_hi, lab, score)
     np.testing.assert_array_equal(hi, ref_hi)
     assert lo[13] == np.inf
-    order, bounds = k.group_by_label(lab, 50)
+    order, bounds = spk.group_by_label(lab, 50)
     ref = np.argsort(lab, kind="stable")
     np.testing.assert_array_equal(order, ref)
     np.testing.assert_array_equal(bounds, np.searchsorted(lab[ref], np.arange(51)))
@@ -237,7 +240,7 @@ def test_representative_pixels_equal_the_numpy_code():
     weight[lab == 3] = 0.0  # a black stratum: solid-angle weighted
     sa = np.repeat(row_solid_angles(h), 2 * h)
     dirs = pixel_directions(h).reshape(-1, 3)
-    best = k.representative_pixels(dirs, lab, weight, sa, 25)
+    best = lk.representative_pixels(dirs, lab, weight, sa, 25)
     np.testing.assert_array_equal(best, ref_representative(dirs, lab, weight, sa, 25))
 
 
@@ -264,13 +267,13 @@ def test_region_sums_mismatch_rows_and_u8():
     lum, sa = rng.random(3000), rng.random(3000)
     runs = np.repeat(rng.integers(0, 40, 300), 10)  # runs of one label, as in label maps
     for lab in (rng.integers(0, 40, 3000), runs):
-        s_lum, s_sa, count = k.region_sums(lab, lum, sa, 41)
+        s_lum, s_sa, count = spk.region_sums(lab, lum, sa, 41)
         np.testing.assert_array_equal(s_lum, np.bincount(lab, lum, minlength=41))
         np.testing.assert_array_equal(s_sa, np.bincount(lab, sa, minlength=41))
         np.testing.assert_array_equal(count, np.bincount(lab, minlength=41))
         vals = rng.random((lab.size, 3))
         for c in range(3):
-            np.testing.assert_array_equal(k.weighted_label_sums(lab, sa, vals, 41)[:, c],
+            np.testing.assert_array_equal(stk.weighted_label_sums(lab, sa, vals, 41)[:, c],
                                           np.bincount(lab, sa * vals[:, c], minlength=41))
     h = 16
     prev = rng.integers(0, 256, (h, 2 * h)).astype(np.uint8)
@@ -278,7 +281,7 @@ def test_region_sums_mismatch_rows_and_u8():
     flow = (rng.normal(size=(h, 2 * h, 2)) * 3).astype(np.float32)
     warped = ref_warp(prev, flow)
     bad = np.abs(warped.astype(np.int16) - cur.astype(np.int16)) > 32
-    np.testing.assert_array_equal(k.mismatch_rows(prev, cur, flow, 32), bad.sum(axis=1))
+    np.testing.assert_array_equal(fk.mismatch_rows(prev, cur, flow, 32), bad.sum(axis=1))
     v = rng.random((50, 60)) * 3 - 0.5
-    np.testing.assert_array_equal(k.scale_to_u8(v, 91.3),
+    np.testing.assert_array_equal(fk.scale_to_u8(v, 91.3),
                                   np.clip(v * 91.3, 0, 255).astype(np.uint8))

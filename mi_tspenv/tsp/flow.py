@@ -33,7 +33,7 @@ def tone_map_pair(prev: np.ndarray, cur: np.ndarray,
     ref = max(float(np.median(np.concatenate([lp.ravel(), lc.ravel()]))), 1e-8)
     top = np.log1p(max(float(lp.max()), float(lc.max())) / ref)
     scale = 255.0 / max(top, 1e-6)
-    from .._kernels import scale_to_u8
+    from ._flow_kernels import scale_to_u8
 
     def enc(lum: np.ndarray) -> np.ndarray:
         level = np.divide(lum, ref)
@@ -120,7 +120,7 @@ def flow_residual(prev: np.ndarray, cur: np.ndarray, flow: np.ndarray,
         Solid-angle weighted fraction of mismatched pixels, in ``[0, 1]``.
     """
     gp, gc = tone_mapped if tone_mapped is not None else tone_map_pair(prev, cur)
-    from .._kernels import mismatch_rows
+    from ._flow_kernels import mismatch_rows
 
     bad = mismatch_rows(np.ascontiguousarray(gp), np.ascontiguousarray(gc),
                         np.ascontiguousarray(flow), int(levels))
@@ -135,6 +135,6 @@ def warp_labels(labels: np.ndarray, flow: np.ndarray) -> np.ndarray:
     came from (nearest). Columns wrap at the seam; a row beyond a pole continues on the other
     side of the pole, half a turn away.
     """
-    from .._kernels import warp_nearest
+    from ._flow_kernels import warp_nearest
 
     return warp_nearest(np.ascontiguousarray(labels), np.ascontiguousarray(flow))

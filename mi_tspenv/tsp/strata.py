@@ -201,7 +201,7 @@ class _Regions:
 
     def recount(self) -> None:
         """Recompute every region's integrated luminance, solid angle and pixel count."""
-        from .._kernels import region_sums
+        from ._superpixel_kernels import region_sums
 
         self.lum, self.sa, self.npix = region_sums(self.rl, self.lum_pix, self.sa_pix,
                                                    self.sp.size)
@@ -375,7 +375,7 @@ def split_phase(reg: _Regions, gamma_a: float, height: int, seeds_of) -> int:
     todo = np.flatnonzero(reg.alive & ~reg.merged & (g > reg.p.beta * gamma_a))
     if todo.size == 0 or not gamma_a > 0:
         return 0
-    from .._kernels import group_by_label
+    from ._superpixel_kernels import group_by_label
 
     dirs = pixel_directions(height).reshape(-1, 3)
     order, bounds = group_by_label(reg.rl, reg.sp.size)
@@ -453,7 +453,7 @@ def build_strata(
     state : StrataState
         For the next frame.
     """
-    from .._kernels import weighted_label_sums
+    from ._strata_kernels import weighted_label_sums
 
     h, w = sp_labels.shape
     spl = sp_labels.ravel().astype(np.int64)
@@ -551,7 +551,7 @@ def _map_parts(reg: _Regions, gamma_prev: float, height: int, seeds_of) -> int:
     at 256x128 that way.)
     """
     g = reg.gammas()
-    from .._kernels import group_by_label
+    from ._superpixel_kernels import group_by_label
 
     dirs = pixel_directions(height).reshape(-1, 3)
     order, bounds = group_by_label(reg.rl, reg.sp.size)
@@ -644,7 +644,7 @@ def _rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.ndarray,
                 sp_ids: np.ndarray, centroids: np.ndarray, gamma_a: float) -> StrataState:
-    from .._kernels import weighted_label_sums
+    from ._strata_kernels import weighted_label_sums
 
     n = live.size
     dirs = pixel_directions(int(np.sqrt(labels.size / 2))).reshape(-1, 3)

@@ -146,7 +146,7 @@ def fill_unlabelled(lab: np.ndarray, nb: np.ndarray, group: np.ndarray | None = 
     Grows the labelled regions into the holes one ring at a time, so a connected region stays
     connected. With ``group``, a pixel only takes labels from neighbours of its own group.
     """
-    from .._kernels import fill_unlabelled as fill
+    from ._superpixel_kernels import fill_unlabelled as fill
 
     fill(lab, nb, np.empty(0, np.int64) if group is None else group, group is not None)
 
@@ -169,7 +169,7 @@ def enforce_connectivity(lab: np.ndarray, height: int, group: np.ndarray | None 
         must hold every pixel of those labels): the work is then in proportion to them, with
         the same result.
     """
-    from .._kernels import drop_stray_pieces, drop_stray_pieces_of
+    from ._superpixel_kernels import drop_stray_pieces, drop_stray_pieces_of
 
     w = 2 * height
     sa = flat_solid_angles(height)
@@ -218,7 +218,7 @@ class TemporalSuperpixels:
         ``lum``, the ``(H, W)`` luminance of the frame, is computed when not given. Stage
         timings (ms) of the call are left in :attr:`timings_ms` (``flow``, ``refine``).
         """
-        from .._kernels import region_sums
+        from ._superpixel_kernels import region_sums
 
         h = frame.shape[0]
         self._k_eff = min(int(self.params.n_superpixels), 2 * h * h)
@@ -285,7 +285,7 @@ class TemporalSuperpixels:
         A pixel changes label only when that brings it closer than ``1 - hysteresis`` times its
         current distance, so that an unchanged frame leaves the superpixels unchanged.
         """
-        from .._kernels import refine
+        from ._superpixel_kernels import refine
 
         refine(lab, feats, pixel_directions(height).reshape(-1, 3),
                flat_solid_angles(height), height, int(n_iter),
@@ -298,7 +298,7 @@ class TemporalSuperpixels:
         they stand out from their surroundings (a small bright light keeps its superpixel).
 
         ``wq`` is ``q`` times the pixel solid angles."""
-        from .._kernels import region_sums
+        from ._superpixel_kernels import region_sums
 
         wq_sum, sa, _ = region_sums(lab, wq, flat_solid_angles(height), ids.size)
         small = np.flatnonzero(sa < self.params.death_fraction * self._target_sa())
@@ -327,7 +327,7 @@ class TemporalSuperpixels:
         or holds two intensity levels (a light appeared inside it).
 
         ``wq`` is ``q`` times the pixel solid angles."""
-        from .._kernels import group_by_label, label_min_max, region_sums
+        from ._superpixel_kernels import group_by_label, label_min_max, region_sums
 
         k = ids.size
         _, sa, _ = region_sums(lab, wq, flat_solid_angles(height), k)

@@ -1,0 +1,113 @@
+"""Compiled kernels (numba) of :mod:`mi_tspenv.lights`: the power, solid angle and representative
+pixel of every stratum.
+
+Each kernel is a plain loop over pixels that replaces a chain of whole-array numpy operations
+(or a sort) with one pass. They compute exactly what the numpy code they replace computed, bit
+for bit: the same float64 operations in the same order (sums run over pixels in index order,
+as ``numpy.bincount`` does), no fast-math, and the same tie rules. ``tests/test_kernels.py``
+checks each against a numpy reference.
+
+This module imports numba, which takes a moment: callers import it inside the functions that
+need it, so ``import mi_tspenv`` does not pay for it. Compiled code is cached on disk
+(``cache=True``), so only the first run on a machine compiles.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def light_sums(lab: np.ndarray, rgb: np.ndarray, sa: np.ndarray,
+               n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Solid-angle-weighted radiance and its sums per label, in one pass.
+
+    Returns
+    -------
+    weighted : ndarray
+        ``(P, 3)`` ``numpy.multiply(rgb, sa[:, None], dtype=numpy.float64)``.
+    power : ndarray
+        ``(n, 3)`` ``numpy.bincount(lab, weighted[:, j], minlength=n)`` for every column ``j``.
+    solid_angle : ndarray
+        ``(n,)`` ``numpy.bincount(lab, sa, minlength=n)``.
+
+    A run of pixels of one label is summed in registers, as in
+    :func:`mi_tspenv.tsp._strata_kernels.weighted_label_sums`.
+    """
+    weighted = np.empty((lab.size, 3))
+    power = np.zeros((n, 3))
+    solid_angle = np.zeros(n)
+    if lab.size == 0:
+        return weighted, power, solid_angle
+    cur = lab[0]
+    p0 = p1 = p2 = s_sa = 0.0
+    for i in range(lab.size):
+        lb = lab[i]
+        if lb != cur:
+            power[cur, 0], power[cur, 1], power[cur, 2], solid_angle[cur] = p0, p1, p2, s_sa
+            cur = lb
+            p0, p1, p2, s_sa = power[cur, 0], power[cur, 1], power[cur, 2], solid_angle[cur]
+        si = sa[i]
+        v0 = np.float64(rgb[i, 0]) * si
+        v1 = np.float64(rgb[i, 1]) * si
+        v2 = np.float64(rgb[i, 2]) * si
+        weighted[i, 0], weighted[i, 1], weighted[i, 2] = v0, v1, v2
+        p0 += v0
+        p1 += v1
+        p2 += v2
+        s_sa += si
+    power[cur, 0], power[cur, 1], power[cur, 2], solid_angle[cur] = p0, p1, p2, s_sa
+    return weighted, power, solid_angle
+
+
+@njit(cache=True)
+def representative_pixels(dirs: np.ndarray, lab: np.ndarray, weight: np.ndarray,
+                          sa: np.ndarray, n: int) -> np.ndarray:
+    """For each label ``0 .. n-1``, the first pixel of highest ``dirs . mean`` where ``mean``
+    is the label's ``weight``-weighted mean direction (``sa``-weighted when its weights sum
+    to 0), normalised (``+y`` when it vanishes); -1 for a label with no pixel. See
+    :func:`mi_tspenv.lights.representative_directions`."""
+    wsum = np.zeros(n)
+    mean = np.zeros((n, 3))
+    if lab.size > 0:  # runs of one label summed in registers, as in weighted_label_sums
+        cur = lab[0]
+        s = 0.0
+        for i in range(lab.size):
+            lb = lab[i]
+            if lb != cur:
+                wsum[cur] = s
+                cur = lb
+                s = wsum[cur]
+            s += weight[i]
+        wsum[cur] = s
+        cur = lab[0]
+        m0 = m1 = m2 = 0.0
+        for i in range(lab.size):
+            lb = lab[i]
+            if lb != cur:
+                mean[cur, 0], mean[cur, 1], mean[cur, 2] = m0, m1, m2
+                cur = lb
+                m0, m1, m2 = mean[cur, 0], mean[cur, 1], mean[cur, 2]
+            wi = weight[i] if wsum[lb] > 0.0 else sa[i]
+            m0 += wi * dirs[i, 0]
+            m1 += wi * dirs[i, 1]
+            m2 += wi * dirs[i, 2]
+        mean[cur, 0], mean[cur, 1], mean[cur, 2] = m0, m1, m2
+    for j in range(n):
+        norm = np.sqrt(mean[j, 0] * mean[j, 0] + mean[j, 1] * mean[j, 1]
+                       + mean[j, 2] * mean[j, 2])
+        if norm > 1e-12:
+            for c in range(3):
+                mean[j, c] /= max(norm, 1e-300)
+        else:
+            mean[j, 0], mean[j, 1], mean[j, 2] = 0.0, 1.0, 0.0
+    best = np.full(n, -np.inf)
+    arg = np.full(n, -1, np.int64)
+    for i in range(lab.size):
+        lb = lab[i]
+        s = dirs[i, 0] * mean[lb, 0] + dirs[i, 1] * mean[lb, 1] + dirs[i, 2] * mean[lb, 2]
+        if arg[lb] < 0 or s > best[lb]:
+            best[lb] = s
+            arg[lb] = i
+    return arg

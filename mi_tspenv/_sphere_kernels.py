@@ -1,0 +1,166 @@
+"""Compiled kernels (numba) of :mod:`mi_tspenv.sphere`: connected components and label adjacency
+on the sphere, and a table-based ``unique``.
+
+Each kernel is a plain loop over pixels that replaces a chain of whole-array numpy operations
+(or a sort) with one pass. They compute exactly what the numpy code they replace computed, bit
+for bit: the same float64 operations in the same order (sums run over pixels in index order,
+as ``numpy.bincount`` does), no fast-math, and the same tie rules. ``tests/test_kernels.py``
+checks each against a numpy reference.
+
+This module imports numba, which takes a moment: callers import it inside the functions that
+need it, so ``import mi_tspenv`` does not pay for it. Compiled code is cached on disk
+(``cache=True``), so only the first run on a machine compiles.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+
+@njit(cache=True)
+def _root(parent: np.ndarray, i: int) -> int:
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]  # path halving
+        i = parent[i]
+    return i
+
+
+@njit(cache=True)
+def _union(parent: np.ndarray, a: int, b: int) -> None:
+    """Join the sets of ``a`` and ``b``; the smaller index stays the root, so every pointer
+    goes to a lower index."""
+    ra, rb = _root(parent, a), _root(parent, b)
+    if ra < rb:
+        parent[rb] = ra
+    elif rb < ra:
+        parent[ra] = rb
+
+
+@njit(cache=True)
+def sphere_components(lab: np.ndarray) -> tuple[np.ndarray, int]:
+    """Connected components of every label on the sphere, numbered in the raster order of
+    their first pixel.
+
+    Parameters
+    ----------
+    lab
+        ``(H, W)`` int64 labels. Pixels are 4-connected on the map, across the seam (column
+        ``W - 1`` touches column 0) and across the poles (a pixel of the top or bottom row
+        touches the one half a turn away), when their labels are equal.
+
+    Returns
+    -------
+    comp : ndarray
+        ``(H, W)`` int64 component of every pixel, ``0 .. n-1``.
+    n : int
+        Number of components.
+    """
+    h, w = lab.shape
+    flat = lab.ravel()
+    p = h * w
+    parent = np.empty(p, np.int64)
+    for r in range(h):
+        base = r * w
+        for c in range(w):
+            i = base + c
+            v = flat[i]
+            west = c > 0 and flat[i - 1] == v
+            north = r > 0 and flat[i - w] == v
+            if west:
+                parent[i] = parent[i - 1]  # already a root or one step above it
+                # west and north meet through the north-west pixel when it is the same label
+                if north and flat[i - w - 1] != v:
+                    _union(parent, i, i - w)
+            elif north:
+                parent[i] = _root(parent, i - w)
+            else:
+                parent[i] = i
+        if flat[base + w - 1] == flat[base]:  # the seam
+            _union(parent, base + w - 1, base)
+    half = w // 2
+    for base in (0, (h - 1) * w):  # the poles
+        for c in range(half):
+            if flat[base + c] == flat[base + c + half]:
+                _union(parent, base + c, base + c + half)
+    comp = np.empty(p, np.int64)
+    n = 0
+    for i in range(p):
+        # pointers go down, and every lower pixel already points at its root
+        root = parent[parent[i]]
+        parent[i] = root
+        if root == i:
+            comp[i] = n
+            n += 1
+        else:
+            comp[i] = comp[root]
+    return comp.reshape(h, w), n
+
+
+@njit(cache=True)
+def label_pair_keys(lab: np.ndarray, n: int) -> np.ndarray:
+    """Keys ``lo * n + hi`` of the pairs of different labels that touch on the sphere, sorted
+    and unique (neighbours as in :func:`sphere_components`; labels ``0 .. n-1``)."""
+    h, w = lab.shape
+    flat = lab.ravel()
+    half = w // 2
+    dense = n <= 2048
+    seen = np.zeros(n * n if dense else 1, np.bool_)
+    keys = np.empty(64, np.int64)
+    m = 0
+    last = -1
+    for k in range(4):
+        if k == 0:  # east, the seam included
+            rows, cols, step = h, w, 1
+        elif k == 1:  # south
+            rows, cols, step = h - 1, w, w
+        else:  # across the north (k == 2) and the south (k == 3) pole
+            rows, cols, step = 1, half, half
+        for r in range(rows):
+            base = (h - 1) * w if k == 3 else r * w
+            for c in range(cols):
+                i = base + c
+                j = i + step
+                if k == 0 and c == w - 1:
+                    j = base
+                a, b = flat[i], flat[j]
+                if a == b:
+                    continue
+                key = min(a, b) * n + max(a, b)
+                if key == last:
+                    continue
+                last = key
+                if dense:
+                    if seen[key]:
+                        continue
+                    seen[key] = True
+                if m == keys.size:
+                    grown = np.empty(2 * m, np.int64)
+                    grown[:m] = keys
+                    keys = grown
+                keys[m] = key
+                m += 1
+    return np.unique(keys[:m])
+
+
+@njit(cache=True)
+def dense_unique_inverse(values: np.ndarray, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray]:
+    """``numpy.unique(values, return_inverse=True)`` of integers in ``[lo, hi]``, through a
+    table of that range."""
+    span = hi - lo + 1
+    index = np.full(span, -1, np.int64)
+    for v in values:
+        index[v - lo] = 0
+    count = 0
+    for j in range(span):
+        if index[j] == 0:
+            index[j] = count
+            count += 1
+    uniq = np.empty(count, values.dtype)
+    for j in range(span):
+        if index[j] >= 0:
+            uniq[index[j]] = j + lo
+    inverse = np.empty(values.size, np.int64)
+    for i in range(values.size):
+        inverse[i] = index[values[i] - lo]
+    return uniq, inverse

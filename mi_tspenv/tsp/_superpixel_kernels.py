@@ -1,0 +1,336 @@
+"""Compiled kernels (numba) of :mod:`mi_tspenv.tsp.superpixels`: the SLIC refinement, hole filling,
+stray pieces, and per-label reductions (``group_by_label`` and ``region_sums`` are also used by
+:mod:`mi_tspenv.tsp.strata`, which sits on top of the superpixels).
+
+Each kernel is a plain loop over pixels that replaces a chain of whole-array numpy operations
+(or a sort) with one pass. They compute exactly what the numpy code they replace computed, bit
+for bit: the same float64 operations in the same order (sums run over pixels in index order,
+as ``numpy.bincount`` does), no fast-math, and the same tie rules. ``tests/test_kernels.py``
+checks each against a numpy reference.
+
+This module imports numba, which takes a moment: callers import it inside the functions that
+need it, so ``import mi_tspenv`` does not pay for it. Compiled code is cached on disk
+(``cache=True``), so only the first run on a machine compiles.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from .._sphere_kernels import _root, _union
+
+
+@njit(cache=True)
+def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, height: int,
+           n_iter: int, hysteresis: float, inv_m2: float, inv_s2: float) -> int:
+    """SLIC iterations restricted to boundary pixels and neighbouring labels, in place.
+
+    Every iteration recomputes the centres (solid-angle weighted mean direction, normalised,
+    and mean colour feature) and moves each boundary pixel to the label among its own and its
+    4 neighbours' on the sphere (east, west, south, north, as
+    :func:`mi_tspenv.sphere.neighbour_indices`; the first in that order at the smallest
+    distance ``|f - f_k|^2 inv_m2 + |x - x_k|^2 inv_s2``) when that is below
+    ``(1 - hysteresis)`` times the distance to its own; all moves of an iteration are decided
+    on the labels before it. Stops early when no pixel is on a boundary or none moves.
+
+    Returns
+    -------
+    int
+        Iterations run.
+    """
+    p = lab.size
+    width = 2 * height
+    half = width // 2
+    moved_idx = np.empty(p, np.int64)
+    moved_lab = np.empty(p, np.int64)
+    keep = 1.0 - hysteresis
+    cand = np.empty(5, np.int64)
+    k = 0  # labels only take labels already there: the largest cannot grow
+    for i in range(p):
+        if lab[i] + 1 > k:
+            k = lab[i] + 1
+    wsum = np.zeros(k)
+    cx = np.zeros((k, 3))
+    cf = np.zeros((k, 3))
+    # Centres are summed again only for the labels whose pixels changed (all at first): the
+    # others have the same pixels, so the same sums in the same order.
+    dirty = np.ones(k, np.bool_)
+    for it in range(n_iter):
+        for j in range(k):
+            if dirty[j]:
+                wsum[j] = 0.0
+                for c in range(3):
+                    cx[j, c] = 0.0
+                    cf[j, c] = 0.0
+        for i in range(p):
+            lb = lab[i]
+            if not dirty[lb]:
+                continue
+            wi = w[i]
+            wsum[lb] += wi
+            for c in range(3):
+                cx[lb, c] += wi * x[i, c]
+                cf[lb, c] += wi * feats[i, c]
+        for j in range(k):
+            if not dirty[j]:
+                continue
+            if wsum[j] < 1e-300:
+                wsum[j] = 1e-300
+            norm = np.sqrt(cx[j, 0] * cx[j, 0] + cx[j, 1] * cx[j, 1] + cx[j, 2] * cx[j, 2])
+            if norm < 1e-300:
+                norm = 1e-300
+            for c in range(3):
+                cx[j, c] /= norm
+                cf[j, c] /= wsum[j]
+        n_boundary = 0
+        n_moved = 0
+        for r in range(height):
+            row = r * width
+            for col in range(width):
+                i = row + col
+                own = lab[i]
+                cand[0] = own
+                cand[1] = lab[i + 1 if col + 1 < width else row]
+                cand[2] = lab[i - 1 if col > 0 else row + width - 1]
+                across = row + (col + half) % width  # across the pole
+                cand[3] = lab[i + width if r + 1 < height else across]
+                cand[4] = lab[i - width if r > 0 else across]
+                if cand[1] == own and cand[2] == own and cand[3] == own and cand[4] == own:
+                    continue
+                n_boundary += 1
+                best_d = 0.0
+                best_l = own
+                d0 = 0.0
+                for d in range(5):
+                    lb = cand[d]
+                    seen = False  # a label met before has the same distance: it cannot win
+                    for q in range(d):
+                        if cand[q] == lb:
+                            seen = True
+                    if seen:
+                        continue
+                    df = 0.0
+                    dx = 0.0
+                    for c in range(3):
+                        e = feats[i, c] - cf[lb, c]
+                        df += e * e
+                    for c in range(3):
+                        e = x[i, c] - cx[lb, c]
+                        dx += e * e
+                    dist = df * inv_m2 + dx * inv_s2
+                    if d == 0:
+                        d0 = dist
+                        best_d = dist
+                    elif dist < best_d:
+                        best_d = dist
+                        best_l = lb
+                if best_d < keep * d0:
+                    moved_idx[n_moved] = i
+                    moved_lab[n_moved] = best_l
+                    n_moved += 1
+        if n_boundary == 0 or n_moved == 0:
+            return it + 1
+        dirty[:] = False
+        for t in range(n_moved):
+            dirty[lab[moved_idx[t]]] = True
+            dirty[moved_lab[t]] = True
+            lab[moved_idx[t]] = moved_lab[t]
+    return n_iter
+
+
+@njit(cache=True)
+def fill_unlabelled(lab: np.ndarray, nb: np.ndarray, group: np.ndarray, use_group: bool) -> None:
+    """Give every pixel labelled -1 the largest label among its labelled 4-neighbours (of its
+    own group with ``use_group``), one ring at a time, in place; pixels no labelled region
+    reaches stay -1."""
+    todo = np.flatnonzero(lab < 0)
+    best = np.empty(todo.size, np.int64)
+    m = todo.size
+    while m > 0:
+        for t in range(m):
+            i = todo[t]
+            b = -1
+            for d in range(4):
+                j = nb[d, i]
+                if use_group and group[j] != group[i]:
+                    continue
+                if lab[j] > b:
+                    b = lab[j]
+            best[t] = b
+        left = 0
+        for t in range(m):
+            if best[t] >= 0:
+                lab[todo[t]] = best[t]
+            else:
+                todo[left] = todo[t]
+                left += 1
+        if left == m:
+            return
+        m = left
+
+
+@njit(cache=True)
+def first_argmax(score: np.ndarray, lab: np.ndarray, n: int) -> np.ndarray:
+    """For each label ``0 .. n-1``, the first pixel (lowest index) of highest ``score``; -1 for
+    a label with no pixel."""
+    best = np.full(n, -np.inf)
+    arg = np.full(n, -1, np.int64)
+    for i in range(lab.size):
+        lb = lab[i]
+        if arg[lb] < 0 or score[i] > best[lb]:
+            best[lb] = score[i]
+            arg[lb] = i
+    return arg
+
+
+@njit(cache=True)
+def label_min_max(values: np.ndarray, lab: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Smallest and largest value of each label ``0 .. n-1`` (``inf`` / ``-inf`` for a label
+    with no pixel)."""
+    lo = np.full(n, np.inf)
+    hi = np.full(n, -np.inf)
+    for i in range(lab.size):
+        lb = lab[i]
+        v = values[i]
+        if v < lo[lb]:
+            lo[lb] = v
+        if v > hi[lb]:
+            hi[lb] = v
+    return lo, hi
+
+
+@njit(cache=True)
+def drop_stray_pieces(lab: np.ndarray, comp: np.ndarray, n: int, sa: np.ndarray) -> int:
+    """Set to -1, in place, every pixel outside the largest (by solid angle ``sa``) of the
+    ``n`` connected pieces ``comp`` of its label (ties: the piece numbered first); returns
+    how many were set."""
+    size = np.zeros(n)
+    comp_label = np.zeros(n, np.int64)
+    n_lab = 0
+    for i in range(lab.size):
+        size[comp[i]] += sa[i]
+        comp_label[comp[i]] = lab[i]
+        if lab[i] + 1 > n_lab:
+            n_lab = lab[i] + 1
+    best = first_argmax(size, comp_label, n_lab)
+    main = np.zeros(n, np.bool_)
+    for b in best:
+        if b >= 0:
+            main[b] = True
+    count = 0
+    for i in range(lab.size):
+        if not main[comp[i]]:
+            lab[i] = -1
+            count += 1
+    return count
+
+
+@njit(cache=True)
+def drop_stray_pieces_of(lab: np.ndarray, pix: np.ndarray, height: int, sa: np.ndarray,
+                         n: int) -> int:
+    """:func:`mi_tspenv._sphere_kernels.sphere_components` and :func:`drop_stray_pieces`
+    restricted to the pixels ``pix`` (ascending), which must hold every pixel of their labels
+    (``0 .. n-1``): pieces are numbered in raster order and sized in pixel order as over the
+    whole map, so the same pixels are set to -1, in place. Returns how many were set."""
+    w = 2 * height
+    half = w // 2
+    m = pix.size
+    pos = np.full(lab.size, -1, np.int64)
+    for t in range(m):
+        pos[pix[t]] = t
+    parent = np.arange(m)
+    for t in range(m):
+        i = pix[t]
+        r, c = i // w, i % w
+        v = lab[i]
+        for d in range(4):
+            if d == 0:
+                j = r * w + (c + 1) % w
+            elif d == 1:
+                j = r * w + (c - 1) % w
+            elif d == 2:
+                j = (r + 1) * w + c if r + 1 < height else r * w + (c + half) % w
+            else:
+                j = (r - 1) * w + c if r > 0 else r * w + (c + half) % w
+            if lab[j] == v and pos[j] > t:
+                _union(parent, t, pos[j])
+    comp = np.empty(m, np.int64)
+    n_comp = 0
+    for t in range(m):
+        root = _root(parent, t)
+        if root == t:
+            comp[t] = n_comp
+            n_comp += 1
+        else:
+            comp[t] = comp[root]
+    size = np.zeros(n_comp)
+    comp_label = np.zeros(n_comp, np.int64)
+    for t in range(m):
+        size[comp[t]] += sa[pix[t]]
+        comp_label[comp[t]] = lab[pix[t]]
+    best = first_argmax(size, comp_label, n)
+    main = np.zeros(n_comp, np.bool_)
+    for b in best:
+        if b >= 0:
+            main[b] = True
+    count = 0
+    for t in range(m):
+        if not main[comp[t]]:
+            lab[pix[t]] = -1
+            count += 1
+    return count
+
+
+@njit(cache=True)
+def group_by_label(lab: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels grouped by label: what ``argsort(lab, kind="stable")`` and the bounds of each
+    label in it give, by counting sort.
+
+    Returns
+    -------
+    order : ndarray
+        ``(P,)`` pixel indices, by label, in index order within a label.
+    bounds : ndarray
+        ``(n + 1,)``: the pixels of label ``k`` are ``order[bounds[k]:bounds[k + 1]]``.
+    """
+    bounds = np.zeros(n + 1, np.int64)
+    for i in range(lab.size):
+        bounds[lab[i] + 1] += 1
+    for k in range(n):
+        bounds[k + 1] += bounds[k]
+    fill = bounds[:-1].copy()
+    order = np.empty(lab.size, np.int64)
+    for i in range(lab.size):
+        lb = lab[i]
+        order[fill[lb]] = i
+        fill[lb] += 1
+    return order, bounds
+
+
+@njit(cache=True)
+def region_sums(lab: np.ndarray, lum: np.ndarray, sa: np.ndarray,
+                n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per label ``0 .. n-1``: the sums of ``lum`` and of ``sa`` (in pixel order, as
+    ``numpy.bincount``) and the pixel count, in one pass (a run of pixels of one label summed
+    in registers, as in
+    :func:`mi_tspenv.tsp._strata_kernels.weighted_label_sums`)."""
+    out_lum = np.zeros(n)
+    out_sa = np.zeros(n)
+    count = np.zeros(n, np.int64)
+    if lab.size == 0:
+        return out_lum, out_sa, count
+    cur = lab[0]
+    s_lum = s_sa = 0.0
+    c = 0
+    for i in range(lab.size):
+        lb = lab[i]
+        if lb != cur:
+            out_lum[cur], out_sa[cur], count[cur] = s_lum, s_sa, c
+            cur = lb
+            s_lum, s_sa, c = out_lum[cur], out_sa[cur], count[cur]
+        s_lum += lum[i]
+        s_sa += sa[i]
+        c += 1
+    out_lum[cur], out_sa[cur], count[cur] = s_lum, s_sa, c
+    return out_lum, out_sa, count
