@@ -34,7 +34,11 @@ PU21 (:func:`pu_psnr`, :func:`pu_ssim`)
     comparable with 8-bit code values, whatever the display peak. Identical images give
     ``pu_psnr = inf`` (no cap) and ``pu_ssim = 1``.
 E(t) (:func:`temporal_inconsistency`)
-    Eq. 9 of the paper exactly as written, on luminance.
+    Eq. 9 of the paper exactly as written, on luminance. Its weight ``|X - X^| + 1`` is in
+    absolute units, so raw E(t) depends on the exposure and cannot be compared across
+    sequences; ``normalise=True`` divides both images of each frame pair ``(t-1, t)`` by the
+    reference's mean luminance over that pair first, which makes E(t) invariant to a common
+    scale of the renders and the reference.
 HDR-FLIP (:func:`flip`, :func:`flip_map`)
     Through the optional ``flip-evaluator`` package (``pip install flip-evaluator``), imported
     only when called. Negative values are clipped to 0 (HDR-FLIP takes non-negative input).
@@ -443,7 +447,9 @@ def _luminance_stack(
 
 
 def temporal_inconsistency(
-    frames: Sequence[ArrayLike] | np.ndarray, ref_frames: Sequence[ArrayLike] | np.ndarray
+    frames: Sequence[ArrayLike] | np.ndarray,
+    ref_frames: Sequence[ArrayLike] | np.ndarray,
+    normalise: bool = False,
 ) -> np.ndarray:
     """Temporal inconsistency ``E(t)`` of Eq. 9 (after Wan et al. 2011), for ``t = 1 .. T-1``.
 
@@ -459,6 +465,12 @@ def temporal_inconsistency(
         array.
     ref_frames : sequence of array_like
         The ``T`` ground-truth frames, of the same shape.
+    normalise : bool
+        Divide ``X`` and ``X^`` of frames ``t - 1`` and ``t`` by ``m_t``, the mean of ``X^``
+        over both frames, before Eq. 9: ``E(t)`` in units of the reference's brightness, the
+        same for the renders and the reference scaled by any common factor (Eq. 9's weight
+        ``+ 1`` is in absolute units, so the raw value is not). A pair whose reference is
+        black in both frames (``m_t = 0``) gives NaN.
 
     Returns
     -------
@@ -483,9 +495,16 @@ def temporal_inconsistency(
         raise ValueError(
             f"ref_frames has frames of shape {ref_shape} but frames has {shape}; they must match"
         )
-    dx = x[1:] - x[:-1]
-    dxr = xr[1:] - xr[:-1]
-    w = np.abs(x[1:] - xr[1:]) + 1.0
+    scale = np.ones((len(x) - 1, 1, 1))
+    if normalise:
+        mean = xr.mean(axis=(1, 2))
+        pair = 0.5 * (mean[1:] + mean[:-1])
+        scale = np.full(pair.shape, np.nan)
+        scale[pair > 0] = 1.0 / pair[pair > 0]
+        scale = scale[:, None, None]
+    dx = (x[1:] - x[:-1]) * scale
+    dxr = (xr[1:] - xr[:-1]) * scale
+    w = np.abs(x[1:] - xr[1:]) * scale + 1.0
     return np.mean(w * np.abs(dx - dxr), axis=(1, 2))
 
 

@@ -58,6 +58,9 @@ def test_known_values(runs):
     assert rows[1]["E"] == pytest.approx(0.24, rel=1e-5)
     assert rows[2]["E"] == pytest.approx(0.2, rel=1e-5)
     assert by["blink"]["E"] == pytest.approx(0.22, rel=1e-5)
+    # normalised by the reference's mean luminance 0.5: (0.4 + 1) * 0.4 = 0.56, 1 * 0.4 = 0.4
+    assert rows[1]["E_norm"] == pytest.approx(0.56, rel=1e-5)
+    assert by["blink"]["E_norm"] == pytest.approx(0.48, rel=1e-5)
     assert by["blink"]["rmse"] == pytest.approx(0.2 / 3, rel=1e-5)
     assert by["blink"]["time_ms"] == 40.0 and by["blink"]["lights"] == 10
     # outputs: one CSV row per frame per run, a CSV per run, a summary JSON (inf as null)

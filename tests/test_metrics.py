@@ -329,3 +329,33 @@ def test_flip_is_hdr_with_reference_second() -> None:
     assert metrics.flip(img, ref) == pytest.approx(float(expected), rel=1e-6)
     _, swapped, _ = flip_evaluator.evaluate(img, ref, "HDR", applyMagma=False)
     assert not math.isclose(float(swapped), float(expected), rel_tol=1e-6)
+
+
+def test_temporal_inconsistency_normalised_by_hand() -> None:
+    # 1x2 luminance frames. Reference means: frame 0: 1, frame 1: 3 -> pair mean m = 2.
+    x = [[[1.0, 1.0]], [[4.0, 2.0]]]
+    xr = [[[1.0, 1.0]], [[3.0, 3.0]]]
+    # raw: dX = [3, 1], dX^ = [2, 2], |.| = [1, 1]; w = |[4,2] - [3,3]| + 1 = [2, 2] -> 2.0
+    np.testing.assert_allclose(metrics.temporal_inconsistency(x, xr), [2.0])
+    # normalised: |.| / m = [0.5, 0.5]; w = [1, 1] / m + 1 = [1.5, 1.5] -> 0.75
+    np.testing.assert_allclose(metrics.temporal_inconsistency(x, xr, normalise=True), [0.75])
+
+
+def test_temporal_inconsistency_normalised_is_scale_invariant() -> None:
+    rng = np.random.default_rng(8)
+    ref = rng.random((4, 5, 10, 3))
+    run = ref + 0.2 * rng.standard_normal(ref.shape)
+    base = metrics.temporal_inconsistency(run, ref, normalise=True)
+    for c in (1e-3, 7.0, 1e4):
+        np.testing.assert_allclose(
+            metrics.temporal_inconsistency(c * run, c * ref, normalise=True), base, rtol=1e-9)
+    # the raw metric is not: its weight's "+ 1" is absolute
+    raw = metrics.temporal_inconsistency(run, ref)
+    assert not np.allclose(metrics.temporal_inconsistency(1e4 * run, 1e4 * ref), 1e4 * raw)
+
+
+def test_temporal_inconsistency_normalised_black_reference_is_nan() -> None:
+    black = [np.zeros((2, 2)), np.zeros((2, 2)), np.ones((2, 2))]
+    run = [np.zeros((2, 2)), np.ones((2, 2)), np.ones((2, 2))]
+    e = metrics.temporal_inconsistency(run, black, normalise=True)
+    assert np.isnan(e[0]) and e[1] == pytest.approx(2.0)  # pair 1: m = 0.5, |dX - dX^| = 2

@@ -5,7 +5,8 @@ A *run* is a folder of ``frame_%04d.exr`` (linear) with ``frame_%04d.json`` (at 
 ``scripts/render_seq.py`` and by the study (:mod:`mi_tspenv.report.experiment`). Every frame a
 run shares with the reference is compared with the metrics of :mod:`mi_tspenv.metrics`: RMSE,
 SSIM, PU21-PSNR, PU21-SSIM, and the temporal inconsistency ``E(t)`` of Eq. 9 between a frame and
-the previous one (when both are in the run and in the reference). Time per frame is the
+the previous one (when both are in the run and in the reference), raw and normalised by the
+reference's mean luminance (``E_norm``). Time per frame is the
 sampling time plus the render time of the frame's JSON.
 
 Outputs of :func:`evaluate_runs` (``write_outputs``): ``frames.csv`` (one row per frame per run),
@@ -35,8 +36,9 @@ IMAGE_METRICS: dict[str, tuple] = {
     "pu_psnr": (metrics.pu_psnr, True),
     "pu_ssim": (metrics.pu_ssim, True),
 }
-#: Every metric column, the temporal one last.
-METRICS = (*IMAGE_METRICS, "E")
+#: Every metric column, the temporal ones last (``E_norm``: E(t) normalised by the reference's
+#: mean luminance, :func:`mi_tspenv.metrics.temporal_inconsistency`).
+METRICS = (*IMAGE_METRICS, "E", "E_norm")
 #: Metrics where higher is better.
 HIGHER_BETTER = {k for k, (_, hb) in IMAGE_METRICS.items() if hb}
 #: Error metrics of the speed-accuracy charts (lower is better after :func:`error_of`).
@@ -150,10 +152,12 @@ def compare(run: Run, reference: Run, ref_cache: dict | None = None) -> list[dic
                "time_ms": sample_ms + render_ms}
         for k, (fn, _) in IMAGE_METRICS.items():
             row[k] = float(fn(img, ref))
+        row["E"] = row["E_norm"] = float("nan")
         if prev is not None and prev[0] == t - 1:
-            row["E"] = float(metrics.temporal_inconsistency([prev[1], img], [prev[2], ref])[0])
-        else:
-            row["E"] = float("nan")
+            pair, ref_pair = [prev[1], img], [prev[2], ref]
+            row["E"] = float(metrics.temporal_inconsistency(pair, ref_pair)[0])
+            row["E_norm"] = float(metrics.temporal_inconsistency(pair, ref_pair,
+                                                                 normalise=True)[0])
         prev = (t, img, ref)
         rows.append(row)
     return rows

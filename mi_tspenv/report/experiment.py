@@ -684,11 +684,12 @@ def frames_seconds(root: Path) -> float:
 
 #: Columns of the study's ``frames.csv``.
 STUDY_FRAME_COLUMNS = ("combo", "reference", "run", "frame", "lights", "sample_ms",
-                       "render_ms", "time_ms", "rmse", "ssim", "pu_psnr", "pu_ssim", "E")
+                       "render_ms", "time_ms", "rmse", "ssim", "pu_psnr", "pu_ssim", "E",
+                       "E_norm")
 #: Columns of the study's ``summary.csv``.
 SUMMARY_COLUMNS = ("combo", "sequence", "scene", "reference", "run", "method", "mode", "budget",
                    "seed", "frames", "lights", "sample_ms", "render_ms", "time_ms", "rmse",
-                   "ssim", "pu_psnr", "pu_ssim", "E", "pareto_rmse", "pareto_pu_ssim",
+                   "ssim", "pu_psnr", "pu_ssim", "E", "E_norm", "pareto_rmse", "pareto_pu_ssim",
                    "pareto_E")
 
 

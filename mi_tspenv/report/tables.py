@@ -22,7 +22,8 @@ from .charts import LABELS, ORDER, budget_of, family
 from .evaluate import error_of
 
 #: Metrics of the tables and their titles.
-TABLE_METRICS = (("rmse", "RMSE"), ("ssim", "SSIM"), ("pu_ssim", "PU-SSIM"), ("E", "E(t)"))
+TABLE_METRICS = (("rmse", "RMSE"), ("ssim", "SSIM"), ("pu_ssim", "PU-SSIM"), ("E", "E(t)"),
+                 ("E_norm", "E(t) / mean"))
 #: Relative time difference counted as a tie.
 TIME_TIE = 0.10
 #: Relative error difference counted as a tie against the (noise-free) one-light-per-pixel
@@ -53,7 +54,8 @@ def floor_margin(metric: str, combos: Sequence[dict]) -> float:
 
 
 def _perfect(metric: str) -> float:
-    return {"rmse": 0.0, "ssim": 1.0, "pu_ssim": 1.0, "E": 0.0, "pu_psnr": math.inf}[metric]
+    return {"rmse": 0.0, "ssim": 1.0, "pu_ssim": 1.0, "E": 0.0, "E_norm": 0.0,
+            "pu_psnr": math.inf}[metric]
 
 
 def aggregate(summary: dict, sequence: str, budget: float = 1.0,
