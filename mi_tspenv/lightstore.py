@@ -1,6 +1,6 @@
 """The light-set store as the sample pass and the render farm see it.
 
-One small class, :class:`LightStore`, is the only place where the sample pass
+One small class, :class:`SequenceStore`, is the only place where the sample pass
 (:mod:`mi_tspenv.sample_pass`) and the farm (:mod:`mi_tspenv.render.farm`) touch the on-disk
 store: which frames it holds, reading and writing a frame's light set, the light budget of a
 frame, and the sampler checkpoint the sequential pass resumes from. It opens the store exactly
@@ -20,7 +20,7 @@ from .cache import AUTO, SequenceLights, sequence_lights
 from .lights import FrameLights
 
 
-class LightStore:
+class SequenceStore:
     """The per-frame light sets of one sequence and method, on disk.
 
     Parameters

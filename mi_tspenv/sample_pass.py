@@ -3,7 +3,7 @@
 An online sampler must see frames ``0 .. t`` in order before it can give frame ``t``'s lights,
 so sampling cannot be split across machines; rendering can. :func:`sample_pass` runs the sampler
 once over a sequence and stores every frame's light set in the store every render reads
-(:class:`~mi_tspenv.lightstore.LightStore`, keyed as the ``tspenvmap`` emitter keys it), after
+(:class:`~mi_tspenv.lightstore.SequenceStore`, keyed as the ``tspenvmap`` emitter keys it), after
 which any number of render shards (``render_seq --frames A:B``, or the Dask farm of
 :mod:`mi_tspenv.render.farm`) read their frames from the store and sample nothing.
 
@@ -28,7 +28,7 @@ from pathlib import Path
 
 from .cache import AUTO, default_cache_dir
 from .lights import FrameLights
-from .lightstore import LightStore
+from .lightstore import SequenceStore
 
 #: Default number of frames between two checkpoints of the sampler state.
 CHECKPOINT_EVERY = 16
@@ -115,11 +115,11 @@ def load_config_sequence(cfg: SampleConfig):
     return load_sequence(cfg.sequence, cfg.env_resolution, **extra)
 
 
-def open_store(cfg: SampleConfig, seq=None) -> LightStore:
+def open_store(cfg: SampleConfig, seq=None) -> SequenceStore:
     """The store ``cfg`` fills (``seq``: the sequence if already loaded)."""
     seq = load_config_sequence(cfg) if seq is None else seq
     root = Path(cfg.store) if cfg.store is not None else default_cache_dir()
-    return LightStore(seq, cfg.method, cfg.params, cfg.n_lights or AUTO, root,
+    return SequenceStore(seq, cfg.method, cfg.params, cfg.n_lights or AUTO, root,
                       spec=cfg.sequence, n_frames=cfg.n_frames or None)
 
 
@@ -209,7 +209,7 @@ def _interrupt_between_frames() -> Iterator[list]:
         signal.signal(signal.SIGINT, old)
 
 
-def _run_online(cfg: SampleConfig, seq, store: LightStore, missing: list[int], stats: dict,
+def _run_online(cfg: SampleConfig, seq, store: SequenceStore, missing: list[int], stats: dict,
                 on_frame: FrameHook | None, progress: ProgressHook | None, stop: int) -> None:
     """Step the sampler from the best checkpoint to the last missing frame."""
     from .methods import OnlineSampler

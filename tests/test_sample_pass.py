@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 from mi_tspenv.cli import render_seq, sample_seq
-from mi_tspenv.lightstore import LightStore
+from mi_tspenv.lightstore import SequenceStore
 from mi_tspenv.sample_pass import SampleConfig, open_store, sample_pass
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -15,8 +15,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_checkpoints_every_k_frames_and_at_the_end(tmp_path, monkeypatch):
     saves = []
-    real = LightStore.save_checkpoint
-    monkeypatch.setattr(LightStore, "save_checkpoint",
+    real = SequenceStore.save_checkpoint
+    monkeypatch.setattr(SequenceStore, "save_checkpoint",
                         lambda self, nxt, s: saves.append(nxt) or real(self, nxt, s))
     cfg = SampleConfig("flame", env_resolution=(32, 16), n_frames=7, store=str(tmp_path),
                        checkpoint_every=3)
