@@ -25,3 +25,12 @@ def _loaded_after(statement: str, watched: tuple[str, ...]) -> list[str]:
 def test_numba_loads_lazily(module):
     """The compiled kernels are imported by the functions that use them, not with the modules."""
     assert _loaded_after(f"import {module}", ("numba",)) == []
+
+
+@pytest.mark.parametrize("module", ["mi_tspenv", "mi_tspenv.tsp", "mi_tspenv.metrics",
+                                    "mi_tspenv.baselines", "mi_tspenv.sphere",
+                                    "mi_tspenv.methods", "mi_tspenv.sequence",
+                                    "mi_tspenv.generators"])
+def test_core_imports_without_mitsuba(module):
+    """The core is plain numpy: importing it loads neither Mitsuba nor Dr.Jit."""
+    assert _loaded_after(f"import {module}", ("mitsuba", "drjit")) == []

@@ -1,4 +1,5 @@
-"""Tests of Mitsuba variant selection and libLLVM discovery (mi_tspenv.variant)."""
+"""Tests of libLLVM discovery (mi_tspenv.llvm), Mitsuba variant selection and plugin
+registration (mi_tspenv.render.variant, .plugins), the start-up hook, in either import order."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from mi_tspenv import variant as V
+from mi_tspenv import llvm as V
 
 SYSTEM_OLD_LLVM = next(
     (p for p in ("/usr/lib/x86_64-linux-gnu/libLLVM-15.so.1",
@@ -186,45 +187,53 @@ def test_loaded_llvm_major_without_drjit(monkeypatch):
 
 
 def test_choose_variant():
+    from mi_tspenv.render.variant import choose_variant
+
     both = ["scalar_rgb", "scalar_spectral", "llvm_ad_rgb", "cuda_ad_rgb"]
     lib = "/opt/libLLVM-18.so"
-    assert V.choose_variant(both, lib) == "llvm_ad_rgb"
-    assert V.choose_variant(both, None) == "scalar_rgb"
-    assert V.choose_variant(["scalar_rgb"], lib) == "scalar_rgb"
+    assert choose_variant(both, lib) == "llvm_ad_rgb"
+    assert choose_variant(both, None) == "scalar_rgb"
+    assert choose_variant(["scalar_rgb"], lib) == "scalar_rgb"
     # Once Dr.Jit is imported, what it loaded decides.
-    assert V.choose_variant(both, lib, loaded_major=15) == "scalar_rgb"
-    assert V.choose_variant(both, None, loaded_major=23) == "llvm_ad_rgb"
-    assert V.choose_variant(both, lib, drjit_imported=True) == "scalar_rgb"
-    assert V.choose_variant(iter(both), lib, 16, True) == "llvm_ad_rgb"
+    assert choose_variant(both, lib, loaded_major=15) == "scalar_rgb"
+    assert choose_variant(both, None, loaded_major=23) == "llvm_ad_rgb"
+    assert choose_variant(both, lib, drjit_imported=True) == "scalar_rgb"
+    assert choose_variant(iter(both), lib, 16, True) == "llvm_ad_rgb"
     with pytest.raises(RuntimeError, match="neither"):
-        V.choose_variant(["cuda_ad_rgb"], None)
+        choose_variant(["cuda_ad_rgb"], None)
 
 
-def test_ensure_variant_replaces_an_aborting_llvm_variant(monkeypatch):
+def test_ensure_variant_keeps_the_users_choice(monkeypatch):
     import mitsuba as mi
 
-    from mi_tspenv.render import plugins
+    from mi_tspenv.render import variant as RV
 
     calls = []
     monkeypatch.setattr(mi, "variant", lambda: "llvm_ad_rgb")
-    monkeypatch.setattr(V, "llvm_usable", lambda: False)
-    monkeypatch.setattr(V, "set_variant", lambda name=None: calls.append(name) or name)
-    monkeypatch.setattr(plugins, "register", lambda: calls.append("register"))
+    monkeypatch.setattr(RV, "llvm_usable", lambda: False)
+    monkeypatch.setattr(RV, "set_variant", lambda name=None: calls.append(name) or name)
     with pytest.warns(RuntimeWarning, match="would abort"):
-        assert V.ensure_variant() == "scalar_rgb"
+        assert RV.ensure_variant() == "scalar_rgb"
     assert calls == ["scalar_rgb"]
     calls.clear()
-    monkeypatch.setattr(V, "llvm_usable", lambda: True)
+    monkeypatch.setattr(RV, "llvm_usable", lambda: True)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert V.ensure_variant() == "llvm_ad_rgb"
-    assert calls == ["register"]
+        assert RV.ensure_variant() == "llvm_ad_rgb"
+    monkeypatch.setattr(mi, "variant", lambda: "scalar_spectral")
+    assert RV.ensure_variant() == "scalar_spectral"
+    assert calls == []
+    monkeypatch.setattr(mi, "variant", lambda: None)
+    assert RV.ensure_variant() is None  # the stand-in set_variant(None) returns its argument
+    assert calls == [None]
 
 
 def test_set_variant_refuses_llvm_without_usable_llvm(monkeypatch):
-    monkeypatch.setattr(V, "llvm_usable", lambda: False)
+    from mi_tspenv.render import variant as RV
+
+    monkeypatch.setattr(RV, "llvm_usable", lambda: False)
     with pytest.raises(RuntimeError, match="cannot run"):
-        V.set_variant("llvm_ad_rgb")
+        RV.set_variant("llvm_ad_rgb")
 
 
 # ------------------------------------------------------------------------------ subprocesses
@@ -282,3 +291,100 @@ def test_import_after_drjit_never_aborts():
     variant, _ = _run_child(pre="import drjit")
     # The child checked that an LLVM variant, when chosen, runs the aborting kernel.
     assert variant in ("llvm_ad_rgb", "scalar_rgb")
+
+
+# ------------------------------------------------- import order, the user's variant, plugins
+
+REPO = Path(__file__).resolve().parents[1]
+
+_MITSUBA_FIRST = """
+import os, site, sys
+if {hook!r}:
+    site.addsitedir({pth_dir!r})  # what Python does with site-packages at start-up
+assert "mi_tspenv" not in sys.modules and "drjit" not in sys.modules
+import mitsuba as mi, drjit as dr
+mi.set_variant("llvm_ad_rgb")
+# The kernel that aborts a process holding libLLVM <= 15 ("Cannot select ... fmaximum").
+assert list(dr.maximum(mi.Float([1.0, 3.0]), mi.Float([2.0, 2.0]))) == [2.0, 3.0]
+import mi_tspenv
+assert mi.variant() == "llvm_ad_rgb", mi.variant()  # the user's choice is kept
+scene = mi.load_dict({{
+    "type": "scene", "integrator": {{"type": "manylights"}},
+    "sensor": {{"type": "perspective", "film": {{"type": "hdrfilm", "width": 8, "height": 8}}}},
+    "env": {{"type": "tspenvmap", "filename": "tiny"}},
+    "ball": {{"type": "sphere", "center": [0, 0, 4]}},
+}})
+import numpy as np
+img = np.array(mi.render(scene, spp=1))
+assert np.isfinite(img).all() and img.max() > 0, img.max()
+mi.set_variant("scalar_rgb")  # plugins in every variant set later
+mi.load_dict({{"type": "tspenvmap", "filename": "tiny"}})
+mi.load_dict({{"type": "manylights"}})
+print("LIB", os.environ.get("DRJIT_LIBLLVM_PATH"))
+"""
+
+
+def _run_mitsuba_first(tmp_path: Path, hook: bool) -> subprocess.CompletedProcess:
+    pth_dir = tmp_path / "site"
+    pth_dir.mkdir()
+    (pth_dir / "mi_tspenv_startup.pth").write_text((REPO / "mi_tspenv_startup.pth").read_text())
+    env = _env_without_var()
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")])
+    env["MI_TSPENV_NO_STARTUP"] = ""  # an installed copy of the hook must not run
+    code = _MITSUBA_FIRST.format(hook=hook, pth_dir=str(pth_dir))
+    return subprocess.run([sys.executable, "-c", code], env=env, cwd=tmp_path,
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_mitsuba_imported_first_runs_llvm_with_the_startup_hook(tmp_path):
+    """``import mitsuba`` before ``mi_tspenv``, then ``set_variant("llvm_ad_rgb")`` and a
+    render: the start-up hook (the .pth file the package installs) hands Dr.Jit a libLLVM it
+    can run with, before any import."""
+    if V.find_libllvm(_env_without_var()) is None:
+        pytest.skip("no libLLVM >= 16 on this machine (karellen-llvm-core is not installed)")
+    proc = _run_mitsuba_first(tmp_path, hook=True)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    lib = proc.stdout.split("LIB ", 1)[1].strip()
+    assert (V.llvm_major(lib) or 0) >= V.MIN_LLVM_MAJOR
+
+
+@pytest.mark.skipif(SYSTEM_OLD_LLVM is None, reason="no libLLVM <= 15 here to abort Dr.Jit")
+def test_mitsuba_imported_first_aborts_without_the_startup_hook(tmp_path):
+    """The premise of the test above: without the hook, on a system whose libLLVM is 15 or
+    older (Debian 12), the same program dies in Dr.Jit's first LLVM kernel."""
+    proc = _run_mitsuba_first(tmp_path, hook=False)
+    assert proc.returncode != 0
+    assert "LLVM ERROR" in proc.stderr or "Cannot select" in proc.stderr, proc.stderr[-2000:]
+
+
+def test_variant_set_before_import_is_kept_and_plugins_follow_every_variant():
+    code = """
+import mitsuba as mi
+mi.set_variant("scalar_spectral")
+import mi_tspenv
+assert mi.variant() == "scalar_spectral", mi.variant()
+mi.load_dict({"type": "manylights"})
+mi.set_variant("scalar_rgb")
+mi.load_dict({"type": "tspenvmap", "filename": "tiny"})
+mi.load_dict({"type": "manylights"})
+print("OK")
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=240)
+    assert proc.returncode == 0 and "OK" in proc.stdout, proc.stderr[-3000:]
+
+
+def test_mi_tspenv_imported_first_sets_up_mitsuba_when_it_is_imported():
+    code = """
+import sys
+import mi_tspenv
+assert "mitsuba" not in sys.modules and "drjit" not in sys.modules
+import mitsuba as mi
+assert mi.variant() in ("llvm_ad_rgb", "scalar_rgb"), mi.variant()
+mi.load_dict({"type": "tspenvmap", "filename": "tiny"})
+mi.load_dict({"type": "manylights"})
+print("OK")
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=240)
+    assert proc.returncode == 0 and "OK" in proc.stdout, proc.stderr[-3000:]

@@ -184,7 +184,8 @@ def _variant_context():
     """Context in which an RGB Mitsuba variant is active (the current one when it is RGB)."""
     import mitsuba as mi
 
-    from ..variant import LLVM_VARIANT, SCALAR_VARIANT, ensure_variant, llvm_usable
+    from ..llvm import llvm_usable
+    from ..render.variant import LLVM_VARIANT, SCALAR_VARIANT, ensure_variant
 
     current = mi.variant() or ensure_variant()
     if current.endswith("_rgb"):

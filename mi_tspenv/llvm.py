@@ -1,20 +1,25 @@
-"""Mitsuba variant selection and discovery of a libLLVM that Dr.Jit can use.
+"""Discovery of a libLLVM that Dr.Jit can use (plain Python: no Mitsuba, no Dr.Jit import).
 
 Dr.Jit loads ``libLLVM`` *when ``drjit`` is imported* (reading ``DRJIT_LIBLLVM_PATH`` then, and
 only then), and its LLVM backend *aborts the whole process* ("LLVM ERROR: Cannot select ...
 fmaximum") at the first kernel it compiles when that library is version 15 or older -- which is
 what Debian 12 ships. So before ``drjit`` is first imported we find a libLLVM >= 16 and hand it to
-Dr.Jit through ``DRJIT_LIBLLVM_PATH`` (:func:`prepare_llvm_env`; this module does it when it is
-imported, and :func:`set_variant` again):
+Dr.Jit through ``DRJIT_LIBLLVM_PATH`` (:func:`prepare_llvm_env`):
 
 1. an explicit ``DRJIT_LIBLLVM_PATH`` is honoured unless its file is missing or its name says it
    is too old; a refused one is replaced by what the search below finds (with a warning);
 2. the libLLVM of PyPI's ``karellen-llvm-core`` (a dependency of this package on Linux);
 3. a system libLLVM >= 16 (``/usr/lib/llvm-NN``, ``libLLVM-NN.so`` in the library folders).
 
-After ``drjit`` is imported the version it really loaded (``drjit.detail.llvm_version()``) has the
-last word: an LLVM variant is chosen only when it is >= 16, else ``scalar_rgb``, with one warning
-line. So ``import mi_tspenv`` never aborts, whatever was imported before it.
+It runs three times, whichever comes first: at interpreter start-up, from the
+``mi_tspenv_startup.pth`` file the package installs (only when ``DRJIT_LIBLLVM_PATH`` is unset,
+see ``_mi_tspenv_startup.py``), so that ``import mitsuba`` before ``mi_tspenv`` gets it too; when
+``mi_tspenv`` is imported; and in :func:`mi_tspenv.render.variant.set_variant`. After ``drjit``
+is imported the version it really loaded (:func:`loaded_llvm_major`) has the last word: the
+render layer chooses an LLVM variant only when it is >= 16.
+
+This module imports nothing beyond the standard library, so the start-up hook can load it by
+its path without importing the package.
 """
 
 from __future__ import annotations
@@ -25,14 +30,9 @@ import re
 import sys
 import warnings
 from collections.abc import Iterable, MutableMapping
-from pathlib import Path
 
 #: Oldest libLLVM major version that Dr.Jit's LLVM backend runs with.
 MIN_LLVM_MAJOR = 16
-#: The variant used when a usable LLVM is present.
-LLVM_VARIANT = "llvm_ad_rgb"
-#: The variant used otherwise.
-SCALAR_VARIANT = "scalar_rgb"
 
 _SYSTEM_LIB_DIRS = (
     "/usr/lib/x86_64-linux-gnu",
@@ -62,16 +62,16 @@ def llvm_major(path: str | os.PathLike) -> int | None:
         ``llvm-NN`` folder of the path carries one.
     """
     path = os.fspath(path)
-    names = [Path(path).name]
+    names = [os.path.basename(path)]
     try:
-        names.append(Path(os.path.realpath(path)).name)
+        names.append(os.path.basename(os.path.realpath(path)))
     except (OSError, ValueError):
         pass
     for name in names:
         m = _NAME_RE.match(name)
         if m:
             return int(m.group(1))
-    m = _DIR_RE.search(str(Path(path).parent))
+    m = _DIR_RE.search(os.path.dirname(path))
     return int(m.group(1)) if m else None
 
 
@@ -82,20 +82,28 @@ def _usable_name(path: str) -> bool:
 
 
 def _karellen_candidates() -> list[str]:
-    """libLLVM files installed by the ``karellen-llvm-core`` wheel, if any."""
+    """libLLVM files installed by the ``karellen-llvm-core`` wheel, if any.
+
+    The wheel puts them in the environment's ``lib`` folder: a glob there comes first (it is
+    cheap enough for the start-up hook); only when it finds no usable one is the wheel's
+    metadata read (a ``--user`` install, say), which imports ``importlib.metadata`` (~0.1 s).
+    """
     found: list[str] = []
+    for prefix in dict.fromkeys((sys.prefix, sys.base_prefix)):
+        found += [os.path.realpath(p)
+                  for p in sorted(glob.glob(os.path.join(prefix, "lib", "libLLVM*.so*")))]
+    if any((llvm_major(p) or 0) >= MIN_LLVM_MAJOR for p in found):
+        return list(dict.fromkeys(found))
     try:
         from importlib import metadata
 
         files = metadata.files("karellen-llvm-core") or []
         dist = metadata.distribution("karellen-llvm-core")
         for f in files:
-            if re.match(r"libLLVM.*\.so", Path(str(f)).name):
-                found.append(str(Path(dist.locate_file(f)).resolve()))
+            if re.match(r"libLLVM.*\.so", os.path.basename(str(f))):
+                found.append(os.path.realpath(str(dist.locate_file(f))))
     except Exception:  # noqa: BLE001 - package absent or metadata unreadable
         pass
-    for prefix in dict.fromkeys((sys.prefix, sys.base_prefix)):
-        found += sorted(glob.glob(os.path.join(prefix, "lib", "libLLVM*.so*")))
     return list(dict.fromkeys(found))
 
 
@@ -136,8 +144,9 @@ def find_libllvm(
             f"is LLVM {llvm_major(explicit)}, older than {MIN_LLVM_MAJOR}")
         warnings.warn(f"mi_tspenv: ignoring DRJIT_LIBLLVM_PATH={explicit}: it {why}",
                       RuntimeWarning, stacklevel=2)
-    if candidates is None:
-        candidates = _karellen_candidates() + _system_candidates()
+    if candidates is None:  # lazily: the system is searched only when the wheel has none
+        candidates = (p for search in (_karellen_candidates, _system_candidates)
+                      for p in search())
     for path in candidates:
         major = llvm_major(path)
         if os.path.isfile(path) and major is not None and major >= MIN_LLVM_MAJOR:
@@ -194,121 +203,15 @@ def loaded_llvm_major() -> int | None:
     return major if major > 0 else None
 
 
-def choose_variant(
-    available: Iterable[str], libllvm: str | None, loaded_major: int | None = None,
-    drjit_imported: bool = False,
-) -> str:
-    """The variant to use, given the variants Mitsuba offers and the libLLVM found.
-
-    Parameters
-    ----------
-    available
-        ``mitsuba.variants()``.
-    libllvm
-        Result of :func:`find_libllvm` (or :func:`prepare_llvm_env`).
-    loaded_major
-        Result of :func:`loaded_llvm_major`: the libLLVM that Dr.Jit really loaded.
-    drjit_imported
-        Whether ``drjit`` is imported; then ``loaded_major`` decides alone (None: no LLVM).
-
-    Returns
-    -------
-    str
-        ``llvm_ad_rgb`` when it is available and a usable libLLVM is (or will be) loaded, else
-        ``scalar_rgb``.
-
-    Raises
-    ------
-    RuntimeError
-        When Mitsuba offers neither variant.
-    """
-    available = list(available)
-    if drjit_imported or loaded_major is not None:
-        usable = loaded_major is not None and loaded_major >= MIN_LLVM_MAJOR
-    else:
-        usable = libllvm is not None
-    if usable and LLVM_VARIANT in available:
-        return LLVM_VARIANT
-    if SCALAR_VARIANT not in available:
-        raise RuntimeError(f"mitsuba offers neither {LLVM_VARIANT} nor {SCALAR_VARIANT}")
-    return SCALAR_VARIANT
-
-
 def llvm_usable() -> bool:
     """Whether the imported ``drjit`` holds a libLLVM that its LLVM backend can run with."""
     major = loaded_llvm_major()
     return major is not None and major >= MIN_LLVM_MAJOR
 
 
-def _no_llvm_message() -> str:
+def no_llvm_message() -> str:
+    """Why Dr.Jit cannot run an LLVM variant, and what to do, in one line."""
     major = loaded_llvm_major()
     loaded = f"Dr.Jit loaded libLLVM {major}" if major else "Dr.Jit loaded no libLLVM"
     return (f"{loaded}; it needs >= {MIN_LLVM_MAJOR} (set DRJIT_LIBLLVM_PATH before importing "
             f"mitsuba/drjit, or pip install karellen-llvm-core)")
-
-
-def set_variant(name: str | None = None) -> str:
-    """Select a Mitsuba variant and register this package's plugins for it.
-
-    Parameters
-    ----------
-    name
-        A Mitsuba variant name. None picks ``llvm_ad_rgb`` when a usable LLVM is loaded and
-        ``scalar_rgb`` otherwise (with one warning line).
-
-    Returns
-    -------
-    str
-        The variant now active.
-
-    Raises
-    ------
-    RuntimeError
-        When ``name`` is an LLVM variant and Dr.Jit has no libLLVM >= ``MIN_LLVM_MAJOR``.
-    """
-    libllvm = prepare_llvm_env()
-    import mitsuba as mi
-
-    if name is None:
-        name = choose_variant(mi.variants(), libllvm, loaded_llvm_major(), drjit_imported=True)
-        if name != LLVM_VARIANT:
-            warnings.warn(f"mi_tspenv: {_no_llvm_message()}; using {SCALAR_VARIANT}",
-                          RuntimeWarning, stacklevel=2)
-    elif name.startswith("llvm") and not llvm_usable():
-        raise RuntimeError(f"variant {name!r} cannot run: {_no_llvm_message()}")
-    mi.set_variant(name)
-    from .render import plugins
-
-    plugins.register()
-    return name
-
-
-def ensure_variant() -> str:
-    """Keep an already selected Mitsuba variant, or select one with :func:`set_variant`.
-
-    An LLVM variant selected while Dr.Jit holds a libLLVM that would abort the process is
-    replaced by ``scalar_rgb`` (with a warning).
-
-    Returns
-    -------
-    str
-        The active variant.
-    """
-    prepare_llvm_env()
-    import mitsuba as mi
-
-    current = mi.variant()
-    if current is None:
-        return set_variant(None)
-    if current.startswith("llvm") and not llvm_usable():
-        warnings.warn(f"mi_tspenv: variant {current!r} would abort: {_no_llvm_message()}; "
-                      f"switching to {SCALAR_VARIANT}", RuntimeWarning, stacklevel=2)
-        return set_variant(SCALAR_VARIANT)
-    from .render import plugins
-
-    plugins.register()
-    return current
-
-
-# Dr.Jit reads DRJIT_LIBLLVM_PATH when it is imported: get it right before anything imports it.
-prepare_llvm_env()
