@@ -138,3 +138,144 @@ def test_scalar_variant_tiny_image(museum):
         assert abs(a.mean() / b.mean() - 1.0) < 0.25
     finally:
         mi_tspenv.set_variant(before)
+
+
+# ---------------------------------------------------------------- a path tracer for real scenes
+
+SPHERES = Path(__file__).resolve().parents[1] / "scenes" / "reading_room_spheres.xml"
+#: Centres and radii of the mirror and the glass sphere of reading_room_spheres.xml.
+BALLS = {"mirror": ((-1.15, 0.32, -0.25), 0.32), "glass": ((0.6, 0.3, -1.0), 0.3)}
+
+
+def furnace_map(tmp_path, value: float = 1.0) -> str:
+    path = tmp_path / "furnace.exr"
+    write_exr(path, np.full((32, 64, 3), value, np.float32))
+    return str(path)
+
+
+def ball_scene(emitter: dict, bsdf: dict, integrator: dict, spp: int = 4, res: int = 16) -> dict:
+    """One sphere filling most of the frame, seen by an orthographic camera."""
+    return {
+        "type": "scene", "integrator": integrator,
+        "sensor": {
+            "type": "orthographic",
+            "to_world": mi.ScalarTransform4f().look_at([0, 0, 3], [0, 0, 0], [0, 1, 0]),
+            "film": {"type": "hdrfilm", "width": res, "height": res, "rfilter": {"type": "box"}},
+            "sampler": {"type": "independent", "sample_count": spp},
+        },
+        "env": emitter,
+        "ball": {"type": "sphere", "bsdf": bsdf},
+    }
+
+
+def ball_mask(res: int) -> np.ndarray:
+    """Pixels of :func:`ball_scene` whose whole footprint lies inside the sphere."""
+    c = (np.arange(res) + 0.5) / res * 2 - 1
+    x, y = np.meshgrid(c, c)
+    return np.hypot(np.abs(x) + 1 / res, np.abs(y) + 1 / res) < 0.98
+
+
+def test_mirror_sphere_reflects_the_environment(tmp_path, jit):
+    scene = mi.load_dict(ball_scene(env(furnace_map(tmp_path)),
+                                    {"type": "conductor", "material": "none"},
+                                    {"type": "manylights"}))
+    img = np.array(mi.render(scene, seed=0))
+    # a perfect mirror in a unit furnace is 1 everywhere (it was 0 with the light set alone)
+    assert np.allclose(img[ball_mask(16)], 1.0, atol=1e-4)
+
+
+def test_glass_sphere_transmits_the_environment(tmp_path, jit):
+    scene = mi.load_dict(ball_scene(env(furnace_map(tmp_path)),
+                                    {"type": "dielectric", "int_ior": 1.5},
+                                    {"type": "manylights", "max_depth": 24}, spp=64))
+    img = np.array(mi.render(scene, seed=0))
+    # glass conserves energy: a unit furnace stays 1 (Russian roulette is unbiased)
+    assert abs(img[ball_mask(16)].mean() - 1.0) < 0.03
+    shallow = mi.load_dict(ball_scene(env(furnace_map(tmp_path)),
+                                      {"type": "dielectric", "int_ior": 1.5},
+                                      {"type": "manylights", "max_depth": 2}))
+    # at max_depth 2 a ray inside the glass cannot get out, as with path: the reflection only
+    assert np.array(mi.render(shallow, seed=0))[ball_mask(16)].mean() < 0.3
+
+
+def test_light_set_only_is_the_direct_light_set(tmp_path, jit):
+    bsdf = {"type": "roughplastic", "alpha": 0.05}
+    a, b = (np.array(mi.render(mi.load_dict(ball_scene(
+        env(furnace_map(tmp_path)), bsdf, {"type": "manylights", "light_set_only": only})),
+        seed=0)) for only in (True, False))
+    # a glossy lobe: the light set alone shows its lights as highlights, MIS does not
+    mask = ball_mask(16)
+    assert not np.allclose(a[mask], b[mask], rtol=0.01)
+    plain = np.array(mi.render(mi.load_dict(ball_scene(
+        env(furnace_map(tmp_path)), {"type": "diffuse"},
+        {"type": "manylights", "light_set_only": True})), seed=0))
+    mis = np.array(mi.render(mi.load_dict(ball_scene(
+        env(furnace_map(tmp_path)), {"type": "diffuse"}, {"type": "manylights"})), seed=0))
+    # a diffuse lobe is lit by the light set alone either way, bit for bit
+    assert np.array_equal(plain, mis)
+
+
+def lamp_scene(env_file: str, integrator: dict, spp: int, lamp: bool = True) -> dict:
+    """A diffuse floor and a box under a dim sky, lit by an area lamp and a point light."""
+    scene = shadow_scene(env(env_file), integrator, spp=spp, res=16)
+    if lamp:
+        scene["lamp"] = {"type": "rectangle", "emitter": {"type": "area", "radiance": 8.0},
+                         "to_world": mi.ScalarTransform4f().translate([0, 2.0, 0]).rotate(
+                             [1, 0, 0], 90).scale(0.4)}
+        scene["bulb"] = {"type": "point", "position": [1.0, 1.5, 1.0], "intensity": 3.0}
+    return scene
+
+
+def test_area_and_point_lights_light_the_scene(tmp_path, jit):
+    path = furnace_map(tmp_path, 0.02)
+    ref = lamp_scene(path, {"type": "path", "max_depth": 2}, spp=1024)
+    ref["env"] = {"type": "envmap", "filename": path}
+    expected = np.array(mi.render(mi.load_dict(ref), seed=5))
+    img = np.array(mi.render(mi.load_dict(lamp_scene(path, {"type": "manylights"}, 256)),
+                             seed=1))
+    dark = np.array(mi.render(mi.load_dict(lamp_scene(path, {"type": "manylights"}, 4,
+                                                      lamp=False)), seed=1))
+    assert img.mean() > 5 * dark.mean()  # the lamps light the floor, not only the sky
+    assert abs(img.mean() / expected.mean() - 1.0) < 0.03
+
+
+def spheres_scene(**params):
+    """reading_room_spheres.xml, small."""
+    params = {"width": 40, "height": 30, "env_res": "64x32", "cache_dir": "none", **params}
+    from mi_tspenv.render.scene import SceneOverrides, load_scene
+
+    return load_scene(SPHERES, SceneOverrides(emitter={"cache_dir": "none"}),
+                      **{k: str(v) for k, v in params.items() if k != "cache_dir"})[0]
+
+
+def test_indirect_light_and_determinism(jit):
+    scene = spheres_scene(spp=2, max_depth=4)
+    a, b = (np.array(mi.render(scene, seed=3)) for _ in range(2))
+    assert np.array_equal(a, b)  # a fixed seed renders the same image
+    assert not np.array_equal(a, np.array(mi.render(scene, seed=4)))  # BSDF samples vary
+    direct = np.array(mi.render(spheres_scene(spp=2, max_depth=2), seed=3))
+    assert a.mean() > 1.05 * direct.mean()  # light bounces off the floor, chairs and table
+
+
+def test_spheres_scene_matches_path_with_envmap(tmp_path, jit):
+    from mi_tspenv.render.scene import SceneOverrides, load_scene
+
+    scene = spheres_scene(spp=64)
+    img = np.array(mi.render(scene, seed=1))
+    frame = tmp_path / "frame.exr"
+    write_exr(frame, scene.emitters()[0].frame_image)
+    params = {"width": "40", "height": "30"}
+    ref_scene, _ = load_scene(SPHERES, SceneOverrides(
+        envmap=str(frame), integrator="path", integrator_props={"max_depth": 8}), spp="2048",
+        **params)
+    params["env_res"] = "64x32"
+    ref = np.array(mi.render(ref_scene, seed=2))
+    aov, _ = load_scene(SPHERES, SceneOverrides(
+        emitter={"cache_dir": "none"}, integrator="aov",
+        integrator_props={"aovs": "pp:position"}), spp="1", **params)
+    pos = np.array(mi.render(aov, seed=0))[..., :3]
+    assert abs(img.mean() / ref.mean() - 1.0) < 0.02
+    for name, (centre, radius) in BALLS.items():
+        mask = np.linalg.norm(pos - centre, axis=-1) < radius * 1.02
+        assert mask.sum() > 20, name
+        assert abs(img[mask].mean() / ref[mask].mean() - 1.0) < 0.05, name

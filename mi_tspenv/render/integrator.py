@@ -1,29 +1,73 @@
-"""The ``manylights`` integrator: deterministic direct lighting by every light of a light set.
+"""The ``manylights`` integrator: a path tracer that lights with every light of a light set.
 
 .. code-block:: xml
 
     <integrator type="manylights">
-        <boolean name="hide_emitters" value="false"/>  <!-- hide the background -->
+        <integer name="max_depth" value="2"/>          <!-- 2: direct light; -1: unlimited -->
+        <integer name="rr_depth" value="5"/>           <!-- Russian roulette from this depth -->
+        <boolean name="hide_emitters" value="false"/>  <!-- camera rays see no emission -->
+        <boolean name="light_set_only" value="false"/> <!-- the light set alone, direct only -->
     </integrator>
 
-For each camera ray it sums, over *every* light of the scene's ``tspenvmap`` emitter, the BSDF
-times the light's power (its irradiance) with one shadow ray each, plus the emission of a
-directly seen area emitter, plus the background (the frame's radiance) where the ray escapes.
-There is no randomness beyond the film's pixel-sample positions (fixed by the render seed), so two
-renders of the same light set are identical and frame-to-frame differences come from the light
-sets alone. Other emitters of the scene are ignored.
+It is Mitsuba's ``path`` (same depth convention, Russian roulette, next-event estimation of the
+scene's other emitters with power-heuristic MIS), except for how the ``tspenvmap`` emitter's
+light lands on a surface. At every path vertex the environment's direct light is split between
+two estimators by a partition of unity over directions:
 
-In JIT variants the lights are visited by a symbolic ``dr.while_loop`` over an opaque light
-count, so the kernel compiles once and is reused for every frame and every light count. In
-``scalar_rgb`` the same code runs as a Python loop per ray: correct but slow (tiny images only).
+**The light set** (next-event estimation over *every* light, one shadow ray each, no random
+numbers). A light set approximates the integral of the BSDF times the environment over the
+sphere by a quadrature: stratum ``k`` of solid angle ``W_k`` contributes ``f(d_k) E_k V(d_k)``,
+its power ``E_k`` times the BSDF and visibility at its direction ``d_k``. The error of this sum
+is small where the BSDF lobe is wide against the strata and large (highlights that are copies
+of the lights) where it is narrow.
+
+**BSDF sampling** of the continuous environment: the path's BSDF-sampled ray that escapes sees
+the frame's radiance (``eval``, the same texel lookup as Mitsuba's ``envmap``).
+
+*What MIS means for a delta light set.* The light set is read as a stratified sampler that
+places one sample in each stratum, so its sample density at a direction ``w`` is
+``p_L(w) = 1 / W_k(w)``, the inverse solid angle of the stratum that holds ``w``; the BSDF
+sampler has its density ``p_B(w)``. Per BSDF component:
+
+- *diffuse* components: the light set alone (weight 1). Diffuse pixels stay deterministic and
+  free of noise, as the paper's protocol wants, and flicker only with the light sets.
+- *glossy* components: the power heuristic, ``w_B = p_B^2 / (p_B^2 + p_L^2)`` and
+  ``w_L = 1 - w_B``. The light set adds ``w_L(d_k) f_glossy(d_k) E_k V(d_k)`` per light, the
+  escaping BSDF sample ``w_B(w) f_glossy(w) L(w) / p_B(w)``. Narrow lobes (``p_B`` large) are
+  left to BSDF sampling, wide ones to the light set.
+- *delta* components (mirror, glass): BSDF sampling alone (the light set has no measure there).
+
+Because ``w_L + w_B = 1`` at every direction and both weights are smooth inside a stratum, the
+sum is *consistent*: the BSDF-sampling part is an unbiased estimate of its share of the
+integral, and the light-set part is a Riemann sum of its share that converges as the strata
+shrink (``w_L -> 1`` then, for any finite ``p_B``); the only bias left is the light set's own
+quadrature error, the same as the paper's ``direct`` lighting. The diffuse split adds no noise
+where the old integrator had none.
+
+Beyond the first vertex (``max_depth > 2``), the path continues by sampling the whole BSDF
+(indirect light), with the same light-set NEE at every vertex, so a diffuse surface seen in a
+mirror or through glass is lit by the light set too. Area, point, spot and other infinite
+emitters of the scene are sampled as in ``path`` (one of them picked uniformly per vertex) and
+weighted against BSDF sampling with the power heuristic.
+
+``light_set_only`` gives the original, purely deterministic integrator: the light set alone at
+the first hit, plus the background and directly seen emitters (for studies of light sets that
+want no BSDF sampling at all).
+
+The film's pixel-sample positions and the BSDF samples come from the render's sampler, so a
+render is deterministic for a fixed seed. In JIT variants the lights are visited by a symbolic
+``dr.while_loop`` over an opaque light count (and the path by another), so the kernel compiles
+once and is reused for every frame and every light count. In ``scalar_rgb`` the same code runs
+as Python loops per ray: correct but slow (tiny images only).
 """
 
 from __future__ import annotations
 
 import drjit as dr
 import mitsuba as mi
+import numpy as np
 
-from .jit import gather3, is_jit, lnot
+from .jit import float_table, gather1, gather3, is_jit, lnot, matrix4, uint_table
 
 
 def find_lightset_emitter(scene):
@@ -45,6 +89,76 @@ def find_lightset_emitter(scene):
     raise ValueError("manylights: the scene has no tspenvmap emitter (a light set to sum)")
 
 
+def mis_weight(pdf_a, pdf_b):
+    """Power heuristic of strategy ``a`` against ``b`` (0 where it is not finite)."""
+    a2 = dr.square(pdf_a)
+    w = a2 / (a2 + dr.square(pdf_b))
+    return dr.select(dr.isfinite(w), w, 0.0)
+
+
+def stratum_densities(env) -> tuple[np.ndarray, np.ndarray]:
+    """The light set's sample densities ``1 / W_k``: per light, and per environment pixel.
+
+    Returns
+    -------
+    per_light
+        ``(N,)`` float64, the inverse solid angle of each light's stratum.
+    per_pixel
+        ``(H * W,)`` float64, that of the stratum each environment pixel belongs to (strata from
+        the light set's labels, or each pixel's nearest light where it has none).
+    """
+    from .emitter import nearest_labels
+
+    ls, h = env.frame_lights.lights, env.height
+    if env.n == 0:
+        return np.zeros(1), np.zeros(h * 2 * h)
+    per_light = 1.0 / np.maximum(ls.solid_angle, 1e-12)
+    labels = env.frame_lights.labels
+    if labels is None or labels.shape != (h, 2 * h) or labels.min() < 0 or labels.max() >= env.n:
+        labels = nearest_labels(ls.directions, h)
+    return per_light, per_light[np.asarray(labels).ravel()]
+
+
+class _Tables:
+    """Dr.Jit tables of one light set for the integrator (rebuilt when the light set changes)."""
+
+    def __init__(self, env, scene) -> None:
+        self.key = env.light_tables()[0]
+        per_light, per_pixel = stratum_densities(env)
+        self.light_density = float_table(per_light)
+        self.pixel_density = float_table(per_pixel)
+        rot = matrix4(env.m_to_world)[:3, :3]
+        self.to_local = float_table(np.linalg.inv(rot))
+        self.width, self.height = env.width, env.height
+        others = [e for e in scene.emitters() if e is not env]
+        self.n_others = len(others)
+        if is_jit():
+            index = [i for i, e in enumerate(scene.emitters()) if e is not env]
+            self.others = uint_table(np.array(index or [0]))
+        else:
+            self.others = others
+
+    def direction_density(self, d, active):
+        """``p_L`` at world direction ``d``: the inverse solid angle of its stratum."""
+        m = [gather1(self.to_local, mi.UInt32(i) if is_jit() else i, active) for i in range(9)]
+        x = m[0] * d.x + m[1] * d.y + m[2] * d.z
+        y = m[3] * d.x + m[4] * d.y + m[5] * d.z
+        z = m[6] * d.x + m[7] * d.y + m[8] * d.z
+        w, h = self.width, self.height
+        u = dr.atan2(x, -z) * dr.inv_two_pi
+        u = u - dr.floor(u)
+        v = dr.safe_acos(y / dr.maximum(dr.sqrt(x * x + y * y + z * z), 1e-30)) * dr.inv_pi
+        c = dr.minimum(mi.UInt32(u * w), w - 1)
+        r = dr.minimum(mi.UInt32(v * h), h - 1)
+        return gather1(self.pixel_density, r * w + c, active)
+
+
+def _glossy_context() -> mi.BSDFContext:
+    ctx = mi.BSDFContext()
+    ctx.type_mask = int(mi.BSDFFlags.Glossy)
+    return ctx
+
+
 class ManyLights:
     """Mitsuba integrator ``manylights`` (see the module documentation).
 
@@ -54,10 +168,202 @@ class ManyLights:
     def __init__(self, props: mi.Properties) -> None:
         mi.SamplingIntegrator.__init__(self, props)
         self.hide_background = bool(props.get("hide_emitters", False))
+        self.max_depth = int(props.get("max_depth", 2))
+        self.rr_depth = int(props.get("rr_depth", 5))
+        self.light_set_only = bool(props.get("light_set_only", False))
+        if self.max_depth < -1:
+            raise ValueError(f"manylights: max_depth must be -1 (unlimited) or >= 0, "
+                             f"not {self.max_depth}")
+        if self.rr_depth < 1:
+            raise ValueError(f"manylights: rr_depth must be >= 1, not {self.rr_depth}")
+        self._tables = None
+
+    def tables(self, env, scene) -> _Tables:
+        """The light set's tables, rebuilt when ``env`` has a new light set or transform."""
+        key = env.light_tables()[0]
+        if self._tables is None or self._tables.key is not key:
+            self._tables = _Tables(env, scene)
+        return self._tables
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
-        """Radiance along ``ray``: background, or the sum over all lights at the first hit."""
+        """Radiance along ``ray`` (see the module documentation)."""
         env = find_lightset_emitter(scene)
+        if self.max_depth == 0:
+            return mi.Spectrum(0.0), active, []
+        if self.light_set_only:
+            return mi.Spectrum(self.sample_light_set_only(scene, ray, env, active)), active, []
+        tab = self.tables(env, scene)
+        state = self._initial_state(ray, active)
+        if is_jit():
+            state = dr.while_loop(state=state, cond=lambda *s: s[0],
+                                  body=lambda *s: self._vertex(scene, sampler, env, tab, s),
+                                  labels=self._STATE)
+        else:
+            while state[0]:
+                state = self._vertex(scene, sampler, env, tab, state)
+        return mi.Spectrum(state[1]), active, []
+
+    _STATE = ("active", "result", "ray", "throughput", "env_weight", "eta", "depth", "prev_si",
+              "prev_pdf", "prev_delta")
+
+    def _initial_state(self, ray, active):
+        if is_jit():
+            return (mi.Bool(active), mi.Color3f(0.0), mi.Ray3f(ray), mi.Color3f(1.0),
+                    mi.Color3f(0.0 if self.hide_background else 1.0), mi.Float(1.0),
+                    mi.UInt32(0), dr.zeros(mi.SurfaceInteraction3f), mi.Float(1.0),
+                    mi.Bool(True))
+        return (bool(active), mi.Color3f(0.0), mi.Ray3f(ray), mi.Color3f(1.0),
+                mi.Color3f(0.0 if self.hide_background else 1.0), 1.0, 0,
+                mi.SurfaceInteraction3f(), 1.0, True)
+
+    def _vertex(self, scene, sampler, env, tab, state):
+        """One path vertex: emission arriving at it, NEE, BSDF sampling, Russian roulette."""
+        (active, result, ray, throughput, env_weight, eta, depth, prev_si, prev_pdf,
+         prev_delta) = state
+        jit = is_jit()
+        si = scene.ray_intersect(ray, mi.RayFlags.All, coherent=(depth == 0) if jit else True,
+                                 active=active)
+        valid = active & si.is_valid()
+        miss = active & lnot(si.is_valid())
+
+        # --- emission: the light set's environment through the BSDF-sampled share, others MIS
+        if jit or miss:
+            result += env_weight * env.eval(si, miss)
+        seen = active if not self.hide_background else active & (depth > 0)
+        result += throughput * self._emission(scene, env, tab, si, prev_si, prev_pdf,
+                                              prev_delta, seen)
+
+        active_next = valid & ((depth + 1 < self.max_depth) if self.max_depth >= 0 else True)
+        if not jit and not active_next:
+            return (False, result, ray, throughput, env_weight, eta, depth, prev_si, prev_pdf,
+                    prev_delta)
+        bsdf = si.bsdf(ray)
+        ctx = mi.BSDFContext()
+        smooth = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+        glossy = smooth & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Glossy)
+
+        # --- next-event estimation: every light of the set, then one other emitter
+        result += throughput * self.light_set(scene, si, bsdf, env, tab, smooth, glossy)
+        if tab.n_others:
+            result += throughput * self._other_emitters(scene, sampler, si, bsdf, tab, smooth)
+
+        # --- BSDF sampling: the next ray, and the share of the environment it carries
+        bs, weight = bsdf.sample(ctx, si, sampler.next_1d(active_next),
+                                 sampler.next_2d(active_next), active_next)
+        delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
+        wo_world = si.to_world(bs.wo)
+        share = self._glossy_share(si, bsdf, tab, bs, wo_world, active_next & glossy & lnot(delta))
+        env_weight = dr.select(active_next, throughput * dr.select(delta, weight, share), 0.0)
+        throughput = dr.select(active_next, throughput * weight, 0.0)
+        eta = eta * dr.select(active_next, bs.eta, 1.0)
+        ray = si.spawn_ray(wo_world)
+        prev_si = si
+        prev_pdf = bs.pdf
+        prev_delta = delta
+        depth = dr.select(valid, depth + 1, depth)
+
+        # --- Russian roulette, as path
+        tmax = dr.max(throughput)
+        rr_prob = dr.minimum(tmax * dr.square(eta), 0.95)
+        rr_active = depth >= self.rr_depth
+        inv_rr = dr.select(rr_active, 1.0 / dr.maximum(rr_prob, 1e-30), 1.0)
+        throughput *= inv_rr
+        env_weight *= inv_rr  # (an escape at the next vertex is counted only if the path goes on)
+        go_on = lnot(rr_active) | (sampler.next_1d(active_next) < rr_prob)
+        active = active_next & go_on & (tmax != 0.0)
+        return (active, result, ray, throughput, env_weight, eta, depth, prev_si, prev_pdf,
+                prev_delta)
+
+    def _emission(self, scene, env, tab, si, prev_si, prev_pdf, prev_delta, active):
+        """Emission of a hit area emitter or another infinite emitter, MIS-weighted."""
+        if not tab.n_others:
+            return mi.Color3f(0.0)
+        if not is_jit():
+            em = si.emitter(scene, active) if active else None
+            if em is None or em is env:
+                return mi.Color3f(0.0)
+            ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
+            em_pdf = 0.0 if prev_delta else em.pdf_direction(prev_si, ds) / tab.n_others
+            return mi.Color3f(em.eval(si)) * mis_weight(prev_pdf, em_pdf)
+        em = si.emitter(scene, active)
+        mask = active & (em != None)  # noqa: E711
+        if env is scene.environment():
+            mask &= si.is_valid()  # (the tspenvmap background is added through env_weight)
+        ds = mi.DirectionSample3f(scene, si=si, ref=prev_si)
+        em_pdf = em.pdf_direction(prev_si, ds, mask & lnot(prev_delta)) / tab.n_others
+        em_pdf = dr.select(prev_delta, 0.0, em_pdf)
+        return dr.select(mask, mi.Color3f(em.eval(si, mask)) * mis_weight(prev_pdf, em_pdf), 0.0)
+
+    def _other_emitters(self, scene, sampler, si, bsdf, tab, active):
+        """NEE of one of the scene's other emitters, picked uniformly, with one shadow ray."""
+        n = tab.n_others
+        u = sampler.next_1d(active)
+        s2 = sampler.next_2d(active)
+        if is_jit():
+            k = dr.minimum(mi.UInt32(u * n), n - 1)
+            em = dr.gather(mi.EmitterPtr, scene.emitters_dr(), gather1(tab.others, k, active),
+                           active)
+        else:
+            if not active:
+                return mi.Color3f(0.0)
+            em = tab.others[min(int(u * n), n - 1)]
+        ds, w = em.sample_direction(si, s2, active)
+        ok = active & (ds.pdf != 0.0)
+        if not is_jit() and not ok:
+            return mi.Color3f(0.0)
+        ok &= lnot(scene.ray_test(si.spawn_ray_to(ds.p), ok))
+        f, pdf = bsdf.eval_pdf(mi.BSDFContext(), si, si.to_local(ds.d), ok)
+        mis = dr.select(ds.delta, 1.0, mis_weight(ds.pdf / n, pdf))
+        return dr.select(ok, mi.Color3f(f) * mi.Color3f(w) * (n * mis), 0.0)
+
+    def _glossy_share(self, si, bsdf, tab, bs, wo_world, active):
+        """``w_B f_glossy / p_B`` at the BSDF-sampled direction (what an escape carries)."""
+        if not is_jit() and not active:
+            return mi.Color3f(0.0)
+        fg = mi.Color3f(bsdf.eval(_glossy_context(), si, bs.wo, active))
+        wb = mis_weight(bs.pdf, tab.direction_density(wo_world, active))
+        return dr.select(active & (bs.pdf > 0.0), fg * wb / dr.maximum(bs.pdf, 1e-30), 0.0)
+
+    def light_set(self, scene, si, bsdf, env, tab, active, glossy):
+        """Sum over every light of ``env`` of ``(f - w_B f_glossy) x power x visibility``."""
+        dirs, power, count, n = env.light_tables()
+        if n == 0 or (not is_jit() and not active):
+            return mi.Color3f(0.0)
+        ctx = mi.BSDFContext()
+        gctx = _glossy_context()
+        scale = env.m_scale if is_jit() else env.scale
+
+        def body(i, acc):
+            d = gather3(mi.Vector3f, dirs, i, active)
+            wo = si.to_local(d)
+            f, pdf = bsdf.eval_pdf(ctx, si, wo, active)
+            f = mi.Color3f(f)
+            lit = active & dr.any(f != 0.0)
+            g = lit & glossy
+            if is_jit() or g:
+                fg = mi.Color3f(bsdf.eval(gctx, si, wo, g))
+                wb = mis_weight(pdf, gather1(tab.light_density, i, g))
+                f = dr.select(g, f - wb * fg, f)
+            occluded = scene.ray_test(si.spawn_ray(d), lit)
+            e = gather3(mi.Color3f, power, i, lit)
+            acc += dr.select(lit & lnot(occluded), f * e, 0.0)
+            return i + 1, acc
+
+        return self._sum_lights(body, count, n, active) * scale
+
+    def _sum_lights(self, body, count, n, active):
+        if not is_jit():
+            acc = mi.Color3f(0.0)
+            for i in range(n):
+                _, acc = body(i, acc)
+            return acc
+        _, acc = dr.while_loop(state=(mi.UInt32(0), mi.Color3f(0.0)),
+                               cond=lambda i, acc: active & (i < count),
+                               body=body, labels=("i", "acc"))
+        return acc
+
+    def sample_light_set_only(self, scene, ray, env, active):
+        """The light set alone at the first hit, the background and directly seen emitters."""
         ray = mi.Ray3f(ray)
         si = scene.ray_intersect(ray, mi.RayFlags.All, coherent=True, active=active)
         hit = active & si.is_valid()
@@ -70,43 +376,25 @@ class ManyLights:
             result += dr.select(hit & (emitter != None), emitter.eval(si, hit), 0.0)  # noqa: E711
         elif hit and emitter is not None and emitter is not env:
             result += emitter.eval(si, hit)
-        result += self.direct(scene, si, env, hit)
-        return mi.Spectrum(result), active, []
-
-    def direct(self, scene, si, env, active):
-        """Sum of BSDF x power x visibility over every light of ``env`` at ``si``."""
+        if not is_jit() and not hit:
+            return result
         dirs, power, count, n = env.light_tables()
-        if n == 0 or (not is_jit() and not active):
-            return mi.Color3f(0.0)  # (scalar: si.bsdf() of a miss would crash)
+        if n == 0:
+            return result
         bsdf = si.bsdf()
         ctx = mi.BSDFContext()
-        scale = env.m_scale if is_jit() else env.scale
 
         def body(i, acc):
-            d = gather3(mi.Vector3f, dirs, i, active)
-            wo = si.to_local(d)
-            f = bsdf.eval(ctx, si, wo, active)
-            lit = active & dr.any(mi.Color3f(f) != 0.0)
+            d = gather3(mi.Vector3f, dirs, i, hit)
+            f = mi.Color3f(bsdf.eval(ctx, si, si.to_local(d), hit))
+            lit = hit & dr.any(f != 0.0)
             occluded = scene.ray_test(si.spawn_ray(d), lit)
             e = gather3(mi.Color3f, power, i, lit)
-            acc += dr.select(lit & lnot(occluded), mi.Color3f(f) * e, 0.0)
+            acc += dr.select(lit & lnot(occluded), f * e, 0.0)
             return i + 1, acc
 
-        if not is_jit():
-            acc = mi.Color3f(0.0)
-            for i in range(n):
-                _, acc = body(i, acc)
-            return acc * scale
-
-        i = mi.UInt32(0)
-        acc = mi.Color3f(0.0)
-        i, acc = dr.while_loop(
-            state=(i, acc),
-            cond=lambda i, acc: active & (i < count),
-            body=body,
-            labels=("i", "acc"),
-        )
-        return acc * scale
+        scale = env.m_scale if is_jit() else env.scale
+        return result + self._sum_lights(body, count, n, hit) * scale
 
     def aov_names(self):
         """No AOVs."""
@@ -114,7 +402,8 @@ class ManyLights:
 
     def to_string(self) -> str:
         """Short description."""
-        return f"ManyLights[hide_emitters={self.hide_background}]"
+        return (f"ManyLights[max_depth={self.max_depth}, rr_depth={self.rr_depth}, "
+                f"hide_emitters={self.hide_background}, light_set_only={self.light_set_only}]")
 
 
 _CLASSES: dict[str, type] = {}
