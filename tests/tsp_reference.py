@@ -35,13 +35,17 @@ DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
 #: name -> (spec, (W, H), frames, tsp parameters): the fixed sequences. ``flame_512`` keeps
 #: the flow at full detail (``flow_rows=None``, the only setting before it existed), so its
-#: digests still check the code before the speed work; ``flame_512_rows64`` has the defaults.
+#: digests still check the code before the speed work; ``flame_512_rows64`` has the flow's
+#: defaults. Both sample at the frames' own resolution (``work_rows=None``, the only setting
+#: before it existed); ``flame_512_work128`` has the defaults (sampled at 256x128, strata
+#: brought back to 512x256).
 CASES = {
     "flame_256": ("flame", (256, 128), 12, {}),
     "room_256": ("room", (256, 128), 12, {}),
     "sunsky_128": ("sunsky", (128, 64), 12, {}),
-    "flame_512": ("flame", (512, 256), 4, {"flow_rows": None}),
-    "flame_512_rows64": ("flame", (512, 256), 4, {}),
+    "flame_512": ("flame", (512, 256), 4, {"flow_rows": None, "work_rows": None}),
+    "flame_512_rows64": ("flame", (512, 256), 4, {"work_rows": None}),
+    "flame_512_work128": ("flame", (512, 256), 4, {}),
     "museum_256": ("museum.exr", (256, 128), 8, {}),
 }
 

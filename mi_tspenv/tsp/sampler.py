@@ -17,6 +17,7 @@ import numpy as np
 from ..lights import FrameLights, LightSet, lights_from_labels
 from ..methods import register_online
 from ..sphere import flat_solid_angles, luminance
+from .resolution import ResolutionParams, full_resolution_lights, nearest_labels, working_frame
 from .strata import Strata, StrataParams, StrataState, build_strata
 from .superpixels import SuperpixelParams, TemporalSuperpixels
 
@@ -33,7 +34,11 @@ class TSPSampler:
         ``flow_preset``, ``flow_rows``, ``reseed_threshold``) or of
         :class:`~mi_tspenv.tsp.strata.StrataParams` (``a``, ``b``, ``alpha``, ``beta``,
         ``intensity_eps``, ``epsilon``, ``max_iter``, ``map_merged``, ``track_splits``,
-        ``max_lights``), with the paper's values as defaults.
+        ``max_lights``), with the paper's values as defaults, or of
+        :class:`~mi_tspenv.tsp.resolution.ResolutionParams` (``work_rows``,
+        ``refine_boundaries``): frames taller than ``work_rows`` are sampled at that working
+        resolution and their strata brought back to the input pixels, whose powers make the
+        lights (:mod:`~mi_tspenv.tsp.resolution`).
 
     Notes
     -----
@@ -43,22 +48,24 @@ class TSPSampler:
     from the previous frame): ``stats["reseeded"]`` says so, and ``stats["flow_residual"]`` is
     the measure that decided (:func:`~mi_tspenv.tsp.flow.flow_residual`). Besides the lights,
     :meth:`step` keeps the last frame's intermediate results for pictures:
-    ``last_superpixels`` and ``last_strata``.
+    ``last_superpixels`` and ``last_strata`` (their label maps at the input resolution).
     """
 
     def __init__(self, **params) -> None:
         sp_names = {f.name for f in fields(SuperpixelParams)}
         st_names = {f.name for f in fields(StrataParams)}
-        unknown = set(params) - sp_names - st_names
+        res_names = {f.name for f in fields(ResolutionParams)}
+        unknown = set(params) - sp_names - st_names - res_names
         if unknown:
             raise ValueError(f"tsp: unknown parameter(s) {', '.join(sorted(unknown))}")
         self.sp_params = SuperpixelParams(**{k: v for k, v in params.items() if k in sp_names})
         self.st_params = StrataParams(**{k: v for k, v in params.items() if k in st_names})
+        self.res_params = ResolutionParams(**{k: v for k, v in params.items()
+                                              if k in res_names})
         self.superpixels = TemporalSuperpixels(self.sp_params)
         self.state = StrataState()
         self._next_id = 0
-        self.last_superpixels = None
-        self.last_strata: Strata | None = None
+        self._pictures: tuple | None = None  # (superpixels, strata, input height)
         self._last: FrameLights | None = None
         self._last_frame: np.ndarray | None = None
         self._last_params: StrataParams | None = None
@@ -84,14 +91,17 @@ class TSPSampler:
                 and np.array_equal(frame, self._last_frame)):
             return self._repeat()
         h, w = frame.shape[:2]
-        lum2d = luminance(frame)
-        sp = self.superpixels.step(frame, lum2d)
+        t0 = time.perf_counter()
+        work = working_frame(frame, self.res_params)
+        t_reduce = time.perf_counter() - t0
+        lum2d = luminance(work)
+        sp = self.superpixels.step(work, lum2d)
         if self.superpixels.reseeded:
             self.state = StrataState()
         reseed = {"reseeded": self.superpixels.reseeded,
                   "flow_residual": self.superpixels.flow_residual}
         lum = lum2d.ravel()
-        sa_pix = flat_solid_angles(h)
+        sa_pix = flat_solid_angles(work.shape[0])
         timings = dict(self.superpixels.timings_ms)
         if not (lum * sa_pix).sum() > 0:
             self.state = StrataState()
@@ -103,14 +113,42 @@ class TSPSampler:
             strata, self.state = build_strata(lum, sa_pix, sp.labels, sp.ids, self.state,
                                               params, self._new_id)
             t2 = time.perf_counter()
-            lights = lights_from_labels(frame, strata.labels, strata.ids)
+            if work is frame:
+                labels = strata.labels
+                lights = lights_from_labels(frame, labels, strata.ids)
+            else:
+                labels, lights = full_resolution_lights(strata.labels, strata.ids, work, frame,
+                                                        self.res_params.refine_boundaries)
+                timings["reduce"] = t_reduce * 1e3
             timings.update(strata.timings_ms, lights=(time.perf_counter() - t2) * 1e3)
-            self.last_superpixels, self.last_strata = sp, strata
+            self._pictures = (sp, strata, h)
             stats = dict(strata.stats, n_superpixels=int(sp.ids.size), births=sp.births,
                          deaths=sp.deaths, **reseed)
-            res = FrameLights(lights, strata.labels, stats, timings)
+            res = FrameLights(lights, labels, stats, timings)
         self._last, self._last_frame, self._last_params = res, frame.copy(), params
         return res
+
+    @property
+    def last_superpixels(self):
+        """The last frame's :class:`~mi_tspenv.tsp.superpixels.Superpixels` (None before any),
+        labels at the input resolution."""
+        if self._pictures is None:
+            return None
+        sp, _, h = self._pictures
+        return sp if sp.labels.shape[0] == h else replace(sp, labels=nearest_labels(sp.labels, h))
+
+    @property
+    def last_strata(self) -> Strata | None:
+        """The last frame's :class:`~mi_tspenv.tsp.strata.Strata` (None before any), label
+        maps at the input resolution."""
+        if self._pictures is None:
+            return None
+        _, st, h = self._pictures
+        if st.labels.shape[0] == h:
+            return st
+        return replace(st, labels=nearest_labels(st.labels, h),
+                       mapped_regions=nearest_labels(st.mapped_regions, h),
+                       merged_regions=nearest_labels(st.merged_regions, h))
 
     def _repeat(self) -> FrameLights:
         """The previous result again, for a frame identical to the previous one."""
