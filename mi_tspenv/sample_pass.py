@@ -26,9 +26,9 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .cache import AUTO, default_cache_dir
 from .lights import FrameLights
 from .lightstore import SequenceStore
+from .store import AUTO, default_store_dir
 
 #: Default number of frames between two checkpoints of the sampler state.
 CHECKPOINT_EVERY = 16
@@ -51,7 +51,7 @@ class SampleConfig:
     n_frames
         Frame count of a built-in sequence (None: its default).
     store
-        The store's folder (None: :func:`~mi_tspenv.cache.default_cache_dir`).
+        The store's folder (None: :func:`~mi_tspenv.store.default_store_dir`).
     stop
         Fill frames ``0 .. stop - 1`` (None: the whole sequence).
     checkpoint_every
@@ -118,9 +118,8 @@ def load_config_sequence(cfg: SampleConfig):
 def open_store(cfg: SampleConfig, seq=None) -> SequenceStore:
     """The store ``cfg`` fills (``seq``: the sequence if already loaded)."""
     seq = load_config_sequence(cfg) if seq is None else seq
-    root = Path(cfg.store) if cfg.store is not None else default_cache_dir()
-    return SequenceStore(seq, cfg.method, cfg.params, cfg.n_lights or AUTO, root,
-                      spec=cfg.sequence, n_frames=cfg.n_frames or None)
+    root = Path(cfg.store) if cfg.store is not None else default_store_dir()
+    return SequenceStore(seq, cfg.method, cfg.params, cfg.n_lights or AUTO, root)
 
 
 def check_config(cfg: SampleConfig, n: int) -> int:
@@ -214,8 +213,8 @@ def _run_online(cfg: SampleConfig, seq, store: SequenceStore, missing: list[int]
     """Step the sampler from the best checkpoint to the last missing frame."""
     from .methods import OnlineSampler
 
-    saved = store.load_checkpoint()
-    if saved is not None and saved[0] <= missing[0]:
+    saved = store.load_checkpoint(before=missing[0])
+    if saved is not None:
         nxt, sampler = saved
     else:
         nxt, sampler = 0, OnlineSampler(cfg.method, **cfg.params)

@@ -7,6 +7,7 @@ or one file (a one-frame sequence). Frames are ``float32 (H, 2H, 3)`` linear RGB
 
 from __future__ import annotations
 
+import hashlib
 import os
 import re
 from collections.abc import Callable, Sequence
@@ -117,6 +118,19 @@ def clean_frame(frame: np.ndarray) -> tuple[np.ndarray, int]:
     return out, int(bad.any(axis=-1).sum())
 
 
+def frame_digest(frame: np.ndarray) -> str:
+    """Content digest of a frame: blake2b (128 bits) of its shape and float32 pixels.
+
+    Two frames have the same digest exactly when they hold the same pixels, wherever they were
+    read from; a frame rewritten with other pixels (whatever its file's size and time) does not.
+    """
+    a = np.ascontiguousarray(frame, dtype=np.float32)
+    h = hashlib.blake2b(digest_size=16)
+    h.update(repr(a.shape).encode())
+    h.update(memoryview(a).cast("B"))
+    return h.hexdigest()
+
+
 class FrameIndexError(IndexError, ValueError):
     """A frame index outside a sequence: a ``ValueError`` for callers, and an ``IndexError``
     so that iterating over a sequence stops at its end."""
@@ -159,6 +173,11 @@ class EnvSequence(Sequence):
 
     def __len__(self) -> int:
         return self._n
+
+    @property
+    def files(self) -> list[str]:
+        """The files the frames are read from (empty for a generated sequence)."""
+        return list(self._frame_names or [])
 
     def __getitem__(self, i):  # type: ignore[override]
         if isinstance(i, slice):

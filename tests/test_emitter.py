@@ -87,7 +87,8 @@ SCENE_XML = """<scene version="3.0.0">
 
 
 @pytest.mark.parametrize("mode", ["lights", "strata"])
-def test_xml_load(tmp_path, jit, mode):
+def test_xml_load(tmp_path, jit, mode, monkeypatch):
+    monkeypatch.setenv("MI_TSPENV_TRUST_SCENE_CACHE", "1")  # a scene's cache_dir is opt-in
     path = exr(tmp_path, "f.exr", random_frame(8))
     scene = mi.load_string(SCENE_XML.format(filename=path, mode=mode, cache=tmp_path / "c"))
     env = scene.emitters()[0]

@@ -37,11 +37,11 @@ def test_a_longer_pass_resumes_and_a_lost_frame_is_recomputed(tmp_path):
     assert (res.resumed_from, res.computed, res.written) == (5, 2, 2)
     # a frame lost before the checkpoint: the pass starts over and rewrites only that frame
     ref = store.load(4)
-    stamp = store.dir.joinpath("frame_00003.npz").stat().st_mtime_ns
-    store.dir.joinpath("frame_00004.npz").unlink()
+    stamp = store.path(3).stat().st_mtime_ns
+    store.path(4).unlink()
     res = sample_pass(SampleConfig(**{**cfg.__dict__, "stop": 8}))
     assert (res.resumed_from, res.computed, res.written) == (0, 8, 2)
-    assert store.dir.joinpath("frame_00003.npz").stat().st_mtime_ns == stamp
+    assert store.path(3).stat().st_mtime_ns == stamp
     assert (store.load(4).lights.ids == ref.lights.ids).all()
 
 

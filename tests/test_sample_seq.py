@@ -71,12 +71,12 @@ def test_an_interrupted_run_resumes_to_the_same_result(tmp_path, monkeypatch, ca
     assert store.missing(range(6)) == [3, 4, 5]
     assert store.load_checkpoint()[0] == 3  # written at exit, not only every 100 frames
     monkeypatch.setattr(mi_tspenv.OnlineSampler, "step", step)
-    before = store.dir.joinpath("frame_00000.npz").stat().st_mtime_ns
+    before = store.path(0).stat().st_mtime_ns
     capsys.readouterr()
     assert run(part, "--figures", "0", store="s_part") == 0
     assert "3 frames sampled into the store, 3 already there (3 sampler steps from frame 3)" \
         in capsys.readouterr().err
-    assert store.dir.joinpath("frame_00000.npz").stat().st_mtime_ns == before  # not recomputed
+    assert store.path(0).stat().st_mtime_ns == before  # not recomputed
     ref = stored(full, store="s_full")
     for t in range(6):
         a, b = ref.load(t), store.load(t)

@@ -17,6 +17,7 @@ from ..render.options import parse_params, parse_resolution
 __all__ = [
     "Parser",
     "UsageError",
+    "non_negative_int",
     "parse_frames",
     "parse_params",
     "parse_seed",
@@ -88,6 +89,17 @@ def positive_int(text: str, name: str) -> int:
         raise UsageError(f"{name}: expected a positive integer, got {text!r}") from None
     if value < 1:
         raise UsageError(f"{name}: must be >= 1, got {value}")
+    return value
+
+
+def non_negative_int(text: str, name: str) -> int:
+    """An integer >= 0, raising :class:`UsageError` naming the option."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise UsageError(f"{name}: expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise UsageError(f"{name}: must be >= 0, got {value}")
     return value
 
 

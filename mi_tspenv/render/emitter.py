@@ -14,7 +14,7 @@
         <integer name="n_frames" value="120"/>       <!-- frame count of a built-in -->
         <integer name="n_lights" value="0"/>         <!-- light budget, 0: as sample_sequence -->
         <string name="params" value="n_superpixels=300,track_splits=true"/>  <!-- method's -->
-        <string name="cache_dir" value="..."/>       <!-- "none": no disk cache -->
+        <string name="cache_dir" value="none"/>      <!-- no disk store (a path: see below) -->
     </emitter>
 
 Both modes show the frame as the background (``eval``) exactly as Mitsuba's ``envmap`` does
@@ -36,9 +36,12 @@ Both modes show the frame as the background (``eval``) exactly as Mitsuba's ``en
     ``eval`` is not zero can be sampled, and ``pdf_direction`` is the product of the three.
     Stock integrators converge to the same image as with ``envmap``.
 
-The light sets are computed in frame order through the online sampler and cached on disk (see
-:mod:`mi_tspenv.cache`); moving to another frame (``params["env.frame"] = t; params.update()``)
-reads or computes that frame's light set and never reloads the scene.
+The light sets are computed in frame order through the online sampler and kept in the light-set
+store (see :mod:`mi_tspenv.store`: its folder is the process's, set by ``--cache-dir`` or
+``$MI_TSPENV_CACHE``; a scene's ``cache_dir`` path is used only with
+``$MI_TSPENV_TRUST_SCENE_CACHE=1``); moving to another frame
+(``params["env.frame"] = t; params.update()``) reads or computes that frame's light set and
+never reloads the scene.
 """
 
 from __future__ import annotations
@@ -51,9 +54,9 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from ..cache import AUTO, default_cache_dir, sequence_lights
 from ..sequence import clean_frame, load_sequence
 from ..sphere import LUMINANCE, pixel_solid_angles
+from ..store import AUTO, scene_store_dir, sequence_lights
 from . import envtexture
 from .jit import (
     float_table,
@@ -143,17 +146,14 @@ class TspEnvmap:
         self.n_frames = int(props.get("n_frames", 0))
         self.n_lights = int(props.get("n_lights", AUTO))
         self.params = parse_params(props.get("params", ""))
-        cache = str(props.get("cache_dir", ""))
-        self.cache_dir = (None if cache.lower() == "none"
-                          else Path(cache) if cache else default_cache_dir())
+        self.cache_dir = scene_store_dir(str(props.get("cache_dir", "")))
 
         from ..generators import GENERATORS
 
         extra = {"n_frames": self.n_frames} if self.n_frames and self.spec in GENERATORS else {}
         self.sequence = load_sequence(self.spec, self.resolution, **extra)
         self.lights = sequence_lights(self.sequence, self.method, self.params, self.n_lights,
-                                      self.cache_dir, spec=self.spec,
-                                      n_frames=self.n_frames or None)
+                                      self.cache_dir)
         h = self.sequence[0].shape[0]
         if h < 2:
             raise ValueError("tspenvmap: frames need at least 2 rows")

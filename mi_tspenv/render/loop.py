@@ -16,6 +16,7 @@ import platform
 import tempfile
 import time
 from collections.abc import Callable
+from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -120,8 +121,6 @@ def _emitter_overrides(cfg: RenderConfig) -> dict:
         ov["params"] = ",".join(f"{k}={v}" for k, v in sorted(cfg.params.items()))
     if cfg.n_frames is not None:
         ov["n_frames"] = int(cfg.n_frames)
-    if cfg.cache_dir is not None:
-        ov["cache_dir"] = str(cfg.cache_dir)
     ov["frame"] = int(cfg.frames[0])
     return ov
 
@@ -300,7 +299,8 @@ def render_sequence(cfg: RenderConfig,
                             integrator_props=p["integrator_props"], resolution=cfg.resolution,
                             spp=cfg.spp, envmap=envmap_file)
         load0 = time.perf_counter()
-        scene, env_id = load_scene(cfg.scene, ov)
+        with _store_dir(cfg.cache_dir):
+            scene, env_id = load_scene(cfg.scene, ov)
         load_ms = (time.perf_counter() - load0) * 1e3
     finally:
         if envmap_file is not None:
@@ -335,6 +335,13 @@ def render_sequence(cfg: RenderConfig,
         write_mp4(mp4, pngs, cfg.fps)
     return {"out": str(out), "rendered": rendered, "skipped": skipped, "frames": total,
             "wall_s": time.perf_counter() - wall0, "mp4": str(mp4) if mp4 else None}
+
+
+def _store_dir(cache_dir: str | None):
+    """The light-set store folder for the emitters made inside (None: the default)."""
+    from ..store import use_store_dir
+
+    return nullcontext() if cache_dir is None else use_store_dir(cache_dir)
 
 
 def _is_tspenvmap(e) -> bool:
