@@ -1,19 +1,25 @@
-"""Method name -> sampler, and the two entry points every caller uses.
+"""The method registry: each method's facts, once, and the two entry points every caller uses.
 
-A *method* is a class with ``step(frame, n_lights=None) -> FrameLights`` (online: it sees the
-current frame and remembers what it needs of the previous ones), registered with
+:data:`METHODS` holds what every part of the package needs to know about a method (its kind,
+how it is budgeted, its label and colour in reports); :func:`names` and :func:`info` read it,
+and studies, charts, pictures and command lines use nothing else. The implementations register
+themselves under a declared name: a class with ``step(frame, n_lights=None) -> FrameLights``
+(online: it sees the current frame and remembers what it needs of the previous ones), with
 :func:`register_online`, or a function ``run(frames, n_lights=None, **params) ->
-list[FrameLights]`` that needs the whole sequence (offline), registered with
-:func:`register_offline`. ``n_lights`` is the light budget: an int, or for
-:func:`sample_sequence` also a per-frame list; methods that choose their own count (``tsp``)
-treat it as a cap.
+list[FrameLights]`` that needs the whole sequence (offline), with :func:`register_offline`.
+``n_lights`` is the light budget: an int, or for :func:`sample_sequence` also a per-frame list;
+methods that choose their own count (``tsp``) treat it as a cap.
+
+A new method is a row of :data:`METHODS` and a decorated class or function (in ``baselines/``,
+imported by ``baselines/__init__.py``).
 """
 
 from __future__ import annotations
 
 import importlib
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -21,20 +27,110 @@ from .lights import FrameLights
 from .sequence import clean_frame
 from .sphere import check_frame
 
-#: Online method name -> class.
+#: A method that sees one frame at a time and remembers what it needs of earlier ones.
+ONLINE_KIND = "online"
+#: A method that needs the whole sequence.
+OFFLINE_KIND = "offline"
+#: A method that renders with Mitsuba's own plugin and has no light set.
+RENDER_KIND = "render"
+#: The kinds of methods that make light sets.
+LIGHTSET_KINDS = (ONLINE_KIND, OFFLINE_KIND)
+
+
+@dataclass(frozen=True)
+class Method:
+    """The facts of a method.
+
+    Attributes
+    ----------
+    name
+        The name every interface uses (``--method``, the emitter's ``method``).
+    kind
+        ``online``, ``offline`` or ``render`` (no light set: Mitsuba's own ``envmap``).
+    label
+        Its name in charts, tables and the dashboard.
+    short
+        Its column title in pictures (drawn at the film's size, so short).
+    colour
+        Its colour in every chart (``#rrggbb``).
+    self_sized
+        Whether it chooses its own light count; the others follow ``tsp``'s count frame by
+        frame unless given a budget, as in the paper's comparisons (:func:`budget_from_tsp`).
+    """
+
+    name: str
+    kind: str
+    label: str
+    short: str
+    colour: str
+    self_sized: bool = False
+
+
+#: Every method, in the order of tables and legends (the paper's first).
+METHODS: dict[str, Method] = {m.name: m for m in (
+    Method("tsp", ONLINE_KIND, "tsp (lights)", "tsp", "#d62728", self_sized=True),
+    Method("mediancut", ONLINE_KIND, "median cut", "mediancut", "#2ca02c"),
+    Method("sis", ONLINE_KIND, "structured IS", "SIS", "#1f77b4"),
+    Method("hsw", ONLINE_KIND, "HSW", "HSW", "#9467bd"),
+    Method("q2tree", ONLINE_KIND, "q2-tree", "q2tree", "#8c564b"),
+    Method("sts", OFFLINE_KIND, "STS", "STS", "#e377c2"),
+    Method("envmap", RENDER_KIND, "envmap", "envmap", "#17becf"),
+)}
+
+#: Online method name -> class (filled by :func:`register_online`).
 ONLINE: dict[str, type] = {}
-#: Offline method name -> function over the whole sequence.
+#: Offline method name -> function over the whole sequence (filled by :func:`register_offline`).
 OFFLINE: dict[str, Callable[..., list[FrameLights]]] = {}
 #: Methods that render with Mitsuba's own plugin and have no light set.
-RENDER_ONLY = ("envmap",)
+RENDER_ONLY = tuple(m.name for m in METHODS.values() if m.kind == RENDER_KIND)
 #: Methods whose light count is their own choice; the others follow ``tsp``'s count by default.
-SELF_SIZED = ("tsp",)
+SELF_SIZED = tuple(m.name for m in METHODS.values() if m.self_sized)
 
 _MODULES = ("mi_tspenv.tsp.sampler", "mi_tspenv.baselines")
 
 
+def names(kinds: str | Iterable[str] | None = None) -> tuple[str, ...]:
+    """Method names of the given kind(s) (all by default), in :data:`METHODS` order.
+
+    Parameters
+    ----------
+    kinds
+        ``online``, ``offline``, ``render``, several of them, or None for all.
+    """
+    if kinds is None:
+        return tuple(METHODS)
+    wanted = {kinds} if isinstance(kinds, str) else set(kinds)
+    return tuple(m.name for m in METHODS.values() if m.kind in wanted)
+
+
+def info(name: str) -> Method:
+    """The facts of method ``name``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name (the message lists the known ones).
+    """
+    try:
+        return METHODS[name]
+    except KeyError:
+        raise ValueError(f"method: unknown {name!r} (choose from {', '.join(METHODS)})") from None
+
+
+def budget_from_tsp(res: FrameLights) -> int:
+    """The budget a method that follows ``tsp``'s count gets for a frame ``tsp`` sampled: its
+    light count (at least 1: on a black frame ``tsp`` has none, and every method gives none)."""
+    return max(1, len(res.lights))
+
+
+def _declared(name: str, kind: str) -> None:
+    if name not in METHODS or METHODS[name].kind != kind:
+        raise ValueError(f"method {name!r}: declare it in mi_tspenv.methods.METHODS as {kind}")
+
+
 def register_online(name: str):
-    """Class decorator: register an online method under ``name``."""
+    """Class decorator: register the implementation of the online method ``name``."""
+    _declared(name, ONLINE_KIND)
 
     def deco(cls: type) -> type:
         ONLINE[name] = cls
@@ -44,7 +140,8 @@ def register_online(name: str):
 
 
 def register_offline(name: str):
-    """Function decorator: register an offline (whole-sequence) method under ``name``."""
+    """Function decorator: register the implementation of the offline method ``name``."""
+    _declared(name, OFFLINE_KIND)
 
     def deco(fn: Callable[..., list[FrameLights]]) -> Callable[..., list[FrameLights]]:
         OFFLINE[name] = fn
@@ -171,8 +268,7 @@ def _budgets(seq, method: str, n_lights, n: int) -> list[int] | None:
     if n_lights is None:
         if method in SELF_SIZED:
             return None
-        # a black frame has no tsp light; a budget of 1 lets every method give it none too
-        return [max(1, len(r.lights)) for r in sample_sequence(seq, "tsp")]
+        return [budget_from_tsp(r) for r in sample_sequence(seq, "tsp")]
     if np.isscalar(n_lights):
         return [int(n_lights)] * n
     budgets = [int(b) for b in n_lights]

@@ -465,7 +465,7 @@ class SequenceLights:
             return None
         if self._budget_source is None:
             tsp = sequence_lights(self.seq, "tsp", {}, AUTO, self.store)
-            self._budget_source = lambda i: max(1, len(tsp[i].lights))  # black frames: 0
+            self._budget_source = lambda i: methods.budget_from_tsp(tsp[i])
         return self._budget_source(t)
 
     def __getitem__(self, t: int) -> FrameLights:

@@ -30,6 +30,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..methods import OFFLINE_KIND, ONLINE_KIND, budget_from_tsp, info, names
+
 #: Resolutions ``(W, H)`` of the full benchmark, and of ``--quick``.
 RESOLUTIONS = ((128, 64), (256, 128), (512, 256), (1024, 512))
 QUICK_RESOLUTIONS = ((128, 64), (256, 128))
@@ -37,8 +39,8 @@ QUICK_RESOLUTIONS = ((128, 64), (256, 128))
 SEQUENCES = ("flame", "room", "sunsky")
 PAPER_SEQUENCE = {"flame": "grace_flame", "room": "readingroom"}
 #: Methods timed: online ones step frame by frame, offline ones see the whole sequence.
-ONLINE = ("tsp", "mediancut", "sis", "hsw", "q2tree")
-OFFLINE = ("sts",)
+ONLINE = names(ONLINE_KIND)
+OFFLINE = names(OFFLINE_KIND)
 #: ``tsp``'s stages as the benchmark names them -> the keys of its ``timings_ms``.
 STAGES = {"flow": "flow", "superpixels": "refine", "mapping": "mapping",
           "merge_split": "merge_split", "lights": "lights"}
@@ -131,7 +133,7 @@ def time_methods(frames: np.ndarray, methods: list[str]) -> dict:
             cpu[m].append((time.process_time() - c0) * 1e3)
             lights[m].append(len(res.lights))
             if m == "tsp":
-                budgets.append(max(1, len(res.lights)))
+                budgets.append(budget_from_tsp(res))
                 stages.append({k: float(res.timings_ms.get(v, 0.0)) for k, v in STAGES.items()})
     out: dict[str, dict] = {}
     for m in online:
@@ -342,7 +344,7 @@ def paper_ratios(runs: list[dict]) -> list[dict]:
             row["speedup"]["tsp_superpixels"] = (flame_sec["tsp_superpixels"] * 1e3 / frames
                                                  / st["superpixels"])
             row["speedup"]["tsp_sampling"] = flame_sec["tsp_sampling"] * 1e3 / frames / sampling
-        for m in ("sis", "sts", "q2tree", "hsw"):
+        for m in sec:  # the methods the paper timed
             if m in ours and ours[m]["ms_median"] > 0:
                 row["speedup"][m] = sec[m] * 1e3 / frames / ours[m]["ms_median"]
         out.append(row)
@@ -483,8 +485,7 @@ def _fmt(v) -> str:
 def chart_svg(result: dict, width: int = 640, height: int = 420) -> str:
     """An SVG chart of ms per frame against pixels (log-log), one line per method (median
     over the sequences), with the 33 ms real-time line."""
-    colours = {"tsp": "#d62728", "mediancut": "#1f77b4", "sis": "#2ca02c", "hsw": "#9467bd",
-               "q2tree": "#ff7f0e", "sts": "#8c564b"}
+    colours = {m: info(m).colour for m in ONLINE + OFFLINE}
     res = sorted({tuple(r["resolution"]) for r in result["runs"]}, key=lambda r: r[0] * r[1])
     series = {}
     for m in colours:

@@ -13,34 +13,24 @@ import math
 from collections.abc import Sequence
 from html import escape
 
+from ..methods import METHODS, RENDER_KIND
+
+#: Runs that are not one method's light sets: a mode of a method, a seed rule, references
+#: (label, colour); the methods' own come from :data:`mi_tspenv.methods.METHODS`.
+_OTHER_FAMILIES = {
+    "tsp-strata": ("tsp (strata)", "#ff7f0e"),
+    "envmap-fixed": ("envmap, fixed seed", "#17becf"),
+    "envmap-frame": ("envmap, seed per frame", "#7f7f7f"),
+    "pixels": ("one light per pixel", "#000000"),
+    "reference2": ("reference, 2nd seed", "#000000"),
+}
+_FAMILIES = [(m.name, m.label, m.colour) for m in METHODS.values() if m.kind != RENDER_KIND]
+_FAMILIES.insert(1, ("tsp-strata", *_OTHER_FAMILIES["tsp-strata"]))
+_FAMILIES += [(k, *v) for k, v in _OTHER_FAMILIES.items() if k != "tsp-strata"]
 #: Colour of each method family (see :func:`family`).
-COLOURS = {
-    "tsp": "#d62728",
-    "tsp-strata": "#ff7f0e",
-    "mediancut": "#2ca02c",
-    "sis": "#1f77b4",
-    "hsw": "#9467bd",
-    "q2tree": "#8c564b",
-    "sts": "#e377c2",
-    "envmap-fixed": "#17becf",
-    "envmap-frame": "#7f7f7f",
-    "pixels": "#000000",
-    "reference2": "#000000",
-}
+COLOURS = {name: colour for name, _, colour in _FAMILIES}
 #: Display names.
-LABELS = {
-    "tsp": "tsp (lights)",
-    "tsp-strata": "tsp (strata)",
-    "mediancut": "median cut",
-    "sis": "structured IS",
-    "hsw": "HSW",
-    "q2tree": "q2-tree",
-    "sts": "STS",
-    "envmap-fixed": "envmap, fixed seed",
-    "envmap-frame": "envmap, seed per frame",
-    "pixels": "one light per pixel",
-    "reference2": "reference, 2nd seed",
-}
+LABELS = {name: label for name, label, _ in _FAMILIES}
 #: Order of the families in legends and tables.
 ORDER = tuple(COLOURS)
 #: Axis titles of the metrics.

@@ -43,12 +43,13 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import methods as registry
 from ..lights import FrameLights
 
 #: The project's scene folder.
 SCENES = Path(__file__).resolve().parents[2] / "scenes"
 #: Light-set methods of the study, the paper's first.
-LIGHTSET_METHODS = ("tsp", "mediancut", "sis", "hsw", "q2tree", "sts")
+LIGHTSET_METHODS = registry.names(registry.LIGHTSET_KINDS)
 #: ``tsp`` parameters tried for budgets above its own count (fewer merges, more superpixels).
 TSP_LADDER: tuple[dict, ...] = tuple(
     {"n_superpixels": s, "alpha": a}
@@ -253,7 +254,7 @@ def sample_study(frames: Sequence[np.ndarray], cfg: StudyConfig,
     """Every light-set run of one sequence: ``"<method>-x<k>"`` -> :class:`Sampled`."""
     capture = set(cfg.figure_frames) | {t - 1 for t in cfg.figure_frames if t > 0}
     base = sample_timed("tsp", frames, None, {}, capture=sorted(capture))
-    counts = [max(1, len(r.lights)) for r in base.results]
+    counts = [registry.budget_from_tsp(r) for r in base.results]
     out: dict[str, Sampled] = {}
     for k in cfg.budgets:
         budgets = [max(1, int(round(k * c))) for c in counts]

@@ -8,14 +8,14 @@ from pathlib import Path
 
 import numpy as np
 
+from ..methods import METHODS, RENDER_KIND
 from .charts import ORDER, budget_of, family
 
 #: SSIM shown as red at or below this value, blue at 1 (the paper's Figure 5 colours).
 SSIM_RED = 0.5
 #: Column titles of the pictures (they are drawn at the film's own size, so they are short).
-SHORT = {"tsp": "tsp", "tsp-strata": "tsp strata", "mediancut": "mediancut", "sis": "SIS",
-         "hsw": "HSW", "q2tree": "q2tree", "sts": "STS", "envmap-fixed": "envmap s=0",
-         "envmap-frame": "envmap s=t"}
+SHORT = {**{m.name: m.short for m in METHODS.values() if m.kind != RENDER_KIND},
+         "tsp-strata": "tsp strata", "envmap-fixed": "envmap s=0", "envmap-frame": "envmap s=t"}
 
 
 def ssim_colours(smap: np.ndarray, low: float = SSIM_RED) -> np.ndarray:

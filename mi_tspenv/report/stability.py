@@ -35,10 +35,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..methods import names
+
 #: The stress sequences, in table order.
 SEQUENCES = ("sun", "switch", "pan_fast", "cut", "black", "constant", "broken", "tiny")
 #: The methods, in table order.
-METHODS = ("tsp", "mediancut", "sis", "hsw", "q2tree", "sts", "envmap")
+METHODS = names()
 #: The light cap of the ``cap_ok`` check.
 CAP = 24
 #: Tolerance of the energy check (relative).
