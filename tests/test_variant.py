@@ -299,6 +299,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 _MITSUBA_FIRST = """
 import os, site, sys
+del os.environ["MI_TSPENV_NO_STARTUP"]  # it kept an installed copy of the hook from running
 if {hook!r}:
     site.addsitedir({pth_dir!r})  # what Python does with site-packages at start-up
 assert "mi_tspenv" not in sys.modules and "drjit" not in sys.modules
@@ -330,7 +331,7 @@ def _run_mitsuba_first(tmp_path: Path, hook: bool) -> subprocess.CompletedProces
     (pth_dir / "mi_tspenv_startup.pth").write_text((REPO / "mi_tspenv_startup.pth").read_text())
     env = _env_without_var()
     env["PYTHONPATH"] = os.pathsep.join([str(REPO), env.get("PYTHONPATH", "")])
-    env["MI_TSPENV_NO_STARTUP"] = ""  # an installed copy of the hook must not run
+    env["MI_TSPENV_NO_STARTUP"] = "1"  # an installed copy of the hook must not run at start-up
     code = _MITSUBA_FIRST.format(hook=hook, pth_dir=str(pth_dir))
     return subprocess.run([sys.executable, "-c", code], env=env, cwd=tmp_path,
                           capture_output=True, text=True, timeout=300)
