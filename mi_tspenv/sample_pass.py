@@ -132,16 +132,13 @@ def check_config(cfg: SampleConfig, n: int) -> int:
         ``checkpoint_every``.
     """
     from . import methods
+    from .params import check_method_params
 
     methods._load_methods()
     if cfg.method not in methods.ONLINE and cfg.method not in methods.OFFLINE:
         names = [m for m in methods.method_names() if m not in methods.RENDER_ONLY]
         raise ValueError(f"method: unknown {cfg.method!r} (choose from {', '.join(names)})")
-    if cfg.method in methods.ONLINE:
-        try:
-            methods.OnlineSampler(cfg.method, **cfg.params)
-        except TypeError as e:
-            raise ValueError(f"params: {e}") from None
+    check_method_params(cfg.method, cfg.params)
     stop = n if cfg.stop is None else int(cfg.stop)
     if not 0 < stop <= n:
         raise ValueError(f"frames: 0:{stop} is outside the sequence {cfg.sequence!r} "

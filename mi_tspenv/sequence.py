@@ -263,7 +263,8 @@ def load_sequence(spec, resolution: tuple[int, int] | None = None, **params) -> 
         return _pattern_sequence(text, resolution)
     path = Path(text)
     if path.is_dir():
-        files = sorted(p for p in path.iterdir() if p.suffix.lower() in FRAME_SUFFIXES)
+        files = sorted(p for p in path.iterdir()
+                       if p.suffix.lower() in FRAME_SUFFIXES and not p.name.startswith("."))
         if not files:
             raise FileNotFoundError(f"{path}: directory holds no .exr or .hdr frames")
         return _file_sequence(text, files, resolution)
@@ -276,7 +277,27 @@ def load_sequence(spec, resolution: tuple[int, int] | None = None, **params) -> 
     )
 
 
+#: Widest frame number a pattern may ask for (``%010d``).
+MAX_PATTERN_WIDTH = 10
+
+
+def _check_pattern(pattern: str) -> re.Match:
+    """The one ``%d`` field of a frame pattern; ``ValueError`` for any other ``%`` field."""
+    fields = list(re.finditer(r"%(?:%|(0?)(\d*)d|[^%]?)", pattern))
+    numbers = [m for m in fields if m.group(0).endswith("d") and m.group(0) != "%%"]
+    others = [m.group(0) for m in fields if m.group(0) != "%%" and m not in numbers]
+    if len(numbers) != 1 or others:
+        raise ValueError(f"sequence {pattern!r}: a frame pattern needs exactly one %d field "
+                         "(such as %04d) and no other % field (write %% for a percent sign)")
+    width = int(numbers[0].group(2) or 0)
+    if width > MAX_PATTERN_WIDTH:
+        raise ValueError(f"sequence {pattern!r}: frame numbers of {width} digits (at most "
+                         f"{MAX_PATTERN_WIDTH})")
+    return numbers[0]
+
+
 def _pattern_sequence(pattern: str, resolution) -> EnvSequence:
+    field = _check_pattern(pattern)
     first = next((i for i in range(2) if Path(pattern % i).is_file()), None)
     if first is None:
         raise FileNotFoundError(f"{pattern}: no frame {pattern % 0} or {pattern % 1}")
@@ -285,4 +306,26 @@ def _pattern_sequence(pattern: str, resolution) -> EnvSequence:
     while Path(pattern % i).is_file():
         files.append(Path(pattern % i))
         i += 1
+    later = _later_frames(pattern, field, i)
+    if later:
+        raise ValueError(f"sequence {pattern!r}: frame {pattern % i} is missing, but "
+                         f"{len(later)} later frames exist (first {later[0]}): fill the gap or "
+                         "use a folder of frames")
     return _file_sequence(pattern, files, resolution)
+
+
+def _later_frames(pattern: str, field: re.Match, after: int) -> list[str]:
+    """Files that the pattern names with a frame number above ``after``, in order."""
+    folder = Path(pattern).parent
+    name = Path(pattern).name
+    if "%" not in name or not folder.is_dir():
+        return []
+    head, tail = pattern[:field.start()], pattern[field.end():]
+    rx = re.compile(re.escape(Path(head.replace("%%", "%")).name) + r"(\d+)"
+                    + re.escape(tail.replace("%%", "%")) + "$")
+    found = []
+    for p in folder.iterdir():
+        m = rx.match(p.name)
+        if m and int(m.group(1)) > after and Path(pattern % int(m.group(1))) == p:
+            found.append((int(m.group(1)), str(p)))
+    return [f for _, f in sorted(found)]

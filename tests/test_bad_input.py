@@ -302,3 +302,120 @@ def test_killed_render_resumes_to_the_same_frames(tmp_path):
         a = read_frame(tmp_path / "ref" / f"frame_{t:04d}.exr")
         b = read_frame(out / f"frame_{t:04d}.exr")
         assert np.array_equal(a, b), f"frame {t} differs after the kills"
+
+
+# -- issue 13: every bad input is one line, exit 2, checked before the first frame -------------
+
+
+def _no_sensor_scene(tmp_path: Path) -> Path:
+    scene = tmp_path / "nosensor.xml"
+    scene.write_text('<scene version="3.0.0"><emitter type="tspenvmap">'
+                     '<string name="filename" value="constant"/></emitter>'
+                     '<shape type="sphere"/></scene>')
+    return scene
+
+
+def _gap_pattern(tmp_path: Path) -> str:
+    gap = tmp_path / "gap"
+    gap.mkdir()
+    for i in (0, 1, 3):
+        write_exr(gap / f"f_{i:04d}.exr", _frame(8))
+    return str(gap / "f_%04d.exr")
+
+
+def _tiny_map_scene(tmp_path: Path) -> str:
+    """A scene lit by a 2x1 map, not resampled."""
+    path = tmp_path / "tiny_2x1.exr"
+    write_exr(path, np.ones((1, 2, 3), np.float32))
+    scene = tmp_path / "tiny.xml"
+    scene.write_text(f'<scene version="3.0.0"><emitter type="tspenvmap">'
+                     f'<string name="filename" value="{path}"/></emitter>'
+                     '<sensor type="perspective"/><shape type="sphere"/></scene>')
+    return str(scene)
+
+
+RENDER_BAD = [
+    ("out_is_a_file", lambda tmp: ["--out", str(tmp / "a_file")], "a_file is a file"),
+    ("out_under_a_file", lambda tmp: ["--out", str(tmp / "a_file" / "x")],
+     "lies under the file"),
+    ("out_unwritable", lambda tmp: ["--out", "/proc/mi_tspenv_x"], "out: cannot write"),
+    ("no_sensor", lambda tmp: ["--scene", str(_no_sensor_scene(tmp))], "no <sensor>"),
+    ("envmap_on_2x1", lambda tmp: ["--method", "envmap", "--scene", _tiny_map_scene(tmp),
+                                   "--sequence", str(tmp / "tiny_2x1.exr"), "--env-res", "",
+                                   "--integrator", "direct"], "too small"),
+    ("huge_res", lambda tmp: ["--res", "100000x100000"], "res"),
+    ("fps_0", lambda tmp: ["--fps", "0", "--mp4"], "fps"),
+    ("exposure_nan", lambda tmp: ["--exposure", "nan"], "exposure"),
+    ("pattern_two_fields", lambda tmp: ["--sequence", str(tmp / "x_%04d_%s.exr")], "%d"),
+    ("pattern_wide", lambda tmp: ["--sequence", str(tmp / "f_%0300d.exr")], "300 digits"),
+    ("pattern_gap", lambda tmp: ["--sequence", _gap_pattern(tmp)], "f_0002.exr is missing"),
+    ("float_count", lambda tmp: ["--params", "n_superpixels=2.5"], "n_superpixels"),
+    ("not_a_bool", lambda tmp: ["--params", "track_splits=maybe"], "track_splits"),
+    ("negative_iter", lambda tmp: ["--params", "max_iter=-1"], "max_iter"),
+    ("bogus_preset", lambda tmp: ["--params", "flow_preset=bogus"], "flow_preset"),
+    ("bad_first_frame", lambda tmp: ["--sequence", str(tmp / "garbage.exr")], "garbage.exr"),
+    ("envmap_bad_first_frame", lambda tmp: ["--method", "envmap", "--integrator", "direct",
+                                            "--sequence", str(tmp / "garbage.exr")],
+     "garbage.exr"),
+]
+
+
+@pytest.mark.parametrize("case, extra, needle", RENDER_BAD, ids=[c[0] for c in RENDER_BAD])
+def test_render_seq_bad_input_writes_nothing(tmp_path, capsys, case, extra, needle):
+    (tmp_path / "a_file").write_text("not a folder")
+    (tmp_path / "garbage.exr").write_bytes(b"not an EXR" * 20)
+    out = tmp_path / "o"
+    argv = ["--scene", str(SPHERES), "--sequence", "constant", "--n-frames", "3", "--env-res",
+            "16x8", "--res", "8x6", "--spp", "1", "--out", str(out), "--cache-dir",
+            str(tmp_path / "cache"), "--quiet"]
+    args = extra(tmp_path)
+    if "--env-res" in args:  # "" removes the default resampling
+        i = args.index("--env-res")
+        args = args[:i] + args[i + 2:]
+        j = argv.index("--env-res")
+        argv = argv[:j] + argv[j + 2:]
+    status = render_seq.main([*argv, *args])
+    err = capsys.readouterr().err
+    lines = [x for x in err.splitlines() if x.strip()]
+    assert status == 2, err
+    assert len(lines) == 1 and needle in lines[0] and "Traceback" not in err, err
+    assert len(lines[0]) < 400
+    written = [p for p in out.rglob("*")] if out.is_dir() else []
+    assert not out.exists() or not written, f"{case} wrote {written}"
+    assert not list(tmp_path.glob(".*")), "temporary files left behind"
+
+
+def test_hidden_files_are_not_frames(tmp_path):
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for i in range(3):
+        write_exr(folder / f"f_{i:04d}.exr", _frame(8, 1.0 + i))
+    (folder / "._f_0001.exr").write_bytes(b"AppleDouble resource fork")
+    assert len(mi_tspenv.load_sequence(str(folder))) == 3
+
+
+def test_sample_seq_bad_params_exit_2_before_any_frame(tmp_path, capsys):
+    for params, needle in (("n_superpixels=2.5", "n_superpixels"),
+                           ("flow_preset=bogus", "flow_preset")):
+        status = sample_seq.main(["--sequence", "constant", "--n-frames", "2", "--env-res",
+                                  "16x8", "--cache-dir", str(tmp_path / "c"), "--quiet",
+                                  "--params", params])
+        _one_line(capsys, status, needle)
+        assert not (tmp_path / "c").exists()
+
+
+def test_atomic_writes_fsync_the_file_and_the_folder(tmp_path, monkeypatch):
+    from mi_tspenv import fileio
+
+    synced = []
+    real = os.fsync
+
+    def spy(fd):
+        synced.append(os.readlink(f"/proc/self/fd/{fd}"))
+        return real(fd)
+
+    monkeypatch.setattr(os, "fsync", spy)
+    fileio.atomic_write_bytes(tmp_path / "x.bin", b"data")
+    assert (tmp_path / "x.bin").read_bytes() == b"data"
+    assert len(synced) == 2 and synced[0].startswith(str(tmp_path / ".x.bin."))
+    assert synced[1] == str(tmp_path)

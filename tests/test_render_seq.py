@@ -177,3 +177,72 @@ def test_kill_and_resume_gives_identical_frames(tmp_path):
         ja = json.loads((tmp_path / "ref" / f"frame_{t:04d}.json").read_text())
         jb = json.loads((out / f"frame_{t:04d}.json").read_text())
         assert ja["lights"] == jb["lights"]
+
+
+# -- issue 13: the output folder never destroys inputs nor mixes two inputs' frames ------------
+
+
+def _raw_exr(path: Path, frame: np.ndarray) -> None:
+    """An uncompressed EXR: frames of one resolution have the same file size."""
+    import OpenEXR
+
+    header = {"compression": OpenEXR.NO_COMPRESSION, "type": OpenEXR.scanlineimage}
+    with OpenEXR.File(header, {"RGB": np.ascontiguousarray(frame, np.float32)}) as f:
+        f.write(str(path))
+
+
+def _file_frames(folder: Path, n: int = 3, seed: int = 0) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    for i in range(n):
+        f = rng.random((8, 16, 3), dtype=np.float32) * 0.3
+        f[2, 3 + i] = 60.0
+        _raw_exr(folder / f"frame_{i:04d}.exr", f)
+
+
+def _render_files(tmp_path: Path, folder: Path, out: Path, scene: Path = SPHERES) -> int:
+    return main(["--scene", str(scene), "--sequence", str(folder / "frame_%04d.exr"),
+                 "--res", "8x6", "--spp", "1", "--out", str(out), "--cache-dir",
+                 str(tmp_path / "cache"), "--quiet"])
+
+
+def test_out_holding_the_inputs_is_refused(tmp_path, capsys):
+    folder = tmp_path / "d"
+    _file_frames(folder)
+    before = {p.name: p.read_bytes() for p in folder.iterdir()}
+    assert _render_files(tmp_path, folder, folder) == 2
+    err = capsys.readouterr().err
+    assert "holds the input file frame_0000.exr" in err and len(err.strip().splitlines()) == 1
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == before  # untouched, no litter
+
+
+def test_rerun_after_a_frame_changed_in_place_is_refused(tmp_path, capsys):
+    folder, out = tmp_path / "d", tmp_path / "out"
+    _file_frames(folder)
+    assert _render_files(tmp_path, folder, out) == 0
+    assert _render_files(tmp_path, folder, out) == 0  # the same input: every frame skipped
+    assert "0 frames rendered, 3 already complete" in capsys.readouterr().out
+    stamps = {p.name: p.stat().st_mtime_ns for p in out.iterdir()}
+    # frame 1 rewritten with other pixels, its size and time kept (cp -p, rsync -a, tar)
+    target = folder / "frame_0001.exr"
+    st = target.stat()
+    other = tmp_path / "other"
+    _file_frames(other, seed=5)
+    target.write_bytes((other / "frame_0001.exr").read_bytes())
+    os.utime(target, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert target.stat().st_size == st.st_size
+    assert _render_files(tmp_path, folder, out) == 2
+    err = capsys.readouterr().err
+    assert "frame 1 made from other input" in err and len(err.strip().splitlines()) == 1
+    assert {p.name: p.stat().st_mtime_ns for p in out.iterdir()} == stamps  # nothing mixed in
+
+
+def test_rerun_after_the_scene_changed_is_refused(tmp_path, capsys):
+    folder, out = tmp_path / "d", tmp_path / "out"
+    _file_frames(folder)
+    scene = tmp_path / "scene.xml"
+    scene.write_text(SPHERES.read_text())
+    assert _render_files(tmp_path, folder, out, scene) == 0
+    scene.write_text(SPHERES.read_text().replace("</scene>", "<!-- edited -->\n</scene>"))
+    assert _render_files(tmp_path, folder, out, scene) == 2
+    assert "scene_digest" in capsys.readouterr().err

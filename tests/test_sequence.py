@@ -157,10 +157,13 @@ def test_empty_directory(tmp_path):
 def test_printf_pattern(tmp_path, first):
     for i in range(first, first + 3):
         write_exr(tmp_path / f"f_{i:04d}.exr", np.full((8, 16, 3), float(i), np.float32))
-    write_exr(tmp_path / f"f_{first + 4:04d}.exr", np.zeros((8, 16, 3), np.float32))  # a gap
     seq = load_sequence(str(tmp_path / "f_%04d.exr"))
     assert len(seq) == 3
     assert [float(seq[i][0, 0, 0]) for i in range(3)] == [first, first + 1, first + 2]
+    # a gap in the numbering is refused, naming the missing frame (it used to stop silently)
+    write_exr(tmp_path / f"f_{first + 4:04d}.exr", np.zeros((8, 16, 3), np.float32))
+    with pytest.raises(ValueError, match=f"f_{first + 3:04d}.exr is missing"):
+        load_sequence(str(tmp_path / "f_%04d.exr"))
 
 
 def test_printf_pattern_without_frames(tmp_path):

@@ -5,8 +5,12 @@ With a light-set method the scene's ``tspenvmap`` emitter changes frame (``param
 with ``method="envmap"`` it is replaced by Mitsuba's own ``envmap`` whose ``data`` is set to each
 frame (the Monte Carlo peer). Each frame is written as ``frame_%04d.exr`` (linear),
 ``frame_%04d.png`` (tone-mapped) and ``frame_%04d.json`` (written last: its presence means the
-frame is complete), so a rerun into the same folder skips finished frames and a killed run loses
-at most the frame in flight. ``run.json`` holds every parameter of the run.
+frame is complete, and records the frame's key), so a rerun into the same folder skips finished
+frames and a killed run loses at most the frame in flight. ``run.json`` holds every parameter of
+the run. The folder is a :class:`~mi_tspenv.runfolder.RunFolder`: a rerun with other parameters,
+or after a frame of the sequence or the scene (or a file it names) changed, is refused instead of
+mixing old and new frames, and a folder that holds the run's inputs is refused before anything is
+written. Every option is checked before the first frame.
 """
 
 from __future__ import annotations
@@ -26,7 +30,7 @@ import numpy as np
 
 from ..sequence import clean_frame, load_sequence, write_exr
 from .options import parse_resolution
-from .outputs import frame_done, write_frame, write_json, write_mp4
+from .outputs import write_frame, write_mp4
 from .scene import (
     SceneOverrides,
     emitter_properties,
@@ -38,9 +42,12 @@ from .scene import (
 #: Integrators ``render_sequence`` accepts.
 INTEGRATORS = ("manylights", "direct", "path", "volpath")
 #: What a rerun into the same folder must share with the run that made it.
-RUN_KEY = ("scene", "sequence", "n_frames", "method", "mode", "integrator", "resolution", "spp",
-           "env_resolution", "seed", "n_lights", "params", "max_depth", "exposure", "tonemap",
-           "variant", "scale")
+RUN_KEY = ("scene", "scene_digest", "sequence", "n_frames", "method", "mode", "integrator",
+           "resolution", "spp", "env_resolution", "seed", "n_lights", "params", "max_depth",
+           "exposure", "tonemap", "variant", "scale")
+#: Largest film side and environment height accepted (memory, not taste).
+MAX_FILM_SIDE = 16384
+MAX_ENV_HEIGHT = 8192
 
 
 @dataclass
@@ -101,10 +108,6 @@ class RenderConfig:
     variant: str | None = None
 
 
-class RunMismatch(ValueError):
-    """The output folder holds a run made with other parameters."""
-
-
 def _emitter_overrides(cfg: RenderConfig) -> dict:
     ov: dict = {}
     if cfg.sequence is not None:
@@ -137,19 +140,43 @@ def _load_env_sequence(props: dict):
 
 
 def _check_method(method: str, props: dict) -> None:
-    """Fail early (ValueError) on an unknown method or method parameter."""
+    """Fail early (ValueError) on an unknown method or a bad method parameter."""
     from .. import methods
+    from ..params import check_method_params
     from .options import parse_params
 
     names = methods.method_names()
     if method not in names:
         raise ValueError(f"method: unknown {method!r} (choose from {', '.join(names)})")
-    params = parse_params(props.get("params", ""))
-    if method in methods.ONLINE:
-        try:
-            methods.OnlineSampler(method, **params)
-        except TypeError as e:
-            raise ValueError(f"params: {e}") from None
+    check_method_params(method, parse_params(props.get("params", "")))
+
+
+def check_options(cfg: RenderConfig) -> None:
+    """Refuse options that could only fail (or write nonsense) later, naming the option.
+
+    Raises
+    ------
+    ValueError
+        On a film or environment resolution beyond :data:`MAX_FILM_SIDE` /
+        :data:`MAX_ENV_HEIGHT`, a non-finite exposure, a frame rate <= 0 with ``mp4``, or an
+        unknown tone mapping.
+    """
+    import math
+
+    from .outputs import TONEMAPS
+
+    if cfg.resolution is not None and max(cfg.resolution) > MAX_FILM_SIDE:
+        raise ValueError(f"res: {cfg.resolution[0]}x{cfg.resolution[1]} is too large (at most "
+                         f"{MAX_FILM_SIDE} pixels a side)")
+    if cfg.env_resolution is not None and cfg.env_resolution[1] > MAX_ENV_HEIGHT:
+        raise ValueError(f"env-res: {cfg.env_resolution[0]}x{cfg.env_resolution[1]} is too "
+                         f"large (at most {2 * MAX_ENV_HEIGHT}x{MAX_ENV_HEIGHT})")
+    if not math.isfinite(cfg.exposure):
+        raise ValueError(f"exposure: must be a finite number of stops, got {cfg.exposure}")
+    if cfg.mp4 and not (math.isfinite(cfg.fps) and cfg.fps > 0):
+        raise ValueError(f"fps: the MP4 frame rate must be > 0, got {cfg.fps}")
+    if cfg.tonemap not in TONEMAPS:
+        raise ValueError(f"tonemap: unknown {cfg.tonemap!r} (choose from {', '.join(TONEMAPS)})")
 
 
 def plan(cfg: RenderConfig) -> dict:
@@ -200,6 +227,10 @@ def plan(cfg: RenderConfig) -> dict:
     if not (0 <= start < stop <= n):
         raise ValueError(f"frames: {start}:{stop} is outside the sequence {props['filename']!r} "
                          f"(frames 0:{n})")
+    first = seq[start]  # read now: a bad first frame fails before anything is written
+    if first.shape[0] < 2:
+        raise ValueError(f"sequence: frames of {first.shape[1]}x{first.shape[0]} pixels are too "
+                         "small (at least 4x2; resample them with env-res)")
     return {"props": props, "method": method, "mode": mode, "integrator": integrator,
             "integrator_override": override, "integrator_props": integrator_props,
             "sequence": seq,
@@ -212,6 +243,7 @@ def _run_record(cfg: RenderConfig, p: dict, scene, env) -> dict:
     props = p["props"]
     return {
         "scene": str(Path(cfg.scene).resolve()),
+        "scene_digest": scene_digest(cfg.scene, {props.get("filename", "")}),
         "sequence": props["filename"],
         "n_frames": len(p["sequence"]),
         "method": p["method"],
@@ -245,21 +277,45 @@ def _version() -> str:
     return __version__
 
 
-def _check_run(out: Path, record: dict) -> None:
+def scene_digest(path: str | Path, skip: set[str] | None = None) -> str:
+    """Content digest of a scene: its XML and every file its ``filename`` properties name.
+
+    Parameters
+    ----------
+    path
+        The scene XML.
+    skip
+        ``filename`` values left out (the environment sequence, keyed by content elsewhere).
+    """
+    import hashlib
+    import xml.etree.ElementTree as ET
+
+    path = Path(path)
+    h = hashlib.blake2b(path.read_bytes(), digest_size=16)
+    for elem in ET.parse(path).getroot().iter():
+        value = elem.get("value")
+        if elem.get("name") != "filename" or not value or value in (skip or set()):
+            continue
+        f = Path(value) if Path(value).is_absolute() else path.parent / value
+        if f.is_file():
+            h.update(value.encode())
+            h.update(hashlib.blake2b(f.read_bytes(), digest_size=16).digest())
+    return h.hexdigest()
+
+
+def _frame_keys(record: dict, env, seq):
+    """``t -> key`` of frame ``t``'s files: the run's parameters, the scene, and the light set's
+    store key (frames 0..t) or, for ``envmap``, frame ``t``'s pixels."""
     import json
 
-    path = out / "run.json"
-    if not path.is_file():
-        return
-    try:
-        old = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return
-    for k in RUN_KEY:
-        a, b = old.get(k), record.get(k)
-        if json.dumps(a, sort_keys=True) != json.dumps(b, sort_keys=True):
-            raise RunMismatch(f"out: {out} holds a run with other parameters ({k}: {a!r} there, "
-                              f"{b!r} now); use another --out or remove it")
+    from ..sequence import frame_digest
+    from ..store import chain_key
+
+    run = chain_key(json.dumps({k: record.get(k) for k in RUN_KEY}, sort_keys=True,
+                               default=str))
+    if env is not None:
+        return lambda t: chain_key(run, env.lights.key(t))
+    return lambda t: chain_key(run, frame_digest(seq[t]))
 
 
 def render_sequence(cfg: RenderConfig,
@@ -282,19 +338,67 @@ def render_sequence(cfg: RenderConfig,
     Raises
     ------
     FileNotFoundError, ValueError
-        On bad input (see :func:`plan`), or :class:`RunMismatch`.
+        On bad input (see :func:`plan` and :func:`check_options`), or
+        :class:`~mi_tspenv.runfolder.RunMismatch`; nothing is written then.
     """
+    from ..runfolder import RunFolder
+
     wall0 = time.perf_counter()
+    check_options(cfg)
     p = plan(cfg)
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    method, frames = p["method"], p["frames"]
-    envmap_file = None
-    if method == "envmap":
-        fd, envmap_file = tempfile.mkstemp(dir=out, prefix=".envmap_init.", suffix=".exr")
-        os.close(fd)
-        write_exr(envmap_file, clean_frame(p["sequence"][frames[0]])[0])
+    folder = RunFolder(cfg.out, {}, RUN_KEY, flag="out")
+    folder.check_place([*p["sequence"].files, cfg.scene])
+    scene, env_id, env, load_ms = _load(cfg, p)
+    frames = p["frames"]
     try:
+        record = _run_record(cfg, p, scene, env)
+        record["load_ms"] = load_ms
+        folder.record = record
+        folder.check_record()
+        key = _frame_keys(record, env, p["sequence"])
+        done = set()
+        if any(folder.marker(t).is_file() for t in frames):
+            done = {t for t in frames if folder.done(t, key(t))}  # RunMismatch: other input
+        folder.open()
+        params = mi.traverse(scene)
+        if progress is not None:
+            progress(0, len(frames), None)
+        rendered = 0
+        for n_done, t in enumerate(frames, start=1):
+            if t in done:
+                if progress is not None:
+                    progress(n_done, len(frames), None)
+                continue
+            info = _render_frame(scene, params, env, env_id, p, cfg, t, record)
+            info["key"] = key(t)
+            write_frame(folder.path, t, info.pop("_image"), info, cfg.exposure, cfg.tonemap)
+            rendered += 1
+            if progress is not None:
+                progress(n_done, len(frames), info)
+    finally:
+        if env is not None:
+            env.lights.close()  # the sampler's checkpoint, the store's size bound
+    mp4 = None
+    if cfg.mp4:
+        pngs = [folder.path / f"frame_{t:04d}.png" for t in frames]
+        mp4 = folder.path / "sequence.mp4"
+        write_mp4(mp4, [png for png in pngs if png.is_file()], cfg.fps)
+    return {"out": str(folder.path), "rendered": rendered, "skipped": len(done),
+            "frames": len(frames), "wall_s": time.perf_counter() - wall0,
+            "mp4": str(mp4) if mp4 else None}
+
+
+def _load(cfg: RenderConfig, p: dict):
+    """Load the scene with the overrides; ``(scene, env_id, tspenvmap emitter or None, ms)``.
+
+    With ``envmap`` the scene's Mitsuba ``envmap`` starts from the first frame, written to a
+    temporary folder outside the output folder (nothing is left behind on failure).
+    """
+    with tempfile.TemporaryDirectory(prefix="mi_tspenv_envmap.") as tmp:
+        envmap_file = None
+        if p["method"] == "envmap":
+            envmap_file = os.path.join(tmp, "first_frame.exr")
+            write_exr(envmap_file, clean_frame(p["sequence"][p["frames"][0]])[0])
         ov = SceneOverrides(emitter=_emitter_overrides(cfg), integrator=p["integrator_override"],
                             integrator_props=p["integrator_props"], resolution=cfg.resolution,
                             spp=cfg.spp, envmap=envmap_file)
@@ -302,39 +406,10 @@ def render_sequence(cfg: RenderConfig,
         with _store_dir(cfg.cache_dir):
             scene, env_id = load_scene(cfg.scene, ov)
         load_ms = (time.perf_counter() - load0) * 1e3
-    finally:
-        if envmap_file is not None:
-            Path(envmap_file).unlink(missing_ok=True)
-    params = mi.traverse(scene)
+    if not scene.sensors():
+        raise ValueError(f"scene: {cfg.scene} has no <sensor> (a camera to render from)")
     env = next((e for e in scene.emitters() if _is_tspenvmap(e)), None)
-    record = _run_record(cfg, p, scene, env)
-    _check_run(out, record)
-    record["load_ms"] = load_ms
-    write_json(out / "run.json", record)
-
-    total = len(frames)
-    if progress is not None:
-        progress(0, total, None)
-    rendered = skipped = 0
-    for done, t in enumerate(frames, start=1):
-        if frame_done(out, t):
-            skipped += 1
-            if progress is not None:
-                progress(done, total, None)
-            continue
-        info = _render_frame(scene, params, env, env_id, p, cfg, t, record)
-        write_frame(out, t, info.pop("_image"), info, cfg.exposure, cfg.tonemap)
-        rendered += 1
-        if progress is not None:
-            progress(done, total, info)
-    mp4 = None
-    if cfg.mp4:
-        pngs = [out / f"frame_{t:04d}.png" for t in frames]
-        pngs = [png for png in pngs if png.is_file()]
-        mp4 = out / "sequence.mp4"
-        write_mp4(mp4, pngs, cfg.fps)
-    return {"out": str(out), "rendered": rendered, "skipped": skipped, "frames": total,
-            "wall_s": time.perf_counter() - wall0, "mp4": str(mp4) if mp4 else None}
+    return scene, env_id, env, load_ms
 
 
 def _store_dir(cache_dir: str | None):

@@ -84,22 +84,31 @@ def write_mp4(path: str | os.PathLike, pngs: Sequence[str | os.PathLike], fps: f
               ) -> None:
     """Encode PNG frames (all of one size) into an MP4 (OpenCV ``mp4v``), atomically.
 
+    The video is encoded in a temporary folder of the system's and then copied into place
+    (temporary file, rename), so a run killed while encoding leaves nothing in ``path``'s folder.
+
     Raises
     ------
     ValueError
-        When there is no frame.
+        When there is no frame, or ``fps`` is not > 0.
     OSError
         When OpenCV cannot open a video writer.
     """
+    import shutil
+    import tempfile
+
     import cv2
 
     pngs = [str(p) for p in pngs]
     if not pngs:
         raise ValueError("mp4: no frames to encode")
+    if not fps > 0:
+        raise ValueError(f"fps: the MP4 frame rate must be > 0, got {fps}")
     first = cv2.imread(pngs[0], cv2.IMREAD_COLOR)
     h, w = first.shape[:2]
-    with atomic_path(path, suffix=".mp4") as tmp:
-        writer = cv2.VideoWriter(tmp, cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
+    with tempfile.TemporaryDirectory(prefix="mi_tspenv_mp4.") as tmpdir:
+        video = os.path.join(tmpdir, "video.mp4")
+        writer = cv2.VideoWriter(video, cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
         if not writer.isOpened():
             raise OSError(f"{path}: OpenCV cannot write MP4 here")
         for p in pngs:
@@ -108,3 +117,5 @@ def write_mp4(path: str | os.PathLike, pngs: Sequence[str | os.PathLike], fps: f
                 img = cv2.resize(img, (w, h))
             writer.write(img)
         writer.release()
+        with atomic_path(path, suffix=".mp4") as tmp:
+            shutil.copyfile(video, tmp)
