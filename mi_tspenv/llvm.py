@@ -86,7 +86,7 @@ def _karellen_candidates() -> list[str]:
 
     The wheel puts them in the environment's ``lib`` folder: a glob there comes first (it is
     cheap enough for the start-up hook); only when it finds no usable one is the wheel's
-    metadata read (a ``--user`` install, say), which imports ``importlib.metadata`` (~0.1 s).
+    metadata read (a ``--user`` install, say), through the slower ``importlib.metadata``.
     """
     found: list[str] = []
     for prefix in dict.fromkeys((sys.prefix, sys.base_prefix)):

@@ -39,8 +39,6 @@ IMAGE_METRICS: dict[str, tuple] = {
 #: Every metric column, the temporal ones last (``E_norm``: E(t) normalised by the reference's
 #: mean luminance, :func:`mi_tspenv.metrics.temporal_inconsistency`).
 METRICS = (*IMAGE_METRICS, "E", "E_norm")
-#: Metrics where higher is better.
-HIGHER_BETTER = {k for k, (_, hb) in IMAGE_METRICS.items() if hb}
 #: Error metrics of the speed-accuracy charts (lower is better after :func:`error_of`).
 PARETO_METRICS = ("rmse", "pu_ssim", "E")
 #: Columns of ``frames.csv``.

@@ -143,8 +143,6 @@ FULL = StudyConfig(
     figure_frames=(8, 16, 24),
 )
 
-PRESETS = {"quick": QUICK, "full": FULL}
-
 
 def _log(msg: str) -> None:
     print(f"[experiment {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)

@@ -29,8 +29,6 @@ TIME_TIE = 0.10
 #: Relative error difference counted as a tie against the (noise-free) one-light-per-pixel
 #: reference.
 REL_TIE = 0.02
-#: The references of a study: the continuous (envmap) and the discrete (one light per pixel).
-PARTS = ("envmap", "pixels")
 
 
 def part_of(combo: dict, part: str = "envmap") -> dict | None:

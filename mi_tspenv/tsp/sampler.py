@@ -30,11 +30,14 @@ class TSPSampler:
     ----------
     **params
         Any field of :class:`~mi_tspenv.tsp.superpixels.SuperpixelParams` (``n_superpixels``,
-        ``compactness``, ``n_iter_first``, ``n_iter``, ``death_fraction``, ``birth_fraction``,
-        ``flow_preset``, ``flow_rows``, ``reseed_threshold``) or of
-        :class:`~mi_tspenv.tsp.strata.StrataParams` (``a``, ``b``, ``alpha``, ``beta``,
-        ``intensity_eps``, ``epsilon``, ``max_iter``, ``map_merged``, ``track_splits``,
-        ``max_lights``), with the paper's values as defaults, or of
+        ``compactness``, ``n_iter_first``, ``n_iter``, ``hysteresis``, ``death_fraction``,
+        ``birth_fraction``, ``birth_contrast``, ``flow_preset``, ``flow_rows``,
+        ``reseed_threshold``) or of :class:`~mi_tspenv.tsp.strata.StrataParams` (``a``,
+        ``b``, ``alpha``, ``beta``, ``intensity_eps``, ``epsilon``, ``max_iter``,
+        ``map_merged``, ``track_splits``, ``weighted_split``, ``steady_split``,
+        ``max_lights``), with the paper's values as defaults (``hysteresis``,
+        ``birth_contrast``, ``track_splits``, ``weighted_split`` and ``steady_split`` go beyond
+        the paper; each field's docstring says how), or of
         :class:`~mi_tspenv.tsp.resolution.ResolutionParams` (``work_rows``,
         ``refine_boundaries``): frames taller than ``work_rows`` are sampled at that working
         resolution and their strata brought back to the input pixels, whose powers make the

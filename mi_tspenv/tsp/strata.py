@@ -292,10 +292,6 @@ class _Regions:
         self.rl = root[self.rl]
 
 
-def _gamma_state(reg: _Regions) -> float:
-    return reg.gamma_a()
-
-
 def merge_phase(reg: _Regions, threshold: float) -> int:
     """Merging operation (Eqs. 3-5): returns the number of merges.
 
