@@ -159,6 +159,75 @@ def _glossy_context() -> mi.BSDFContext:
     return ctx
 
 
+#: Class name of Mitsuba's ``diffuse`` BSDF, whose value the light loop computes itself.
+LAMBERTIAN = "SmoothDiffuse"
+
+
+def lambertian_mask(scene, bsdf, active):
+    """Lanes whose BSDF is Mitsuba's plain ``diffuse`` (JIT: compared by pointer)."""
+    if not is_jit():
+        return bool(active) and bsdf.class_name() == LAMBERTIAN
+    mask = mi.Bool(False)
+    seen = []
+    for shape in scene.shapes():
+        b = shape.bsdf()
+        if b is not None and b.class_name() == LAMBERTIAN and not any(b is x for x in seen):
+            seen.append(b)
+            mask |= bsdf == mi.BSDFPtr(b)
+    return active & mask
+
+
+def light_loop(scene, si, bsdf, env, active, glossy=False, light_density=None):
+    """Sum over every light of ``env`` of BSDF x power x visibility, one shadow ray each.
+
+    Where ``glossy`` is set, the BSDF's glossy components are weighted by ``1 - w_B`` (the
+    power heuristic of BSDF sampling against the light set, ``light_density`` per light). A
+    plain ``diffuse`` BSDF is evaluated here without a call into the BSDF (the same arithmetic
+    as Mitsuba's: reflectance / pi x cos); lights below the horizon cast no shadow ray.
+    """
+    dirs, power, count, n = env.light_tables()
+    if n == 0 or (not is_jit() and not active):
+        return mi.Color3f(0.0)
+    jit = is_jit()
+    ctx = mi.BSDFContext()
+    gctx = _glossy_context()
+    lamb = lambertian_mask(scene, bsdf, active) & (si.wi.z > 0.0)
+    albedo = (dr.select(lamb, mi.Color3f(bsdf.eval_diffuse_reflectance(si, lamb)) * dr.inv_pi,
+                        0.0) if (jit or lamb) else mi.Color3f(0.0))
+    other = active & lnot(lamb)
+
+    def body(i, acc):
+        d = gather3(mi.Vector3f, dirs, i, active)
+        wo = si.to_local(d)
+        f = dr.select(wo.z > 0.0, albedo * wo.z, 0.0)
+        if jit or other:
+            if glossy is False:
+                fo = mi.Color3f(bsdf.eval(ctx, si, wo, other))
+            else:
+                fo, pdf = bsdf.eval_pdf(ctx, si, wo, other)
+                fo = mi.Color3f(fo)
+                g = other & glossy & dr.any(fo != 0.0)
+                if jit or g:
+                    fg = mi.Color3f(bsdf.eval(gctx, si, wo, g))
+                    wb = mis_weight(pdf, gather1(light_density, i, g))
+                    fo = dr.select(g, fo - wb * fg, fo)
+            f = dr.select(other, fo, f)
+        lit = active & dr.any(f != 0.0)
+        occluded = scene.ray_test(si.spawn_ray(d), lit)
+        e = gather3(mi.Color3f, power, i, lit)
+        acc += dr.select(lit & lnot(occluded), f * e, 0.0)
+        return i + 1, acc
+
+    if not jit:
+        acc = mi.Color3f(0.0)
+        for i in range(n):
+            _, acc = body(i, acc)
+    else:
+        _, acc = dr.while_loop(state=(mi.UInt32(0), mi.Color3f(0.0)),
+                               cond=lambda i, acc: active & (i < count),
+                               body=body, labels=("i", "acc"))
+    return acc * (env.m_scale if jit else env.scale)
+
 class ManyLights:
     """Mitsuba integrator ``manylights`` (see the module documentation).
 
@@ -326,41 +395,7 @@ class ManyLights:
 
     def light_set(self, scene, si, bsdf, env, tab, active, glossy):
         """Sum over every light of ``env`` of ``(f - w_B f_glossy) x power x visibility``."""
-        dirs, power, count, n = env.light_tables()
-        if n == 0 or (not is_jit() and not active):
-            return mi.Color3f(0.0)
-        ctx = mi.BSDFContext()
-        gctx = _glossy_context()
-        scale = env.m_scale if is_jit() else env.scale
-
-        def body(i, acc):
-            d = gather3(mi.Vector3f, dirs, i, active)
-            wo = si.to_local(d)
-            f, pdf = bsdf.eval_pdf(ctx, si, wo, active)
-            f = mi.Color3f(f)
-            lit = active & dr.any(f != 0.0)
-            g = lit & glossy
-            if is_jit() or g:
-                fg = mi.Color3f(bsdf.eval(gctx, si, wo, g))
-                wb = mis_weight(pdf, gather1(tab.light_density, i, g))
-                f = dr.select(g, f - wb * fg, f)
-            occluded = scene.ray_test(si.spawn_ray(d), lit)
-            e = gather3(mi.Color3f, power, i, lit)
-            acc += dr.select(lit & lnot(occluded), f * e, 0.0)
-            return i + 1, acc
-
-        return self._sum_lights(body, count, n, active) * scale
-
-    def _sum_lights(self, body, count, n, active):
-        if not is_jit():
-            acc = mi.Color3f(0.0)
-            for i in range(n):
-                _, acc = body(i, acc)
-            return acc
-        _, acc = dr.while_loop(state=(mi.UInt32(0), mi.Color3f(0.0)),
-                               cond=lambda i, acc: active & (i < count),
-                               body=body, labels=("i", "acc"))
-        return acc
+        return light_loop(scene, si, bsdf, env, active, glossy, tab.light_density)
 
     def sample_light_set_only(self, scene, ray, env, active):
         """The light set alone at the first hit, the background and directly seen emitters."""
@@ -378,23 +413,7 @@ class ManyLights:
             result += emitter.eval(si, hit)
         if not is_jit() and not hit:
             return result
-        dirs, power, count, n = env.light_tables()
-        if n == 0:
-            return result
-        bsdf = si.bsdf()
-        ctx = mi.BSDFContext()
-
-        def body(i, acc):
-            d = gather3(mi.Vector3f, dirs, i, hit)
-            f = mi.Color3f(bsdf.eval(ctx, si, si.to_local(d), hit))
-            lit = hit & dr.any(f != 0.0)
-            occluded = scene.ray_test(si.spawn_ray(d), lit)
-            e = gather3(mi.Color3f, power, i, lit)
-            acc += dr.select(lit & lnot(occluded), f * e, 0.0)
-            return i + 1, acc
-
-        scale = env.m_scale if is_jit() else env.scale
-        return result + self._sum_lights(body, count, n, hit) * scale
+        return result + light_loop(scene, si, si.bsdf(), env, hit)
 
     def aov_names(self):
         """No AOVs."""
