@@ -279,3 +279,30 @@ def test_spheres_scene_matches_path_with_envmap(tmp_path, jit):
         mask = np.linalg.norm(pos - centre, axis=-1) < radius * 1.02
         assert mask.sum() > 20, name
         assert abs(img[mask].mean() / ref[mask].mean() - 1.0) < 0.05, name
+
+
+# ---------------------------------------------------------------- the speed measurement (bench)
+
+def test_equal_error_spp_inverts_a_monte_carlo_error_curve():
+    from mi_tspenv.report.bench import equal_error_spp
+
+    spp = np.array([4, 16, 64, 256])
+    mse = 0.8 / spp + 0.001  # variance 0.8 / spp, reference noise 0.001
+    eq = equal_error_spp(spp, mse, 0.8 / 32 + 0.001)
+    assert eq["spp"] == pytest.approx(32, rel=1e-6) and not eq["extrapolated"]
+    assert eq["reference_mse"] == pytest.approx(0.001, rel=1e-6)
+    assert equal_error_spp(spp, mse, 0.0005)["spp"] is None  # below the reference's noise
+    assert equal_error_spp(spp, mse, 0.8 / 1024 + 0.001)["extrapolated"]
+
+
+def test_manylights_speed_tiny(jit):
+    from mi_tspenv.report.bench import format_manylights, manylights_speed
+
+    res = manylights_speed(film=(12, 12), spp=1, frames=(0,), repeats=1, envmap_spp=(1, 4),
+                           reference_spp=16)
+    row = res["rows"][0]
+    assert row["lights"] > 0 and row["ns_per_light_sample"]["manylights"] > 0
+    assert set(row["relative_mse"]) == {"manylights", "manylights_light_set_only",
+                                        "direct_lights", "envmap_1", "envmap_4"}
+    assert row["relative_mse"]["envmap_4"] < row["relative_mse"]["envmap_1"]
+    assert "| 0 |" in format_manylights(res)

@@ -8,6 +8,8 @@
                                             #   -> a temporary folder unless --out is given
     python scripts/bench.py --resolutions 256x128,512x256 --sequences flame --frames 20 \\
         --memory tsp --no-render --out DIR/bench.json
+    python scripts/bench.py --manylights    # manylights ns per light per sample, envmap at
+                                            #   equal error -> results/bench_manylights.json
 
 Prints a table (ms per frame per stage and method, ratios against the paper's Table 1 and
 between methods, peak memory, growth exponent, the targets) and saves the JSON and the chart.
@@ -45,12 +47,31 @@ def _parser() -> Parser:
     p.add_argument("--flow-rows-change", choices=("on", "off"),
                    help="measure what flow_rows changes in the strata at 512x256 (default "
                         "on; --quick off)")
-    p.add_argument("--film", help="render film WxH (default 128x128; --quick 32x32)")
+    p.add_argument("--film", help="render film WxH (default 128x128; --quick 32x32; "
+                                  "--manylights 256x256)")
+    p.add_argument("--manylights", action="store_true",
+                   help="only manylights on reading_room (issue 11): ns per light per sample "
+                        "and time against envmap at equal error (default out "
+                        "results/bench_manylights.json)")
     return p
+
+
+def _manylights(args) -> int:
+    film = parse_wxh(args.film, "--film") if args.film else (256, 256)
+    out = Path(args.out) if args.out else Path("results") / "bench_manylights.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    result = bench.manylights_speed(film=film, progress=lambda line: print(
+        f"{PROG}: {line}", file=sys.stderr, flush=True))
+    write_json(out, result)
+    print(bench.format_manylights(result))
+    print(f"\nwrote {out}")
+    return 0
 
 
 def _main(argv: list[str]) -> int:
     args = _parser().parse_args(argv)
+    if args.manylights:
+        return _manylights(args)
     quick = args.quick
     resolutions = (tuple(parse_wxh(r.strip(), "--resolutions")
                          for r in args.resolutions.split(",")) if args.resolutions

@@ -66,7 +66,7 @@ def build_parser() -> Parser:
     p.add_argument("--n-frames", help="frame count of a built-in sequence")
     p.add_argument("--cache-dir", help="light-set cache folder ('none': no disk cache; "
                    "default: $MI_TSPENV_CACHE or ~/.cache/mi_tspenv)")
-    p.add_argument("--max-depth", help="max_depth of path/volpath")
+    p.add_argument("--max-depth", help="max_depth of path/volpath/manylights")
     p.add_argument("--exposure", default="0", help="PNG exposure in stops (default 0)")
     p.add_argument("--tonemap", default="reinhard", help="PNG tone mapping: reinhard or clip")
     p.add_argument("--mp4", action="store_true", help="also write DIR/sequence.mp4 of the PNGs")

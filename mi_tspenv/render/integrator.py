@@ -27,14 +27,18 @@ the frame's radiance (``eval``, the same texel lookup as Mitsuba's ``envmap``).
 *What MIS means for a delta light set.* The light set is read as a stratified sampler that
 places one sample in each stratum, so its sample density at a direction ``w`` is
 ``p_L(w) = 1 / W_k(w)``, the inverse solid angle of the stratum that holds ``w``; the BSDF
-sampler has its density ``p_B(w)``. Per BSDF component:
+sampler has its density ``p_B(w)``. Per BSDF (its flags at the shading point):
 
-- *diffuse* components: the light set alone (weight 1). Diffuse pixels stay deterministic and
-  free of noise, as the paper's protocol wants, and flicker only with the light sets.
-- *glossy* components: the power heuristic, ``w_B = p_B^2 / (p_B^2 + p_L^2)`` and
-  ``w_L = 1 - w_B``. The light set adds ``w_L(d_k) f_glossy(d_k) E_k V(d_k)`` per light, the
-  escaping BSDF sample ``w_B(w) f_glossy(w) L(w) / p_B(w)``. Narrow lobes (``p_B`` large) are
-  left to BSDF sampling, wide ones to the light set.
+- *no glossy component* (diffuse): the light set alone (weight 1). Diffuse pixels stay
+  deterministic and free of noise, as the paper's protocol wants, and flicker only with the
+  light sets.
+- *a glossy component* (rough conductor, rough plastic, ...): the power heuristic,
+  ``w_B = p_B^2 / (p_B^2 + p_L^2)`` and ``w_L = 1 - w_B``, over the whole BSDF value ``f``
+  (its diffuse part too: away from the glossy peak ``p_B`` is small against ``p_L`` and
+  ``w_L`` is 1 within 1e-3 or so). The light set adds ``w_L(d_k) f(d_k) E_k V(d_k)`` per
+  light, the escaping BSDF sample ``w_B(w) f(w) L(w) / p_B(w)``. Narrow lobes (``p_B``
+  large) are left to BSDF sampling, wide ones to the light set. One BSDF call per light, as
+  without MIS.
 - *delta* components (mirror, glass): BSDF sampling alone (the light set has no measure there).
 
 Because ``w_L + w_B = 1`` at every direction and both weights are smooth inside a stratum, the
@@ -153,12 +157,6 @@ class _Tables:
         return gather1(self.pixel_density, r * w + c, active)
 
 
-def _glossy_context() -> mi.BSDFContext:
-    ctx = mi.BSDFContext()
-    ctx.type_mask = int(mi.BSDFFlags.Glossy)
-    return ctx
-
-
 #: Class name of Mitsuba's ``diffuse`` BSDF, whose value the light loop computes itself.
 LAMBERTIAN = "SmoothDiffuse"
 
@@ -180,8 +178,8 @@ def lambertian_mask(scene, bsdf, active):
 def light_loop(scene, si, bsdf, env, active, glossy=False, light_density=None):
     """Sum over every light of ``env`` of BSDF x power x visibility, one shadow ray each.
 
-    Where ``glossy`` is set, the BSDF's glossy components are weighted by ``1 - w_B`` (the
-    power heuristic of BSDF sampling against the light set, ``light_density`` per light). A
+    Where ``glossy`` is set, the BSDF is weighted by ``1 - w_B`` (the power heuristic of BSDF
+    sampling against the light set, ``light_density`` per light). A
     plain ``diffuse`` BSDF is evaluated here without a call into the BSDF (the same arithmetic
     as Mitsuba's: reflectance / pi x cos); lights below the horizon cast no shadow ray.
     """
@@ -190,7 +188,6 @@ def light_loop(scene, si, bsdf, env, active, glossy=False, light_density=None):
         return mi.Color3f(0.0)
     jit = is_jit()
     ctx = mi.BSDFContext()
-    gctx = _glossy_context()
     lamb = lambertian_mask(scene, bsdf, active) & (si.wi.z > 0.0)
     albedo = (dr.select(lamb, mi.Color3f(bsdf.eval_diffuse_reflectance(si, lamb)) * dr.inv_pi,
                         0.0) if (jit or lamb) else mi.Color3f(0.0))
@@ -205,12 +202,11 @@ def light_loop(scene, si, bsdf, env, active, glossy=False, light_density=None):
                 fo = mi.Color3f(bsdf.eval(ctx, si, wo, other))
             else:
                 fo, pdf = bsdf.eval_pdf(ctx, si, wo, other)
-                fo = mi.Color3f(fo)
-                g = other & glossy & dr.any(fo != 0.0)
+                g = other & glossy
                 if jit or g:
-                    fg = mi.Color3f(bsdf.eval(gctx, si, wo, g))
-                    wb = mis_weight(pdf, gather1(light_density, i, g))
-                    fo = dr.select(g, fo - wb * fg, fo)
+                    wl = 1.0 - mis_weight(pdf, gather1(light_density, i, g))
+                    fo = dr.select(g, fo * wl, fo)
+                fo = mi.Color3f(fo)
             f = dr.select(other, fo, f)
         lit = active & dr.any(f != 0.0)
         occluded = scene.ray_test(si.spawn_ray(d), lit)
@@ -321,7 +317,7 @@ class ManyLights:
                                  sampler.next_2d(active_next), active_next)
         delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
         wo_world = si.to_world(bs.wo)
-        share = self._glossy_share(si, bsdf, tab, bs, wo_world, active_next & glossy & lnot(delta))
+        share = self._bsdf_share(tab, bs, weight, wo_world, active_next & glossy & lnot(delta))
         env_weight = dr.select(active_next, throughput * dr.select(delta, weight, share), 0.0)
         throughput = dr.select(active_next, throughput * weight, 0.0)
         eta = eta * dr.select(active_next, bs.eta, 1.0)
@@ -385,16 +381,15 @@ class ManyLights:
         mis = dr.select(ds.delta, 1.0, mis_weight(ds.pdf / n, pdf))
         return dr.select(ok, mi.Color3f(f) * mi.Color3f(w) * (n * mis), 0.0)
 
-    def _glossy_share(self, si, bsdf, tab, bs, wo_world, active):
-        """``w_B f_glossy / p_B`` at the BSDF-sampled direction (what an escape carries)."""
+    def _bsdf_share(self, tab, bs, weight, wo_world, active):
+        """``w_B f / p_B`` at the BSDF-sampled direction (what an escape carries)."""
         if not is_jit() and not active:
             return mi.Color3f(0.0)
-        fg = mi.Color3f(bsdf.eval(_glossy_context(), si, bs.wo, active))
         wb = mis_weight(bs.pdf, tab.direction_density(wo_world, active))
-        return dr.select(active & (bs.pdf > 0.0), fg * wb / dr.maximum(bs.pdf, 1e-30), 0.0)
+        return dr.select(active, mi.Color3f(weight) * wb, 0.0)
 
     def light_set(self, scene, si, bsdf, env, tab, active, glossy):
-        """Sum over every light of ``env`` of ``(f - w_B f_glossy) x power x visibility``."""
+        """Sum over every light of ``env`` of ``w_L f x power x visibility``."""
         return light_loop(scene, si, bsdf, env, active, glossy, tab.light_density)
 
     def sample_light_set_only(self, scene, ray, env, active):

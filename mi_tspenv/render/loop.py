@@ -76,7 +76,7 @@ class RenderConfig:
     n_lights, params, n_frames, cache_dir
         The emitter's light budget, method parameters, built-in frame count and cache folder.
     max_depth
-        ``max_depth`` of ``path``/``volpath``.
+        ``max_depth`` of ``path``/``volpath``/``manylights``.
     exposure, tonemap
         PNG tone mapping (see :func:`~mi_tspenv.render.outputs.tonemap`).
     mp4, fps
@@ -213,7 +213,7 @@ def plan(cfg: RenderConfig) -> dict:
     if integrator is None:
         integrator = integrator_type(scene) or "path"
     integrator_props: dict = {}
-    if cfg.max_depth is not None and integrator in ("path", "volpath"):
+    if cfg.max_depth is not None and integrator in ("path", "volpath", "manylights"):
         integrator_props["max_depth"] = int(cfg.max_depth)
         override = integrator
     mi.file_resolver().prepend(str(scene.resolve().parent))

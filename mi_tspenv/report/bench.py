@@ -224,6 +224,161 @@ def render_times(sequence: str, env_resolution: tuple[int, int], film: tuple[int
             "manylights_over_envmap": ml_ms / em_ms if em_ms > 0 else None}
 
 
+# -- manylights: ns per light per sample, and time against envmap at equal error (issue 11) ---
+
+#: The scene of :func:`manylights_speed`.
+MANYLIGHTS_SCENE = Path(__file__).resolve().parents[2] / "scenes" / "reading_room.xml"
+
+
+def equal_error_spp(spp, mse, target_mse: float) -> dict:
+    """The ``envmap`` sample count whose error equals ``target_mse``.
+
+    The measured ``mse`` (against a reference that has noise of its own) is fitted as
+    ``A / spp + C`` by least squares: ``A / spp`` is the estimator's own variance, ``C`` the
+    reference's noise. The target is corrected by the same ``C`` (its renders are compared with
+    the same reference), so the answer is ``A / (target_mse - C)``.
+
+    Returns
+    -------
+    dict
+        ``spp`` (None where the target is below the reference's noise), ``variance_constant``
+        (``A``), ``reference_mse`` (``C``), ``extrapolated`` (outside the measured range).
+    """
+    s = np.asarray(spp, dtype=np.float64)
+    m = np.asarray(mse, dtype=np.float64)
+    design = np.stack([1.0 / s, np.ones_like(s)], axis=1)
+    (a, c), *_ = np.linalg.lstsq(design, m, rcond=None)
+    c = max(float(c), 0.0)
+    left = target_mse - c
+    spp_eq = float(a / left) if a > 0 and left > 0 else None
+    return {"spp": spp_eq, "variance_constant": float(a), "reference_mse": c,
+            "extrapolated": spp_eq is None or not s.min() <= spp_eq <= s.max()}
+
+
+def _timed_renders(scenes: dict, repeats: int, progress=None) -> tuple[dict, dict]:
+    """Wall and CPU ms of each scene's render, repeated in turn; medians after the first."""
+    import drjit as dr
+    import mitsuba as mi
+
+    wall: dict = {k: [] for k in scenes}
+    cpu: dict = {k: [] for k in scenes}
+    images = {}
+    for _ in range(repeats + 1):
+        for k, scene in scenes.items():
+            t, c = time.perf_counter(), time.process_time()
+            img = mi.render(scene, seed=0)
+            dr.eval(img)
+            dr.sync_thread()
+            wall[k].append((time.perf_counter() - t) * 1e3)
+            cpu[k].append((time.process_time() - c) * 1e3)
+            images[k] = np.array(img)
+        if progress:
+            progress("manylights speed: one round of renders")
+    med = {k: {"wall_ms": float(np.median(wall[k][1:])), "cpu_ms": float(np.median(cpu[k][1:]))}
+           for k in scenes}
+    return med, images
+
+
+def manylights_speed(scene: Path = MANYLIGHTS_SCENE, film: tuple[int, int] = (256, 256),
+                     spp: int = 4, frames=(0, 60), repeats: int = 4,
+                     envmap_spp=(4, 16, 64, 256), reference_spp: int = 1024,
+                     progress=None) -> dict:
+    """``manylights`` ns per light per sample, and ``envmap`` + ``direct`` at equal error.
+
+    Per frame of the scene's sequence, in one process and in turn (so load hits all alike):
+    ``manylights`` (the default, ``max_depth`` 2), ``manylights`` with ``light_set_only``,
+    ``direct`` with the light set (the issue's baseline), and Mitsuba's ``envmap`` of the same
+    frame with ``direct`` at each of ``envmap_spp``. The error of each image is its mean squared
+    difference from ``envmap`` + ``direct`` at ``reference_spp`` (another seed), relative to the
+    reference's mean squared; :func:`equal_error_spp` then gives the ``envmap`` sample count,
+    and a linear fit of its times the milliseconds, at which ``envmap`` has ``manylights``'
+    error. Times are medians over ``repeats`` renders after a first one (compilation), wall
+    clock and process CPU time (steadier on a shared machine).
+    """
+    with tempfile.TemporaryDirectory(prefix="mi_tspenv_bench_") as tmp:
+        rows = [_manylights_frame(Path(scene), t, film, spp, repeats, tuple(envmap_spp),
+                                  reference_spp, Path(tmp), progress) for t in frames]
+    return {"scene": Path(scene).name, "film": list(film), "spp": spp, "frames": list(frames),
+            "repeats": repeats, "envmap_spp": list(envmap_spp), "reference_spp": reference_spp,
+            "machine": machine(), "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "rows": rows}
+
+
+_LIGHT_RENDERS = {"manylights": ("manylights", {}),
+                  "manylights_light_set_only": ("manylights", {"light_set_only": True}),
+                  "direct_lights": ("direct", {})}
+
+
+def _manylights_frame(scene: Path, t: int, film, spp: int, repeats: int, envmap_spp: tuple,
+                      reference_spp: int, tmp: Path, progress) -> dict:
+    """One frame of :func:`manylights_speed`."""
+    import mitsuba as mi
+
+    from ..render.scene import SceneOverrides, load_scene
+    from ..sequence import write_exr
+
+    w, h = film
+    size = {"width": str(w), "height": str(h)}
+    scenes = {k: load_scene(scene, SceneOverrides(integrator=i, integrator_props=p),
+                            spp=str(spp), frame=str(t), **size)[0]
+              for k, (i, p) in _LIGHT_RENDERS.items()}
+    env = scenes["manylights"].emitters()[0]
+    n = int(env.n)
+    path = tmp / f"frame_{t}.exr"
+    write_exr(path, env.frame_image)
+    envmap = SceneOverrides(envmap=str(path), integrator="direct")
+    for s in envmap_spp:
+        scenes[f"envmap_{s}"] = load_scene(scene, envmap, spp=str(s), **size)[0]
+    times, images = _timed_renders(scenes, repeats, progress)
+    ref = np.array(mi.render(load_scene(scene, envmap, spp=str(reference_spp), **size)[0],
+                             seed=1))
+    norm = float(ref.mean()) ** 2
+    errors = {k: float(np.mean((v - ref) ** 2) / norm) for k, v in images.items()}
+    eq = equal_error_spp(envmap_spp, [errors[f"envmap_{s}"] for s in envmap_spp],
+                         errors["manylights"])
+    em_ms = [times[f"envmap_{s}"]["wall_ms"] for s in envmap_spp]
+    slope, offset = np.polyfit(np.asarray(envmap_spp, dtype=np.float64), em_ms, 1)
+    eq["wall_ms"] = float(offset + slope * eq["spp"]) if eq["spp"] else None
+    ml_ms = times["manylights"]["wall_ms"]
+    per = w * h * spp * max(n, 1)
+    if progress:
+        progress(f"manylights speed: frame {t}, {n} lights, {ml_ms:.0f} ms")
+    return {"frame": int(t), "lights": n, "times": times, "relative_mse": errors,
+            "ns_per_light_sample": {k: times[k]["wall_ms"] * 1e6 / per for k in _LIGHT_RENDERS},
+            "ns_per_light_sample_cpu": {k: times[k]["cpu_ms"] * 1e6 / per
+                                        for k in _LIGHT_RENDERS},
+            "envmap_equal_error": eq,
+            "envmap_over_manylights": (eq["wall_ms"] / ml_ms if eq["wall_ms"] and ml_ms > 0
+                                       else None)}
+
+
+def format_manylights(result: dict) -> str:
+    """Markdown table of :func:`manylights_speed`'s result."""
+    lines = [f"`{result['scene']}`, {result['film'][0]}x{result['film'][1]}, "
+             f"{result['spp']} spp; medians of {result['repeats']} renders (wall / CPU ms); "
+             f"error: relative MSE against `envmap` + `direct` at {result['reference_spp']} "
+             f"spp.", "",
+             "| frame | lights | manylights ms | ns/light/sample | light_set_only ms | "
+             "ns/light/sample | direct (lights) ms | manylights rel. MSE | envmap spp at "
+             "equal error | envmap ms there | envmap / manylights |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in result["rows"]:
+        t, ns, eq = r["times"], r["ns_per_light_sample"], r["envmap_equal_error"]
+        cpu = r["ns_per_light_sample_cpu"]
+        spp = f"{eq['spp']:.0f}" + (" (extrapolated)" if eq["extrapolated"] else "") \
+            if eq["spp"] else "-"
+        lines.append(
+            f"| {r['frame']} | {r['lights']} | {t['manylights']['wall_ms']:.0f} / "
+            f"{t['manylights']['cpu_ms']:.0f} | {ns['manylights']:.2f} / {cpu['manylights']:.2f}"
+            f" | {t['manylights_light_set_only']['wall_ms']:.0f} / "
+            f"{t['manylights_light_set_only']['cpu_ms']:.0f} | "
+            f"{ns['manylights_light_set_only']:.2f} / {cpu['manylights_light_set_only']:.2f} | "
+            f"{t['direct_lights']['wall_ms']:.0f} / {t['direct_lights']['cpu_ms']:.0f} | "
+            f"{r['relative_mse']['manylights']:.2e} | {spp} | "
+            f"{_fmt(eq['wall_ms'])} | {_fmt(r['envmap_over_manylights'])} |")
+    return "\n".join(lines)
+
+
 def flow_rows_change(sequences=SEQUENCES, resolution: tuple[int, int] = (512, 256),
                      n_frames: int = 30) -> list[dict]:
     """What ``flow_rows`` (the one speed change that changes results) does to ``tsp``.
