@@ -126,13 +126,19 @@ def full_resolution_lights(labels: np.ndarray, ids: np.ndarray, small: np.ndarra
         np.ascontiguousarray(frame, np.float32), row_solid_angles(big_h), int(ids.size),
         mean_lum, 0.5 / SIGMA_SPACE**2, 0.5 / SIGMA_RANGE**2,
         REFINE_CONTRAST if refine else np.inf)
-    # the anchor: the input pixel holding the centre of the chosen working pixel
     r, c = direction_to_pixel(coarse.directions, h)
-    scale = h / big_h
-    ar = np.minimum(((r + 0.5) / scale).astype(np.int64), big_h - 1)
-    ac = np.minimum(((c + 0.5) / scale).astype(np.int64), 2 * big_h - 1)
-    dirs = uv_to_direction((ac + 0.5) / (2 * big_h), (ar + 0.5) / big_h)
-    return full, LightSet(ids, dirs, power, solid_angle)
+    return full, LightSet(ids, anchor_directions(h, big_h)[r, c], power, solid_angle)
+
+
+def anchor_directions(height: int, big_height: int) -> np.ndarray:
+    """``(h, 2h, 3)``: for every working pixel of an ``height``-row map, the direction of the
+    input pixel (of a ``big_height``-row map) that holds its centre, its anchor: the light of
+    a stratum whose direction is working pixel ``(r, c)`` is placed there."""
+    scale = height / big_height
+    ar = np.minimum(((np.arange(height) + 0.5) / scale).astype(np.int64), big_height - 1)
+    ac = np.minimum(((np.arange(2 * height) + 0.5) / scale).astype(np.int64),
+                    2 * big_height - 1)
+    return uv_to_direction((ac[None, :] + 0.5) / (2 * big_height), (ar[:, None] + 0.5) / big_height)
 
 
 def nearest_labels(labels: np.ndarray, height: int) -> np.ndarray:

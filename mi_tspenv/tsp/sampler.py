@@ -16,10 +16,17 @@ import numpy as np
 
 from ..lights import FrameLights, LightSet, lights_from_labels
 from ..methods import register_online
-from ..sphere import flat_solid_angles, luminance
-from .resolution import ResolutionParams, full_resolution_lights, nearest_labels, working_frame
+from ..sphere import flat_solid_angles, luminance, pixel_directions
+from .resolution import (
+    ResolutionParams,
+    anchor_directions,
+    full_resolution_lights,
+    nearest_labels,
+    working_frame,
+)
 from .strata import Strata, StrataParams, StrataState, build_strata
 from .superpixels import SuperpixelParams, TemporalSuperpixels
+from .target import TargetParams, TargetState, apply_target
 
 
 @register_online("tsp")
@@ -41,7 +48,10 @@ class TSPSampler:
         :class:`~mi_tspenv.tsp.resolution.ResolutionParams` (``work_rows``,
         ``refine_boundaries``): frames taller than ``work_rows`` are sampled at that working
         resolution and their strata brought back to the input pixels, whose powers make the
-        lights (:mod:`~mi_tspenv.tsp.resolution`).
+        lights (:mod:`~mi_tspenv.tsp.resolution`), or of
+        :class:`~mi_tspenv.tsp.target.TargetParams` (``target_error``, ``error_normals``): as
+        few lights as keep the irradiance error at or below ``target_error``
+        (:mod:`~mi_tspenv.tsp.target`).
 
     Notes
     -----
@@ -58,13 +68,16 @@ class TSPSampler:
         sp_names = {f.name for f in fields(SuperpixelParams)}
         st_names = {f.name for f in fields(StrataParams)}
         res_names = {f.name for f in fields(ResolutionParams)}
-        unknown = set(params) - sp_names - st_names - res_names
+        tg_names = {f.name for f in fields(TargetParams)}
+        unknown = set(params) - sp_names - st_names - res_names - tg_names
         if unknown:
             raise ValueError(f"tsp: unknown parameter(s) {', '.join(sorted(unknown))}")
         self.sp_params = SuperpixelParams(**{k: v for k, v in params.items() if k in sp_names})
         self.st_params = StrataParams(**{k: v for k, v in params.items() if k in st_names})
         self.res_params = ResolutionParams(**{k: v for k, v in params.items()
                                               if k in res_names})
+        self.target_params = TargetParams(**{k: v for k, v in params.items() if k in tg_names})
+        self._target_state = TargetState()
         self.superpixels = TemporalSuperpixels(self.sp_params)
         self.state = StrataState()
         self._next_id = 0
@@ -116,17 +129,28 @@ class TSPSampler:
             strata, self.state = build_strata(lum, sa_pix, sp.labels, sp.ids, self.state,
                                               params, self._new_id)
             t2 = time.perf_counter()
-            if work is frame:
-                labels = strata.labels
-                lights = lights_from_labels(frame, labels, strata.ids)
+            def make(lab: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, LightSet]:
+                if work is frame:
+                    return lab, lights_from_labels(frame, lab, ids)
+                return full_resolution_lights(lab, ids, work, frame,
+                                              self.res_params.refine_boundaries)
+
+            target_stats = {}
+            if self.target_params.target_error is None:
+                labels, lights = make(strata.labels, strata.ids)
             else:
-                labels, lights = full_resolution_lights(strata.labels, strata.ids, work, frame,
-                                                        self.res_params.refine_boundaries)
+                centres = (pixel_directions(h) if work is frame
+                           else anchor_directions(work.shape[0], h))
+                labels, lights, target_stats, self._target_state = apply_target(
+                    work, strata.labels, strata.ids, self.target_params, self._target_state,
+                    make, centres)
+                timings["target"] = (time.perf_counter() - t2) * 1e3
+            if work is not frame:
                 timings["reduce"] = t_reduce * 1e3
             timings.update(strata.timings_ms, lights=(time.perf_counter() - t2) * 1e3)
             self._pictures = (sp, strata, h)
             stats = dict(strata.stats, n_superpixels=int(sp.ids.size), births=sp.births,
-                         deaths=sp.deaths, **reseed)
+                         deaths=sp.deaths, **reseed, **target_stats)
             res = FrameLights(lights, labels, stats, timings)
         self._last, self._last_frame, self._last_params = res, frame.copy(), params
         return res

@@ -1,0 +1,151 @@
+"""The resolution study: ``tsp``'s strata and light count for the same content at several
+resolutions (issue 12).
+
+Two kinds of "the same content":
+
+- ``generated``: each built-in generator renders its frames at each resolution (point samples
+  of the same procedural scene, so the frames differ by what each pixel grid sees);
+- ``stored``: the frames rendered at the largest resolution, and their area averages at each
+  smaller one (one capture stored at several resolutions).
+
+For each, ``tsp`` runs with the working resolution (``work_rows=128``, the default), with
+nearest-pixel labels instead of the boundary decision (``refine_boundaries=False``), with a
+working resolution of 256 rows, and at the frames' own resolution (``work_rows=None``, the
+behaviour before the working resolution). Reported per frame and resolution: the light count,
+the agreement of the strata with those at 512x256 (the fraction of the sphere on which they
+coincide, :func:`~mi_tspenv.tsp.resolution.strata_agreement`) and the largest relative error of
+the lights' total power against the frame's integral.
+
+Run it with ``python scripts/resolution_study.py`` (writes ``results/RESOLUTION.md`` and
+``results/resolution_study.json``).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+#: Sequences, heights (the frames are 2H x H) and the reference height of the study.
+SEQUENCES = ("flame", "room", "sunsky")
+HEIGHTS = (128, 256, 512, 1024)
+REF_HEIGHT = 256
+#: name -> tsp parameters of each variant.
+VARIANTS = {
+    "work128": {},
+    "work128_nearest": {"refine_boundaries": False},
+    "work256": {"work_rows": 256},
+    "own": {"work_rows": None},
+}
+
+
+def _frames(name: str, heights, n_frames: int) -> dict[str, dict[int, list[np.ndarray]]]:
+    """Frames per mode (``generated``, ``stored``) and height."""
+    import cv2
+
+    from ..sequence import load_sequence
+
+    gen = {}
+    for h in heights:
+        seq = load_sequence(name, resolution=(2 * h, h), n_frames=120)
+        gen[h] = [seq[t] for t in range(n_frames)]
+    top = max(heights)
+    stored = {h: [f if h == top else np.ascontiguousarray(
+        cv2.resize(f, (2 * h, h), interpolation=cv2.INTER_AREA)) for f in gen[top]]
+        for h in heights}
+    return {"generated": gen, "stored": stored}
+
+
+def _run(frames: list[np.ndarray], params: dict) -> dict:
+    from ..methods import OnlineSampler
+    from ..sphere import frame_power
+
+    sampler = OnlineSampler("tsp", **params)
+    labels, counts, ms, err = [], [], [], 0.0
+    for f in frames:
+        t0 = time.perf_counter()
+        res = sampler.step(f)
+        ms.append((time.perf_counter() - t0) * 1e3)
+        labels.append(res.labels)
+        counts.append(len(res.lights))
+        total = frame_power(f)
+        err = max(err, float(np.max(np.abs(res.lights.total_power() - total)
+                                    / np.maximum(total, 1e-300))))
+    return {"labels": labels, "counts": counts, "ms": ms, "power_error": err}
+
+
+def study(sequences=SEQUENCES, heights=HEIGHTS, n_frames: int = 10, variants=None,
+          progress=print) -> dict:
+    """Run the study; returns rows of ``sequence, mode, variant, height`` with ``counts``,
+    ``agreement`` (per frame, with the strata at :data:`REF_HEIGHT` of the same mode and
+    variant), ``power_error`` and ``ms_median``."""
+    from ..tsp.resolution import strata_agreement
+
+    variants = variants or VARIANTS
+    heights = tuple(sorted(heights))
+    ref_h = REF_HEIGHT if REF_HEIGHT in heights else heights[len(heights) // 2]
+    rows = []
+    for name in sequences:
+        frames = _frames(name, heights, n_frames)
+        for mode, per_height in frames.items():
+            for var, params in variants.items():
+                runs = {h: _run(per_height[h], params) for h in heights}
+                for h in heights:
+                    agree = [strata_agreement(a, b) for a, b in
+                             zip(runs[h]["labels"], runs[ref_h]["labels"], strict=True)]
+                    rows.append({"sequence": name, "mode": mode, "variant": var,
+                                 "params": params, "resolution": [2 * h, h],
+                                 "counts": runs[h]["counts"], "agreement": agree,
+                                 "power_error": runs[h]["power_error"],
+                                 "ms_median": float(np.median(runs[h]["ms"][1:] or
+                                                              runs[h]["ms"]))})
+                progress(f"{name} {mode} {var}: " + ", ".join(
+                    f"{2 * h}x{h} {np.median(runs[h]['counts']):.0f}" for h in heights))
+    return {"n_frames": n_frames, "heights": list(heights), "ref_height": ref_h, "rows": rows}
+
+
+def markdown(result: dict, command: str) -> str:
+    """The study as Markdown tables."""
+    ref = result["ref_height"]
+    lines = [
+        "# Resolution independence: the same content at several resolutions (issue 12)",
+        "",
+        f"Generated by `{command}` ({result['n_frames']} frames per sequence; see "
+        "`mi_tspenv/report/resolution_study.py`). `generated`: each generator renders at "
+        "each resolution; `stored`: the frames of the largest resolution and their area "
+        "averages. Variants: `work128` the default (sampled at 256x128, boundaries decided "
+        "again at the input resolution), `work128_nearest` without that decision, `work256` "
+        "sampled at 512x256, `own` at the frames' own resolution (before the working "
+        f"resolution). `count`: median (min-max) over the frames; `vs {2 * ref}x{ref}`: the "
+        "median over the frames of the count's relative difference from the count at "
+        f"{2 * ref}x{ref}, and the mean agreement of the strata with those at {2 * ref}x{ref} "
+        "(fraction of the sphere where they coincide); `power`: the largest relative error "
+        "of the lights' total power.",
+        "",
+        f"| sequence | mode | variant | resolution | count | count vs {2 * ref}x{ref} | "
+        f"strata agree | power | ms/frame |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    refs = {(r["sequence"], r["mode"], r["variant"]): r for r in result["rows"]
+            if r["resolution"][1] == ref}
+    for r in result["rows"]:
+        base = refs[(r["sequence"], r["mode"], r["variant"])]
+        diff = np.median([abs(a - b) / max(b, 1) for a, b in
+                          zip(r["counts"], base["counts"], strict=True)])
+        c = r["counts"]
+        lines.append(
+            f"| {r['sequence']} | {r['mode']} | {r['variant']} | "
+            f"{r['resolution'][0]}x{r['resolution'][1]} | {np.median(c):.0f} "
+            f"({min(c)}-{max(c)}) | {100 * diff:.1f} % | {np.mean(r['agreement']):.3f} | "
+            f"{r['power_error']:.1e} | {r['ms_median']:.0f} |")
+    return "\n".join(lines) + "\n"
+
+
+def write(result: dict, out: Path, command: str) -> None:
+    """Write ``resolution_study.json`` and ``RESOLUTION.md`` into ``out``."""
+    from ..fileio import atomic_write_bytes, write_json
+
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "resolution_study.json", result)
+    atomic_write_bytes(out / "RESOLUTION.md", markdown(result, command).encode())

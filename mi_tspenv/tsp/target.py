@@ -1,0 +1,369 @@
+"""A target error that sets the light count: as few lights as keep the irradiance error below it.
+
+``target_error`` asks for what a scene needs instead of a superpixel count and thresholds. The
+error of a light set is the relative error of the **irradiance over the sphere of normals**,
+
+    ``e = ||E_lights - E|| / ||E||``,  ``E(n) = integral of Y(w) max(0, n . w) dw``,
+
+over ``N`` near-uniform normals (a Fibonacci sphere), ``E_lights(n) = sum_i P_i max(0, n . d_i)``
+with ``P_i`` the luminous power of light ``i`` and ``d_i`` its direction: how well the lights
+light a diffuse surface facing any way (no shadows). ``E`` is computed from the frame area
+averaged to :data:`REFERENCE_ROWS` rows (the cosine is smooth: that changes it by 2e-4 at most
+on the built-in sequences).
+
+After the merge-and-split of a frame, neighbouring strata are merged pairwise, the pair that
+changes the irradiance least first, as long as the error stays at or below the target (a greedy
+agglomeration: the error is a sum over merges, so the cheapest merges buy the most lights).
+Pairs merged on the previous frame are tried first, and a new merge must keep the error below
+:data:`NEW_MERGE_MARGIN` times the target, so the merged groups persist from frame to frame; a
+group keeps the id of the member that led it on the previous frame while that member is in it
+(else its most powerful member's). For the test, a merged light is placed where it will be made
+(the centre of the pixel holding the union's luminance-weighted mean direction), and a merge
+whose mean direction falls outside the union is not made; the lights themselves are then made
+from the merged strata as usual (exact powers, a direction inside each). The merge-and-split's
+own strata, and what it leaves for the next frame, are unchanged: the target only decides how
+many of them are lit as one. When those strata are already above the target (too few
+superpixels for it), nothing is merged and ``stats["irradiance_error"]`` says how far they are;
+more ``n_superpixels`` give more strata to start from.
+"""
+
+from __future__ import annotations
+
+import heapq
+from dataclasses import dataclass, field, replace
+from functools import lru_cache
+
+import numpy as np
+
+from ..lights import LightSet
+from ..sphere import (
+    LUMINANCE,
+    direction_to_pixel,
+    flat_solid_angles,
+    label_adjacency,
+    pixel_directions,
+    row_solid_angles,
+)
+from .superpixels import fibonacci_directions
+
+#: Rows of the frame the reference irradiance is computed from (against every pixel of a
+#: 512x256 frame, the irradiance at 128 rows differs by 0.3e-4 to 2e-4, at 64 rows by up to 6e-4).
+REFERENCE_ROWS = 128
+#: A merge that was not made on the previous frame must keep the error at or below this
+#: fraction of the target (one that was: at or below the target), so that a group is not
+#: made and unmade from frame to frame by small changes of the error.
+NEW_MERGE_MARGIN = 0.9
+#: Times the merges are made again against a lower target when the lights made from them are
+#: above the target (see :func:`apply_target`).
+ATTEMPTS = 3
+
+
+@dataclass
+class TargetParams:
+    """Parameters of the target error.
+
+    Attributes
+    ----------
+    target_error
+        Largest relative irradiance error to keep (e.g. ``0.01``); None: no target, the
+        merge-and-split's strata are the lights.
+    error_normals
+        Number of normals the irradiance error is measured over.
+    """
+
+    target_error: float | None = None
+    error_normals: int = 256
+
+    def __post_init__(self) -> None:
+        if self.target_error is not None and not self.target_error > 0:
+            raise ValueError(f"target_error: must be > 0 or None, got {self.target_error}")
+        if int(self.error_normals) < 1:
+            raise ValueError(f"error_normals: must be >= 1, got {self.error_normals}")
+
+
+@dataclass
+class TargetState:
+    """What one frame's merges leave for the next.
+
+    Attributes
+    ----------
+    group_of
+        Stratum id -> id of its merged group.
+    goal
+        The target the merges were made against (at most the target; see
+        :func:`apply_target`).
+    """
+
+    group_of: dict[int, int] = field(default_factory=dict)
+    goal: float | None = None
+
+
+@lru_cache(maxsize=4)
+def _cosines(n_normals: int, height: int) -> np.ndarray:
+    """``(N, P)`` float32 ``max(0, n . w) dOmega`` of every normal and pixel of a ``height``
+    map (cached, read-only)."""
+    normals = fibonacci_directions(n_normals)
+    cos = normals @ pixel_directions(height).reshape(-1, 3).T
+    cos = np.maximum(cos, 0.0, out=cos) * np.repeat(row_solid_angles(height), 2 * height)
+    cos = cos.astype(np.float32)
+    cos.setflags(write=False)
+    return cos
+
+
+def reference_irradiance(frame: np.ndarray, n_normals: int,
+                         rows: int = REFERENCE_ROWS) -> np.ndarray:
+    """``(N,)`` irradiance of the frame's luminance at each of ``n_normals`` Fibonacci
+    normals (from the frame's area average at ``rows`` rows at most)."""
+    import cv2
+
+    h = frame.shape[0]
+    if h > rows:
+        frame = cv2.resize(frame, (2 * rows, rows), interpolation=cv2.INTER_AREA)
+        h = rows
+    y = (frame.reshape(-1, 3).astype(np.float64) @ LUMINANCE).astype(np.float32)
+    return (_cosines(int(n_normals), h) @ y).astype(np.float64)
+
+
+def relative_error(e: np.ndarray, ref: np.ndarray) -> float:
+    """``||e - ref|| / ||ref||`` (0 for a black reference)."""
+    norm = float(np.linalg.norm(ref))
+    return float(np.linalg.norm(e - ref) / norm) if norm > 0 else 0.0
+
+
+def light_set_error(frame: np.ndarray, lights, n_normals: int = 256,
+                    rows: int = REFERENCE_ROWS) -> float:
+    """Relative irradiance error of a :class:`~mi_tspenv.lights.LightSet` for the frame
+    (reference from the frame at ``rows`` rows at most)."""
+    normals = fibonacci_directions(int(n_normals))
+    e = _lobes(lights.power @ LUMINANCE, lights.directions, normals).sum(axis=0)
+    return relative_error(e, reference_irradiance(frame, n_normals, rows))
+
+
+def _lobes(power: np.ndarray, dirs: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """``(K, N)`` irradiance of each light at each normal."""
+    return np.maximum(dirs @ normals.T, 0.0) * power[:, None]
+
+
+def merge_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs: np.ndarray,
+                    moments: np.ndarray, centres: np.ndarray, ref: np.ndarray,
+                    params: TargetParams, state: TargetState
+                    ) -> tuple[np.ndarray, np.ndarray, dict, TargetState]:
+    """Merge strata while the irradiance error stays at or below the target.
+
+    Parameters
+    ----------
+    labels
+        ``(h, w)`` int32 strata ``0 .. K-1``.
+    ids
+        ``(K,)`` their persistent ids.
+    power, dirs
+        ``(K,)`` luminous power and ``(K, 3)`` light direction of each.
+    moments
+        ``(K, 3)`` ``sum(Y dOmega w)`` over the pixels of each: a merged light's direction is
+        placed at the centre of the pixel holding the normalised sum of its members' (the
+        mean direction :func:`~mi_tspenv.lights.lights_from_labels` picks the pixel closest
+        to: a direction changed by a pixel changes the error by up to 4e-3), and a merge
+        whose mean direction falls outside the merged stratum is not made (its light would
+        not be where the estimate put it).
+    centres
+        ``(h, w, 3)``: where the light of a stratum whose mean direction falls in each pixel
+        is placed (the pixel's centre; above the working resolution, its anchor's:
+        :func:`~mi_tspenv.tsp.resolution.anchor_directions`).
+    ref
+        ``(N,)`` the frame's irradiance at the normals (:func:`reference_irradiance`).
+    params
+        :class:`TargetParams` (``target_error`` set).
+    state
+        The previous frame's :class:`TargetState`.
+
+    Returns
+    -------
+    labels : ndarray
+        ``(h, w)`` int32 merged strata ``0 .. M-1``.
+    ids : ndarray
+        ``(M,)`` the id of each merged stratum (one of its members').
+    stats : dict
+        ``irradiance_error`` (after the merges), ``irradiance_error_before``,
+        ``target_merges``, ``n_strata`` and ``n_strata_before_target``.
+    state : TargetState
+        For the next frame.
+    """
+    normals = fibonacci_directions(int(params.error_normals))
+    k = ids.size
+    own_power = np.asarray(power, np.float64)
+    power = own_power.copy()
+    mean = np.array(moments, np.float64)
+    lobes = _lobes(power, dirs, normals)
+    total = lobes.sum(axis=0)
+    before = err = relative_error(total, ref)
+    target = float(params.target_error)
+    parent = np.arange(k)
+    adj: list[set[int]] = [set() for _ in range(k)]
+    for a, b in label_adjacency(labels).tolist():
+        adj[a].add(b)
+        adj[b].add(a)
+    last = [state.group_of.get(int(s), -1 - i) for i, s in enumerate(ids.tolist())]
+    version = np.zeros(k, np.int64)
+    merges = 0
+    h = labels.shape[0]
+
+    def root(s: int) -> int:
+        while parent[s] != s:
+            parent[s] = parent[parent[s]]
+            s = parent[s]
+        return s
+
+    def merged(i: int, j: int) -> tuple[np.ndarray, bool]:
+        """The merged light of ``i`` and ``j``, at the centre of the pixel holding their mean
+        direction (where :func:`~mi_tspenv.lights.lights_from_labels` puts it), and whether
+        that pixel is in one of them."""
+        m = mean[i] + mean[j]
+        norm = np.sqrt(m @ m)
+        if not norm > 0:  # a black pair: no light to place
+            return np.zeros(len(normals)), True
+        r, c = direction_to_pixel(m / norm, h)
+        lobe = np.maximum(normals @ centres[r, c], 0.0) * (power[i] + power[j])
+        return lobe, root(int(labels[r, c])) in (i, j)
+
+    def entry(i: int, j: int) -> tuple:
+        """Heap entry of merging ``i`` and ``j``: the irradiance it changes (merges made on
+        the last frame first)."""
+        delta = merged(i, j)[0] - lobes[i] - lobes[j]
+        return (last[i] != last[j], float(np.sqrt(delta @ delta)), i, j, version[i],
+                version[j])
+
+    heap = []
+    if err <= target:
+        pairs = np.array([(i, j) for i in range(k) for j in adj[i] if i < j], np.int64)
+        if pairs.size:
+            a, b = pairs[:, 0], pairs[:, 1]
+            m = mean[a] + mean[b]
+            norm = np.sqrt((m * m).sum(axis=1))
+            d = np.where(norm[:, None] > 0, m / np.maximum(norm, 1e-300)[:, None], dirs[b])
+            delta = (np.maximum(d @ normals.T, 0.0) * (power[a] + power[b])[:, None]
+                     - lobes[a] - lobes[b])
+            cost = np.sqrt((delta * delta).sum(axis=1))
+            heap = [(last[i] != last[j], c, i, j, 0, 0)
+                    for i, j, c in zip(a.tolist(), b.tolist(), cost.tolist(), strict=True)]
+    heapq.heapify(heap)
+    while heap:
+        new, _, i, j, vi, vj = heapq.heappop(heap)
+        if version[i] != vi or version[j] != vj or parent[i] != i or parent[j] != j:
+            continue
+        if power[i] > power[j]:  # the more powerful one absorbs the other
+            i, j = j, i
+        lobe, ok = merged(i, j)
+        trial = total - lobes[i] - lobes[j] + lobe
+        e = relative_error(trial, ref)
+        if not ok or e > (NEW_MERGE_MARGIN * target if new else target):
+            continue
+        total, err = trial, e
+        power[j] += power[i]
+        mean[j] += mean[i]
+        lobes[j] = lobe
+        parent[i] = j
+        version[j] += 1
+        for n in adj[i]:
+            adj[n].discard(i)
+            if n != j:
+                adj[n].add(j)
+                adj[j].add(n)
+        adj[j].discard(j)
+        adj[i] = set()
+        for n in adj[j]:
+            heapq.heappush(heap, entry(min(j, n), max(j, n)))
+        merges += 1
+    while True:  # every stratum to its group's root
+        nxt = parent[parent]
+        if np.array_equal(nxt, parent):
+            break
+        parent = nxt
+    roots, group = np.unique(parent, return_inverse=True)
+    # a group's id: that of its leader on the last frame if still in it, else of its most
+    # powerful member (always one of its own members' ids, so unique)
+    best = np.full(roots.size, -1)
+    for s in np.argsort(-own_power, kind="stable").tolist():
+        if best[group[s]] < 0:
+            best[group[s]] = s
+    led = np.array([state.group_of.get(int(s)) == int(s) for s in ids.tolist()], bool)
+    for s in np.flatnonzero(led).tolist():
+        lead = best[group[s]]
+        if not led[lead] or own_power[s] > own_power[lead]:
+            best[group[s]] = s
+    new_ids = ids[best]
+    new_state = TargetState({int(ids[s]): int(new_ids[group[s]]) for s in range(k)})
+    stats = {"irradiance_error": err, "irradiance_error_before": before,
+             "target_merges": merges, "n_strata_before_target": k, "n_strata": int(roots.size)}
+    return group[labels].astype(np.int32), new_ids, stats, new_state
+
+
+
+def apply_target(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray, params: TargetParams,
+                 state: TargetState, make, centres: np.ndarray
+                 ) -> tuple[np.ndarray, LightSet, dict, TargetState]:
+    """:func:`merge_to_target` of a frame's strata, checked with the lights they make.
+
+    Parameters
+    ----------
+    frame
+        ``(h, 2h, 3)`` the frame the strata are of (the working frame).
+    labels, ids
+        Its strata and their ids.
+    params, state
+        :class:`TargetParams` (``target_error`` set) and the previous :class:`TargetState`.
+    make
+        ``make(labels, ids) -> (labels, LightSet)``: the strata and lights the sampler makes
+        of strata of ``frame`` (at the input resolution).
+    centres
+        Where a light falling in each pixel of ``frame`` is made (see
+        :func:`merge_to_target`).
+
+    Returns
+    -------
+    labels, lights, stats, state
+        The strata and lights made, ``stats`` of :func:`merge_to_target` (with
+        ``irradiance_error`` the error of the lights made) and the state for the next frame.
+
+    Notes
+    -----
+    The lights made can light a little differently from the merges' estimate. So their error is
+    measured, and when it is above the target the merges are made again against a
+    proportionally lower goal (up to :data:`ATTEMPTS` times; then the strata are left
+    unmerged). The goal carries over to the next frame (and rises back towards the target by
+    5 % a frame while the lights made stay below 90 % of it), so the count does not jump
+    between frames that need a lower goal and frames that do not.
+    """
+    from ._strata_kernels import weighted_label_sums
+
+    target = float(params.target_error)
+    n_normals = int(params.error_normals)
+    normals = fibonacci_directions(n_normals)
+    ref = reference_irradiance(frame, n_normals)
+    full, lights = make(labels, ids)
+    power = lights.power @ LUMINANCE
+    h = frame.shape[0]
+    moments = weighted_label_sums(labels.ravel().astype(np.int64),
+                                  (frame.reshape(-1, 3) @ LUMINANCE) * flat_solid_angles(h),
+                                  pixel_directions(h).reshape(-1, 3), ids.size)
+
+    def error(ls: LightSet) -> float:
+        return relative_error(_lobes(ls.power @ LUMINANCE, ls.directions, normals).sum(0), ref)
+
+    goal = target if state.goal is None else min(target, state.goal)
+    for _ in range(ATTEMPTS):
+        merged, new_ids, stats, new_state = merge_to_target(
+            labels, ids, power, lights.directions, moments, centres, ref,
+            replace(params, target_error=goal), state)
+        if stats["target_merges"] == 0:
+            break
+        out, made = make(merged, new_ids)
+        err = error(made)
+        if err <= target:
+            stats["irradiance_error"] = err
+            new_state.goal = goal if err > 0.9 * target else min(target, 1.05 * goal)
+            return out, made, stats, new_state
+        goal *= 0.9 * target / err
+    stats = {"irradiance_error": error(lights), "irradiance_error_before": error(lights),
+             "target_merges": 0, "n_strata_before_target": int(ids.size),
+             "n_strata": int(ids.size)}
+    return full, lights, stats, TargetState({int(s): int(s) for s in ids.tolist()}, goal)
