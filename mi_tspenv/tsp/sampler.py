@@ -104,7 +104,7 @@ class TSPSampler:
         if n_lights is not None:
             params = replace(params, max_lights=int(n_lights))
         if (self._last is not None and params == self._last_params
-                and np.array_equal(frame, self._last_frame)):
+                and _same_frame(frame, self._last_frame)):
             return self._repeat()
         h, w = frame.shape[:2]
         t0 = time.perf_counter()
@@ -182,3 +182,11 @@ class TSPSampler:
         last = self._last
         stats = dict(last.stats, unchanged=True, reseeded=False)
         return FrameLights(last.lights, last.labels, stats, {k: 0.0 for k in last.timings_ms})
+
+
+def _same_frame(a: np.ndarray, b: np.ndarray) -> bool:
+    """``numpy.array_equal(a, b)``, which for frames that differ (nearly always) mostly looks
+    at every 61st value only."""
+    if a.shape != b.shape:
+        return False
+    return bool(np.array_equal(a.ravel()[::61], b.ravel()[::61]) and np.array_equal(a, b))
