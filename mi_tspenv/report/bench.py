@@ -2,8 +2,9 @@
 
 For every built-in sequence and resolution, one worker process times all the sampling methods
 on the same frames, frame by frame in turn (so a change of load on the machine hits every
-method alike): ``tsp`` per stage (flow, superpixels, mapping, merge-and-split, lights; the
-median over the frames after the first, and the first frame apart), and the online baselines
+method alike): ``tsp`` per stage (reduce to the working resolution, flow, superpixels,
+mapping, merge-and-split, lights; the median over the frames after the first, and the first
+frame apart), and the online baselines
 (``mediancut``, ``sis``, ``hsw``, ``q2tree``) with ``tsp``'s light count of each frame, as the
 paper compares them; ``sts``, offline, is timed over the whole sequence and divided by the
 frames. Wall-clock and CPU milliseconds are both kept (CPU time is steadier on a shared
@@ -33,7 +34,7 @@ import numpy as np
 from ..methods import OFFLINE_KIND, ONLINE_KIND, budget_from_tsp, info, names
 
 #: Resolutions ``(W, H)`` of the full benchmark, and of ``--quick``.
-RESOLUTIONS = ((128, 64), (256, 128), (512, 256), (1024, 512))
+RESOLUTIONS = ((128, 64), (256, 128), (512, 256), (1024, 512), (2048, 1024))
 QUICK_RESOLUTIONS = ((128, 64), (256, 128))
 #: Built-in sequences benchmarked, and the paper's sequence each stands for (Table 1).
 SEQUENCES = ("flame", "room", "sunsky")
@@ -42,12 +43,19 @@ PAPER_SEQUENCE = {"flame": "grace_flame", "room": "readingroom"}
 ONLINE = names(ONLINE_KIND)
 OFFLINE = names(OFFLINE_KIND)
 #: ``tsp``'s stages as the benchmark names them -> the keys of its ``timings_ms``.
-STAGES = {"flow": "flow", "superpixels": "refine", "mapping": "mapping",
+STAGES = {"reduce": "reduce", "flow": "flow", "superpixels": "refine", "mapping": "mapping",
           "merge_split": "merge_split", "lights": "lights"}
 #: The real-time target: ``tsp`` end to end at 512x256, ms per frame.
 TARGET_MS = 33.0
 #: The memory target at 1024x512, MiB.
 TARGET_MIB = 1024.0
+#: Issue 12's targets: ``tsp`` ms per frame at 1024x512 and 2048x1024, at most this many times
+#: q2-tree's time on the same frames, peak memory at 2048x1024 (MiB), the first frame at most
+#: this many steady frames.
+TARGET_MS_AT = {(1024, 512): 33.0, (2048, 1024): 66.0}
+TARGET_OVER_Q2TREE = 3.0
+TARGET_MIB_2048 = 1536.0
+TARGET_FIRST_OVER_STEADY = 10.0
 
 #: Table 1 of the paper: seconds for the whole sequence (120 frames), on a 4-core i5 3.0 GHz.
 PAPER_TABLE1 = {
@@ -110,7 +118,10 @@ def time_methods(frames: np.ndarray, methods: list[str]) -> dict:
     -------
     dict
         Per method: ``ms_median`` and ``cpu_ms_median`` (frames after the first), ``ms_first``,
-        ``lights_median``; for ``tsp`` also ``stages_ms`` (medians) and ``stages_first_ms``.
+        ``lights_median``; for ``tsp`` also ``stages_ms`` (medians), ``stages_first_ms`` and,
+        per baseline, ``over`` (the median over the frames after the first of tsp's time over
+        the baseline's on the same frame: the two ran one after the other, so a change of
+        load hits both) and ``cpu_over`` (the same of CPU time).
         Offline methods: ``ms_median`` is the whole run divided by the frames.
     """
     from ..methods import OnlineSampler, sample_sequence
@@ -147,6 +158,15 @@ def time_methods(frames: np.ndarray, methods: list[str]) -> dict:
         med["other"] = max(0.0, out["tsp"]["ms_median"] - sum(med.values()))
         out["tsp"]["stages_ms"] = med
         out["tsp"]["stages_first_ms"] = stages[0]
+        rest = slice(1, None) if len(frames) > 1 else slice(None)
+        out["tsp"]["over"], out["tsp"]["cpu_over"] = {}, {}
+        for m in online:
+            if m == "tsp":
+                continue
+            for key, times in (("over", wall), ("cpu_over", cpu)):
+                r = [a / b for a, b in zip(times["tsp"][rest], times[m][rest], strict=True)
+                     if b > 0]
+                out["tsp"][key][m] = float(np.median(r)) if r else None
     for m in methods:
         if m in OFFLINE:
             c0, w0 = time.process_time(), time.perf_counter()
@@ -528,10 +548,12 @@ def method_ratios(runs: list[dict]) -> list[dict]:
 
 
 def summarize(runs: list[dict], memory: list[dict]) -> dict:
-    """Growth exponents and the targets: tsp at 512x256, its growth, its memory at 1024x512."""
+    """Growth exponents and the targets: tsp at 512x256 (issue 6), at 1024x512 and 2048x1024,
+    against q2-tree on the same frames, its growth above 512x256, its first frame and its
+    memory at 1024x512 and 2048x1024 (issue 12)."""
     growth: dict[str, dict] = {}
     for m in ONLINE + OFFLINE:
-        per_seq, local = {}, []
+        per_seq, local, above = {}, [], {}
         for s in sorted({r["sequence"] for r in runs}):
             rows = sorted((r for r in runs if r["sequence"] == s and m in r["methods"]),
                           key=lambda r: r["pixels"])
@@ -542,15 +564,34 @@ def summarize(runs: list[dict], memory: list[dict]) -> dict:
                 per_seq[s] = e
                 local.append([growth_exponent(px[i:i + 2], ms[i:i + 2])
                               for i in range(len(px) - 1)])
+            big = [i for i, p in enumerate(px) if p >= 512 * 256]
+            e = growth_exponent([px[i] for i in big], [ms[i] for i in big])
+            if e is not None:
+                above[s] = e
         if per_seq:
             growth[m] = {"per_sequence": per_seq,
                          "median": float(np.median(list(per_seq.values()))),
                          # between consecutive resolutions, the median over the sequences
-                         "local": [float(np.median(c)) for c in zip(*local, strict=True)]}
-    at512 = [r["methods"]["tsp"]["ms_median"] for r in runs
-             if tuple(r["resolution"]) == (512, 256) and "tsp" in r["methods"]]
-    mem1024 = [m["peak_rss_mib"] for m in memory
-               if m["method"] == "tsp" and tuple(m["resolution"]) == (1024, 512)]
+                         "local": [float(np.median(c)) for c in zip(*local, strict=True)],
+                         # fit over 512x256 and above, the median over the sequences
+                         "above_512x256": (float(np.median(list(above.values())))
+                                           if above else None)}
+
+    def tsp_at(wh):
+        return [r["methods"]["tsp"]["ms_median"] for r in runs
+                if tuple(r["resolution"]) == wh and "tsp" in r["methods"]]
+
+    def peak(wh):
+        return [m["peak_rss_mib"] for m in memory
+                if m["method"] == "tsp" and tuple(m["resolution"]) == wh]
+
+    at512, mem1024, mem2048 = tsp_at((512, 256)), peak((1024, 512)), peak((2048, 1024))
+    over = [r["methods"]["tsp"]["over"]["q2tree"] for r in runs
+            if "tsp" in r["methods"] and r["methods"]["tsp"].get("over", {}).get("q2tree")]
+    first = [r["methods"]["tsp"]["ms_first"] / r["methods"]["tsp"]["ms_median"] for r in runs
+             if "tsp" in r["methods"] and r["methods"]["tsp"]["ms_median"] > 0
+             and r["pixels"] >= 512 * 256]
+    above = growth.get("tsp", {}).get("above_512x256")
     targets = {
         "tsp_ms_512x256": max(at512) if at512 else None,
         "tsp_ms_512x256_met": (max(at512) <= TARGET_MS) if at512 else None,
@@ -559,6 +600,22 @@ def summarize(runs: list[dict], memory: list[dict]) -> dict:
         "tsp_peak_mib_1024x512": max(mem1024) if mem1024 else None,
         "tsp_peak_mib_1024x512_met": (max(mem1024) < TARGET_MIB) if mem1024 else None,
     }
+    for wh, limit in TARGET_MS_AT.items():
+        ms = tsp_at(wh)
+        key = f"tsp_ms_{wh[0]}x{wh[1]}"
+        targets[key] = max(ms) if ms else None
+        targets[key + "_met"] = (max(ms) <= limit) if ms else None
+    targets.update({
+        "tsp_over_q2tree_max": max(over) if over else None,
+        "tsp_over_q2tree_met": (max(over) <= TARGET_OVER_Q2TREE) if over else None,
+        "tsp_growth_above_512x256": above,
+        "tsp_growth_above_512x256_met": (above <= 1.0) if above is not None else None,
+        "tsp_first_over_steady_max": max(first) if first else None,
+        "tsp_first_over_steady_met": (max(first) <= TARGET_FIRST_OVER_STEADY) if first
+        else None,
+        "tsp_peak_mib_2048x1024": max(mem2048) if mem2048 else None,
+        "tsp_peak_mib_2048x1024_met": (max(mem2048) <= TARGET_MIB_2048) if mem2048 else None,
+    })
     return {"growth": growth, "targets": targets}
 
 
@@ -571,7 +628,7 @@ def format_table(result: dict) -> str:
     baselines = [m for m in ONLINE + OFFLINE if m != "tsp"]
     for s in result["config"]["sequences"]:
         lines.append(f"\n{s}: ms per frame (median, wall clock; tsp per stage)")
-        head = (["res", "flow", "superpx", "mapping", "merge", "lights", "other", "tsp",
+        head = (["res", "reduce", "flow", "superpx", "mapping", "merge", "lights", "other", "tsp",
                  "tsp cpu", "tsp 1st", "lights#"] + baselines)
         lines.append(" ".join(f"{h:>9s}" for h in head))
         for r in (r for r in result["runs"] if r["sequence"] == s):
@@ -602,6 +659,17 @@ def format_table(result: dict) -> str:
             res = f"{m['resolution'][0]}x{m['resolution'][1]}"
             lines.append(f"  {m['method']:9s} {m['sequence']:6s} {res:>9s}: "
                          f"{m['peak_rss_mib']:7.0f} [{m['delta_rss_mib']:6.0f}]")
+    same = [r for r in result["runs"] if r["methods"]["tsp"].get("over")]
+    if same:
+        lines.append("\ntsp's time over each online baseline's on the same frames (median of "
+                     "per-frame ratios, wall clock; CPU time in brackets)")
+        for r in same:
+            t = r["methods"]["tsp"]
+            res = f"{r['resolution'][0]}x{r['resolution'][1]}"
+            items = ", ".join(f"{m} {v:.2f} [{t['cpu_over'][m]:.2f}]"
+                              for m, v in t["over"].items() if v is not None)
+            lines.append(f"  {r['sequence']:6s} {res:>9s}: {items}; first frame "
+                         f"{t['ms_first'] / t['ms_median']:.1f}x a steady one")
     g = result["summary"]["growth"]
     lines.append("\ngrowth exponent of ms per frame against pixels (1 = linear; between "
                  "consecutive resolutions in brackets): "
