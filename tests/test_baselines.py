@@ -602,3 +602,19 @@ def test_sample_sequence_entry_point():
         pytest.skip(f"method registry not importable: {e}")
     for outs_m in outs.values():
         assert [len(o.lights) for o in outs_m] == [12, 12, 12]
+
+
+def test_sts_flicker_without_motion_keeps_its_cells():
+    # the whole map brightens and dims by 30 %: the distribution inside every cell is the
+    # same, so the shares do not change and no cell is cut in time; the energies do change
+    base = two_segment_sequence(32)[0]
+    frames = [base * f for f in (1.0, 1.3, 0.8, 1.2, 0.9, 1.25)]
+    shape = spatiotemporal_sampling(frames, 20)
+    energy = spatiotemporal_sampling(frames, 20, change="energy", temporal_threshold=0.05)
+    assert shape[0].stats["time_splits"] == 0 and shape[0].stats["mean_cell_frames"] == 6
+    assert all(np.array_equal(o.lights.ids, shape[0].lights.ids) for o in shape)
+    for t, o in enumerate(shape):
+        check_regions(frames[t], o, 20)  # power is still each frame's own
+    assert energy[0].stats["time_splits"] > 0 and energy[0].stats["mean_cell_frames"] < 6
+    with pytest.raises(ValueError, match="change"):
+        spatiotemporal_sampling(frames, 20, change="colour")

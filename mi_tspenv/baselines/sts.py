@@ -14,14 +14,30 @@ Choices where the paper is silent, or where this implementation departs from it:
   belonging to the cell of its centre, a cell split only when both halves hold a pixel).
 - Importance of a cell: its energy per frame (luminance times solid angle, averaged over its
   frames); the cell of largest importance is taken first.
-- Content change: the cell's four sub-cells two half-levels down are its coarse content; the
-  relative mean absolute deviation over time of their energies, ``V``, is compared with
-  ``temporal_threshold`` (0.05). Above it the cell is split in time at the frame that best
-  separates the content (the two-segment least-squares change point of the sub-cell energies);
-  below it, in space. A static run of frames has ``V = 0`` and is never cut inside. A change
-  confined to one spatial half (the other half's ``V`` is under the threshold) is split in space
-  first, so the static half keeps its lights across the change and the cut in time is made
-  lower down, around the change.
+- Content change: the cell's four sub-cells two half-levels down are its coarse content, taken
+  as their *shares* of the cell's energy in each frame (``change="shape"``); the relative mean
+  absolute deviation over time of the shares, ``V``, is compared with ``temporal_threshold``
+  (0.1). Above it the cell is split in time at the frame that best separates the content (the
+  two-segment least-squares change point of the shares); below it, in space. A static run of
+  frames has ``V = 0`` and is never cut inside. A change confined to one spatial half (the
+  other half's ``V`` is under the threshold) is split in space first, so the static half keeps
+  its lights across the change and the cut in time is made lower down, around the change.
+- Why shares, and 0.1 (tuned to the paper's intent: strata that persist over segments of
+  time). A light's power is each frame's exact integral over its region, so a region whose
+  radiance only scales (a fire flickering, a lamp dimming) keeps a good light without a cut; a
+  cut is needed where the distribution *inside* the cell moves. The earlier reading compared
+  the sub-cells' energies themselves (``change="energy"``) with 0.05: any flicker above 5 %
+  cut every cell in time, and on ``flame`` (128x64, 24-30 frames, tsp's per-frame counts) a
+  cell lasted 1.5 frames on average, re-stratifying almost every frame. Measured there with
+  ``mean_cell_frames`` (the mean over frames of the mean span of the frame's cells; per-frame
+  / constant budget): energy 0.05: 1.6 / 1.5 (flame), 4.0 / 4.1 (room), 1.5 / 1.6 (sunsky);
+  shares 0.1: 5.5 / 5.6, 9.5 / 10.5, 2.5 / 3.8. Against one light per pixel (E(t), RMSE, tsp's
+  constant budget) 0.1 lowered E(t) on all three (flame 0.0016 -> 0.0014, room 0.0092 ->
+  0.0073, sunsky 0.0059 -> 0.0049) for an RMSE 5-7 % higher; 0.2 lasts longer still but
+  costs more RMSE on ``room`` and more E(t) there; 0.4 breaks ``room``
+  (``python scripts/coherence_study.py`` reports the old setting beside the new one).
+- Importance of a cell is not changed by that tuning: the text of Wan et al. 2011 was not at
+  hand here to check its exact importance metric, so this is our choice, stated as such.
 - Budgets: ``n_lights`` is a per-frame list (or an int for every frame; None: ``default_lights``
   = 64). A spatial split adds a light to every frame of the cell, so it is made only while all
   of them are under budget; a cell whose frames are partly at budget is first split in time at a
@@ -103,6 +119,7 @@ class _Run:
         energy_sorted: np.ndarray,
         budgets: np.ndarray,
         temporal_threshold: float,
+        change: str = "shape",
     ) -> None:
         self.tree = tree
         self.cs = np.zeros((energy_sorted.shape[0], energy_sorted.shape[1] + 1))
@@ -110,6 +127,7 @@ class _Run:
         self.budgets = budgets
         self.count = np.ones(budgets.size, dtype=np.int64)
         self.tau = float(temporal_threshold)
+        self.change = change
         self.stats = {"time_splits": 0, "forced_time_splits": 0, "space_splits": 0}
 
     def node_energy(self, node: Node, t0: int, t1: int) -> np.ndarray:
@@ -121,9 +139,19 @@ class _Run:
         subs = _sub_nodes(self.tree, node)
         return np.stack([self.node_energy(s, t0, t1) for s in subs], axis=1)
 
-    def variation(self, node: Node, t0: int, t1: int) -> float:
-        """Relative mean absolute deviation over time of the sub-cell energies."""
+    def content(self, node: Node, t0: int, t1: int) -> np.ndarray:
+        """``(frames, 4)`` content of the node's sub-cells: their energies (``change="energy"``)
+        or their shares of the node's energy in each frame (``"shape"``; a frame with no energy
+        in the node has no share)."""
         sub = self.sub_energy(node, t0, t1)
+        if self.change == "energy":
+            return sub
+        tot = sub.sum(axis=1, keepdims=True)
+        return np.divide(sub, tot, out=np.zeros_like(sub), where=tot > 0.0)
+
+    def variation(self, node: Node, t0: int, t1: int) -> float:
+        """Relative mean absolute deviation over time of the sub-cells' content."""
+        sub = self.content(node, t0, t1)
         tot = float(sub.sum())
         return float(np.abs(sub - sub.mean(axis=0)).sum() / tot) if tot > 0.0 else 0.0
 
@@ -151,7 +179,7 @@ class _Run:
                     and min(self.variation(ch, t0, t1) for ch in _children(node)) <= self.tau
                 )
                 if not localized:
-                    k, _ = _change_point(self.sub_energy(node, t0, t1))
+                    k, _ = _change_point(self.content(node, t0, t1))
                     self._push_time(heap, cell, t0 + k)
                     self.stats["time_splits"] += 1
                     continue
@@ -170,7 +198,7 @@ class _Run:
                 continue
             # split in time between full and not-full frames
             allowed = full[1:] != full[:-1]
-            k, _ = _change_point(self.sub_energy(node, t0, t1), allowed)
+            k, _ = _change_point(self.content(node, t0, t1), allowed)
             self._push_time(heap, cell, t0 + k)
             self.stats["forced_time_splits"] += 1
         return final
@@ -200,7 +228,8 @@ def sts(
     n_lights: list[int] | int | None = None,
     *,
     default_lights: int = 64,
-    temporal_threshold: float = 0.05,
+    temporal_threshold: float = 0.1,
+    change: str = "shape",
 ) -> list[FrameLights]:
     """Spatio-temporal sampling of a whole sequence.
 
@@ -215,6 +244,9 @@ def sts(
         The budget when ``n_lights`` is None.
     temporal_threshold
         Relative content change of a cell above which it is split in time.
+    change
+        What a cell's content is: ``"shape"`` (default), the shares of its sub-cells in its
+        energy, frame by frame; ``"energy"``, their energies.
 
     Returns
     -------
@@ -238,6 +270,8 @@ def sts(
                 f"frame 0's {frames[0].shape[1]}x{frames[0].shape[0]}"
             )
     budgets = _budgets(n_lights, n_frames, default_lights)
+    if change not in ("shape", "energy"):
+        raise ValueError(f"change: {change!r} is not 'shape' or 'energy'")
     tree = OctaTree(h)
     sa = row_solid_angles(h)
     energy = np.empty((n_frames, tree.n_pixels))
@@ -259,7 +293,7 @@ def sts(
     cells: list[tuple[int, int, Node]] = []
     run_stats = {"time_splits": 0, "forced_time_splits": 0, "space_splits": 0}
     for r0, r1 in runs:
-        run = _Run(tree, energy[r0:r1], budgets[r0:r1], temporal_threshold)
+        run = _Run(tree, energy[r0:r1], budgets[r0:r1], temporal_threshold, change)
         for c0, c1, node in run.run():
             cells.append((c0 + r0, c1 + r0, node))
         for k, v in run.stats.items():

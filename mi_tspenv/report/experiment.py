@@ -60,6 +60,10 @@ TSP_LADDER: tuple[dict, ...] = tuple(
 CALIBRATION_FRAMES = 8
 #: Seeds of the reference and of the second reference (noise floor).
 REFERENCE_SEEDS = (1001, 2002)
+#: Budget modes of the baselines: ``frame``, ``k`` times ``tsp``'s count of each frame (the
+#: paper's protocol), and ``constant``, ``k`` times its mean over the sequence (a count that
+#: jumps from frame to frame hurts methods that cannot follow it).
+BUDGET_MODES = ("frame", "constant")
 
 
 @dataclass
@@ -146,6 +150,25 @@ FULL = StudyConfig(
 
 def _log(msg: str) -> None:
     print(f"[experiment {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+def mode_budgets(counts: Sequence[int], k: float, mode: str = "frame") -> list[int]:
+    """Per-frame light budgets at factor ``k`` of ``tsp``'s ``counts`` in a budget ``mode``.
+
+    ``frame``: ``round(k N_t)`` for every frame ``t``; ``constant``: ``round(k mean(N))`` for
+    every frame. Never below 1 (a budget of 1 lets every method light a black frame with none).
+
+    Raises
+    ------
+    ValueError
+        For a mode not in :data:`BUDGET_MODES`.
+    """
+    if mode == "frame":
+        return [max(1, int(round(k * c))) for c in counts]
+    if mode == "constant":
+        b = max(1, int(round(k * float(np.mean(counts))))) if len(counts) else 1
+        return [b] * len(counts)
+    raise ValueError(f"budget mode: {mode!r} is not one of {', '.join(BUDGET_MODES)}")
 
 
 def budget_label(k: float) -> str:

@@ -1,0 +1,80 @@
+"""``coherence_study``: flicker and accuracy of every light-set method on a fair comparison.
+
+::
+
+    python scripts/coherence_study.py [--frames 24] [--env-res 128x64] [--res 48x48]
+        [--ref-spp 1024] [--cases flame-grace_flame,...] [--data ../shared/data]
+        [--sts-sweep] [--out results]
+
+Writes ``OUT/COHERENCE.md``, ``OUT/coherence.json``, ``OUT/coherence.csv`` and
+``OUT/coherence_frames.csv`` (see :mod:`mi_tspenv.report.coherence_study`).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from .args import Parser, UsageError, parse_wxh, positive_int, run_main
+
+PROG = "coherence_study"
+
+
+def main_impl(argv: list[str]) -> int:
+    """Parse ``argv``, run the study and write its results."""
+    from ..report.coherence_study import (
+        DATA,
+        STS_BEFORE,
+        STS_SWEEP,
+        CoherenceConfig,
+        default_cases,
+        study,
+        write,
+    )
+
+    p = Parser(prog=PROG, description="Coherence study: E(t) (raw and normalised) and RMSE "
+               "of every light-set method, baselines at per-frame and constant budgets, "
+               "against envmap and one light per pixel; checks tsp's targets.")
+    p.add_argument("--frames", default="24", help="frames per case (default 24, >= 2)")
+    p.add_argument("--env-res", default="128x64", help="environment WxH (default 128x64)")
+    p.add_argument("--res", default="48x48", help="film WxH (default 48x48)")
+    p.add_argument("--ref-spp", default="1024", help="envmap reference spp (default 1024)")
+    p.add_argument("--cases", help="comma-separated subset of the case names")
+    p.add_argument("--data", default=str(DATA),
+                   help="folder with museum.exr and hall.hdr (cases skipped when absent)")
+    p.add_argument("--sts-sweep", action="store_true",
+                   help="also run the STS settings of the tuning sweep")
+    p.add_argument("--out", default="results", help="output folder (default results)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    args = p.parse_args(argv)
+    n = positive_int(args.frames, "--frames")
+    if n < 2:
+        raise UsageError(f"--frames: E(t) needs at least 2 frames, got {n}")
+    env_res = parse_wxh(args.env_res, "--env-res")
+    if env_res[0] != 2 * env_res[1]:
+        raise UsageError(f"--env-res: a lat-long resolution must be 2:1 (W = 2H), got "
+                         f"{env_res[0]}x{env_res[1]}")
+    cases = default_cases(Path(args.data))
+    if args.cases:
+        names = [c.strip() for c in args.cases.split(",") if c.strip()]
+        known = {c.name for c in cases}
+        for name in names:
+            if name not in known:
+                raise UsageError(f"--cases: unknown {name!r} (choose from "
+                                 f"{', '.join(sorted(known))})")
+        cases = tuple(c for c in cases if c.name in names)
+    cfg = CoherenceConfig(cases=cases, n_frames=n, film=parse_wxh(args.res, "--res"),
+                          env_res=env_res, ref_spp=positive_int(args.ref_spp, "--ref-spp"),
+                          sts_variants=dict(STS_SWEEP if args.sts_sweep else STS_BEFORE))
+    command = ("python scripts/coherence_study.py " + " ".join(argv)).strip()
+    log = (lambda s: None) if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
+    summary, frame_rows = study(cfg, log=log, command=command)
+    md = write(summary, frame_rows, Path(args.out))
+    print(f"{PROG}: wrote {md}", file=sys.stderr)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point: exit status 0, or 2 with one line on stderr for bad input."""
+    return run_main(PROG, main_impl, argv)

@@ -1,0 +1,515 @@
+"""The coherence study (issue 10, part 3): does ``tsp`` flicker least, on a fair comparison?
+
+For every case (a sequence on a scene: the study's three sequences on their scenes, the real
+maps of ``../shared/data`` turning 0.5 and 2 degrees a frame when present, and the stress
+sequences ``sun`` and ``switch``) it
+
+1. samples the frames with ``tsp`` (its own count ``N_t``), with the paper's variant
+   (``tsp-paper``, :func:`paper_params`) and with every baseline in both budget modes
+   (:func:`mi_tspenv.report.experiment.mode_budgets`): ``frame``, ``tsp``'s count of each frame
+   (the paper's protocol), and ``constant``, its mean over the sequence;
+2. renders every light set with ``manylights`` through pixel centres, and the two references:
+   Mitsuba's ``envmap`` with ``direct`` at ``ref_spp`` samples per pixel (one seed for every
+   frame) and one light per environment pixel;
+3. reports, per case, reference and run, the mean RMSE, E(t) (Eq. 9) and E(t) normalised by the
+   reference's mean luminance, and checks the targets (:func:`check_targets`): ``tsp``'s E(t) at
+   most the lower of q2-tree's and STS's, each in its better budget mode, and ``tsp``'s RMSE at
+   most every baseline's in either mode.
+
+Images stay in memory (nothing is written but the results), so the study is small enough for a
+2-core machine: :data:`DEFAULT` takes about 10-15 minutes there when it is idle.
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+#: Where the shared real maps live, relative to a checkout.
+DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
+#: The baselines of the comparison (each run in both budget modes).
+BASELINES = ("mediancut", "sis", "hsw", "q2tree", "sts")
+#: The temporally coherent baselines whose E(t) ``tsp`` must beat.
+COHERENT = ("q2tree", "sts")
+#: References: Mitsuba's continuous ``envmap`` and one light per environment pixel.
+REFERENCES = ("envmap", "pixels")
+#: Metrics of the study (lower is better).
+METRICS = ("rmse", "E", "E_norm")
+#: The temporal metrics of the E(t) target.
+E_METRICS = ("E", "E_norm")
+#: STS settings reported beside the default, outside the targets: the setting before it was
+#: tuned (:mod:`mi_tspenv.baselines.sts`).
+STS_BEFORE = {"sts-energy-0.05": {"change": "energy", "temporal_threshold": 0.05}}
+#: The sweep behind the tuning (``--sts-sweep``).
+STS_SWEEP = {**STS_BEFORE, **{f"sts-shape-{tau:g}": {"change": "shape", "temporal_threshold": tau}
+                              for tau in (0.05, 0.2, 0.4)}}
+#: Columns of ``coherence.csv`` and ``coherence_frames.csv``.
+COLUMNS = ("case", "reference", "run", "method", "mode", "variant", "frames", "lights", "rmse",
+           "E", "E_norm", "sts_cell_frames")
+FRAME_COLUMNS = ("case", "reference", "run", "frame", "lights", "rmse", "E", "E_norm")
+
+
+@dataclass(frozen=True)
+class Case:
+    """One sequence on one scene.
+
+    Attributes
+    ----------
+    name
+        Its label in tables.
+    spec
+        What :func:`mi_tspenv.load_sequence` loads.
+    scene
+        A scene of ``scenes/`` (or a path).
+    params
+        Generator parameters (``source``, ``degrees_per_frame``, ...).
+    """
+
+    name: str
+    spec: str
+    scene: str
+    params: dict = field(default_factory=dict)
+
+
+def default_cases(data: Path = DATA) -> tuple[Case, ...]:
+    """The cases of the issue; the turntables only where ``data`` holds the maps."""
+    cases = [Case("flame-grace_flame", "flame", "grace_flame.xml"),
+             Case("room-reading_room", "room", "reading_room.xml"),
+             Case("sunsky-spheres", "sunsky", "spheres.xml")]
+    for name in ("museum.exr", "hall.hdr"):
+        if (data / name).is_file():
+            for deg in (0.5, 2.0):
+                cases.append(Case(f"{Path(name).stem}-{deg:g}deg", "turntable", "spheres.xml",
+                                  {"source": str(data / name), "degrees_per_frame": deg}))
+    cases += [Case("sun-spheres", "sun", "spheres.xml"),
+              Case("switch-spheres", "switch", "spheres.xml")]
+    return tuple(cases)
+
+
+@dataclass
+class CoherenceConfig:
+    """What the study renders.
+
+    Attributes
+    ----------
+    cases
+        The cases.
+    n_frames
+        Frames of each sequence.
+    film
+        Film ``(width, height)``.
+    env_res
+        Environment ``(W, H)``.
+    ref_spp
+        Samples per pixel of the ``envmap`` reference.
+    baselines
+        The baselines (each in both budget modes).
+    paper
+        Also run the paper's variant of ``tsp`` (:func:`paper_params`).
+    sts_variants
+        Other STS settings, name -> parameters, run in both budget modes and reported outside
+        the targets.
+    """
+
+    cases: tuple[Case, ...]
+    n_frames: int = 24
+    film: tuple[int, int] = (48, 48)
+    env_res: tuple[int, int] = (128, 64)
+    ref_spp: int = 1024
+    baselines: tuple[str, ...] = BASELINES
+    paper: bool = True
+    sts_variants: dict = field(default_factory=lambda: dict(STS_BEFORE))
+
+
+def _log(msg: str) -> None:
+    import sys
+
+    print(f"[coherence {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+def paper_params() -> dict:
+    """The parameters of ``tsp`` as the paper has it: ``preset="paper"`` where the sampler has
+    that preset, else the switches it stands for (no tracked split parts, the literal split
+    mean, the plain k-center and, where the sampler has it, Eq. 8 on the whole mapped set)."""
+    from dataclasses import fields
+
+    from ..methods import OnlineSampler
+    from ..tsp.strata import StrataParams
+
+    try:
+        OnlineSampler("tsp", preset="paper")
+        return {"preset": "paper"}
+    except (TypeError, ValueError):
+        pass
+    params = {"track_splits": False, "steady_split": False, "weighted_split": False}
+    if "eq8_whole_set" in {f.name for f in fields(StrataParams)}:
+        params["eq8_whole_set"] = True
+    return params
+
+
+# --------------------------------------------------------------------------------------------
+# Sampling
+# --------------------------------------------------------------------------------------------
+
+
+def load_case_frames(case: Case, n_frames: int, env_res: tuple[int, int]) -> list[np.ndarray]:
+    """The cleaned frames of a case."""
+    from ..generators import GENERATORS
+    from ..sequence import clean_frame, load_sequence
+
+    extra = {"n_frames": n_frames, **case.params} if case.spec in GENERATORS else {}
+    seq = load_sequence(case.spec, tuple(env_res), **extra)
+    n = min(len(seq), n_frames)
+    return [np.array(clean_frame(seq[t])[0]) for t in range(n)]
+
+
+def sample_case(frames: Sequence[np.ndarray], baselines: Sequence[str] = BASELINES,
+                paper: bool = True, sts_variants: dict | None = None) -> dict[str, dict]:
+    """Every light-set run of one case: run name -> ``{"method", "mode", "variant",
+    "results"}``.
+
+    ``tsp`` and ``tsp-paper`` choose their own counts (mode ``own``); each baseline is run as
+    ``<method>-frame`` and ``<method>-constant`` (:func:`~.experiment.mode_budgets` at ``k = 1``
+    of ``tsp``'s counts), and each of ``sts_variants`` (name -> STS parameters) as
+    ``<name>-frame`` and ``<name>-constant`` with ``variant`` True.
+    """
+    from ..methods import sample_sequence
+    from .experiment import BUDGET_MODES, mode_budgets
+
+    frames = list(frames)
+    base = sample_sequence(frames, "tsp")
+    runs = {"tsp": {"method": "tsp", "mode": "own", "variant": False, "results": base}}
+    if paper:
+        runs["tsp-paper"] = {"method": "tsp-paper", "mode": "own", "variant": False,
+                             "results": sample_sequence(frames, "tsp", **paper_params())}
+    counts = [max(1, len(r.lights)) for r in base]
+    todo = [(m, m, {}, False) for m in baselines]
+    todo += [(name, "sts", p, True) for name, p in (sts_variants or {}).items()]
+    for name, m, params, variant in todo:
+        for mode in BUDGET_MODES:
+            res = sample_sequence(frames, m, n_lights=mode_budgets(counts, 1.0, mode), **params)
+            runs[f"{name}-{mode}"] = {"method": name, "mode": mode, "variant": variant,
+                                      "results": res}
+    return runs
+
+
+def cell_frames(results: Sequence) -> float | None:
+    """STS: the mean, over frames, of the mean number of frames its cells span
+    (``stats["mean_cell_frames"]``); None for other methods."""
+    v = [r.stats["mean_cell_frames"] for r in results if "mean_cell_frames" in r.stats]
+    return float(np.mean(v)) if v else None
+
+
+# --------------------------------------------------------------------------------------------
+# Rendering and metrics
+# --------------------------------------------------------------------------------------------
+
+
+def render_case(case: Case, frames: Sequence[np.ndarray], runs: dict[str, dict],
+                cfg: CoherenceConfig, log: Callable[[str], None] = _log
+                ) -> tuple[dict[str, list[np.ndarray]], dict[str, list[np.ndarray]]]:
+    """The renders of every run and the two references: ``(images, references)``."""
+    from .experiment import (
+        PrecomputedLights,
+        StudyConfig,
+        _Scenes,
+        _show_envmap,
+        _show_lights,
+        pixel_lights,
+        scene_path,
+    )
+    from .pixelcentres import render_centres
+
+    n = len(frames)
+    # the emitter is loaded with a built-in sequence and then handed the case's frames
+    scfg = StudyConfig(name="coherence", combos=(), n_frames=n, film=tuple(cfg.film),
+                       env_res=tuple(cfg.env_res))
+    images: dict[str, list[np.ndarray]] = {}
+    refs: dict[str, list[np.ndarray]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        scenes = _Scenes(scene_path(case.scene), "flame", scfg, frames[0], Path(tmp))
+        scene_l, params_l, env_l, eid_l = scenes.get("lights")
+        for name, run in runs.items():
+            t0 = time.perf_counter()
+            lights = PrecomputedLights(run["results"])
+            out = []
+            for t in range(n):
+                _show_lights(params_l, env_l, eid_l, lights, frames, t)
+                out.append(render_centres(scene_l, 1, 0))
+            images[name] = out
+            log(f"{case.name}: {name} ({time.perf_counter() - t0:.1f} s)")
+        out = []
+        for t in range(n):
+            px = PrecomputedLights([pixel_lights(frames[t]) if i == t else None
+                                    for i in range(n)])
+            _show_lights(params_l, env_l, eid_l, px, frames, t)
+            out.append(render_centres(scene_l, 1, 0))
+        refs["pixels"] = out
+        t0 = time.perf_counter()
+        scene_e, params_e, _, eid_e = scenes.get("envmap")
+        out = []
+        for t in range(n):
+            _show_envmap(params_e, eid_e, frames[t])
+            out.append(render_centres(scene_e, cfg.ref_spp, 1001, sampler="multijitter"))
+        refs["envmap"] = out
+        log(f"{case.name}: references ({time.perf_counter() - t0:.1f} s)")
+    return images, refs
+
+
+def frame_metrics(images: Sequence[np.ndarray], refs: Sequence[np.ndarray]) -> dict:
+    """Per frame: RMSE (every frame), E(t) and normalised E(t) (NaN on frame 0)."""
+    from ..metrics import rmse, temporal_inconsistency
+
+    n = len(images)
+    nan = np.array([math.nan])
+    e = temporal_inconsistency(images, refs) if n > 1 else np.zeros(0)
+    en = temporal_inconsistency(images, refs, normalise=True) if n > 1 else np.zeros(0)
+    return {"rmse": np.array([rmse(a, b) for a, b in zip(images, refs, strict=True)]),
+            "E": np.concatenate([nan, e]), "E_norm": np.concatenate([nan, en])}
+
+
+def _mean(v) -> float | None:
+    a = np.asarray(v, dtype=np.float64)
+    a = a[np.isfinite(a)]
+    return float(a.mean()) if a.size else None
+
+
+def case_rows(case: Case, runs: dict[str, dict], images: dict[str, list[np.ndarray]],
+              refs: dict[str, list[np.ndarray]]) -> tuple[list[dict], list[dict]]:
+    """Summary rows (one per reference and run) and per-frame rows of one case."""
+    rows, frame_rows = [], []
+    for ref in REFERENCES:
+        for name, run in runs.items():
+            fm = frame_metrics(images[name], refs[ref])
+            counts = [len(r.lights) for r in run["results"]]
+            rows.append({"case": case.name, "reference": ref, "run": name,
+                         "method": run["method"], "mode": run["mode"],
+                         "variant": bool(run.get("variant")), "frames": len(counts),
+                         "lights": float(np.mean(counts)),
+                         **{m: _mean(fm[m]) for m in METRICS},
+                         "sts_cell_frames": cell_frames(run["results"])})
+            for t, c in enumerate(counts):
+                frame_rows.append({"case": case.name, "reference": ref, "run": name,
+                                   "frame": t, "lights": c,
+                                   **{m: float(fm[m][t]) for m in METRICS}})
+    return rows, frame_rows
+
+
+# --------------------------------------------------------------------------------------------
+# Targets (pure functions of the summary rows)
+# --------------------------------------------------------------------------------------------
+
+
+def best_mode(rows: Sequence[dict], method: str, metric: str) -> tuple[str, float] | None:
+    """A baseline's better budget mode for ``metric`` (lower is better) among ``rows`` (one
+    case and reference): ``(mode, value)``, or None when it has no value."""
+    cand = [(r[metric], r["mode"]) for r in rows
+            if r["method"] == method and r.get(metric) is not None
+            and math.isfinite(r[metric])]
+    if not cand:
+        return None
+    value, mode = min(cand)
+    return mode, value
+
+
+def check_targets(rows: Sequence[dict], subject: str = "tsp") -> list[dict]:
+    """The targets of one case and reference, for the run ``subject``.
+
+    For each E metric of :data:`E_METRICS`: ``subject``'s value at most the lowest of the
+    :data:`COHERENT` baselines, each in its better budget mode. For RMSE: at most the lowest of
+    every baseline (runs whose method is not a ``tsp`` variant) in either mode. Rows marked
+    ``variant`` (other STS settings) are left out.
+
+    Returns
+    -------
+    list of dict
+        ``{"metric", "tsp", "rival", "rival_mode", "rival_value", "met", "ratio"}`` per target
+        (``ratio``: subject / rival; ``met`` None when a value is missing).
+    """
+    me = next((r for r in rows if r["run"] == subject), None)
+    rows = [r for r in rows if not r.get("variant")]
+    out = []
+    for metric in (*E_METRICS, "rmse"):
+        if metric == "rmse":
+            methods = sorted({r["method"] for r in rows if not r["method"].startswith("tsp")})
+        else:
+            methods = [m for m in COHERENT if any(r["method"] == m for r in rows)]
+        best = None
+        for m in methods:
+            b = best_mode(rows, m, metric)
+            if b is not None and (best is None or b[1] < best[2]):
+                best = (m, b[0], b[1])
+        mine = None if me is None else me.get(metric)
+        ok = None if mine is None or best is None else bool(mine <= best[2])
+        out.append({"metric": metric, "tsp": mine, "rival": best[0] if best else None,
+                    "rival_mode": best[1] if best else None,
+                    "rival_value": best[2] if best else None, "met": ok,
+                    "ratio": mine / best[2] if ok is not None and best[2] > 0 else None})
+    return out
+
+
+def all_targets(rows: Sequence[dict], subject: str = "tsp") -> list[dict]:
+    """:func:`check_targets` for every case and reference, each result with its ``case`` and
+    ``reference``."""
+    out = []
+    keys = list(dict.fromkeys((r["case"], r["reference"]) for r in rows))
+    for case, ref in keys:
+        sub = [r for r in rows if r["case"] == case and r["reference"] == ref]
+        for t in check_targets(sub, subject):
+            out.append({"case": case, "reference": ref, **t})
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Report
+# --------------------------------------------------------------------------------------------
+
+
+def _f(v: float | None, digits: int = 4) -> str:
+    if v is None or not math.isfinite(v):
+        return "-"
+    return f"{v:.{digits}g}"
+
+
+LABELS = {"tsp": "tsp", "tsp-paper": "tsp (paper)", "mediancut": "median cut",
+          "sis": "structured IS", "hsw": "HSW", "q2tree": "q2-tree", "sts": "STS"}
+
+
+def targets_table(targets: Sequence[dict]) -> list[str]:
+    """Markdown: one row per case and reference, each target's values and verdict."""
+    keys = list(dict.fromkeys((t["case"], t["reference"]) for t in targets))
+    by = {(t["case"], t["reference"], t["metric"]): t for t in targets}
+    lines = ["| case | reference | E(t): tsp / best of q2-tree, STS | E(t) / mean: tsp / best "
+             "| RMSE: tsp / best baseline |", "|---|---|---|---|---|"]
+
+    def cell(t: dict | None) -> str:
+        if t is None:
+            return "-"
+        mark = {True: "**met**", False: "missed", None: "?"}[t["met"]]
+        rival = f"{LABELS.get(t['rival'], t['rival'])}, {t['rival_mode']}" if t["rival"] else "-"
+        return f"{_f(t['tsp'])} / {_f(t['rival_value'])} ({rival}): {mark}"
+
+    for case, ref in keys:
+        lines.append(f"| {case} | {ref} | " + " | ".join(
+            cell(by.get((case, ref, m))) for m in ("E", "E_norm", "rmse")) + " |")
+    return lines
+
+
+def case_table(rows: Sequence[dict]) -> list[str]:
+    """Markdown: every run of one case against both references."""
+    runs = list(dict.fromkeys(r["run"] for r in rows))
+    by = {(r["run"], r["reference"]): r for r in rows}
+    lines = ["| method | budget | lights | RMSE (envmap) | E(t) | E(t) / mean | RMSE (1 light/"
+             "pixel) | E(t) | E(t) / mean | STS cell frames |", "|" + "---|" * 10]
+    for name in runs:
+        a, b = by.get((name, "envmap"), {}), by.get((name, "pixels"), {})
+        r = a or b
+        lines.append(f"| {LABELS.get(r['method'], r['method'])} | {r['mode']} | "
+                     f"{_f(r['lights'], 4)} | " + " | ".join(
+                         _f(x.get(m)) for x in (a, b) for m in METRICS)
+                     + f" | {_f(r.get('sts_cell_frames'), 3)} |")
+    return lines
+
+
+def markdown(summary: dict) -> str:
+    """``COHERENCE.md``."""
+    cfg = summary["config"]
+    rows, targets = summary["rows"], summary["targets"]
+    met = [t for t in targets if t["met"] is not None]
+    n_met = sum(1 for t in met if t["met"])
+    by_metric = {m: [t for t in met if t["metric"] == m] for m in ("E", "E_norm", "rmse")}
+    out = [
+        "# Coherence study: flicker and accuracy on a fair comparison",
+        "",
+        f"Generated by `{summary.get('command') or 'python scripts/coherence_study.py'}` "
+        f"(`mi_tspenv.report.coherence_study`) in {summary['wall_s'] / 60:.1f} min; every "
+        "number comes from `coherence.json` / `coherence.csv` / `coherence_frames.csv` here. "
+        "Per-source decomposition of tsp's flicker: `FLICKER.md` (the `coherence` study).",
+        "",
+        "## Set-up",
+        "",
+        f"- {cfg['n_frames']} frames per case, film {cfg['film'][0]}x{cfg['film'][1]}, "
+        f"environment {cfg['env_res'][0]}x{cfg['env_res'][1]}; light sets rendered with "
+        "`manylights` through pixel centres.",
+        "- Budgets: `tsp` and `tsp (paper)` choose their own counts; every baseline runs with "
+        "tsp's count of each frame (`frame`, the paper's protocol) and with a constant count, "
+        "tsp's mean over the sequence (`constant`). A baseline's better mode is taken per "
+        "metric.",
+        f"- `tsp (paper)`: `{summary['paper_params']}`.",
+        f"- References: Mitsuba's `envmap` with `direct`, {cfg['ref_spp']} spp of "
+        "`multijitter`, one seed for every frame (`envmap`); one light per environment pixel "
+        "(`pixels`, exact, deterministic).",
+        "- E(t): Eq. 9 on luminance, mean over frames 1..T-1; `E(t) / mean`: the same with "
+        "both images of each frame pair divided by the reference's mean luminance over the "
+        "pair (comparable across cases).",
+        "",
+        "## Targets",
+        "",
+        "tsp's E(t) at most the lowest of q2-tree and STS (each in its better budget mode); "
+        "tsp's RMSE at most every baseline's (either mode).",
+        "",
+        f"Met: {n_met} of {len(met)} (E(t): "
+        f"{sum(t['met'] for t in by_metric['E'])}/{len(by_metric['E'])}, E(t) / mean: "
+        f"{sum(t['met'] for t in by_metric['E_norm'])}/{len(by_metric['E_norm'])}, RMSE: "
+        f"{sum(t['met'] for t in by_metric['rmse'])}/{len(by_metric['rmse'])}).",
+        "",
+        *targets_table(targets),
+        "",
+        "## Every run, per case",
+        "",
+        "`STS cell frames`: the mean over frames of the mean number of frames the frame's STS "
+        "cells span (their lights keep their place and id that long). `sts-energy-0.05`: STS as "
+        "it was before it was tuned (`mi_tspenv/baselines/sts.py`), outside the targets.",
+        "",
+    ]
+    for case in dict.fromkeys(r["case"] for r in rows):
+        out += [f"### {case}", "", *case_table([r for r in rows if r["case"] == case]), ""]
+    out += ["## Files", "",
+            "- `coherence.json`: the configuration, every summary row and target.",
+            "- `coherence.csv`: one row per case, reference and run; `coherence_frames.csv`: "
+            "one row per case, reference, run and frame (RMSE, E(t), E(t) / mean).", ""]
+    return "\n".join(out)
+
+
+def write(summary: dict, frame_rows: Sequence[dict], out: Path) -> Path:
+    """Write ``coherence.json``, ``coherence.csv``, ``coherence_frames.csv`` and
+    ``COHERENCE.md`` into ``out``; the Markdown's path."""
+    from ..fileio import atomic_write_bytes, write_json
+    from .evaluate import _jsonable, write_csv
+
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / "coherence.json", _jsonable(summary))
+    write_csv(out / "coherence.csv", summary["rows"], COLUMNS)
+    write_csv(out / "coherence_frames.csv", frame_rows, FRAME_COLUMNS)
+    md = out / "COHERENCE.md"
+    atomic_write_bytes(md, markdown(summary).encode())
+    return md
+
+
+def study(cfg: CoherenceConfig, log: Callable[[str], None] = _log,
+          command: str | None = None) -> tuple[dict, list[dict]]:
+    """Run the study: ``(summary, frame_rows)`` (see :func:`write`)."""
+    t_start = time.perf_counter()
+    rows: list[dict] = []
+    frame_rows: list[dict] = []
+    for case in cfg.cases:
+        t0 = time.perf_counter()
+        frames = load_case_frames(case, cfg.n_frames, cfg.env_res)
+        runs = sample_case(frames, cfg.baselines, cfg.paper, cfg.sts_variants)
+        log(f"{case.name}: sampled {len(runs)} runs ({time.perf_counter() - t0:.1f} s)")
+        images, refs = render_case(case, frames, runs, cfg, log)
+        r, fr = case_rows(case, runs, images, refs)
+        rows += r
+        frame_rows += fr
+    summary = {"config": {**asdict(cfg), "cases": [asdict(c) for c in cfg.cases]},
+               "command": command, "paper_params": paper_params() if cfg.paper else None,
+               "wall_s": time.perf_counter() - t_start, "rows": rows,
+               "targets": all_targets(rows)}
+    return summary, frame_rows
+

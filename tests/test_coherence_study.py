@@ -1,0 +1,123 @@
+"""The coherence study (issue 10): budget modes, the targets' logic, the report, the CLI and a
+tiny run end to end. No ../shared data: the turntable cases are left out when it is absent."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from synthetic import disc_frame
+
+from mi_tspenv.cli.coherence_study import main
+from mi_tspenv.report import coherence_study as cs
+from mi_tspenv.report.experiment import mode_budgets
+
+
+def test_mode_budgets():
+    counts = [6, 54, 10, 9]
+    assert mode_budgets(counts, 1.0, "frame") == counts
+    assert mode_budgets(counts, 0.5, "frame") == [3, 27, 5, 4]  # round half to even: 4.5 -> 4
+    assert mode_budgets(counts, 1.0, "constant") == [20] * 4  # mean 19.75
+    assert mode_budgets([0, 0, 1], 1.0, "constant") == [1, 1, 1]  # never below 1
+    assert mode_budgets([], 1.0, "constant") == []
+    with pytest.raises(ValueError, match="budget mode"):
+        mode_budgets(counts, 1.0, "mean")
+
+
+def moving_discs(n: int = 4, height: int = 16) -> list[np.ndarray]:
+    """A bright disc moving along the equator and one growing brighter."""
+    return [disc_frame(height, [(0.2 + 0.02 * t, 0.5, 0.3, 40.0),
+                                (0.7, 0.3, 0.25, 10.0 + 5.0 * t)]) for t in range(n)]
+
+
+def test_sample_case_runs_every_baseline_in_both_modes():
+    frames = moving_discs()
+    runs = cs.sample_case(frames, baselines=("mediancut", "q2tree"), paper=True,
+                          sts_variants={"sts-x": {"change": "energy"}})
+    assert set(runs) == {"tsp", "tsp-paper", "mediancut-frame", "mediancut-constant",
+                         "q2tree-frame", "q2tree-constant", "sts-x-frame", "sts-x-constant"}
+    counts = [max(1, len(r.lights)) for r in runs["tsp"]["results"]]
+    assert [len(r.lights) for r in runs["mediancut-frame"]["results"]] == counts
+    const = mode_budgets(counts, 1.0, "constant")
+    for name in ("mediancut-constant", "q2tree-constant", "sts-x-constant"):
+        assert [len(r.lights) for r in runs[name]["results"]] == const
+    assert runs["sts-x-frame"]["variant"] and not runs["q2tree-frame"]["variant"]
+    assert runs["tsp-paper"]["mode"] == "own"
+    assert cs.cell_frames(runs["sts-x-frame"]["results"]) >= 1.0
+    assert cs.cell_frames(runs["tsp"]["results"]) is None
+
+
+def row(run: str, method: str, mode: str, rmse: float, e: float, variant: bool = False):
+    return {"case": "c", "reference": "pixels", "run": run, "method": method, "mode": mode,
+            "variant": variant, "rmse": rmse, "E": e, "E_norm": 10 * e}
+
+
+def test_best_mode_and_targets():
+    rows = [row("tsp", "tsp", "own", 0.010, 0.0020),
+            row("tsp-paper", "tsp-paper", "own", 0.001, 0.0001),  # a tsp variant: no rival
+            row("q2tree-frame", "q2tree", "frame", 0.012, 0.0030),
+            row("q2tree-constant", "q2tree", "constant", 0.013, 0.0018),
+            row("sts-frame", "sts", "frame", 0.009, 0.0025),
+            row("sts-constant", "sts", "constant", 0.011, 0.0022),
+            row("hsw-frame", "hsw", "frame", 0.015, 0.0001),  # not a coherent rival for E
+            row("sts-old-frame", "sts-old", "frame", 0.0001, 0.00001, variant=True)]
+    assert cs.best_mode(rows, "q2tree", "E") == ("constant", 0.0018)
+    assert cs.best_mode(rows, "q2tree", "rmse") == ("frame", 0.012)
+    assert cs.best_mode(rows, "nope", "E") is None
+    t = {x["metric"]: x for x in cs.check_targets(rows)}
+    assert t["E"]["rival"] == "q2tree" and t["E"]["rival_mode"] == "constant"
+    assert t["E"]["met"] is False and t["E"]["ratio"] == pytest.approx(0.0020 / 0.0018)
+    assert t["E_norm"]["met"] is False
+    assert (t["rmse"]["rival"], t["rmse"]["rival_mode"]) == ("sts", "frame")
+    assert t["rmse"]["met"] is False
+    better = [dict(r, E=0.0017, E_norm=0.017, rmse=0.008) if r["run"] == "tsp" else r
+              for r in rows]
+    assert all(x["met"] for x in cs.check_targets(better))
+    missing = [r for r in rows if r["run"] != "tsp"]
+    assert all(x["met"] is None for x in cs.check_targets(missing))
+
+
+def test_markdown_counts_the_targets():
+    rows = [row("tsp", "tsp", "own", 0.010, 0.0020),
+            row("q2tree-frame", "q2tree", "frame", 0.012, 0.0030),
+            row("sts-frame", "sts", "frame", 0.011, 0.0010)]
+    rows += [dict(r, reference="envmap") for r in rows]
+    for r in rows:
+        r.update(frames=3, lights=5.0, sts_cell_frames=2.0 if r["method"] == "sts" else None)
+    summary = {"config": {"n_frames": 3, "film": [8, 8], "env_res": [16, 8], "ref_spp": 4},
+               "paper_params": {}, "wall_s": 6.0, "rows": rows,
+               "targets": cs.all_targets(rows)}
+    md = cs.markdown(summary)
+    # per reference: E missed (STS 0.001), E_norm missed, RMSE met
+    assert "Met: 2 of 6 (E(t): 0/2, E(t) / mean: 0/2, RMSE: 2/2)" in md
+    assert "| c | pixels | 0.002 / 0.001 (STS, frame): missed" in md
+
+
+def test_cli_bad_input(capsys):
+    assert main(["--frames", "1"]) == 2
+    assert main(["--env-res", "100x64"]) == 2
+    assert main(["--cases", "nope"]) == 2
+    err = capsys.readouterr().err
+    assert "--frames" in err and "--env-res" in err and "nope" in err
+    assert "Traceback" not in err
+
+
+@pytest.mark.slow
+def test_tiny_study_end_to_end(tmp_path, jit):
+    out = tmp_path / "res"
+    assert main(["--frames", "3", "--env-res", "32x16", "--res", "12x12", "--ref-spp", "4",
+                 "--cases", "flame-grace_flame", "--data", str(tmp_path), "--out", str(out),
+                 "--quiet"]) == 0
+    summary = json.loads((out / "coherence.json").read_text())
+    runs = {r["run"] for r in summary["rows"]}
+    assert {"tsp", "tsp-paper", "q2tree-frame", "q2tree-constant", "sts-constant",
+            "sts-energy-0.05-frame"} <= runs
+    assert len(summary["targets"]) == 2 * 3  # two references x three targets
+    for r in summary["rows"]:
+        assert r["rmse"] is not None and math.isfinite(r["rmse"]) and r["E"] is not None
+    md = (out / "COHERENCE.md").read_text()
+    assert "## Targets" in md and "flame-grace_flame" in md
+    frames = (out / "coherence_frames.csv").read_text().splitlines()
+    assert len(frames) == 1 + 2 * len(runs) * 3
