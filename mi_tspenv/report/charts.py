@@ -27,6 +27,18 @@ _OTHER_FAMILIES = {
 _FAMILIES = [(m.name, m.label, m.colour) for m in METHODS.values() if m.kind != RENDER_KIND]
 _FAMILIES.insert(1, ("tsp-strata", *_OTHER_FAMILIES["tsp-strata"]))
 _FAMILIES += [(k, *v) for k, v in _OTHER_FAMILIES.items() if k != "tsp-strata"]
+
+
+def _lighter(colour: str) -> str:
+    """``#rrggbb`` halfway to white."""
+    return "#" + "".join(f"{(int(colour[i:i + 2], 16) + 255) // 2:02x}" for i in (1, 3, 5))
+
+
+# a baseline at a constant budget (``<name>-const``), right after the baseline
+for _m in [m for m in METHODS.values() if m.kind != RENDER_KIND and not m.self_sized]:
+    _i = next(i for i, f in enumerate(_FAMILIES) if f[0] == _m.name)
+    _FAMILIES.insert(_i + 1, (f"{_m.name}-const", f"{_m.label}, constant budget",
+                              _lighter(_m.colour)))
 #: Colour of each method family (see :func:`family`).
 COLOURS = {name: colour for name, _, colour in _FAMILIES}
 #: Display names.
@@ -46,11 +58,14 @@ FONT = "font-family:Helvetica,Arial,sans-serif"
 
 def family(run: dict | str) -> str:
     """The method family of a run (summary entry or run name): ``tsp``, ``tsp-strata``, a
-    baseline's name, ``envmap-fixed`` or ``envmap-frame``."""
+    baseline's name (``<name>-const`` at a constant budget: run ``<name>-lights-const-x<k>``),
+    ``envmap-fixed`` or ``envmap-frame``."""
     name = run if isinstance(run, str) else run.get("run", "")
     if name in ("reference", "reference2", "pixels", "pixels2"):
         return name
     parts = name.split("-")
+    if "const" in parts[1:]:
+        return parts[0] + "-const"
     if parts[0] == "envmap":
         return "envmap-" + (parts[1] if len(parts) > 1 else "fixed")
     if parts[0] == "tsp" and len(parts) > 1 and parts[1] == "strata":

@@ -190,7 +190,7 @@ def summarise(rows: Sequence[dict]) -> dict:
 def run_params(run: Run) -> dict:
     """The parameters that identify a run in tables (from its ``run.json``)."""
     info = run.info
-    keep = ("method", "mode", "budget", "seed", "integrator", "spp", "kind", "label",
+    keep = ("method", "mode", "budget", "budget_mode", "seed", "integrator", "spp", "kind", "label",
             "sequence", "scene", "params", "n_lights")
     out = {k: info[k] for k in keep if k in info}
     if "scene" in out:

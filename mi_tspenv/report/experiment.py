@@ -9,7 +9,10 @@ For every sequence and scene of a :class:`StudyConfig` it
    ``k < 1`` the budget is its cap (its least important strata are merged), and at ``k > 1`` it
    is run with the parameters of :data:`TSP_LADDER` (more superpixels, a lower merge threshold
    ``alpha``) whose count on the first frames comes closest to ``k N_t``, capped at ``k N_t``;
-   the counts it actually used are reported;
+   the counts it actually used are reported. Each baseline also runs at a constant budget,
+   ``round(k mean(N))`` for every frame (:data:`BUDGET_MODES`, :func:`mode_budgets`; runs
+   ``<method>-lights-const-x<k>``), since a count that jumps from frame to frame hurts methods
+   that cannot follow it; the tables report both modes and each baseline's better one;
 2. renders every run (:mod:`~mi_tspenv.report.pixelcentres`: camera rays through pixel centres,
    so every method shades the same points):
 
@@ -87,6 +90,8 @@ class StudyConfig:
         Budget factors ``k`` (1: ``tsp``'s own count).
     methods
         Light-set methods.
+    budget_modes
+        Budget modes of the baselines (:data:`BUDGET_MODES`).
     strata
         Also render ``tsp`` in ``strata`` mode.
     envmap
@@ -108,6 +113,7 @@ class StudyConfig:
     env_res: tuple[int, int]
     budgets: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0)
     methods: tuple[str, ...] = LIGHTSET_METHODS
+    budget_modes: tuple[str, ...] = BUDGET_MODES
     strata: bool = True
     envmap: bool = True
     ref_spp: int = 2048
@@ -208,6 +214,14 @@ class Sampled:
     params: dict = field(default_factory=dict)
     #: Per frame, what the pictures of Figures 2 and 3 need (``tsp`` at ``k = 1`` only).
     pictures: dict = field(default_factory=dict)
+    #: Budget mode (:data:`BUDGET_MODES`; ``tsp`` chooses its own count: ``frame``).
+    mode: str = "frame"
+
+    @property
+    def run_name(self) -> str:
+        """The render folder: ``<method>-lights[-const]-x<k>``."""
+        const = "const-" if self.mode == "constant" else ""
+        return f"{self.method}-lights-{const}{budget_label(self.budget)}"
 
 
 def sample_timed(method: str, frames: Sequence[np.ndarray], budgets: Sequence[int] | None,
@@ -272,13 +286,14 @@ def calibrate_tsp(frames: Sequence[np.ndarray], counts: Sequence[int], k: float,
 
 def sample_study(frames: Sequence[np.ndarray], cfg: StudyConfig,
                  log: Callable[[str], None] = _log) -> dict[str, Sampled]:
-    """Every light-set run of one sequence: ``"<method>-x<k>"`` -> :class:`Sampled`."""
+    """Every light-set run of one sequence: ``"<method>-x<k>"`` (``"<method>-const-x<k>"`` at a
+    constant budget) -> :class:`Sampled`."""
     capture = set(cfg.figure_frames) | {t - 1 for t in cfg.figure_frames if t > 0}
     base = sample_timed("tsp", frames, None, {}, capture=sorted(capture))
     counts = [registry.budget_from_tsp(r) for r in base.results]
     out: dict[str, Sampled] = {}
     for k in cfg.budgets:
-        budgets = [max(1, int(round(k * c))) for c in counts]
+        budgets = mode_budgets(counts, k, "frame")
         for m in cfg.methods:
             if m == "tsp" and k == 1.0:
                 s = base
@@ -289,7 +304,12 @@ def sample_study(frames: Sequence[np.ndarray], cfg: StudyConfig,
                     log(f"tsp at {budget_label(k)}: {params} (x{ratio:.2f} on the first frames)")
                 s = sample_timed("tsp", frames, budgets, params)
             else:
-                s = sample_timed(m, frames, budgets)
+                for mode in cfg.budget_modes:
+                    s = sample_timed(m, frames, mode_budgets(counts, k, mode))
+                    s.budget, s.mode = k, mode
+                    const = "const-" if mode == "constant" else ""
+                    out[f"{m}-{const}{budget_label(k)}"] = s
+                continue
             s.budget = k
             out[f"{m}-{budget_label(k)}"] = s
     return out
@@ -461,9 +481,10 @@ def render_combo(sequence: str, scene: str, frames: Sequence[np.ndarray],
         # light sets: manylights, deterministic
         scene_l, params_l, env_l, eid_l = scenes.get("lights")
         for s in sampled.values():
-            path = root / f"{s.method}-lights-{budget_label(s.budget)}"
+            path = root / s.run_name
             info = {**common, "run": path.name, "kind": "lights", "method": s.method,
-                    "mode": "lights", "budget": s.budget, "seed": 0, "spp": 1,
+                    "mode": "lights", "budget": s.budget, "budget_mode": s.mode, "seed": 0,
+                    "spp": 1,
                     "integrator": "manylights", "params": s.params}
             done = _prepare_run(path, info)
             lights = PrecomputedLights(s.results)

@@ -93,7 +93,9 @@ def _read_png(path: Path) -> np.ndarray:
 
 
 def _runs_at(entry: dict, budget: float = 1.0) -> list[dict]:
-    runs = [r for r in entry["runs"] if budget_of(r["run"]) == budget]
+    """The runs at ``budget`` in the paper's protocol (baselines at tsp's per-frame count)."""
+    runs = [r for r in entry["runs"] if budget_of(r["run"]) == budget
+            and not family(r).endswith("-const")]
     return sorted(runs, key=lambda r: ORDER.index(family(r)) if family(r) in ORDER else 99)
 
 
@@ -173,14 +175,15 @@ def strata_pictures(frames: Sequence[np.ndarray], sampled: dict, frames_shown: S
 
 def method_strata(frames: Sequence[np.ndarray], sampled: dict, t: int, width: int = 128
                   ) -> np.ndarray | None:
-    """The strata of every light-set method at budget 1 on frame ``t`` (lights as dots)."""
+    """The strata of every light-set method at budget 1 (baselines at tsp's per-frame count) on
+    frame ``t`` (lights as dots)."""
     from ..render.emitter import nearest_labels
     from ..sphere import direction_to_uv
     from .figures import region_picture
 
     tiles, cols = [], []
     for s in sampled.values():
-        if s.budget != 1.0:
+        if s.budget != 1.0 or s.mode != "frame":
             continue
         res = s.results[t]
         labels = res.labels

@@ -1,13 +1,18 @@
 """The sampler's own figures: strata counts, id persistence, balance and speed of ``tsp``.
 
-For each sequence it runs ``tsp`` with split parts tracked (this project's default) and as the
-paper has it (``track_splits=False``: parts renewed every frame), and reports
+For each sequence it runs ``tsp`` in the modes of :func:`modes`: with split parts tracked (this
+project's default), ``untracked`` (``track_splits=False``: parts renewed every frame, Eq. 8
+still tested per superpixel) and as the paper has it (``paper``: no tracked parts, Eq. 8 on the
+whole mapped set, the literal split mean, the plain k-center;
+:func:`mi_tspenv.report.coherence_study.paper_params`), and reports
 
 - the number of strata per frame (the algorithm's own count, as the paper reports 260 and 97);
 - the fraction of lights whose id was already there on the previous frame (plain and
   power-weighted): how much of the light set is *the same lights*, frame to frame;
 - the balance of importance: the coefficient of variation of ``Gamma = L dw^(1/4)`` over the
   strata, against that of a lat-long grid with as many cells on the same frame;
+- the merged regions mapped from the previous frame (Section 3.3), median over frames, out of
+  the median number the previous frame had;
 - milliseconds per frame (median, per stage).
 """
 
@@ -38,17 +43,29 @@ def grid_cv(frame: np.ndarray, n_cells: int, a: float = 1.0, b: float = 0.25) ->
     return float(gamma.std() / gamma.mean()) if gamma.mean() > 0 else 0.0
 
 
+def modes() -> dict[str, dict]:
+    """The study's ``tsp`` modes: name -> parameters."""
+    from .coherence_study import paper_params
+
+    return {"tracked": {}, "untracked": {"track_splits": False}, "paper": paper_params()}
+
+
 def run_sequence(seq, **params) -> dict:
     """Run ``tsp`` over a sequence and gather its figures."""
     sampler = OnlineSampler("tsp", **params)
     counts, kept, kept_w, cv, cv_grid, ms = [], [], [], [], [], []
+    mapped, groups = [], []
     stages: dict[str, list[float]] = {}
     prev = None
     for t in range(len(seq)):
         frame = seq[t]
+        n_groups = len(sampler._impl.state.groups)  # merged regions the frame can map
         tic = time.perf_counter()
         res = sampler.step(frame)
         ms.append((time.perf_counter() - tic) * 1e3)
+        if t > 0 and "mapped" in res.stats:
+            mapped.append(res.stats["mapped"])
+            groups.append(n_groups)
         for k, v in res.timings_ms.items():
             stages.setdefault(k, []).append(v)
         n = len(res.lights)
@@ -75,6 +92,8 @@ def run_sequence(seq, **params) -> dict:
         "ids_kept_power": float(np.mean(kept_w)) if kept_w else None,
         "gamma_cv": float(np.median(cv)),
         "gamma_cv_grid": float(np.median(cv_grid)),
+        "mapped_median": float(np.median(mapped)) if mapped else None,
+        "groups_median": float(np.median(groups)) if groups else None,
         "ms_median": float(np.median(ms[1:] if len(ms) > 1 else ms)),
         "ms_first": float(ms[0]),
         "stages_ms": {k: float(np.median(v[1:] if len(v) > 1 else v)) for k, v in stages.items()},
@@ -93,15 +112,14 @@ def sequences(n_frames: int, resolution: tuple[int, int]) -> dict:
 
 
 def study(n_frames: int = 120, resolutions=((256, 128), (512, 256)), progress=print) -> dict:
-    """The whole study: every sequence, both tracking modes, each resolution."""
-    out: dict = {"n_frames": n_frames, "runs": []}
+    """The whole study: every sequence, every mode of :func:`modes`, each resolution."""
+    out: dict = {"n_frames": n_frames, "modes": modes(), "runs": []}
     for res in resolutions:
         for name, seq in sequences(n_frames, res).items():
-            for track in (True, False):
-                row = {"sequence": name, "track_splits": track,
-                       **run_sequence(seq, track_splits=track)}
+            for mode, params in out["modes"].items():
+                row = {"sequence": name, "mode": mode, **run_sequence(seq, **params)}
                 out["runs"].append(row)
-                progress(f"{name} {res[0]}x{res[1]} track_splits={track}: "
+                progress(f"{name} {res[0]}x{res[1]} {mode}: "
                          f"{row['lights_median']:.0f} lights, kept {row['ids_kept']:.3f}, "
                          f"{row['ms_median']:.0f} ms/frame")
     return out
@@ -117,19 +135,26 @@ def markdown(result: dict, command: str) -> str:
         "frames); `kept (power)`: the same weighted by the lights' luminous power. "
         "`CV`: coefficient of variation of the importance over the strata (median over "
         "frames), `CV grid`: the same for a lat-long grid with as many cells. "
-        "`tracked`: split parts tracked (the default); `paper`: parts renewed every frame.",
+        "`mapped`: merged regions of the previous frame mapped again (Section 3.3), median "
+        "over frames, of the median number there were. Modes: `tracked`, split parts tracked "
+        "(the default); `untracked`, parts renewed every frame (`track_splits=False`) with "
+        "Eq. 8 tested on each superpixel alone; `paper`, the paper read literally (parts "
+        "renewed, Eq. 8 on the whole mapped set, the literal split mean, the plain k-center: "
+        f"`{result.get('modes', {}).get('paper', '')}`).",
         "",
-        "| sequence | res | mode | lights (median, min-max) | kept | kept (power) | CV | "
-        "CV grid | ms/frame | first frame ms |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "| sequence | res | mode | lights (median, min-max) | kept | kept (power) | mapped | "
+        "CV | CV grid | ms/frame | first frame ms |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in result["runs"]:
+        mapped = "-" if r.get("mapped_median") is None else \
+            f"{r['mapped_median']:.0f} of {r['groups_median']:.0f}"
         lines.append(
             f"| {r['sequence']} | {r['resolution'][0]}x{r['resolution'][1]} | "
-            f"{'tracked' if r['track_splits'] else 'paper'} | {r['lights_median']:.0f} "
+            f"{r['mode']} | {r['lights_median']:.0f} "
             f"({r['lights_min']}-{r['lights_max']}) | {r['ids_kept']:.3f} | "
-            f"{r['ids_kept_power']:.3f} | {r['gamma_cv']:.2f} | {r['gamma_cv_grid']:.2f} | "
-            f"{r['ms_median']:.0f} | {r['ms_first']:.0f} |")
+            f"{r['ids_kept_power']:.3f} | {mapped} | {r['gamma_cv']:.2f} | "
+            f"{r['gamma_cv_grid']:.2f} | {r['ms_median']:.0f} | {r['ms_first']:.0f} |")
     return "\n".join(lines) + "\n"
 
 

@@ -188,6 +188,36 @@ def win_counts(summary: dict, budget: float = 1.0, part: str = "envmap") -> str:
     return "\n".join(lines)
 
 
+#: Metrics of :func:`better_modes`.
+MODE_METRICS = (("rmse", "RMSE"), ("pu_ssim", "PU-SSIM"), ("E", "E(t)"), ("E_norm", "E(t) / mean"))
+
+
+def better_modes(summary: dict, sequence: str, budget: float = 1.0,
+                 part: str = "envmap") -> str:
+    """Markdown: per baseline, each metric at tsp's per-frame count (``frame``) and at a
+    constant budget (``constant``, tsp's mean count), and which of the two is better.
+
+    Baselines without a constant-budget run are left out.
+    """
+    rows = {r["family"]: r for r in aggregate(summary, sequence, budget, part)}
+    head = ["baseline", *[f"{t}: frame / constant (better)" for _, t in MODE_METRICS]]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for fam, r in rows.items():
+        c = rows.get(f"{fam}-const")
+        if c is None:
+            continue
+        cells = [r["label"]]
+        for m, _ in MODE_METRICS:
+            a, b = r.get(m), c.get(m)
+            if a is None or b is None:
+                cells.append(f"{_f(a)} / {_f(b)}")
+                continue
+            better = "frame" if error_of(m, a) <= error_of(m, b) else "constant"
+            cells.append(f"{_f(a)} / {_f(b)} ({better})")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def budget_table(summary: dict) -> str:
     """Markdown: per sequence and budget, the target count and what tsp and the baselines used."""
     cfg = summary["config"]
@@ -308,7 +338,9 @@ def write_readme(summary: dict, path: str | Path) -> None:
         f"{cfg['n_frames']} frames each, film {cfg['film'][0]}x{cfg['film'][1]}, environment "
         f"{env_w}x{env_h}.",
         f"- Budgets: {', '.join(f'x{k:g}' for k in cfg['budgets'])} times the light count "
-        "`tsp` chooses per frame (x1 is the paper's protocol). Baselines get that count; `tsp` "
+        "`tsp` chooses per frame (x1 is the paper's protocol). Baselines get that count, and "
+        "(`constant budget` rows) that factor times tsp's mean count over the sequence on "
+        "every frame; the better of the two modes is given per metric. `tsp` "
         "is capped at it below x1 and run with more superpixels / a lower merge threshold "
         "(calibrated on the first frames) above x1. `tsp` (strata mode) and `envmap` get as "
         "many light samples per pixel (`direct`, spp = budget).",
@@ -365,6 +397,10 @@ def write_readme(summary: dict, path: str | Path) -> None:
                 "Means over the sequence's scenes.", ""]
         for s in seqs:
             out += [f"### {s}", "", markdown_table(aggregate(summary, s, part=part)), ""]
+            modes = better_modes(summary, s, part=part)
+            if modes.count("\n") > 1:
+                out += [f"Each baseline at tsp's per-frame count and at a constant budget "
+                        f"({s}):", "", modes, ""]
         out += [f"### tsp against each method, per scene ({title})", "",
                 "R: RMSE, P: PU-SSIM, E: E(t), t: time per frame; `+` tsp better, `-` worse, "
                 "`=` a tie (margins as above).", "", per_scene_matrix(summary, part=part), "",
