@@ -16,8 +16,8 @@ For every sequence and scene of a :class:`StudyConfig` it
 2. renders every run (:mod:`~mi_tspenv.report.pixelcentres`: camera rays through pixel centres,
    so every method shades the same points):
 
-   - light sets (``tsp`` and the baselines, ``lights`` mode): ``manylights``, every light, one
-     shadow ray each; deterministic;
+   - light sets (``tsp`` and the baselines, ``lights`` mode): ``manylights`` with
+     ``light_set_only`` (every light, one shadow ray each, no BSDF sampling); deterministic;
    - ``tsp`` in ``strata`` mode and Mitsuba's ``envmap``: ``direct`` with ``round(k N_t)``
      samples per pixel (as many light samples per pixel as the light sets have lights), the
      ``envmap`` once with the same seed for every frame and once with the frame index as seed;
@@ -381,8 +381,12 @@ class _Scenes:
         if kind == "envmap":
             envmap = str(self.tmp / "envmap_first.exr")
             write_exr(envmap, self.first)
+        # light sets: the light set alone (``light_set_only``), deterministic, as the paper's
+        # protocol compares them (no BSDF sampling mixed in on glossy lobes)
         ov = SceneOverrides(emitter=emitter,
                             integrator="manylights" if kind == "lights" else "direct",
+                            integrator_props={"light_set_only": True} if kind == "lights"
+                            else {},
                             resolution=tuple(self.cfg.film), spp=1, envmap=envmap)
         scene, eid = load_scene(self.xml, ov)
         params = mi.traverse(scene)
