@@ -56,6 +56,9 @@ class Method:
     self_sized
         Whether it chooses its own light count; the others follow ``tsp``'s count frame by
         frame unless given a budget, as in the paper's comparisons (:func:`budget_from_tsp`).
+    sequence
+        One of the paper's *sequence* sampling methods (Section 4: q2-tree and STS, built for
+        temporal coherence), the rivals of ``tsp``'s flicker target (issue 10).
     """
 
     name: str
@@ -64,6 +67,7 @@ class Method:
     short: str
     colour: str
     self_sized: bool = False
+    sequence: bool = False
 
 
 #: Every method, in the order of tables and legends (the paper's first).
@@ -72,8 +76,8 @@ METHODS: dict[str, Method] = {m.name: m for m in (
     Method("mediancut", ONLINE_KIND, "median cut", "mediancut", "#2ca02c"),
     Method("sis", ONLINE_KIND, "structured IS", "SIS", "#1f77b4"),
     Method("hsw", ONLINE_KIND, "HSW", "HSW", "#9467bd"),
-    Method("q2tree", ONLINE_KIND, "q2-tree", "q2tree", "#8c564b"),
-    Method("sts", OFFLINE_KIND, "STS", "STS", "#e377c2"),
+    Method("q2tree", ONLINE_KIND, "q2-tree", "q2tree", "#8c564b", sequence=True),
+    Method("sts", OFFLINE_KIND, "STS", "STS", "#e377c2", sequence=True),
     Method("envmap", RENDER_KIND, "envmap", "envmap", "#17becf"),
 )}
 

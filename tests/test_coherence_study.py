@@ -119,5 +119,8 @@ def test_tiny_study_end_to_end(tmp_path, jit):
         assert r["rmse"] is not None and math.isfinite(r["rmse"]) and r["E"] is not None
     md = (out / "COHERENCE.md").read_text()
     assert "## Targets" in md and "flame-grace_flame" in md
+    for ref in ("envmap", "pixels"):
+        svg = (out / "charts" / f"coherence_flame-grace_flame_{ref}.svg").read_text()
+        assert svg.startswith("<svg") and "tsp (paper)" in svg and "q2-tree" in svg
     frames = (out / "coherence_frames.csv").read_text().splitlines()
     assert len(frames) == 1 + 2 * len(runs) * 3

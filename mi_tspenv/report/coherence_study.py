@@ -31,12 +31,16 @@ from pathlib import Path
 
 import numpy as np
 
+from ..methods import LIGHTSET_KINDS, METHODS
+
 #: Where the shared real maps live, relative to a checkout.
 DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
 #: The baselines of the comparison (each run in both budget modes).
-BASELINES = ("mediancut", "sis", "hsw", "q2tree", "sts")
-#: The temporally coherent baselines whose E(t) ``tsp`` must beat.
-COHERENT = ("q2tree", "sts")
+BASELINES = tuple(m.name for m in METHODS.values()
+                  if m.kind in LIGHTSET_KINDS and not m.self_sized)
+#: The temporally coherent baselines whose E(t) ``tsp`` must beat (the paper's sequence
+#: methods: q2-tree and STS).
+COHERENT = tuple(m.name for m in METHODS.values() if m.sequence)
 #: References: Mitsuba's continuous ``envmap`` and one light per environment pixel.
 REFERENCES = ("envmap", "pixels")
 #: Metrics of the study (lower is better).
@@ -377,8 +381,8 @@ def _f(v: float | None, digits: int = 4) -> str:
     return f"{v:.{digits}g}"
 
 
-LABELS = {"tsp": "tsp", "tsp-paper": "tsp (paper)", "mediancut": "median cut",
-          "sis": "structured IS", "hsw": "HSW", "q2tree": "q2-tree", "sts": "STS"}
+#: Names of the runs' methods in tables and charts.
+LABELS = {**{m.name: m.label for m in METHODS.values()}, "tsp": "tsp", "tsp-paper": "tsp (paper)"}
 
 
 def targets_table(targets: Sequence[dict]) -> list[str]:
@@ -469,21 +473,62 @@ def markdown(summary: dict) -> str:
         "",
     ]
     for case in dict.fromkeys(r["case"] for r in rows):
-        out += [f"### {case}", "", *case_table([r for r in rows if r["case"] == case]), ""]
+        out += [f"### {case}", "", *case_table([r for r in rows if r["case"] == case]), "",
+                "E(t) per frame: " + ", ".join(
+                    f"[{ref}](charts/coherence_{case}_{ref}.svg)" for ref in REFERENCES), ""]
     out += ["## Files", "",
+            "- `charts/coherence_<case>_<reference>.svg`: E(t) frame by frame of tsp, tsp "
+            "(paper), q2-tree and STS (each in its better budget mode).",
             "- `coherence.json`: the configuration, every summary row and target.",
             "- `coherence.csv`: one row per case, reference and run; `coherence_frames.csv`: "
             "one row per case, reference, run and frame (RMSE, E(t), E(t) / mean).", ""]
     return "\n".join(out)
 
 
+#: Colours of the runs in the per-frame charts.
+CHART_COLOURS = {**{m.name: m.colour for m in METHODS.values()}, "tsp-paper": "#ff7f0e"}
+
+
+def e_charts(summary: dict, frame_rows: Sequence[dict]) -> dict[str, str]:
+    """Per case and reference, E(t) frame by frame of ``tsp``, ``tsp (paper)`` and q2-tree
+    and STS in their better budget mode (for E(t)): ``coherence_<case>_<ref>`` -> SVG."""
+    from .charts import line_chart
+
+    out = {}
+    for case in dict.fromkeys(r["case"] for r in summary["rows"]):
+        for ref in REFERENCES:
+            rows = [r for r in summary["rows"] if r["case"] == case and r["reference"] == ref
+                    and not r.get("variant")]
+            runs = [("tsp", LABELS["tsp"]), ("tsp-paper", LABELS["tsp-paper"])]
+            for m in COHERENT:
+                b = best_mode(rows, m, "E")
+                if b is not None:
+                    runs.append((f"{m}-{b[0]}", f"{LABELS[m]} ({b[0]})"))
+            series = []
+            for name, label in runs:
+                pts = [(r["frame"], r["E"]) for r in frame_rows if r["case"] == case
+                       and r["reference"] == ref and r["run"] == name and r["frame"] > 0]
+                if pts:
+                    key = name if name == "tsp-paper" else name.split("-")[0]
+                    series.append({"name": label, "colour": CHART_COLOURS[key],
+                                   "xs": [p[0] for p in pts], "ys": [p[1] for p in pts]})
+            if series:
+                out[f"coherence_{case}_{ref}"] = line_chart(
+                    series, f"{case}: E(t) against {ref}", "frame", "E(t) (Eq. 9)", log_y=True)
+    return out
+
+
 def write(summary: dict, frame_rows: Sequence[dict], out: Path) -> Path:
-    """Write ``coherence.json``, ``coherence.csv``, ``coherence_frames.csv`` and
-    ``COHERENCE.md`` into ``out``; the Markdown's path."""
+    """Write ``coherence.json``, ``coherence.csv``, ``coherence_frames.csv``,
+    ``charts/coherence_*.svg`` (:func:`e_charts`) and ``COHERENCE.md`` into ``out``; the
+    Markdown's path."""
     from ..fileio import atomic_write_bytes, write_json
     from .evaluate import _jsonable, write_csv
 
     out.mkdir(parents=True, exist_ok=True)
+    (out / "charts").mkdir(exist_ok=True)
+    for name, svg in e_charts(summary, frame_rows).items():
+        atomic_write_bytes(out / "charts" / f"{name}.svg", svg.encode())
     write_json(out / "coherence.json", _jsonable(summary))
     write_csv(out / "coherence.csv", summary["rows"], COLUMNS)
     write_csv(out / "coherence_frames.csv", frame_rows, FRAME_COLUMNS)
