@@ -3,6 +3,11 @@
 ``load_sequence(spec)`` accepts a built-in name (``"flame"``, ``"room"``, ``"sunsky"``, ...), a
 printf pattern (``"dir/f_%04d.exr"``), a directory of ``.exr``/``.hdr`` frames (sorted by name)
 or one file (a one-frame sequence). Frames are ``float32 (H, 2H, 3)`` linear RGB radiance.
+
+The sequence owns its identity: the spec is parsed here only, and :func:`frame_digest` is the
+content digest every key (light-set store, output folders) is made of. Files are read by
+:mod:`mi_tspenv.frameio`; the generators are only called from here (they import nothing of
+this module).
 """
 
 from __future__ import annotations
@@ -15,90 +20,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .fileio import atomic_path
+from .frameio import FRAME_SUFFIXES, read_frame, resample
 from .sphere import check_frame
 
-FRAME_SUFFIXES = (".exr", ".hdr")
-
-
-def read_frame(path: str | os.PathLike) -> np.ndarray:
-    """Read one HDR image (OpenEXR or Radiance ``.hdr``) as ``float32 (H, W, 3)`` linear RGB.
-
-    Raises
-    ------
-    FileNotFoundError
-        When the file does not exist.
-    ValueError
-        When the file cannot be decoded, or has no RGB (or one luminance) channel.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file")
-    suffix = path.suffix.lower()
-    try:
-        if suffix == ".exr":
-            img = _read_exr(path)
-        elif suffix == ".hdr":
-            import cv2
-
-            bgr = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-            if bgr is None:
-                raise ValueError("OpenCV could not decode it")
-            img = bgr[..., ::-1] if bgr.ndim == 3 else bgr
-        else:
-            raise ValueError(f"unsupported format {suffix!r} (use .exr or .hdr)")
-    except ValueError as e:
-        raise ValueError(f"{path}: {e}") from None
-    except Exception as e:  # noqa: BLE001 - decoder errors of every kind
-        raise ValueError(f"{path}: cannot read ({type(e).__name__}: {e})") from None
-    img = np.asarray(img, dtype=np.float32)
-    if img.ndim == 2:
-        img = np.repeat(img[..., None], 3, axis=2)
-    elif img.shape[2] == 1:
-        img = np.repeat(img, 3, axis=2)
-    elif img.shape[2] >= 3:
-        img = img[..., :3]
-    else:
-        raise ValueError(f"{path}: expected RGB or one-channel data, got {img.shape[2]} channels")
-    return np.ascontiguousarray(img)
-
-
-def _read_exr(path: Path) -> np.ndarray:
-    import OpenEXR
-
-    with OpenEXR.File(str(path)) as f:
-        channels = f.parts[0].channels
-        if "RGB" in channels or "RGBA" in channels:
-            return np.asarray(channels.get("RGB", channels.get("RGBA")).pixels)
-        names = {k.split(".")[-1]: k for k in channels}
-        if all(c in names for c in "RGB"):
-            return np.stack([channels[names[c]].pixels for c in "RGB"], axis=-1)
-        for single in ("Y", "L", "A"):
-            if single in names:
-                return np.asarray(channels[names[single]].pixels)
-        raise ValueError(f"no RGB or Y channels (has {sorted(channels)})")
-
-
-def write_exr(path: str | os.PathLike, image: np.ndarray, half: bool = False) -> None:
-    """Write ``(H, W, 3)`` linear RGB to an OpenEXR file atomically (temporary file, rename)."""
-    import OpenEXR
-
-    path = Path(path)
-    data = np.ascontiguousarray(image[..., :3], dtype=np.float16 if half else np.float32)
-    header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
-    with atomic_path(path, suffix=".exr") as tmp, OpenEXR.File(header, {"RGB": data}) as f:
-        f.write(tmp)
-
-
-def resample(frame: np.ndarray, resolution: tuple[int, int]) -> np.ndarray:
-    """Resample a lat-long frame to ``(W, H)``: area average to shrink, bilinear to grow."""
-    import cv2
-
-    w, h = resolution
-    if frame.shape[1] == w and frame.shape[0] == h:
-        return frame
-    interp = cv2.INTER_AREA if w < frame.shape[1] else cv2.INTER_LINEAR
-    return np.ascontiguousarray(cv2.resize(frame, (w, h), interpolation=interp), np.float32)
+__all__ = ["FRAME_SUFFIXES", "EnvSequence", "FrameIndexError", "check_resolution",
+           "clean_frame", "frame_digest", "load_sequence", "read_frame", "resample"]
 
 
 def clean_frame(frame: np.ndarray) -> tuple[np.ndarray, int]:
@@ -162,7 +88,7 @@ class EnvSequence(Sequence):
         frame_names: Sequence[str] | None = None,
     ) -> None:
         if resolution is not None:
-            resolution = _check_resolution(resolution)
+            resolution = check_resolution(resolution)
         self.name = name
         self._n = int(n_frames)
         self._get = get
@@ -211,14 +137,44 @@ class EnvSequence(Sequence):
         return f"EnvSequence({self.name!r}, {self._n} frames)"
 
 
-def _check_resolution(resolution) -> tuple[int, int]:
+def check_resolution(resolution) -> tuple[int, int]:
+    """``(W, H)`` of a lat-long resolution, ``ValueError`` unless two integers with W == 2 H."""
     try:
         w, h = (int(x) for x in resolution)
     except (TypeError, ValueError):
         raise ValueError(f"resolution: expected (W, H), got {resolution!r}") from None
     if h < 1 or w != 2 * h:
-        raise ValueError(f"resolution: a lat-long frame must be 2:1 (W == 2 H), got {w}x{h}")
+        raise ValueError(f"resolution: a lat-long resolution must be 2:1 (W == 2 H), got {w}x{h}")
     return w, h
+
+
+def _generated_sequence(name: str, resolution: tuple[int, int] | None = None,
+                        n_frames: int | None = None, **params) -> EnvSequence:
+    """The sequence of a built-in generator (:data:`mi_tspenv.generators.GENERATORS`).
+
+    Parameters
+    ----------
+    name
+        A key of ``GENERATORS``.
+    resolution
+        ``(W, H)``, default ``DEFAULT_RESOLUTION``; frames are generated at it directly.
+        Ignored by a generator with a ``native_resolution`` (``tiny``).
+    n_frames
+        Number of frames (default ``DEFAULT_FRAMES``).
+    **params
+        Passed to the generator.
+    """
+    from .generators import DEFAULT_FRAMES, DEFAULT_RESOLUTION, GENERATORS
+
+    gen = GENERATORS[name]
+    w, h = check_resolution(getattr(gen, "native_resolution", None) or resolution
+                            or DEFAULT_RESOLUTION)
+    n_frames = DEFAULT_FRAMES if n_frames is None else int(n_frames)
+    if n_frames < 1:
+        raise ValueError(f"n_frames: must be >= 1, got {n_frames}")
+    seq = EnvSequence(name, n_frames, lambda i: gen(i, n_frames, h, **params))
+    seq.resolution = (w, h)
+    return seq
 
 
 def _file_sequence(name: str, files: list[Path], resolution) -> EnvSequence:
@@ -247,7 +203,7 @@ def load_sequence(spec, resolution: tuple[int, int] | None = None, **params) -> 
     ValueError
         When ``spec`` or ``resolution`` is malformed.
     """
-    from .generators import GENERATORS, make_generated
+    from .generators import GENERATORS
 
     if isinstance(spec, EnvSequence):
         return spec if resolution is None else EnvSequence(spec.name, len(spec), spec.__getitem__,
@@ -256,7 +212,7 @@ def load_sequence(spec, resolution: tuple[int, int] | None = None, **params) -> 
         raise ValueError(f"sequence: expected a name, pattern or path, got {type(spec).__name__}")
     text = os.fspath(spec)
     if text in GENERATORS:
-        return make_generated(text, resolution, **params)
+        return _generated_sequence(text, resolution, **params)
     if params:
         raise ValueError(f"sequence {text!r}: parameters {sorted(params)} apply to built-ins only")
     if re.search(r"%0?\d*d", text):

@@ -21,7 +21,7 @@ import pytest
 
 import mi_tspenv
 from mi_tspenv.cli import render_seq, sample_seq
-from mi_tspenv.sequence import read_frame, write_exr
+from mi_tspenv.frameio import read_frame, write_exr
 
 ROOT = Path(__file__).resolve().parents[1]
 SPHERES = ROOT / "scenes" / "spheres.xml"

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 import mi_tspenv  # conftest imported it first: it prepares LLVM and registers the plugins
+from mi_tspenv.frameio import write_exr
 from mi_tspenv.render import envtexture
 from mi_tspenv.render.emitter import is_tspenvmap
-from mi_tspenv.sequence import write_exr
 from mi_tspenv.sphere import frame_power
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"

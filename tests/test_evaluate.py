@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from mi_tspenv.frameio import write_exr
 from mi_tspenv.report.evaluate import (
     error_of,
     evaluate_runs,
@@ -17,7 +18,6 @@ from mi_tspenv.report.evaluate import (
     pareto_front,
     read_csv,
 )
-from mi_tspenv.sequence import write_exr
 
 ROOT = Path(__file__).resolve().parents[1]
 SIZE = 16  # SSIM needs at least 11 x 11

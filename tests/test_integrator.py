@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import mi_tspenv  # conftest imported it first: it prepares LLVM and registers the plugins
-from mi_tspenv.sequence import read_frame, resample, write_exr
+from mi_tspenv.frameio import read_frame, resample, write_exr
 from mi_tspenv.sphere import pixel_directions, pixel_solid_angles
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"

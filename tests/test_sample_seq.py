@@ -106,3 +106,26 @@ def test_bad_input_exits_2_with_one_line(tmp_path, capsys, extra, needle):
     assert run(tmp_path, *extra) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and needle in err[0]
+
+
+def test_out_is_checked_before_the_pass(tmp_path, capsys):
+    """An --out that holds the input frames, or lies under a file, fails before any sampling."""
+    from mi_tspenv.frameio import write_exr
+
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i in range(2):
+        write_exr(frames / f"f_{i:04d}.exr", np.full((8, 16, 3), 1.0 + i, np.float32))
+    (tmp_path / "a_file").write_text("x")
+    for out, needle in ((frames, "holds the input file f_0000.exr"),
+                        (tmp_path / "a_file" / "o", "lies under the file")):
+        status = sample_seq.main(["--sequence", str(frames), "--cache-dir",
+                                  str(tmp_path / "store"), "--out", str(out), "--quiet"])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert status == 2 and len(err) == 1 and needle in err[0], err
+        assert not (tmp_path / "store").exists()  # nothing sampled
+    assert sorted(p.name for p in frames.iterdir()) == ["f_0000.exr", "f_0001.exr"]
+    assert sample_seq.main(["--sequence", "flame", "--n-frames", "2", "--env-res", "32x16",
+                            "--cache-dir", str(tmp_path / "s2"), "--out", str(tmp_path / "o"),
+                            "--figures", "x", "--quiet"]) == 2
+    assert "--figures" in capsys.readouterr().err

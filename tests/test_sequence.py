@@ -9,14 +9,8 @@ import pytest
 
 import mi_tspenv
 from mi_tspenv import sphere
-from mi_tspenv.sequence import (
-    EnvSequence,
-    clean_frame,
-    load_sequence,
-    read_frame,
-    resample,
-    write_exr,
-)
+from mi_tspenv.frameio import read_frame, resample, write_exr
+from mi_tspenv.sequence import EnvSequence, clean_frame, load_sequence
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 

@@ -18,6 +18,7 @@ __all__ = [
     "Parser",
     "UsageError",
     "non_negative_int",
+    "parse_env_res",
     "parse_frames",
     "parse_params",
     "parse_seed",
@@ -48,6 +49,16 @@ def parse_wxh(text: str, name: str = "--res") -> tuple[int, int]:
     if res is None:
         raise UsageError(f"{name}: expected WxH, got an empty value")
     return res
+
+
+def parse_env_res(text: str, name: str = "--env-res") -> tuple[int, int]:
+    """``"WxH"`` of a lat-long environment (W = 2 H), raising :class:`UsageError` naming it."""
+    from ..sequence import check_resolution
+
+    try:
+        return check_resolution(parse_wxh(text, name))
+    except ValueError as e:
+        raise UsageError(f"{name}: {str(e).split(': ', 1)[-1]}") from None
 
 
 def parse_frames(text: str) -> tuple[int, int | None]:

@@ -20,6 +20,7 @@ from pathlib import Path
 from .args import (
     Parser,
     UsageError,
+    parse_env_res,
     parse_frames,
     parse_params,
     parse_seed,
@@ -115,7 +116,7 @@ def config_from_args(argv: Sequence[str]):
         frames=parse_frames(args.frames) if args.frames else (0, None),
         resolution=parse_wxh(args.res, "--res") if args.res else None,
         spp=positive_int(args.spp, "--spp") if args.spp else None,
-        env_resolution=_env_res(args.env_res) if args.env_res else None,
+        env_resolution=parse_env_res(args.env_res) if args.env_res else None,
         seed=parse_seed(args.seed),
         n_lights=positive_int(args.n_lights, "--n-lights") if args.n_lights else None,
         params=params,
@@ -129,13 +130,6 @@ def config_from_args(argv: Sequence[str]):
         variant=args.variant,
     )
     return cfg, args, demo
-
-
-def _env_res(text: str) -> tuple[int, int]:
-    w, h = parse_wxh(text, "--env-res")
-    if w != 2 * h:
-        raise UsageError(f"--env-res: a lat-long frame must be 2:1 (W = 2H), got {w}x{h}")
-    return w, h
 
 
 def _select_variant(name: str) -> None:

@@ -30,7 +30,16 @@ import numpy as np
 from ..fileio import write_json
 from ..lights import FrameLights
 from ..render.outputs import write_png
-from .args import Parser, UsageError, parse_frames, parse_params, parse_wxh, positive_int, run_main
+from .args import (
+    Parser,
+    UsageError,
+    non_negative_int,
+    parse_env_res,
+    parse_frames,
+    parse_params,
+    positive_int,
+    run_main,
+)
 from .progress import Progress
 
 PROG = "sample_seq"
@@ -102,10 +111,7 @@ def config_from_args(argv: Sequence[str]):
     from ..sample_pass import SampleConfig
 
     args = build_parser().parse_args(list(argv))
-    env_res = parse_wxh(args.env_res, "--env-res") if args.env_res else None
-    if env_res is not None and env_res[0] != 2 * env_res[1]:
-        raise UsageError(f"--env-res: a lat-long resolution must be 2:1 (W = 2H), got "
-                         f"{env_res[0]}x{env_res[1]}")
+    env_res = parse_env_res(args.env_res) if args.env_res else None
     start, stop = parse_frames(args.frames or "0:")
     cfg = SampleConfig(
         sequence=args.sequence,
@@ -129,7 +135,12 @@ def main_impl(argv: list[str]) -> int:
 
     cfg, start, args = config_from_args(argv)
     out = Path(args.out) if args.out else None
-    every = int(args.figures) if out is not None else 0
+    every = non_negative_int(args.figures, "--figures") if out is not None else 0
+    if out is not None:  # before the pass, which may take hours
+        from ..runfolder import RunFolder
+        from ..sample_pass import load_config_sequence
+
+        RunFolder(out, {}, ()).check_place(load_config_sequence(cfg).files)
 
     def on_frame(t: int, frame, res: FrameLights, sampler, ms: float) -> None:
         if every > 0 and t >= start and t % every == 0:

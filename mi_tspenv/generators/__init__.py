@@ -2,8 +2,10 @@
 
 Each generator is a function ``gen(i, n_frames, height, **params) -> (H, 2H, 3) float32`` that
 renders frame ``i`` of ``n_frames``; :func:`register` adds it to :data:`GENERATORS` under a name
-that :func:`mi_tspenv.load_sequence` accepts. A generator with a ``native_resolution``
-attribute ``(W, H)`` (the ``tiny`` stress sequence) always makes frames of that size.
+that :func:`mi_tspenv.load_sequence` accepts (it makes the
+:class:`~mi_tspenv.sequence.EnvSequence`; this package does not import the sequence module). A
+generator with a ``native_resolution`` attribute ``(W, H)`` (the ``tiny`` stress sequence)
+always makes frames of that size.
 
 Besides ``flame``, ``room``, ``sunsky`` and ``turntable``, :mod:`.stress` registers the stress
 sequences ``sun``, ``switch``, ``pan_fast``, ``cut``, ``black``, ``constant``, ``broken`` and
@@ -35,35 +37,6 @@ def register(name: str):
         return fn
 
     return deco
-
-
-def make_generated(name: str, resolution: tuple[int, int] | None = None,
-                   n_frames: int = DEFAULT_FRAMES, **params):
-    """An :class:`~mi_tspenv.sequence.EnvSequence` of a built-in generator.
-
-    Parameters
-    ----------
-    name
-        A key of :data:`GENERATORS`.
-    resolution
-        ``(W, H)``, default :data:`DEFAULT_RESOLUTION`; frames are generated at it directly.
-        Ignored by a generator with a ``native_resolution`` (``tiny``).
-    n_frames
-        Number of frames.
-    **params
-        Passed to the generator.
-    """
-    from ..sequence import EnvSequence, _check_resolution
-
-    gen = GENERATORS[name]
-    w, h = _check_resolution(getattr(gen, "native_resolution", None) or resolution
-                             or DEFAULT_RESOLUTION)
-    n_frames = int(n_frames)
-    if n_frames < 1:
-        raise ValueError(f"n_frames: must be >= 1, got {n_frames}")
-    seq = EnvSequence(name, n_frames, lambda i: gen(i, n_frames, h, **params))
-    seq.resolution = (w, h)
-    return seq
 
 
 for _m in _MODULES:

@@ -21,7 +21,7 @@ from ._util import shift_u
 
 @lru_cache(maxsize=4)
 def _source(path: str, height: int) -> np.ndarray:
-    from ..sequence import read_frame, resample
+    from ..frameio import read_frame, resample
 
     img = resample(read_frame(path), (2 * height, height))
     img.setflags(write=False)

@@ -28,7 +28,8 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from ..sequence import clean_frame, load_sequence, write_exr
+from ..frameio import write_exr
+from ..sequence import clean_frame, load_sequence
 from .options import parse_resolution
 from .outputs import write_frame, write_mp4
 from .scene import (

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..fileio import atomic_path, atomic_write_bytes, write_json
-from ..sequence import write_exr
+from ..frameio import write_exr
 
 __all__ = ["atomic_write_bytes", "write_json", "tonemap", "write_png", "write_frame",
            "frame_done", "write_mp4"]

@@ -368,8 +368,8 @@ class _Scenes:
         """``(scene, params, emitter, emitter_id)`` of ``lights``, ``strata`` or ``envmap``."""
         import mitsuba as mi
 
+        from ..frameio import write_exr
         from ..render.scene import SceneOverrides, load_scene
-        from ..sequence import write_exr
 
         if kind in self._loaded:
             return self._loaded[kind]
