@@ -48,7 +48,7 @@ LAYERS = (
     ("infra", ("mi_tspenv.fileio", "mi_tspenv.llvm", "mi_tspenv._import_hook")),
     ("geometry", ("mi_tspenv.sphere", "mi_tspenv._sphere_kernels", "mi_tspenv.lights",
                   "mi_tspenv._light_kernels", "mi_tspenv.kcenter", "mi_tspenv.metrics")),
-    ("frames", ("mi_tspenv.sequence", "mi_tspenv.generators")),
+    ("frames", ("mi_tspenv.frameio", "mi_tspenv.sequence", "mi_tspenv.generators")),
     ("registry", ("mi_tspenv.methods",)),
     ("samplers", ("mi_tspenv.tsp", "mi_tspenv.baselines", "mi_tspenv.params")),
     ("store", ("mi_tspenv.state", "mi_tspenv.store", "mi_tspenv.lightstore",
