@@ -334,8 +334,8 @@ def _manylights_frame(scene: Path, t: int, film, spp: int, repeats: int, envmap_
     """One frame of :func:`manylights_speed`."""
     import mitsuba as mi
 
+    from ..frameio import write_exr
     from ..render.scene import SceneOverrides, load_scene
-    from ..sequence import write_exr
 
     w, h = film
     size = {"width": str(w), "height": str(h)}
