@@ -12,7 +12,7 @@ import pytest
 import mi_tspenv  # conftest imported it first: it prepares LLVM and registers the plugins
 from mi_tspenv.frameio import write_exr
 from mi_tspenv.render import envtexture
-from mi_tspenv.render.emitter import is_tspenvmap
+from mi_tspenv.render.emitter import UNPLACED, is_tspenvmap
 from mi_tspenv.sphere import frame_power
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
@@ -168,6 +168,68 @@ def test_chi2_strata(tmp_path, jit, kind, monkeypatch):
     assert ok, messages
 
 
+def _one_pixel(tmp_path, row: int, col: int, h: int = 32) -> str:
+    frame = np.zeros((h, 2 * h, 3), np.float32)
+    frame[row, col] = 1000.0
+    return exr(tmp_path, f"p{row}_{col}.exr", frame)
+
+
+@pytest.mark.parametrize("row, col", [(5, 30), (12, 9), (16, 40), (20, 0), (20, 63)])
+def test_chi2_strata_one_pixel(tmp_path, jit, monkeypatch, row, col):
+    """Black maps but for one pixel: mid-sphere, near a pole and on the u = 0 seam (away from
+    the chi^2 grid's own poles, world +-z, where its bins cannot integrate a spot)."""
+    monkeypatch.chdir(tmp_path)
+    ok, messages = _chi2(env_dict(_one_pixel(tmp_path, row, col), mode="strata"))
+    assert ok, messages
+
+
+#: The map's north pole on the chi^2 grid's pole: there its cells are thin wedges in
+#: (phi, cos theta), the coordinates the strata density is bilinear in.
+POLE_UP = mi.ScalarTransform4f().rotate([1, 0, 0], 90)
+
+
+@pytest.mark.parametrize("row, col", [(1, 30), (1, 63), (30, 20), (30, 0)])
+def test_chi2_strata_one_pixel_near_poles(tmp_path, jit, monkeypatch, row, col):
+    monkeypatch.chdir(tmp_path)
+    ok, messages = _chi2(env_dict(_one_pixel(tmp_path, row, col), mode="strata",
+                                  to_world=POLE_UP))
+    assert ok, messages
+
+
+@pytest.mark.parametrize("row, col", [(0, 10), (31, 7), (0, 63)])
+def test_strata_one_pixel_on_pole_rows_is_unbiased(tmp_path, jit, row, col):
+    """A pixel on the first or last row (Mitsuba's ``envmap`` cannot sample its radiance: it
+    weighs texels by sin theta, 0 there): E[weight] is the integral of the radiance, and the
+    samples' share of each band of cos theta is the density's (fine quadrature)."""
+    path = _one_pixel(tmp_path, row, col)
+    env = mi.load_dict(env_dict(path, mode="strata"))
+    n = 1 << 20
+    sample = mi.Point2f(np.random.default_rng(row + col).random((2, n)).astype(np.float32))
+    ds, w = env.sample_direction(dr.zeros(mi.Interaction3f, n), sample)
+    frame = np.zeros((32, 64, 3), np.float32)
+    frame[row, col] = 1000.0
+    total = envtexture.cell_power(frame).sum(axis=(0, 1))
+    assert np.allclose(np.array(w).mean(axis=1), total, rtol=0.01)
+    # band shares against a quadrature of pdf_direction (40 bands of the pole patch row)
+    z_in = np.cos(np.pi / 31)
+    lo, hi = (z_in, 1.0) if row == 0 else (-1.0, -z_in)
+    edges = np.linspace(lo, hi, 41)
+    share = np.histogram(np.array(ds.d)[1], edges)[0] / n
+    zq = np.linspace(lo, hi, 40 * 200 + 1)
+    zq = 0.5 * (zq[1:] + zq[:-1])
+    phi = (np.arange(4096) + 0.5) / 4096 * 2 * np.pi
+    zz, pp = np.meshgrid(zq, phi, indexing="ij")
+    sin = np.sqrt(1 - zz**2)
+    d = np.stack([sin * np.sin(pp), zz, -sin * np.cos(pp)], -1).reshape(-1, 3)
+    q = dr.zeros(mi.DirectionSample3f, len(d))
+    q.d = mi.Vector3f(d.T.astype(np.float32))
+    pdf = np.array(env.pdf_direction(dr.zeros(mi.Interaction3f, len(d)), q)).reshape(zz.shape)
+    expect = pdf.sum(axis=1).reshape(40, 200).sum(axis=1) * (zq[1] - zq[0]) * 2 * np.pi / 4096
+    assert abs(expect.sum() - 1.0) < 1e-3
+    sigma = np.sqrt(expect / n) + 1e-6
+    assert np.max(np.abs(share - expect) / sigma) < 5.0
+
+
 def test_chi2_strata_rotated(tmp_path, jit, monkeypatch):
     monkeypatch.chdir(tmp_path)
     frame = random_frame(16)
@@ -266,3 +328,98 @@ def test_black_frame(tmp_path, jit, mode):
         img = np.array(mi.render(mi.load_dict(_small_scene(env_dict(path, mode=mode),
                                                            {"type": integrator}, 1, res=4))))
         assert np.isfinite(img).all() and img.max() == 0.0
+
+
+def _render_hidden(env: dict, integrator: dict, spp: int, seed: int = 0,
+                   place: bool = True) -> np.ndarray:
+    from mi_tspenv.render.scene import attach
+
+    scene = mi.load_dict(_small_scene(env, {**integrator, "hide_emitters": True}, spp))
+    if place:
+        attach(scene)
+    return np.array(mi.render(scene, seed=seed))
+
+
+@pytest.mark.parametrize("integrator", ["ptracer", "volpath"])
+@pytest.mark.parametrize("mode", ["lights", "strata"])
+def test_other_integrators_match_envmap(tmp_path, jit, integrator, mode):
+    """Light tracing (sample_ray) and volpath light the scene as they do with ``envmap``."""
+    path = exr(tmp_path, "f.exr", random_frame(16))
+    integ = {"type": integrator, "max_depth": 3}
+    a = _render_hidden(env_dict(path, mode=mode), integ, 256, seed=1)
+    b = _render_hidden({"type": "envmap", "filename": path}, integ, 256, seed=2)
+    assert a.mean() > 0 and np.isfinite(a).all()
+    assert abs(a.mean() / b.mean() - 1.0) < 0.03
+
+
+def test_light_tracing_unplaced_fails_in_one_line(tmp_path, jit):
+    """After plain mi.load_dict Mitsuba gives a Python emitter no scene: ptracer is refused."""
+    path = exr(tmp_path, "f.exr", random_frame(8))
+    with pytest.raises(Exception) as e:
+        _render_hidden(env_dict(path, mode="strata"), {"type": "ptracer"}, 1, place=False)
+    chain, err = [], e.value
+    while err is not None:  # mi.render wraps the plugin's exception
+        chain.append(str(err))
+        err = err.__cause__ or err.__context__
+    assert any(UNPLACED in m for m in chain), chain
+
+
+@pytest.mark.parametrize("key, value", [("scale", 2.5), ("to_world", "rotation")])
+@pytest.mark.parametrize("mode", ["lights", "strata"])
+def test_scale_and_to_world_never_recompile(tmp_path, jit, mode, key, value):
+    path = exr(tmp_path, "f.exr", random_frame(8))
+    scene = mi.load_dict(_small_scene(env_dict(path, mode=mode), {"type": "direct"}, 1, res=8))
+    params = mi.traverse(scene)
+    # a first change (it may compile the kernels that update a transform, once), then another
+    params[f"env.{key}"] = (mi.ScalarTransform4f().rotate([1, 0, 0], 20)
+                            if value == "rotation" else 0.5 * value)
+    params.update()
+    before = np.array(mi.render(scene, seed=0))
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    try:
+        dr.kernel_history()  # clears it
+        params[f"env.{key}"] = (mi.ScalarTransform4f().rotate([0, 1, 0], 40)
+                                if value == "rotation" else value)
+        params.update()
+        after = np.array(mi.render(scene, seed=0))
+        compiled = [k for k in dr.kernel_history()
+                    if k.get("type") == dr.KernelType.JIT and not k.get("cache_hit")]
+    finally:
+        dr.set_flag(dr.JitFlag.KernelHistory, False)
+    assert not np.allclose(after, before)  # the change took effect
+    if key == "scale":
+        assert np.allclose(after, 2.0 * before, rtol=1e-4, atol=1e-6)
+    assert compiled == []
+
+
+@pytest.mark.parametrize("variant", ["scalar_spectral", "llvm_ad_spectral", "llvm_ad_mono"])
+def test_non_rgb_variants_refused_in_one_line(tmp_path, variant):
+    path = exr(tmp_path, "f.exr", random_frame(8))
+    before = mi.variant()
+    try:
+        try:
+            mi_tspenv.set_variant(variant)
+        except Exception as e:  # noqa: BLE001
+            pytest.skip(f"{variant} unavailable: {e}")
+        with pytest.raises(Exception, match="RGB variants only"):
+            mi.load_dict(env_dict(path))
+    finally:
+        mi_tspenv.set_variant(before)
+
+
+@pytest.mark.parametrize("scene_integrator, mode, expect", [
+    ("path", "strata", "path"), ("volpath", "strata", "volpath"),
+    ("manylights", "strata", "direct"), ("manylights", "lights", "manylights")])
+def test_render_plan_keeps_the_scenes_integrator(tmp_path, scene_integrator, mode, expect):
+    """render_seq changes the scene's integrator only when asked, or where manylights cannot
+    render what was asked (strata mode)."""
+    from mi_tspenv.render.loop import RenderConfig, plan
+
+    xml = tmp_path / "s.xml"
+    xml.write_text(SCENE_XML.replace('type="manylights"', f'type="{scene_integrator}"').format(
+        filename=exr(tmp_path, "f.exr", random_frame(8)), mode=mode, cache="none"))
+    p = plan(RenderConfig(scene=str(xml), out=str(tmp_path / "out")))
+    assert p["integrator"] == expect
+    assert p["integrator_override"] == (None if expect == scene_integrator else expect)
+    asked = plan(RenderConfig(scene=str(xml), out=str(tmp_path / "o"), integrator="direct"))
+    assert asked["integrator"] == asked["integrator_override"] == "direct"

@@ -30,11 +30,21 @@ Both modes show the frame as the background (``eval``) exactly as Mitsuba's ``en
     the sky twice); the ``manylights`` integrator adds the background for camera rays itself.
 
 ``strata``
-    Continuous and unbiased: pick a stratum, then a pixel of it, then a direction uniformly (in
-    solid angle) within the pixel. Stratum and pixel probabilities are proportional to the
-    integral of the emitter's own (interpolated) radiance over them, so every direction where
-    ``eval`` is not zero can be sampled, and ``pdf_direction`` is the product of the three.
-    Stock integrators converge to the same image as with ``envmap``.
+    Continuous and unbiased: the density of a direction is the luminance of the frame's texels
+    interpolated bilinearly in ``(x, cos theta)`` over the patch between four texels, divided
+    by its integral (:func:`~mi_tspenv.render.envtexture.patch_tables`). It is continuous on
+    the sphere and positive wherever ``eval`` is (the pole rows included, which ``envmap``
+    cannot sample), and ``pdf_direction`` is exactly what ``sample_direction`` draws from.
+    A patch is picked from a CDF ordered by stratum (the light's persistent id), then a point
+    in it (``mi.warp.square_to_bilinear``). Stock integrators (``direct``, ``path``,
+    ``volpath``, ``ptracer``) converge to the same image as with ``envmap``.
+
+Light tracing (``sample_ray``, e.g. ``ptracer``) needs the scene's bounding sphere, which
+Mitsuba gives C++ emitters only: scenes loaded by :func:`mi_tspenv.render.scene.load_scene` have
+it; after ``mi.load_file`` / ``mi.load_dict`` call :func:`mi_tspenv.render.scene.attach`
+(``sample_ray`` otherwise fails with one line saying so). Only RGB variants are supported (a
+spectral or monochrome variant is refused when the emitter is created). ``scale`` and
+``to_world`` are opaque to the JIT: changing them never recompiles a kernel, as frames do not.
 
 The light sets are computed in frame order through the online sampler and kept in the light-set
 store (see :mod:`mi_tspenv.store`: its folder is the process's, set by ``--cache-dir`` or
@@ -55,7 +65,7 @@ import mitsuba as mi
 import numpy as np
 
 from ..sequence import clean_frame, load_sequence
-from ..sphere import LUMINANCE, pixel_solid_angles
+from ..sphere import LUMINANCE
 from ..store import AUTO, scene_store_dir, sequence_lights
 from . import envtexture
 from .jit import (
@@ -64,6 +74,8 @@ from .jit import (
     gather3,
     is_jit,
     matrix4,
+    no_wavelengths,
+    opaque,
     opaque_uint,
     param_float,
     param_uint,
@@ -77,6 +89,24 @@ from .options import parse_params, parse_resolution
 MODES = ("lights", "strata")
 #: Distance of the emitter until :meth:`TspEnvmap.set_scene` gives the scene's bounding sphere.
 DEFAULT_RADIUS = 1e6
+#: Why light tracing fails on an emitter that was never given its scene.
+UNPLACED = ("tspenvmap: light tracing (sample_ray, e.g. ptracer) needs the scene's bounding "
+            "sphere, which Mitsuba does not give Python emitters: load the scene with "
+            "mi_tspenv.render.scene.load_scene, or call mi_tspenv.render.scene.attach(scene) "
+            "after mi.load_file/mi.load_dict")
+
+
+def check_variant(variant: str | None) -> None:
+    """Refuse variants other than RGB ones (the emitter's radiance is ``Color3f``).
+
+    Raises
+    ------
+    ValueError
+        For a spectral, monochrome or polarized variant.
+    """
+    if not str(variant).endswith("_rgb"):
+        raise ValueError(f"tspenvmap: variant {variant!r} is not supported (RGB variants only: "
+                         "scalar_rgb, llvm_ad_rgb, cuda_ad_rgb)")
 
 
 def resolve_spec(spec: str) -> str:
@@ -135,6 +165,7 @@ class TspEnvmap:
 
     def __init__(self, props: mi.Properties) -> None:
         mi.Emitter.__init__(self, props)
+        check_variant(mi.variant())
         if "filename" not in props:
             raise ValueError("tspenvmap: the 'filename' parameter (a sequence spec) is required")
         self.spec = resolve_spec(str(props.get("filename")))
@@ -163,10 +194,10 @@ class TspEnvmap:
                         if self.mode == "lights"
                         else mi.EmitterFlags.Infinite | mi.EmitterFlags.SpatiallyVarying)
         self.m_frame = param_uint(int(props.get("frame", 0)))
-        self.m_scale = param_float(float(props.get("scale", 1.0)))
+        self.m_scale = opaque(param_float(float(props.get("scale", 1.0))))
         self.m_to_world = mi.Transform4f(self.world_transform())
-        self._center = np.zeros(3)
-        self._radius = DEFAULT_RADIUS
+        self._place(np.zeros(3), DEFAULT_RADIUS)
+        self._placed = False
         self.frame_index = -1
         self._update_transform()
         self._load_frame(int(read_scalar(self.m_frame)))
@@ -182,6 +213,8 @@ class TspEnvmap:
     def parameters_changed(self, keys=None) -> None:
         """Move to a new frame and/or apply a new ``to_world``."""
         keys = list(keys or [])
+        if not keys or "scale" in keys:
+            self.m_scale = opaque(self.m_scale)
         if not keys or "to_world" in keys:
             self._update_transform()
             self._build_lights()
@@ -196,8 +229,15 @@ class TspEnvmap:
         bbox = scene.bbox()
         if bbox.valid():
             sphere = bbox.bounding_sphere()
-            self._center = np.array(sphere.center, dtype=np.float64).reshape(3)
-            self._radius = max(float(sphere.radius) * (1 + 1e-4), 1e-4)
+            self._place(np.array(sphere.center, dtype=np.float64).reshape(3),
+                        max(float(sphere.radius) * (1 + 1e-4), 1e-4))
+        self._placed = True
+
+    def _place(self, center: np.ndarray, radius: float) -> None:
+        """Set the bounding sphere (as opaque values: moving it never recompiles)."""
+        self._center, self._radius = center, radius
+        self._center_p = opaque(mi.Point3f(*(float(x) for x in center)))
+        self._radius_f = opaque(mi.Float(radius))
 
     def _s(self):
         """``scale`` as a Dr.Jit value (JIT: the traversable parameter itself) or a float."""
@@ -213,7 +253,8 @@ class TspEnvmap:
     def _update_transform(self) -> None:
         m = matrix4(self.m_to_world)
         self._rot = m[:3, :3]
-        self._to_local = mi.Transform4f(np.linalg.inv(m).astype(np.float32))
+        self.m_to_world = opaque(self.m_to_world)
+        self._to_local = opaque(mi.Transform4f(np.linalg.inv(m).astype(np.float32)))
 
     def _load_frame(self, t: int) -> None:
         n = len(self.sequence)
@@ -254,26 +295,30 @@ class TspEnvmap:
         if labels is None or labels.shape != (h, w):
             labels = (nearest_labels(self.frame_lights.lights.directions, h) if self.n
                       else np.zeros((h, w), np.int32))
-        # strata as consecutive indices (labels may be any integers, e.g. -1 on a black frame)
-        _, lab = np.unique(np.asarray(labels).ravel(), return_inverse=True)
-        lab = lab.astype(np.int64).ravel()
-        cw = envtexture.cell_weights(self.frame_image).ravel()
-        n_strata = int(lab.max()) + 1 if lab.size else 1
-        s_k = np.bincount(lab, cw, minlength=n_strata)
-        total = s_k.sum()
+        # strata as consecutive indices in the order of their lights' persistent ids (labels
+        # index the light set; any other integers, e.g. -1 on a black frame, keep their order)
+        labels = np.asarray(labels)
+        ids = np.asarray(self.frame_lights.lights.ids)
+        if labels.size and 0 <= labels.min() and labels.max() < len(ids):
+            labels = ids[labels]
+        _, lab = np.unique(labels.ravel(), return_inverse=True)
+        lab = lab.astype(np.int64).reshape(h, w)
+        t = envtexture.patch_tables(self.frame_image)
+        patch_lab = lab[t.stratum_pixel].ravel()
+        mass = t.mass.ravel()
+        total = float(mass.sum())
         self._black_strata = not total > 0
-        if self._black_strata:
-            prob = np.full(h * w, 1.0 / (h * w))
-        else:
-            p_k = s_k / total  # P(stratum): its share of the emitter's power
-            p_pix = np.divide(cw, s_k[lab], out=np.zeros_like(cw), where=s_k[lab] > 0)
-            prob = p_k[lab] * p_pix  # P(stratum) * P(pixel | stratum)
-            prob /= prob.sum()
-        order = np.argsort(lab, kind="stable")
+        n_strata = int(lab.max()) + 1
+        s_k = np.bincount(patch_lab, mass, minlength=n_strata)
+        #: P(stratum) of ``strata`` sampling: its share of the sampled mass.
         self.stratum_probability = s_k / total if total > 0 else np.zeros(n_strata)
+        order = np.argsort(patch_lab, kind="stable")
         self._porder = uint_table(order)
-        self._pdistr = mi.DiscreteDistribution(prob[order].astype(np.float32))
-        self._pdens = float_table(prob / pixel_solid_angles(h).ravel())
+        self._pdistr = mi.DiscreteDistribution(
+            np.ones(1, np.float32) if self._black_strata else mass[order].astype(np.float32))
+        norm = 1.0 / total if total > 0 else 0.0
+        self._vertex = float_table(t.vertex * norm)  # vertex luminance / total mass, (H, W+1)
+        self._zrow = float_table(t.z)
 
     # ------------------------------------------------------------------ helpers
 
@@ -304,8 +349,7 @@ class TspEnvmap:
         return dr.fma(wy0, v0, wy1 * v1)
 
     def _distance(self, p):
-        c = mi.Point3f(*(float(x) for x in self._center))
-        radius = dr.maximum(mi.Float(self._radius), dr.norm(p - c))
+        radius = dr.maximum(self._radius_f, dr.norm(p - self._center_p))
         return 2.0 * radius
 
     def _direction_sample(self, it, d, pdf, uv, delta: bool):
@@ -340,22 +384,28 @@ class TspEnvmap:
                                         mi.Point2f(mi.Float(idx), 0.0), True)
             weight = dr.select(ok, power * self._s() / dr.maximum(pmf, 1e-30), 0.0)
             return ds, mi.Color3f(weight)
-        w, h = self.width, self.height
-        k, x = self._pdistr.sample_reuse(sample.x, active)
+        w = self.width
+        idx, x = self._pdistr.sample_reuse(sample.x, active)
         ok = active & (not self._black_strata)
-        p = gather1(self._porder, k, ok)
-        r = p // w
-        c = p - r * w
-        u = (mi.Float(c) + x) / w
-        cos_top = dr.cos(mi.Float(r) * (dr.pi / h))
-        cos_bot = dr.cos(mi.Float(r + 1) * (dr.pi / h))
-        cos_t = dr.lerp(cos_top, cos_bot, sample.y)
-        sin_t = dr.safe_sqrt(1.0 - cos_t * cos_t)
+        patch = gather1(self._porder, idx, ok)
+        k = patch // w
+        i = patch - k * w
+        corners = self._corners(k, i, ok)
+        st, _ = mi.warp.square_to_bilinear(*corners, mi.Point2f(x, sample.y))
+        u = (mi.Float(i) + st.x + 0.5) / w
+        u = u - dr.floor(u)
+        z_top = gather1(self._zrow, k, ok)
+        z_bot = gather1(self._zrow, k + 1, ok)
+        # sin^2 = (1 - cos)(1 + cos), each factor exact near its pole (where 1 - cos^2 rounds
+        # to 0 and would put every sample close to the pole on it)
+        dz = z_top - z_bot
+        cos_t = dr.clip(z_top - dz * st.y, -1.0, 1.0)
+        sin_t = dr.safe_sqrt(((1.0 - z_top) + dz * st.y) * ((1.0 + z_bot) + dz * (1.0 - st.y)))
         sin_p, cos_p = dr.sincos(u * dr.two_pi)
         d_local = mi.Vector3f(sin_t * sin_p, cos_t, -sin_t * cos_p)
-        # The density of the pixel the direction lands in, exactly what pdf_direction returns
-        # (float rounding can put a sample drawn at a pixel's very edge into its neighbour).
-        pdf = self._pixel_pdf(d_local, ok)
+        # The density where the direction landed, exactly what pdf_direction returns; it is
+        # continuous, so float rounding at a patch's edge changes it by rounding only.
+        pdf = self._patch_pdf(d_local, ok)
         ok &= pdf > 0
         d = self._to_world_dir(d_local)
         v = dr.safe_acos(cos_t) * dr.inv_pi
@@ -372,17 +422,34 @@ class TspEnvmap:
         if self.mode == "lights":
             return mi.Float(0.0)
         d = self._to_local @ mi.Vector3f(ds.d)
-        return self._pixel_pdf(d, active & (not self._black_strata))
+        return self._patch_pdf(d, active & (not self._black_strata))
 
-    def _pixel_pdf(self, d_local, active):
-        """Solid-angle density of ``strata`` sampling in local direction ``d_local``."""
+    def _corners(self, k, i, active):
+        """Normalised vertex luminances ``(v00, v10, v01, v11)`` of patch ``(k, i)``."""
+        row = self.width + 1
+        i00 = k * row + i
+        return (gather1(self._vertex, i00, active), gather1(self._vertex, i00 + 1, active),
+                gather1(self._vertex, i00 + row, active),
+                gather1(self._vertex, i00 + row + 1, active))
+
+    def _patch_pdf(self, d_local, active):
+        """Solid-angle density of ``strata`` sampling in local direction ``d_local``: the
+        texel luminances interpolated bilinearly in ``(x, cos theta)`` over the total mass
+        (see :func:`~mi_tspenv.render.envtexture.patch_tables`)."""
         w, h = self.width, self.height
         u = dr.atan2(d_local.x, -d_local.z) * dr.inv_two_pi
-        u = u - dr.floor(u)
-        v = dr.safe_acos(d_local.y) * dr.inv_pi
-        c = dr.minimum(mi.UInt32(u * w), w - 1)
-        r = dr.minimum(mi.UInt32(v * h), h - 1)
-        return dr.select(active, gather1(self._pdens, r * w + c, active), 0.0)
+        x = u - 0.5 / w
+        x = (x - dr.floor(x)) * w
+        i = dr.minimum(mi.UInt32(x), w - 1)
+        s = dr.clip(x - mi.Float(i), 0.0, 1.0)
+        z = dr.clip(d_local.y, -1.0, 1.0)
+        k = dr.minimum(mi.UInt32(dr.safe_acos(z) * ((h - 1) * dr.inv_pi)), h - 2)
+        z_top = gather1(self._zrow, k, active)
+        z_bot = gather1(self._zrow, k + 1, active)
+        t = dr.clip((z_top - z) / (z_top - z_bot), 0.0, 1.0)
+        v00, v10, v01, v11 = self._corners(k, i, active)
+        q = dr.lerp(dr.lerp(v00, v10, s), dr.lerp(v01, v11, s), t)
+        return dr.select(active, q, 0.0)
 
     def eval_direction(self, it, ds, active=True):
         """Irradiance of the light of ``ds`` (``lights``) or radiance toward ``-ds.d``."""
@@ -395,15 +462,16 @@ class TspEnvmap:
 
     def sample_ray(self, time, sample1, sample2, sample3, active=True):
         """A ray from the emitter toward the scene (for light tracing)."""
+        if not self._placed:
+            raise RuntimeError(UNPLACED)
         it = zeros_like_struct(mi.Interaction3f)
-        it.p = mi.Point3f(*(float(x) for x in self._center))
+        it.p = self._center_p
         ds, weight = self.sample_direction(it, sample3, active)
         offset = mi.warp.square_to_uniform_disk_concentric(sample2)
         perp = mi.Frame3f(ds.d).to_world(mi.Vector3f(offset.x, offset.y, 0.0))
-        origin = it.p + (perp + ds.d) * self._radius
-        ray = mi.Ray3f(origin, -ds.d, time, dr.zeros(mi.Wavelength) if is_jit() else
-                       mi.Wavelength())
-        return ray, mi.Color3f(weight * (dr.pi * self._radius**2))
+        origin = it.p + (perp + ds.d) * self._radius_f
+        ray = mi.Ray3f(origin, -ds.d, time, no_wavelengths())
+        return ray, mi.Color3f(weight * (dr.pi * dr.square(self._radius_f)))
 
     def sample_position(self, time, sample, active=True):
         """Not available for an infinite emitter (NaN density, as ``envmap``)."""
@@ -415,7 +483,7 @@ class TspEnvmap:
 
     def sample_wavelengths(self, si, sample, active=True):
         """RGB variants: no wavelengths; the weight is the radiance toward ``-si.wi``."""
-        return (dr.zeros(mi.Wavelength) if is_jit() else mi.Wavelength()), self.eval(si, active)
+        return no_wavelengths(), self.eval(si, active)
 
     def bbox(self):
         """An infinite emitter has no bounding box (an invalid one, as ``envmap``)."""

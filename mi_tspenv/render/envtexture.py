@@ -11,13 +11,19 @@ so column ``c`` sits at ``u = (c + 0.5) / W`` (the pixel centre) while row ``r``
 ``v = r / (H - 1)`` (row 0 on the north pole, row ``H - 1`` on the south pole). This module
 reproduces that lookup (numpy for references, Dr.Jit for the emitter), so ``tspenvmap`` shows the
 same background as ``envmap``, and it integrates the interpolated radiance over each pixel cell
-``[c/W, (c+1)/W] x [r/H, (r+1)/H]``, which is what the emitter's continuous ``strata`` sampling
-is proportional to.
+``[c/W, (c+1)/W] x [r/H, (r+1)/H]``.
+
+The emitter's continuous ``strata`` sampling draws directions with a density that is continuous
+on the sphere (:func:`patch_tables`): the texel luminances interpolated bilinearly in
+``(x, cos theta)`` over the patches between texel columns and rows. Its vertex values are those
+of the radiance, so it is positive wherever the radiance is, and it stays positive on the pole
+rows (``envmap`` weighs texels by ``sin theta``, which is 0 there).
 """
 
 from __future__ import annotations
 
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 
@@ -139,3 +145,47 @@ def _row_band(height: int) -> tuple[np.ndarray, np.ndarray]:
 def cell_weights(frame: np.ndarray) -> np.ndarray:
     """Luminance of :func:`cell_power`, ``(H, W)``, clamped at 0."""
     return np.maximum(cell_power(frame) @ LUMINANCE, 0.0)
+
+
+class PatchTables(NamedTuple):
+    """The sampling density of ``strata`` mode for one frame (see :func:`patch_tables`).
+
+    Attributes
+    ----------
+    vertex
+        ``(H, W + 1)`` float64 luminance at the texel vertices (column 0 repeated at the end).
+    z
+        ``(H,)`` float64 ``cos theta`` of the texel rows, ``cos(pi k / (H - 1))``.
+    mass
+        ``(H - 1, W)`` float64 integral of the density over each patch, in solid angle.
+    stratum_pixel
+        ``(rows, cols)``, two ``(H - 1, W)`` int arrays: the pixel holding each patch's centre,
+        whose stratum the patch belongs to.
+    """
+
+    vertex: np.ndarray
+    z: np.ndarray
+    mass: np.ndarray
+    stratum_pixel: tuple[np.ndarray, np.ndarray]
+
+
+def patch_tables(frame: np.ndarray) -> PatchTables:
+    """The patches of ``frame`` and their mass for continuous sampling.
+
+    Patch ``(k, i)`` lies between texel rows ``k, k + 1`` and texel columns ``i, i + 1`` (column
+    ``W`` is column 0): ``x in [i, i + 1]`` of :func:`texel_position`, ``cos theta`` between
+    ``z[k]`` and ``z[k + 1]``. The unnormalised density is the bilinear interpolant of the
+    vertex luminances in ``(x, cos theta)``; as ``dOmega = (2 pi / W) dx d(cos theta)``, a
+    patch's mass is ``(2 pi / W) (z[k] - z[k + 1])`` times the mean of its four corners.
+    """
+    f = np.asarray(frame, dtype=np.float64)
+    h, w = f.shape[:2]
+    vertex = np.maximum(padded(f).astype(np.float64) @ LUMINANCE, 0.0)
+    z = np.cos(np.pi * np.arange(h) / (h - 1))
+    z[-1] = -1.0
+    corners = vertex[:-1, :-1] + vertex[:-1, 1:] + vertex[1:, :-1] + vertex[1:, 1:]
+    mass = (0.5 * np.pi / w) * (z[:-1] - z[1:])[:, None] * corners
+    rows = np.minimum(((np.arange(h - 1) + 0.5) / (h - 1) * h).astype(np.int64), h - 1)
+    cols = (np.arange(w) + 1) % w
+    pix = (np.broadcast_to(rows[:, None], (h - 1, w)), np.broadcast_to(cols[None, :], (h - 1, w)))
+    return PatchTables(vertex, z, mass, pix)

@@ -47,6 +47,20 @@ def opaque_uint(value: int):
     return arr
 
 
+def opaque(value):
+    """``value`` (a Dr.Jit array or Mitsuba struct) made opaque in JIT variants: kernels read it
+    from memory, so a new value never recompiles them. Unchanged in scalar variants."""
+    if is_jit():
+        dr.make_opaque(value)
+    return value
+
+
+def no_wavelengths():
+    """The empty wavelength sample of RGB variants (``Ray3f.wavelengths``' type, ``Color0f``)."""
+    cls = type(mi.Ray3f().wavelengths)
+    return dr.zeros(cls) if is_jit() else cls()
+
+
 def gather1(table, index, active=True):
     """``table[index]`` of a flat float or uint table."""
     if not is_jit():

@@ -64,8 +64,9 @@ class RenderConfig:
     sequence, method, mode
         Override the emitter's ``filename``, ``method`` and ``mode``.
     integrator
-        Integrator name; None: the scene's in ``lights`` mode, ``direct`` in ``strata`` mode and
-        for ``envmap``.
+        Integrator name; None: the scene's, except ``direct`` where the scene's is
+        ``manylights`` and the mode is ``strata`` or the method ``envmap`` (which it cannot
+        render).
     frames
         Half-open ``(start, stop)``; ``stop`` None: to the end of the sequence.
     resolution, spp
@@ -203,8 +204,9 @@ def plan(cfg: RenderConfig) -> dict:
     method = cfg.method or props.get("method", "tsp")
     mode = props.get("mode", "lights")
     integrator = cfg.integrator
-    if integrator is None and (method == "envmap" or mode == "strata"):
-        integrator = "direct"
+    if (integrator is None and (method == "envmap" or mode == "strata")
+            and integrator_type(scene) == "manylights"):
+        integrator = "direct"  # manylights sums a light set: it cannot render these
     if method != "envmap":
         _check_method(method, props)
     if method == "envmap" and integrator == "manylights":
