@@ -230,6 +230,26 @@ def test_strata_one_pixel_on_pole_rows_is_unbiased(tmp_path, jit, row, col):
     assert np.max(np.abs(share - expect) / sigma) < 5.0
 
 
+@pytest.mark.parametrize("warp, order", [("nested", "id"), ("patches", "id-morton"),
+                                         ("nested", "id-morton"), ("patches", "morton")])
+def test_chi2_strata_warps(tmp_path, jit, monkeypatch, warp, order):
+    """Every warp and order of the patches draws from the same density."""
+    monkeypatch.chdir(tmp_path)
+    path = exr(tmp_path, "w.exr", random_frame(16))
+    ok, messages = _chi2(env_dict(path, mode="strata", warp=warp, order=order))
+    assert ok, messages
+    ok, messages = _chi2(env_dict(_one_pixel(tmp_path, 12, 9), mode="strata", warp=warp,
+                                  order=order))
+    assert ok, messages
+
+
+@pytest.mark.parametrize("key", ["warp", "order"])
+def test_unknown_warp_or_order(tmp_path, jit, key):
+    with pytest.raises(Exception, match=f"{key}: unknown 'spiral'"):
+        mi.load_dict(env_dict(exr(tmp_path, "f.exr", random_frame(8)), mode="strata",
+                              **{key: "spiral"}))
+
+
 def test_chi2_strata_rotated(tmp_path, jit, monkeypatch):
     monkeypatch.chdir(tmp_path)
     frame = random_frame(16)

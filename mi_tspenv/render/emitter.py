@@ -87,6 +87,27 @@ from .options import parse_params, parse_resolution
 
 #: Emitter modes.
 MODES = ("lights", "strata")
+#: How ``strata`` mode maps a 2D sample to a patch (the density is the same): ``patches``, one
+#: CDF over every patch in stratum order; ``nested``, the first number picks the stratum and
+#: the second the patch within it (a stratum's samples do not move when others change).
+WARPS = ("patches", "nested")
+#: Order of the patches in ``strata`` mode's CDF: ``id``, by stratum (persistent light id), then
+#: in raster order; ``id-morton``, by stratum, then along a Morton (Z) curve; ``morton``, along
+#: the Morton curve alone (strata ignored).
+ORDERS = ("id", "id-morton", "morton")
+
+
+def morton_index(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """Position along a Morton (Z-order) curve of grid cells ``(rows, cols)`` (16-bit each)."""
+
+    def spread(v: np.ndarray) -> np.ndarray:
+        v = v.astype(np.uint64) & 0xFFFF
+        v = (v | (v << 8)) & 0x00FF00FF
+        v = (v | (v << 4)) & 0x0F0F0F0F
+        v = (v | (v << 2)) & 0x33333333
+        return (v | (v << 1)) & 0x55555555
+
+    return (spread(rows) << 1) | spread(cols)
 #: Distance of the emitter until :meth:`TspEnvmap.set_scene` gives the scene's bounding sphere.
 DEFAULT_RADIUS = 1e6
 #: Why light tracing fails on an emitter that was never given its scene.
@@ -173,6 +194,12 @@ class TspEnvmap:
         self.mode = str(props.get("mode", "lights"))
         if self.mode not in MODES:
             raise ValueError(f"mode: unknown {self.mode!r} (choose from {', '.join(MODES)})")
+        self.warp = str(props.get("warp", "patches"))
+        if self.warp not in WARPS:
+            raise ValueError(f"warp: unknown {self.warp!r} (choose from {', '.join(WARPS)})")
+        self.order = str(props.get("order", "id"))
+        if self.order not in ORDERS:
+            raise ValueError(f"order: unknown {self.order!r} (choose from {', '.join(ORDERS)})")
         self.resolution = parse_resolution(props.get("resolution", ""))
         self.n_frames = int(props.get("n_frames", 0))
         self.n_lights = int(props.get("n_lights", AUTO))
@@ -305,6 +332,9 @@ class TspEnvmap:
         lab = lab.astype(np.int64).reshape(h, w)
         t = envtexture.patch_tables(self.frame_image)
         patch_lab = lab[t.stratum_pixel].ravel()
+        if self.order == "morton":
+            lab = np.zeros_like(lab)
+            patch_lab = np.zeros_like(patch_lab)
         mass = t.mass.ravel()
         total = float(mass.sum())
         self._black_strata = not total > 0
@@ -312,13 +342,52 @@ class TspEnvmap:
         s_k = np.bincount(patch_lab, mass, minlength=n_strata)
         #: P(stratum) of ``strata`` sampling: its share of the sampled mass.
         self.stratum_probability = s_k / total if total > 0 else np.zeros(n_strata)
-        order = np.argsort(patch_lab, kind="stable")
+        if self.order == "id":
+            order = np.argsort(patch_lab, kind="stable")
+        else:
+            kk, ii = np.divmod(np.arange(mass.size), w)
+            order = np.lexsort((morton_index(kk, ii), patch_lab))
         self._porder = uint_table(order)
         self._pdistr = mi.DiscreteDistribution(
             np.ones(1, np.float32) if self._black_strata else mass[order].astype(np.float32))
+        if self.warp == "nested":
+            self._build_nested(patch_lab[order], mass[order], s_k)
         norm = 1.0 / total if total > 0 else 0.0
         self._vertex = float_table(t.vertex * norm)  # vertex luminance / total mass, (H, W+1)
         self._zrow = float_table(t.z)
+
+    def _build_nested(self, stratum: np.ndarray, mass: np.ndarray, s_k: np.ndarray) -> None:
+        """Tables of the ``nested`` warp: a CDF over strata and one within each stratum."""
+        self._sdistr = mi.DiscreteDistribution(
+            s_k.astype(np.float32) if not self._black_strata else np.ones(1, np.float32))
+        cum = np.cumsum(mass)
+        start = np.concatenate([[0.0], cum[:-1]])
+        first = np.searchsorted(stratum, np.arange(len(s_k)))  # first patch of each stratum
+        base = start[first][stratum]
+        local = np.divide(cum - base, s_k[stratum], out=np.ones_like(cum),
+                          where=s_k[stratum] > 0)
+        self._pstratum = uint_table(stratum)
+        self._plocal = float_table(np.minimum(local, 1.0))
+
+    def _pick_patch(self, sample, active):
+        """Index into the id-ordered patch list and the two reused sample numbers."""
+        if self.warp != "nested":
+            idx, x = self._pdistr.sample_reuse(sample.x, active)
+            return idx, x, sample.y
+        k, x = self._sdistr.sample_reuse(sample.x, active)
+        y = sample.y
+
+        def before(i):  # patches before the first of stratum k whose local CDF reaches y
+            s_i = gather1(self._pstratum, i, active)
+            return (s_i < k) | ((s_i == k) & (gather1(self._plocal, i, active) < y))
+
+        n = len(self._plocal)
+        idx = dr.binary_search(0, n - 1, before)
+        hi = gather1(self._plocal, idx, active)
+        first = (idx == 0) | (gather1(self._pstratum, dr.maximum(idx, 1) - 1, active) != k)
+        lo = dr.select(first, 0.0, gather1(self._plocal, dr.maximum(idx, 1) - 1, active))
+        y2 = dr.clip((y - lo) / dr.maximum(hi - lo, 1e-30), 0.0, 1.0)
+        return idx, x, y2
 
     # ------------------------------------------------------------------ helpers
 
@@ -385,13 +454,13 @@ class TspEnvmap:
             weight = dr.select(ok, power * self._s() / dr.maximum(pmf, 1e-30), 0.0)
             return ds, mi.Color3f(weight)
         w = self.width
-        idx, x = self._pdistr.sample_reuse(sample.x, active)
+        idx, x, y = self._pick_patch(sample, active)
         ok = active & (not self._black_strata)
         patch = gather1(self._porder, idx, ok)
         k = patch // w
         i = patch - k * w
         corners = self._corners(k, i, ok)
-        st, _ = mi.warp.square_to_bilinear(*corners, mi.Point2f(x, sample.y))
+        st, _ = mi.warp.square_to_bilinear(*corners, mi.Point2f(x, y))
         u = (mi.Float(i) + st.x + 0.5) / w
         u = u - dr.floor(u)
         z_top = gather1(self._zrow, k, ok)
