@@ -443,3 +443,50 @@ def test_render_plan_keeps_the_scenes_integrator(tmp_path, scene_integrator, mod
     assert p["integrator_override"] == (None if expect == scene_integrator else expect)
     asked = plan(RenderConfig(scene=str(xml), out=str(tmp_path / "o"), integrator="direct"))
     assert asked["integrator"] == asked["integrator_override"] == "direct"
+
+
+def test_method_parameters_as_typed_properties(tmp_path, jit):
+    """A method's parameters as Mitsuba-typed properties, the packed params string as before."""
+    path = exr(tmp_path, "f.exr", random_frame(16))
+    typed = mi.load_dict(env_dict(path, n_superpixels=40, track_splits=False, alpha=0.3))
+    packed = mi.load_dict(env_dict(path, params="n_superpixels=40,track_splits=false,alpha=0.3"))
+    assert typed.params == packed.params == {"n_superpixels": 40, "track_splits": False,
+                                             "alpha": pytest.approx(0.3)}
+    assert np.array_equal(typed.frame_lights.labels, packed.frame_lights.labels)
+    with pytest.raises(Exception, match="'alpha' is 0.5 as a property and 0.3 in params"):
+        mi.load_dict(env_dict(path, alpha=0.5, params="alpha=0.3"))
+    with pytest.raises(Exception, match="tspenvmap: params: .*n_superpixel"):
+        mi.load_dict(env_dict(path, n_superpixel=40))
+
+
+def test_hold_keeps_a_density_that_serves_and_stays_unbiased(tmp_path, jit, monkeypatch):
+    """``hold``: frame 1 (frame 0 a little brighter in one place) keeps frame 0's density in a
+    mixture; frame 2 (the bright spot elsewhere) gets its own. chi^2 holds for the mixture."""
+    monkeypatch.chdir(tmp_path)
+    seq = tmp_path / "seq"
+    seq.mkdir()
+    f0 = random_frame(16)
+    f1 = f0.copy()
+    f1[8, 20] *= 1.5
+    f2 = f0.copy()
+    f2[4, 3] = 1.0
+    f2[10, 25] = 40.0
+    for i, f in enumerate((f0, f1, f2)):
+        write_exr(seq / f"f_{i:03d}.exr", f)
+    extra = env_dict(str(seq), mode="strata", hold=0.1, frame=1)
+    env = mi.load_dict(extra)
+    assert env.held_frame == 0 and env._held is not None
+    ok, messages = _chi2(extra)
+    assert ok, messages
+    n = 1 << 18
+    sample = mi.Point2f(np.random.default_rng(5).random((2, n)).astype(np.float32))
+    ds, w = env.sample_direction(dr.zeros(mi.Interaction3f, n), sample)
+    assert np.allclose(np.array(w).mean(axis=1), envtexture.cell_power(f1).sum(axis=(0, 1)),
+                       rtol=0.02)
+    params = mi.traverse(env)
+    params["frame"] = 2
+    params.update()
+    assert env.held_frame == 2 and env._held is None
+    params["frame"] = 1  # the held frame depends on the frame alone
+    params.update()
+    assert env.held_frame == 0

@@ -70,7 +70,6 @@ from ..store import AUTO, scene_store_dir, sequence_lights
 from . import envtexture
 from .jit import (
     float_table,
-    gather1,
     gather3,
     is_jit,
     matrix4,
@@ -80,41 +79,65 @@ from .jit import (
     param_float,
     param_uint,
     read_scalar,
-    uint_table,
     zeros_like_struct,
 )
 from .options import parse_params, parse_resolution
+from .stratawarp import ORDERS, WARPS, StrataWarp, mixture_variance, stratum_ranks
 
 #: Emitter modes.
 MODES = ("lights", "strata")
-#: How ``strata`` mode maps a 2D sample to a patch (the density is the same): ``patches``, one
-#: CDF over every patch in stratum order; ``nested``, the first number picks the stratum and
-#: the second the patch within it (a stratum's samples do not move when others change).
-WARPS = ("patches", "nested")
-#: Order of the patches in ``strata`` mode's CDF: ``id``, by stratum (persistent light id), then
-#: in raster order; ``id-morton``, by stratum, then along a Morton (Z) curve; ``morton``, along
-#: the Morton curve alone (strata ignored).
-ORDERS = ("id", "id-morton", "morton")
-
-
-def morton_index(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """Position along a Morton (Z-order) curve of grid cells ``(rows, cols)`` (16-bit each)."""
-
-    def spread(v: np.ndarray) -> np.ndarray:
-        v = v.astype(np.uint64) & 0xFFFF
-        v = (v | (v << 8)) & 0x00FF00FF
-        v = (v | (v << 4)) & 0x0F0F0F0F
-        v = (v | (v << 2)) & 0x33333333
-        return (v | (v << 1)) & 0x55555555
-
-    return (spread(rows) << 1) | spread(cols)
 #: Distance of the emitter until :meth:`TspEnvmap.set_scene` gives the scene's bounding sphere.
 DEFAULT_RADIUS = 1e6
+#: Share of ``strata`` samples drawn from the current frame's density while ``hold`` keeps an
+#: earlier one (so the mixture covers every direction the current frame lights).
+HOLD_MIX = 0.25
 #: Why light tracing fails on an emitter that was never given its scene.
 UNPLACED = ("tspenvmap: light tracing (sample_ray, e.g. ptracer) needs the scene's bounding "
             "sphere, which Mitsuba does not give Python emitters: load the scene with "
             "mi_tspenv.render.scene.load_scene, or call mi_tspenv.render.scene.attach(scene) "
             "after mi.load_file/mi.load_dict")
+
+
+#: The emitter's own properties; every other one is a parameter of the method.
+OWN_PROPERTIES = ("filename", "frame", "method", "mode", "warp", "order", "hold", "scale",
+                  "to_world", "resolution", "n_frames", "n_lights", "params", "cache_dir")
+
+
+def method_params(props) -> dict:
+    """The method's parameters: the packed ``params`` string (``"k=v,k=v"`` or JSON) and every
+    boolean, integer, float or string property that is not the emitter's own.
+
+    Raises
+    ------
+    ValueError
+        For a property of another type, or a parameter given both ways with two values.
+    """
+    packed = parse_params(props.get("params", ""))
+    scalar = (mi.Properties.Type.Bool, mi.Properties.Type.Integer, mi.Properties.Type.Float,
+              mi.Properties.Type.String)
+    typed = {}
+    for key in props.keys():
+        if key in OWN_PROPERTIES:
+            continue
+        if props.type(key) not in scalar:
+            raise ValueError(f"tspenvmap: property {key!r}: a method parameter is a boolean, "
+                             "integer, float or string")
+        typed[key] = props[key]
+        if key in packed and packed[key] != typed[key]:
+            raise ValueError(f"tspenvmap: {key!r} is {typed[key]!r} as a property and "
+                             f"{packed[key]!r} in params")
+    return {**packed, **typed}
+
+
+def check_params(method: str, params: dict) -> None:
+    """Fail early (ValueError, one line) on a parameter the method does not take."""
+    from .. import methods
+
+    if method in methods.ONLINE:
+        try:
+            methods.OnlineSampler(method, **params)
+        except (TypeError, ValueError) as e:
+            raise ValueError(f"tspenvmap: params: {e}") from None
 
 
 def check_variant(variant: str | None) -> None:
@@ -200,16 +223,24 @@ class TspEnvmap:
         self.order = str(props.get("order", "id"))
         if self.order not in ORDERS:
             raise ValueError(f"order: unknown {self.order!r} (choose from {', '.join(ORDERS)})")
+        self.hold = float(props.get("hold", 0.0))
+        if not self.hold >= 0:
+            raise ValueError(f"hold: must be >= 0, got {self.hold}")
+        self._holds: dict[int, int] = {}
+        self._masses: dict[int, np.ndarray] = {}
+        #: The frame whose density ``strata`` mode keeps (``hold``), or the current one.
+        self.held_frame = -1
         self.resolution = parse_resolution(props.get("resolution", ""))
         self.n_frames = int(props.get("n_frames", 0))
         self.n_lights = int(props.get("n_lights", AUTO))
-        self.params = parse_params(props.get("params", ""))
+        self.params = method_params(props)
         self.cache_dir = scene_store_dir(str(props.get("cache_dir", "")))
 
         from ..generators import GENERATORS
 
         extra = {"n_frames": self.n_frames} if self.n_frames and self.spec in GENERATORS else {}
         self.sequence = load_sequence(self.spec, self.resolution, **extra)
+        check_params(self.method, self.params)
         self.lights = sequence_lights(self.sequence, self.method, self.params, self.n_lights,
                                       self.cache_dir)
         h = self.sequence[0].shape[0]
@@ -317,77 +348,48 @@ class TspEnvmap:
             np.ones(1, np.float32) if self._black else weights.astype(np.float32))
 
     def _build_strata(self) -> None:
-        h, w = self.height, self.width
-        labels = self.frame_lights.labels
-        if labels is None or labels.shape != (h, w):
-            labels = (nearest_labels(self.frame_lights.lights.directions, h) if self.n
-                      else np.zeros((h, w), np.int32))
-        # strata as consecutive indices in the order of their lights' persistent ids (labels
-        # index the light set; any other integers, e.g. -1 on a black frame, keep their order)
-        labels = np.asarray(labels)
-        ids = np.asarray(self.frame_lights.lights.ids)
-        if labels.size and 0 <= labels.min() and labels.max() < len(ids):
-            labels = ids[labels]
-        _, lab = np.unique(labels.ravel(), return_inverse=True)
-        lab = lab.astype(np.int64).reshape(h, w)
-        t = envtexture.patch_tables(self.frame_image)
-        patch_lab = lab[t.stratum_pixel].ravel()
-        if self.order == "morton":
-            lab = np.zeros_like(lab)
-            patch_lab = np.zeros_like(patch_lab)
-        mass = t.mass.ravel()
-        total = float(mass.sum())
-        self._black_strata = not total > 0
-        n_strata = int(lab.max()) + 1
-        s_k = np.bincount(patch_lab, mass, minlength=n_strata)
-        #: P(stratum) of ``strata`` sampling: its share of the sampled mass.
-        self.stratum_probability = s_k / total if total > 0 else np.zeros(n_strata)
-        if self.order == "id":
-            order = np.argsort(patch_lab, kind="stable")
-        else:
-            kk, ii = np.divmod(np.arange(mass.size), w)
-            order = np.lexsort((morton_index(kk, ii), patch_lab))
-        self._porder = uint_table(order)
-        self._pdistr = mi.DiscreteDistribution(
-            np.ones(1, np.float32) if self._black_strata else mass[order].astype(np.float32))
-        if self.warp == "nested":
-            self._build_nested(patch_lab[order], mass[order], s_k)
-        norm = 1.0 / total if total > 0 else 0.0
-        self._vertex = float_table(t.vertex * norm)  # vertex luminance / total mass, (H, W+1)
-        self._zrow = float_table(t.z)
+        self._cur = self._warp_of(self.frame_image, self.frame_lights)
+        #: P(stratum) of ``strata`` sampling (of the current frame's density).
+        self.stratum_probability = self._cur.stratum_probability
+        self._black_strata = self._cur.black
+        self._held = None
+        if self.hold > 0 and not self._cur.black:
+            self.held_frame = self._held_frame(self.frame_index)
+            if self.held_frame != self.frame_index:
+                t = self.held_frame
+                self._held = self._warp_of(clean_frame(self.sequence[t])[0], self.lights[t])
 
-    def _build_nested(self, stratum: np.ndarray, mass: np.ndarray, s_k: np.ndarray) -> None:
-        """Tables of the ``nested`` warp: a CDF over strata and one within each stratum."""
-        self._sdistr = mi.DiscreteDistribution(
-            s_k.astype(np.float32) if not self._black_strata else np.ones(1, np.float32))
-        cum = np.cumsum(mass)
-        start = np.concatenate([[0.0], cum[:-1]])
-        first = np.searchsorted(stratum, np.arange(len(s_k)))  # first patch of each stratum
-        base = start[first][stratum]
-        local = np.divide(cum - base, s_k[stratum], out=np.ones_like(cum),
-                          where=s_k[stratum] > 0)
-        self._pstratum = uint_table(stratum)
-        self._plocal = float_table(np.minimum(local, 1.0))
+    def _warp_of(self, image: np.ndarray, fl) -> StrataWarp:
+        h = self.height
+        labels = fl.labels
+        if labels is None or labels.shape != (h, 2 * h):
+            labels = (nearest_labels(fl.lights.directions, h) if len(fl.lights)
+                      else np.zeros((h, 2 * h), np.int32))
+        return StrataWarp(image, stratum_ranks(labels, fl.lights.ids), self.warp, self.order)
 
-    def _pick_patch(self, sample, active):
-        """Index into the id-ordered patch list and the two reused sample numbers."""
-        if self.warp != "nested":
-            idx, x = self._pdistr.sample_reuse(sample.x, active)
-            return idx, x, sample.y
-        k, x = self._sdistr.sample_reuse(sample.x, active)
-        y = sample.y
+    def _held_frame(self, t: int) -> int:
+        """The frame whose density ``strata`` mode keeps at frame ``t`` (``hold``): scanning
+        from frame 0, a frame's density is kept while its mixture variance with the current
+        frame's (:func:`~mi_tspenv.render.stratawarp.mixture_variance`) stays at most
+        ``1 + hold``, so the held frame depends on ``t`` alone, not on the order frames are
+        visited in."""
+        self._holds.setdefault(0, 0)
+        s = max(k for k in self._holds if k <= t)
+        while s < t:
+            s += 1
+            held = self._holds[s - 1]
+            m = self._patch_masses(s)
+            good = (m.sum() > 0 and mixture_variance(m, self._patch_masses(held), HOLD_MIX)
+                    <= 1.0 + self.hold)
+            self._holds[s] = held if good else s
+        return self._holds[t]
 
-        def before(i):  # patches before the first of stratum k whose local CDF reaches y
-            s_i = gather1(self._pstratum, i, active)
-            return (s_i < k) | ((s_i == k) & (gather1(self._plocal, i, active) < y))
-
-        n = len(self._plocal)
-        idx = dr.binary_search(0, n - 1, before)
-        hi = gather1(self._plocal, idx, active)
-        first = (idx == 0) | (gather1(self._pstratum, dr.maximum(idx, 1) - 1, active) != k)
-        lo = dr.select(first, 0.0, gather1(self._plocal, dr.maximum(idx, 1) - 1, active))
-        y2 = dr.clip((y - lo) / dr.maximum(hi - lo, 1e-30), 0.0, 1.0)
-        return idx, x, y2
+    def _patch_masses(self, t: int) -> np.ndarray:
+        if t not in self._masses:
+            if len(self._masses) > 4:
+                self._masses.clear()
+            self._masses[t] = envtexture.patch_tables(clean_frame(self.sequence[t])[0]).mass
+        return self._masses[t].ravel()
 
     # ------------------------------------------------------------------ helpers
 
@@ -453,35 +455,33 @@ class TspEnvmap:
                                         mi.Point2f(mi.Float(idx), 0.0), True)
             weight = dr.select(ok, power * self._s() / dr.maximum(pmf, 1e-30), 0.0)
             return ds, mi.Color3f(weight)
-        w = self.width
-        idx, x, y = self._pick_patch(sample, active)
         ok = active & (not self._black_strata)
-        patch = gather1(self._porder, idx, ok)
-        k = patch // w
-        i = patch - k * w
-        corners = self._corners(k, i, ok)
-        st, _ = mi.warp.square_to_bilinear(*corners, mi.Point2f(x, y))
-        u = (mi.Float(i) + st.x + 0.5) / w
-        u = u - dr.floor(u)
-        z_top = gather1(self._zrow, k, ok)
-        z_bot = gather1(self._zrow, k + 1, ok)
-        # sin^2 = (1 - cos)(1 + cos), each factor exact near its pole (where 1 - cos^2 rounds
-        # to 0 and would put every sample close to the pole on it)
-        dz = z_top - z_bot
-        cos_t = dr.clip(z_top - dz * st.y, -1.0, 1.0)
-        sin_t = dr.safe_sqrt(((1.0 - z_top) + dz * st.y) * ((1.0 + z_bot) + dz * (1.0 - st.y)))
-        sin_p, cos_p = dr.sincos(u * dr.two_pi)
-        d_local = mi.Vector3f(sin_t * sin_p, cos_t, -sin_t * cos_p)
+        if self._held is None:
+            d_local = self._cur.sample(sample, ok)
+        else:  # the held frame's density, or (share HOLD_MIX) the current one's
+            use_held = sample.x < 1.0 - HOLD_MIX
+            x = dr.select(use_held, sample.x / (1.0 - HOLD_MIX),
+                          (sample.x - (1.0 - HOLD_MIX)) / HOLD_MIX)
+            s2 = mi.Point2f(dr.minimum(x, 1.0 - 1e-7), sample.y)
+            d_local = dr.select(use_held, self._held.sample(s2, ok & use_held),
+                                self._cur.sample(s2, ok & ~use_held))
         # The density where the direction landed, exactly what pdf_direction returns; it is
         # continuous, so float rounding at a patch's edge changes it by rounding only.
-        pdf = self._patch_pdf(d_local, ok)
+        pdf = self._strata_pdf(d_local, ok)
         ok &= pdf > 0
         d = self._to_world_dir(d_local)
-        v = dr.safe_acos(cos_t) * dr.inv_pi
-        ds = self._direction_sample(it, d, dr.select(ok, pdf, 0.0), mi.Point2f(u, v), False)
+        u = dr.atan2(d_local.x, -d_local.z) * dr.inv_two_pi
+        uv = mi.Point2f(u - dr.floor(u), dr.safe_acos(d_local.y) * dr.inv_pi)
+        ds = self._direction_sample(it, d, dr.select(ok, pdf, 0.0), uv, False)
         weight = dr.select(ok, self._lookup(d_local, ok) * self._s() / dr.maximum(pdf, 1e-30),
                            0.0)
         return ds, mi.Color3f(weight)
+
+    def _strata_pdf(self, d_local, active):
+        pdf = self._cur.pdf(d_local, active)
+        if self._held is None:
+            return pdf
+        return dr.fma(1.0 - HOLD_MIX, self._held.pdf(d_local, active), HOLD_MIX * pdf)
 
     def _to_world_dir(self, d_local):
         return self.m_to_world @ mi.Vector3f(d_local)
@@ -491,34 +491,7 @@ class TspEnvmap:
         if self.mode == "lights":
             return mi.Float(0.0)
         d = self._to_local @ mi.Vector3f(ds.d)
-        return self._patch_pdf(d, active & (not self._black_strata))
-
-    def _corners(self, k, i, active):
-        """Normalised vertex luminances ``(v00, v10, v01, v11)`` of patch ``(k, i)``."""
-        row = self.width + 1
-        i00 = k * row + i
-        return (gather1(self._vertex, i00, active), gather1(self._vertex, i00 + 1, active),
-                gather1(self._vertex, i00 + row, active),
-                gather1(self._vertex, i00 + row + 1, active))
-
-    def _patch_pdf(self, d_local, active):
-        """Solid-angle density of ``strata`` sampling in local direction ``d_local``: the
-        texel luminances interpolated bilinearly in ``(x, cos theta)`` over the total mass
-        (see :func:`~mi_tspenv.render.envtexture.patch_tables`)."""
-        w, h = self.width, self.height
-        u = dr.atan2(d_local.x, -d_local.z) * dr.inv_two_pi
-        x = u - 0.5 / w
-        x = (x - dr.floor(x)) * w
-        i = dr.minimum(mi.UInt32(x), w - 1)
-        s = dr.clip(x - mi.Float(i), 0.0, 1.0)
-        z = dr.clip(d_local.y, -1.0, 1.0)
-        k = dr.minimum(mi.UInt32(dr.safe_acos(z) * ((h - 1) * dr.inv_pi)), h - 2)
-        z_top = gather1(self._zrow, k, active)
-        z_bot = gather1(self._zrow, k + 1, active)
-        t = dr.clip((z_top - z) / (z_top - z_bot), 0.0, 1.0)
-        v00, v10, v01, v11 = self._corners(k, i, active)
-        q = dr.lerp(dr.lerp(v00, v10, s), dr.lerp(v01, v11, s), t)
-        return dr.select(active, q, 0.0)
+        return self._strata_pdf(d, active & (not self._black_strata))
 
     def eval_direction(self, it, ds, active=True):
         """Irradiance of the light of ``ds`` (``lights``) or radiance toward ``-ds.d``."""

@@ -49,8 +49,10 @@ class StrataStudyConfig:
     samplers
         Mitsuba samplers the renders under test are made with.
     warps
-        ``tspenvmap`` ``warp`` values compared, ``warp:order`` for another ``order`` than
-        ``id``.
+        ``tspenvmap`` settings compared, as ``warp[:order[:hold]]``.
+    seeds
+        Seeds ``0 .. seeds - 1``, each the one seed of every frame of a run; E(t) and RMSE
+        are their means (a fixed seed's luck persists over the frames, so one is not enough).
     """
 
     combos: tuple[tuple[str, str], ...] = FULL.combos
@@ -61,13 +63,14 @@ class StrataStudyConfig:
     spp: int = 16
     ref_spp: int = 1024
     samplers: tuple[str, ...] = ("independent", "multijitter")
-    warps: tuple[str, ...] = ("patches", "nested", "patches:id-morton", "nested:id-morton",
-                              "patches:morton")
+    warps: tuple[str, ...] = ("patches", "nested", "patches:morton", "patches:id:0.1",
+                              "patches:morton:0.1", "nested:id:0.1")
+    seeds: int = 3
 
 
 #: A small configuration for a check (about a minute).
 QUICK = StrataStudyConfig(combos=(("flame", "spheres.xml"),), frames=4, film=(24, 24),
-                          env_res=(64, 32), ref_spp=256)
+                          env_res=(64, 32), ref_spp=256, seeds=2)
 
 
 def _load(xml: Path, sequence: str, cfg: StrataStudyConfig, kind: str, first: str):
@@ -88,8 +91,8 @@ def _load(xml: Path, sequence: str, cfg: StrataStudyConfig, kind: str, first: st
 def _warp(kind: str) -> dict:
     if kind == "envmap":
         return {}
-    warp, _, order = kind.partition(":")
-    return {"warp": warp, "order": order or "id"}
+    warp, order, hold = ([*kind.split(":"), "", ""])[:3]
+    return {"warp": warp, "order": order or "id", "hold": float(hold or 0.0)}
 
 
 def _show(params, eid: str, kind: str, t: int, frame: np.ndarray) -> None:
@@ -125,17 +128,22 @@ def study_combo(sequence: str, scene: str, cfg: StrataStudyConfig, tmp: Path,
                 renders.setdefault(("reference", "multijitter"), []).append(
                     render_centres(sc, cfg.ref_spp, REFERENCE_SEED, sampler="multijitter"))
             for sampler in cfg.samplers:
-                renders.setdefault((kind, sampler), []).append(
-                    render_centres(sc, cfg.spp, SEED, sampler=sampler))
+                for seed in range(cfg.seeds):
+                    renders.setdefault((kind, sampler, seed), []).append(
+                        render_centres(sc, cfg.spp, SEED + seed, sampler=sampler))
         log(f"  {sequence}/{scene}: frame {t + 1}/{len(frames)}")
     ref = renders.pop(("reference", "multijitter"))
     rows = []
-    for (kind, sampler), imgs in renders.items():
-        rows.append({"sequence": sequence, "scene": scene,
-                     "method": "envmap" if kind == "envmap" else f"strata-{kind}",
-                     "sampler": sampler,
-                     "e_t": float(np.mean(temporal_inconsistency(imgs, ref))),
-                     "rmse": float(np.mean([rmse(a, b) for a, b in zip(imgs, ref, strict=True)]))})
+    for kind in loaded:
+        for sampler in cfg.samplers:
+            runs = [renders[kind, sampler, seed] for seed in range(cfg.seeds)]
+            e_t = [float(np.mean(temporal_inconsistency(imgs, ref))) for imgs in runs]
+            err = [float(np.mean([rmse(a, b) for a, b in zip(imgs, ref, strict=True)]))
+                   for imgs in runs]
+            rows.append({"sequence": sequence, "scene": scene,
+                         "method": "envmap" if kind == "envmap" else f"strata-{kind}",
+                         "sampler": sampler, "e_t": float(np.mean(e_t)),
+                         "rmse": float(np.mean(err)), "e_t_seeds": e_t, "rmse_seeds": err})
     for row in rows:
         same = next(r for r in rows if r["method"] == "envmap" and r["sampler"] == row["sampler"])
         base = next(r for r in rows if r["method"] == "envmap" and r["sampler"] == "independent")
@@ -176,7 +184,8 @@ def run_strata_study(cfg: StrataStudyConfig = StrataStudyConfig(), out: str | Pa
 
 def markdown(rows: Sequence[dict], cfg: StrataStudyConfig) -> str:
     """The rows as a Markdown table."""
-    head = (f"Strata mode against envmap: `direct`, {cfg.spp} spp, {cfg.frames} frames of "
+    head = (f"Strata mode against envmap: `direct`, {cfg.spp} spp, means over {cfg.seeds} "
+            f"seeds (one per run), {cfg.frames} frames of "
             f"{cfg.n_frames}, film {cfg.film[0]}x{cfg.film[1]}, environment "
             f"{cfg.env_res[0]}x{cfg.env_res[1]}, reference envmap {cfg.ref_spp} spp "
             "multijitter. Ratios to envmap with the same sampler / with `independent`; target "
