@@ -1,20 +1,97 @@
 """The ``tspenvmap`` emitter: an environment sequence lit through its light sets.
 
+.. list-table:: Parameters (also in ``docs/plugins.md``)
+   :header-rows: 1
+
+   * - Parameter
+     - Type
+     - Default
+     - Description
+     - Traversable
+   * - ``filename``
+     - string
+     - (required)
+     - The sequence: a built-in, a printf pattern, a folder or one ``.exr``/``.hdr`` file.
+     - no
+   * - ``frame``
+     - integer
+     - ``0``
+     - The frame shown; changing it never reloads the scene nor recompiles.
+     - yes, not differentiable
+   * - ``method``
+     - string
+     - ``tsp``
+     - ``tsp``, ``mediancut``, ``sis``, ``hsw``, ``q2tree`` or ``sts``.
+     - no
+   * - ``mode``
+     - string
+     - ``lights``
+     - ``lights`` (one delta light per stratum) or ``strata`` (continuous, unbiased).
+     - no
+   * - ``warp``
+     - string
+     - ``patches``
+     - ``strata``: ``patches`` or ``nested`` (:mod:`~mi_tspenv.render.stratawarp`).
+     - no
+   * - ``order``
+     - string
+     - ``id``
+     - ``strata``: ``id``, ``id-morton`` or ``morton`` (patch order of the CDF).
+     - no
+   * - ``hold``
+     - float
+     - ``0``
+     - ``strata``: keep an earlier frame's density while its variance factor is at most
+       ``1 + hold`` (mixed with the current one's); ``0``: off.
+     - no
+   * - ``scale``
+     - float
+     - ``1``
+     - Radiance scale.
+     - yes, opaque (no recompilation)
+   * - ``to_world``
+     - transform
+     - identity
+     - Orientation, as ``envmap``'s.
+     - yes, opaque (no recompilation)
+   * - ``resolution``
+     - string
+     - as read
+     - ``WxH``: resample the frames.
+     - no
+   * - ``n_frames``
+     - integer
+     - ``0`` (120)
+     - Frame count of a built-in sequence.
+     - no
+   * - ``n_lights``
+     - integer
+     - ``0``
+     - Light budget; ``0``: the method's own count.
+     - no
+   * - ``params``
+     - string
+     - ``""``
+     - Method parameters packed as ``k=v,k=v`` or JSON (older form of the next row).
+     - no
+   * - any other name
+     - boolean, integer, float, string
+     - the method's
+     - One method parameter, e.g. ``<integer name="n_superpixels" value="300"/>``.
+     - no
+   * - ``cache_dir``
+     - string
+     - ``""``
+     - ``none``: no light-set store on disk (a path: see below).
+     - no
+
 .. code-block:: xml
 
     <emitter type="tspenvmap" id="env">
-        <string name="filename" value="flame"/>   <!-- any load_sequence spec -->
-        <integer name="frame" value="0"/>         <!-- traversable: params["env.frame"] -->
-        <string name="method" value="tsp"/>
-        <string name="mode" value="lights"/>      <!-- or "strata" -->
-        <float name="scale" value="1"/>           <!-- traversable -->
-        <transform name="to_world"> ... </transform>
-        <!-- optional: -->
-        <string name="resolution" value="256x128"/>  <!-- resample the frames (W x H) -->
-        <integer name="n_frames" value="120"/>       <!-- frame count of a built-in -->
-        <integer name="n_lights" value="0"/>         <!-- light budget, 0: as sample_sequence -->
-        <string name="params" value="n_superpixels=300,track_splits=true"/>  <!-- method's -->
-        <string name="cache_dir" value="none"/>      <!-- no disk store (a path: see below) -->
+        <string name="filename" value="flame"/>
+        <integer name="frame" value="0"/>          <!-- params["env.frame"] -->
+        <string name="mode" value="strata"/>
+        <integer name="n_superpixels" value="300"/> <!-- a parameter of tsp -->
     </emitter>
 
 Both modes show the frame as the background (``eval``) exactly as Mitsuba's ``envmap`` does
