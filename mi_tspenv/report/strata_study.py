@@ -108,8 +108,8 @@ def _show(params, eid: str, kind: str, t: int, frame: np.ndarray) -> None:
 def study_combo(sequence: str, scene: str, cfg: StrataStudyConfig, tmp: Path,
                 log: Callable[[str], None] = print) -> list[dict]:
     """The rows of one (sequence, scene): one per (method, sampler)."""
+    from ..frameio import write_exr
     from ..metrics import rmse, temporal_inconsistency
-    from ..sequence import write_exr
     from .experiment import StudyConfig, load_frames, scene_path
     from .pixelcentres import render_centres
 
