@@ -129,3 +129,23 @@ def test_out_is_checked_before_the_pass(tmp_path, capsys):
                             "--cache-dir", str(tmp_path / "s2"), "--out", str(tmp_path / "o"),
                             "--figures", "x", "--quiet"]) == 2
     assert "--figures" in capsys.readouterr().err
+
+
+def test_reports_of_another_run_or_input_are_not_mixed(tmp_path, capsys):
+    """--out holds the reports of one run: another method, or changed frames, are refused."""
+    from mi_tspenv.frameio import write_exr
+
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    for i in range(3):
+        write_exr(frames / f"f_{i:04d}.exr", np.full((8, 16, 3), 1.0 + i, np.float32))
+    base = ["--sequence", str(frames), "--cache-dir", str(tmp_path / "store"), "--out",
+            str(tmp_path / "o"), "--figures", "0", "--quiet"]
+    assert sample_seq.main(base) == 0
+    assert sample_seq.main(base) == 0  # the same run again: fine
+    capsys.readouterr()
+    assert sample_seq.main([*base, "--method", "sis"]) == 2
+    assert "method" in capsys.readouterr().err
+    write_exr(frames / "f_0001.exr", np.full((8, 16, 3), 9.0, np.float32))
+    assert sample_seq.main(base) == 2
+    assert "frame 1 made from other input" in capsys.readouterr().err

@@ -174,6 +174,11 @@ def test_load_state_never_unpickles(tmp_path):
     np.savez(tmp_path / "obj.npz", __tree__=np.array("{}"), __meta__=np.array("{}"), a0=obj)
     with pytest.warns(UserWarning, match="ignoring sampler state"):
         assert state_mod.load_state(tmp_path / "obj.npz", "tsp", {}) is None
+    # a state whose tree is not a dict (the "non-dict state file"), or holds garbage
+    for tree in ("[1, 2]", '"text"', '{"format": 1, "method": "tsp", "root": [1]}'):
+        np.savez(tmp_path / "odd.npz", __tree__=np.array(tree), __meta__=np.array("{}"))
+        with pytest.warns(UserWarning, match="ignoring sampler state"):
+            assert state_mod.load_state(tmp_path / "odd.npz", "tsp", {}) is None
     assert not marker.exists()
 
 

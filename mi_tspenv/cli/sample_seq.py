@@ -136,11 +136,7 @@ def main_impl(argv: list[str]) -> int:
     cfg, start, args = config_from_args(argv)
     out = Path(args.out) if args.out else None
     every = non_negative_int(args.figures, "--figures") if out is not None else 0
-    if out is not None:  # before the pass, which may take hours
-        from ..runfolder import RunFolder
-        from ..sample_pass import load_config_sequence
-
-        RunFolder(out, {}, ()).check_place(load_config_sequence(cfg).files)
+    folder = _report_folder(out, cfg, start) if out is not None else None
 
     def on_frame(t: int, frame, res: FrameLights, sampler, ms: float) -> None:
         if every > 0 and t >= start and t % every == 0:
@@ -155,28 +151,53 @@ def main_impl(argv: list[str]) -> int:
     print(f"{PROG}: {res.written} frames sampled into the store, "
           f"{res.frames - res.written} already there ({res.computed} sampler steps from frame "
           f"{res.resumed_from}) in {res.wall_s:.1f} s -> {res.store}", file=sys.stderr)
-    if out is not None:
-        _reports(out, cfg, start, res)
+    if folder is not None:
+        _reports(folder, cfg, start, res)
     return 0
 
 
-def _reports(out: Path, cfg, start: int, res) -> None:
+#: What a rerun into the same ``--out`` must share with the run that made its reports.
+RUN_KEY = ("sequence", "method", "params", "n_lights", "env_resolution", "n_frames")
+
+
+def _report_folder(out: Path, cfg, start: int):
+    """The ``--out`` folder, checked before the pass (which may take hours): not a folder of the
+    input frames, writable, not holding reports of another run or of other input."""
+    from dataclasses import asdict
+
+    from ..runfolder import RunFolder
+    from ..sample_pass import load_config_sequence, open_store
+
+    seq = load_config_sequence(cfg)
+    folder = RunFolder(out, asdict(cfg), RUN_KEY)
+    folder.check_place(seq.files)
+    folder.check_record()
+    stop = len(seq) if cfg.stop is None else min(int(cfg.stop), len(seq))
+    done = [t for t in range(start, stop) if folder.marker(t).is_file()]
+    if done:
+        store = open_store(cfg, seq)
+        for t in done:
+            folder.done(t, store.provider.key(t))  # RunMismatch: made from other input
+    return folder
+
+
+def _reports(folder, cfg, start: int, res) -> None:
     from dataclasses import asdict
 
     from ..sample_pass import open_store
 
     store = open_store(cfg)
+    folder.record = {**asdict(cfg), "frames": [start, res.frames], "store": res.store}
+    folder.open()
     prev = store.load(start - 1).lights.ids if start > 0 else None
     infos = []
     for t in range(start, res.frames):
         fl = store.load(t)
-        info = _frame_info(t, fl, prev)
-        write_json(out / f"frame_{t:04d}.json", info)
+        info = {**_frame_info(t, fl, prev), "key": store.provider.key(t)}
+        write_json(folder.marker(t), info)
         infos.append(info)
         prev = fl.lights.ids
-    write_json(out / "run.json", {**asdict(cfg), "frames": [start, res.frames],
-                                  "store": res.store})
-    _summary(out, infos)
+    _summary(folder.path, infos)
 
 
 def _summary(out: Path, infos: list[dict]) -> None:
