@@ -97,7 +97,8 @@ class FrameLights:
 
 
 def lights_from_labels(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray,
-                       directions: np.ndarray | None = None) -> LightSet:
+                       directions: np.ndarray | None = None,
+                       subpixel: bool = False) -> LightSet:
     """One light per stratum of a labelling: exact power, solid angle, a direction inside it.
 
     Parameters
@@ -110,6 +111,12 @@ def lights_from_labels(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray,
         ``(N,)`` persistent id of each label.
     directions
         Optional ``(N, 3)`` directions to use (the caller's, each inside its stratum).
+    subpixel
+        With False (default), a light sits at the centre of its stratum's pixel closest to the
+        luminance-weighted mean direction; with True at the point of that pixel closest to the
+        mean (the mean itself when that pixel holds it): still inside the stratum, but moving
+        continuously when the stratum's content moves by a fraction of a pixel
+        (:func:`subpixel_directions`).
 
     Returns
     -------
@@ -128,9 +135,69 @@ def lights_from_labels(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray,
     rgb, power, solid_angle = light_sums(lab, frame.reshape(-1, 3), sa, n)
     if directions is None:
         dirs = pixel_directions(h).reshape(-1, 3)
-        directions = representative_directions(dirs, lab, np.maximum(rgb @ LUMINANCE, 0.0), sa,
-                                               n)
+        weight = np.maximum(rgb @ LUMINANCE, 0.0)
+        if subpixel:
+            directions = subpixel_directions(dirs, lab, weight, sa, n, h)
+        else:
+            directions = representative_directions(dirs, lab, weight, sa, n)
     return LightSet(ids, directions, power, solid_angle)
+
+
+def stratum_directions(frame: np.ndarray, labels: np.ndarray, n: int) -> np.ndarray:
+    """The sub-pixel directions (:func:`subpixel_directions`) of the ``n`` strata ``labels``
+    (``(H, W)``, ``0 .. n-1``) of a frame, weighted by luminance times solid angle."""
+    h = labels.shape[0]
+    lab = labels.ravel().astype(np.int64)
+    sa = flat_solid_angles(h)
+    weight = np.maximum(frame.reshape(-1, 3).astype(np.float64) @ LUMINANCE, 0.0) * sa
+    return subpixel_directions(pixel_directions(h).reshape(-1, 3), lab, weight, sa, n, h)
+
+
+def subpixel_directions(dirs: np.ndarray, lab: np.ndarray, weight: np.ndarray, sa: np.ndarray,
+                        n: int, height: int) -> np.ndarray:
+    """A direction inside each stratum, as close as possible to its weighted mean direction.
+
+    The stratum's pixel closest to the mean (:func:`representative_directions`) is found, and
+    the mean's lat-long coordinates are clamped into that pixel's cell: the mean itself when
+    that pixel holds it, else the nearest point of the cell (in ``u, v``). A stratum whose
+    content moves by a fraction of a pixel moves its light by as much, not by 0 or 1 pixel.
+
+    Parameters
+    ----------
+    dirs, lab, weight, sa, n
+        As for :func:`representative_directions`.
+    height
+        Map height (the cells are those of an ``height x 2 height`` map).
+
+    Returns
+    -------
+    ndarray
+        ``(n, 3)`` unit directions, each inside a pixel of its stratum.
+    """
+    from ._light_kernels import representative_pixels
+    from .sphere import direction_to_uv, uv_to_direction
+
+    best = representative_pixels(dirs, lab, weight, sa, n)
+    has = best >= 0
+    w = np.where(np.bincount(lab, weight, minlength=n)[lab] > 0, weight, sa)
+    mean = np.stack([np.bincount(lab, w * dirs[:, j], minlength=n) for j in range(3)], axis=1)
+    norm = np.linalg.norm(mean, axis=1)
+    ok = has & (norm > 1e-12)
+    out = np.zeros((n, 3))
+    out[has] = dirs[best[has]]
+    if not ok.any():
+        return out
+    width = 2 * height
+    u, v = direction_to_uv(mean[ok] / norm[ok, None])
+    b = best[ok]
+    row, col = b // width, b % width
+    du = u * width - (col + 0.5)
+    du -= width * np.round(du / width)  # the seam: the nearest copy of the cell
+    inset = 1e-6  # strictly inside the cell, not on its edge
+    uc = (col + 0.5 + np.clip(du, inset - 0.5, 0.5 - inset)) / width
+    vc = np.clip(v * height, row + inset, row + 1 - inset) / height
+    out[ok] = uv_to_direction(uc, vc)
+    return out
 
 
 def representative_directions(

@@ -5,6 +5,7 @@ Registered as the online method ``tsp``::
 
     sampler = mi_tspenv.OnlineSampler("tsp", n_superpixels=300, track_splits=True)
     res = sampler.step(frame)      # FrameLights: lights, labels, stats, timings_ms
+    paper = mi_tspenv.OnlineSampler("tsp", preset="paper")   # the paper's algorithm, literally
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from dataclasses import fields, replace
 
 import numpy as np
 
-from ..lights import FrameLights, LightSet, lights_from_labels
+from ..lights import FrameLights, LightSet, lights_from_labels, stratum_directions
 from ..methods import register_online
 from ..sphere import flat_solid_angles, luminance, pixel_directions
 from .resolution import (
@@ -28,6 +29,17 @@ from .strata import Strata, StrataParams, StrataState, build_strata
 from .superpixels import SuperpixelParams, TemporalSuperpixels
 from .target import TargetParams, TargetState, apply_target
 
+#: Preset name -> parameters it sets (explicit parameters override them). ``default``: every
+#: measured remedy on (the dataclasses' defaults); ``paper``: the paper's algorithm as literally
+#: as this implementation allows -- no tracked split parts, the split mean recomputed before
+#: every split, the plain k-center, Eq. 8 on each mapped set as a whole, no flicker remedy.
+PRESETS: dict[str, dict] = {
+    "default": {},
+    "paper": {"track_splits": False, "steady_split": False, "weighted_split": False,
+              "eq8_whole_set": True, "subpixel_directions": False, "track_hysteresis": None,
+              "steady_generators": False, "subpixel_flow": False},
+}
+
 
 @register_online("tsp")
 class TSPSampler:
@@ -35,23 +47,29 @@ class TSPSampler:
 
     Parameters
     ----------
+    preset
+        ``"default"`` or ``"paper"`` (:data:`PRESETS`): the starting values of the parameters.
     **params
         Any field of :class:`~mi_tspenv.tsp.superpixels.SuperpixelParams` (``n_superpixels``,
-        ``compactness``, ``n_iter_first``, ``n_iter``, ``hysteresis``, ``death_fraction``,
-        ``birth_fraction``, ``birth_contrast``, ``flow_preset``, ``flow_rows``,
-        ``reseed_threshold``) or of :class:`~mi_tspenv.tsp.strata.StrataParams` (``a``,
-        ``b``, ``alpha``, ``beta``, ``intensity_eps``, ``epsilon``, ``max_iter``,
-        ``map_merged``, ``track_splits``, ``weighted_split``, ``steady_split``,
-        ``max_lights``), with the paper's values as defaults (``hysteresis``,
-        ``birth_contrast``, ``track_splits``, ``weighted_split`` and ``steady_split`` go beyond
-        the paper; each field's docstring says how), or of
-        :class:`~mi_tspenv.tsp.resolution.ResolutionParams` (``work_rows``,
+        ``compactness``, ``n_iter_first``, ``n_iter``, ``hysteresis``,
+        ``track_hysteresis``, ``subpixel_flow``, ``death_fraction``, ``birth_fraction``,
+        ``birth_contrast``, ``flow_preset``, ``flow_rows``, ``reseed_threshold``) or of
+        :class:`~mi_tspenv.tsp.strata.StrataParams` (``a``, ``b``, ``alpha``, ``beta``,
+        ``intensity_eps``, ``epsilon``, ``max_iter``, ``map_merged``, ``track_splits``,
+        ``weighted_split``, ``steady_split``, ``max_lights``, ``eq8_whole_set``,
+        ``subpixel_directions``, ``decision_hysteresis``, ``steady_generators``), with the
+        paper's values as defaults (``hysteresis``, ``birth_contrast``, ``track_splits``,
+        ``weighted_split`` and ``steady_split`` go beyond the paper; each field's docstring
+        says how), or of :class:`~mi_tspenv.tsp.resolution.ResolutionParams` (``work_rows``,
         ``refine_boundaries``): frames taller than ``work_rows`` are sampled at that working
         resolution and their strata brought back to the input pixels, whose powers make the
         lights (:mod:`~mi_tspenv.tsp.resolution`), or of
         :class:`~mi_tspenv.tsp.target.TargetParams` (``target_error``, ``error_normals``): as
         few lights as keep the irradiance error at or below ``target_error``
-        (:mod:`~mi_tspenv.tsp.target`).
+        (:mod:`~mi_tspenv.tsp.target`). The flicker remedies (``subpixel_directions``,
+        ``track_hysteresis``, ``steady_generators``) are on by default and off in
+        ``preset="paper"``; ``subpixel_flow`` and ``decision_hysteresis`` are off (measured
+        mixed); ``results/FLICKER.md`` has what each one measurably does.
 
     Notes
     -----
@@ -64,7 +82,10 @@ class TSPSampler:
     ``last_superpixels`` and ``last_strata`` (their label maps at the input resolution).
     """
 
-    def __init__(self, **params) -> None:
+    def __init__(self, preset: str = "default", **params) -> None:
+        if preset not in PRESETS:
+            raise ValueError(f"preset: unknown {preset!r} (choose from {', '.join(PRESETS)})")
+        params = {**PRESETS[preset], **params}
         sp_names = {f.name for f in fields(SuperpixelParams)}
         st_names = {f.name for f in fields(StrataParams)}
         res_names = {f.name for f in fields(ResolutionParams)}
@@ -129,11 +150,16 @@ class TSPSampler:
             strata, self.state = build_strata(lum, sa_pix, sp.labels, sp.ids, self.state,
                                               params, self._new_id)
             t2 = time.perf_counter()
+            sub = params.subpixel_directions
+
             def make(lab: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, LightSet]:
                 if work is frame:
-                    return lab, lights_from_labels(frame, lab, ids)
-                return full_resolution_lights(lab, ids, work, frame,
-                                              self.res_params.refine_boundaries)
+                    return lab, lights_from_labels(frame, lab, ids, subpixel=sub)
+                full, ls = full_resolution_lights(lab, ids, work, frame,
+                                                  self.res_params.refine_boundaries)
+                if sub:  # the sub-pixel directions of the strata at the input resolution
+                    ls.directions = stratum_directions(frame, full, len(ls.ids))
+                return full, ls
 
             target_stats = {}
             if self.target_params.target_error is None:

@@ -28,11 +28,10 @@ Where the paper is silent we chose:
   the frame's mean luminance): a threshold on raw HDR radiance would mean something else in
   every frame. ``intensity_eps = 1`` lets regions within a factor of about e merge.
 - The convergence threshold ``epsilon`` is relative to ``Gamma_a``.
-- Eq. 8 is applied to each candidate superpixel ``R`` of a mapped set, not to the set as a
-  whole: the paper introduces it so that a highlight appearing inside a previously merged area
-  is not merged away, and that is what the per-candidate test does; the whole-set reading fails
-  for almost every set (two regions below ``Gamma_a / 2`` merge into one of up to about
-  ``1.2 Gamma_a``), so nothing would ever be mapped.
+- Eq. 8 is applied to each candidate superpixel ``R`` of a mapped set by default: the paper
+  introduces it so that a highlight appearing inside a previously merged area is not merged
+  away, and that is what the per-candidate test does. ``eq8_whole_set`` tests the set as a
+  whole instead (the literal reading, ``preset="paper"`` of the sampler).
 - A mapped set whose superpixels are no longer connected keeps only its largest connected part.
 - Ids: a stratum keeps its id while it is the same superpixel, the same mapped merged set, or
   (``track_splits``) the same tracked part; a merge keeps the id of its tracked participant
@@ -90,6 +89,30 @@ class StrataParams:
         ``Gamma_a N^(-1/4)``), which passes more regions the next round: on a frame whose
         superpixels are not of uniform intensity (a twilight sky) the iteration cascades
         towards one stratum per pixel until ``max_iter`` stops it.
+    eq8_whole_set
+        Eq. 8 tested on each mapped set as a whole (the set is merged again only when the
+        importance of all its present superpixels together is at most ``Gamma_a^{t-1}``),
+        the literal reading; ``False`` (default): per candidate superpixel (see the module
+        docstring).
+    subpixel_directions
+        Flicker remedy: each light sits at the point of its stratum closest to the stratum's
+        luminance-weighted mean direction (:func:`~mi_tspenv.lights.subpixel_directions`),
+        not at a pixel centre, so it moves continuously with the content.
+    decision_hysteresis
+        Flicker remedy ``h``: a region that kept its id from the previous frame (a tracked
+        superpixel or part) is merged only below ``1 / (1 + h)`` times Eq. 3's threshold and
+        split only above ``1 + h`` times Eq. 6's, and a tracked split stays split down to
+        ``1 / (1 + h)`` times its test, so a region near a threshold does not flip between
+        merged, whole and split from frame to frame. 0 (default): the paper's tests. Measured
+        (128x64, 30 frames, with the other remedies): more ids kept (``room`` 0.918 -> 0.942)
+        but fewer lights and a higher E(t) on ``room`` and ``museum.exr`` turning (+15 %, +7 %),
+        a lower one on ``sunsky`` (-20 %): not a remedy on balance.
+    steady_generators
+        Flicker remedy (with ``track_splits``): the parts of a split superpixel are cut again on
+        the next frame around the k-center generators they were cut around (moved with the
+        superpixel), not around their centroids. Seeding with the centroids is one Lloyd step
+        per frame: the parts keep drifting on a still scene, moving power and direction
+        between neighbouring lights.
     """
 
     a: float = 1.0
@@ -104,6 +127,10 @@ class StrataParams:
     max_lights: int | None = None
     weighted_split: bool = True
     steady_split: bool = True
+    eq8_whole_set: bool = False
+    subpixel_directions: bool = True
+    decision_hysteresis: float = 0.0
+    steady_generators: bool = True
 
 
 @dataclass
@@ -193,6 +220,7 @@ class _Regions:
         self.split = np.zeros(n, bool)
         self.alive = np.ones(n, bool)
         self.pid = np.full(n, -1, np.int64)
+        self.gen: dict[int, np.ndarray] = {}  # region -> k-center generator of a split part
         self.members: list[list[int]] = [[int(s)] for s in self.sp]
         self.spl = rl.copy()  # superpixel of every pixel
         self.recount()
@@ -302,12 +330,15 @@ def merge_phase(reg: _Regions, threshold: float) -> int:
     adj = None  # computed when first needed, from the regions before any merge
     redirect = np.arange(reg.sp.size)
     n = 0
+    slack = 1.0 + reg.p.decision_hysteresis
     while True:
         g = reg.gammas()
-        below = np.flatnonzero(reg.alive & ~reg.split & (g < threshold))
+        # a region that kept its id must fall further below the threshold to be merged
+        thr = np.where((reg.pid >= 0) & ~reg.merged, threshold / slack, threshold)
+        below = np.flatnonzero(reg.alive & ~reg.split & (g < thr))
         merged_now = 0
         for i in below[np.argsort(g[below], kind="stable")].tolist():
-            if not reg.alive[i] or not reg.gamma(reg.lum[i], reg.sa[i]) < threshold:
+            if not reg.alive[i] or not reg.gamma(reg.lum[i], reg.sa[i]) < thr[i]:
                 continue
             if adj is None:
                 adj = reg.adjacency()
@@ -337,7 +368,7 @@ def split_region(reg: _Regions, k: int, pix: np.ndarray, n_parts: int, dirs: np.
         first = np.sort(np.unique(snapped, return_index=True)[1])
         seed_ids, seed_dirs = seed_ids[first], seed_dirs[first]
     weights = reg.lum_pix[pix] if reg.p.weighted_split else None
-    assign, _ = kcenter_partition(dirs[pix], weights, n_parts, seed_dirs)
+    assign, centers = kcenter_partition(dirs[pix], weights, n_parts, seed_dirs)
     used = np.unique(assign)
     n_seeds = 0 if seed_ids is None else len(seed_ids)
     pids = [int(seed_ids[part]) if part < n_seeds else -1 for part in used.tolist()]
@@ -345,6 +376,8 @@ def split_region(reg: _Regions, k: int, pix: np.ndarray, n_parts: int, dirs: np.
     reg.split[k] = True
     first = reg.add_parts(k, pids[1:])
     index = np.concatenate([[k], np.arange(first, first + used.size - 1)])
+    for r, part in zip(index.tolist(), used.tolist(), strict=True):
+        reg.gen[r] = dirs[pix[centers[part]]]
     reg.rl[pix] = index[np.searchsorted(used, assign)]
 
 
@@ -368,7 +401,8 @@ def split_phase(reg: _Regions, gamma_a: float, height: int, seeds_of) -> int:
     (and ids) of the previous frame's parts that lie in it, or ``(None, None)``.
     """
     g = reg.gammas()
-    todo = np.flatnonzero(reg.alive & ~reg.merged & (g > reg.p.beta * gamma_a))
+    thr = reg.p.beta * gamma_a * np.where(reg.pid >= 0, 1.0 + reg.p.decision_hysteresis, 1.0)
+    todo = np.flatnonzero(reg.alive & ~reg.merged & (g > thr))
     if todo.size == 0 or not gamma_a > 0:
         return 0
     from ._superpixel_kernels import group_by_label
@@ -552,7 +586,8 @@ def _map_parts(reg: _Regions, gamma_prev: float, height: int, seeds_of) -> int:
     dirs = pixel_directions(height).reshape(-1, 3)
     order, bounds = group_by_label(reg.rl, reg.sp.size)
     cut = []
-    for k in np.flatnonzero(reg.alive & ~reg.merged & (g > reg.p.beta * gamma_prev)).tolist():
+    keep = reg.p.beta * gamma_prev / (1.0 + reg.p.decision_hysteresis)
+    for k in np.flatnonzero(reg.alive & ~reg.merged & (g > keep)).tolist():
         seed_ids, seed_dirs = seeds_of(k)
         if seed_ids is None:
             continue
@@ -588,14 +623,17 @@ def _map_groups(reg: _Regions, state: StrataState, index_of: dict[int, int],
     gamma_prev = state.gamma_a if state.gamma_a is not None else np.inf
     # Eq. 8, for every region at once: a region's importance only changes when it takes in
     # another, and then it is merged and no longer a candidate
+    whole = params.eq8_whole_set
     passes = (reg.gamma(reg.lum, reg.sa) <= gamma_prev).tolist()
     alive, merged = reg.alive, reg.merged
     n = 0
     for gid, members in state.groups.items():
         present = [index_of[s] for s in members.tolist() if s in index_of]
-        present = [p for p in present if passes[p] and alive[p] and not merged[p]]
+        present = [p for p in present if (whole or passes[p]) and alive[p] and not merged[p]]
         part = _largest_connected(present, adj)
         if len(part) < 2:
+            continue
+        if whole and not reg.gamma(reg.lum[part].sum(), reg.sa[part].sum()) <= gamma_prev:
             continue
         root = part[0]
         for p in part[1:]:
@@ -657,5 +695,9 @@ def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.nda
         else:
             state.singles[int(sp_ids[reg.sp[r]])] = int(ids[i])
     for s, idx in parts.items():
-        state.parts[s] = (ids[idx], pc[idx])
+        if reg.p.steady_generators:  # the k-center generators, else the parts' centroids
+            gens = np.array([reg.gen.get(int(live[i]), pc[i]) for i in idx])
+        else:
+            gens = pc[idx]
+        state.parts[s] = (ids[idx], gens)
     return state

@@ -59,6 +59,19 @@ class SuperpixelParams:
     hysteresis
         A pixel changes superpixel only when that reduces its distance by this fraction, so
         the refinement settles instead of flipping pixels between neighbours.
+    track_hysteresis
+        Flicker remedy: the hysteresis of the refinement on every frame after the first (None:
+        ``hysteresis``). Carried by the flow, a superpixel already fits its content; a higher
+        value keeps its boundary pixels from flipping to a neighbour on a small change, which
+        would move power and direction between the lights on either side. 0.3 by default:
+        0.5 keeps the boundaries stiller on ``room`` but lets the superpixel of the ``sun``
+        stress sequence lag behind the sun (E(t) and RMSE up by 60-70 %).
+    subpixel_flow
+        Flicker remedy: labels are carried by the flow to the nearest pixel, and the part of
+        the displacement the rounding left out is carried over to the next frame, so content
+        moving a fraction of a pixel a frame moves its superpixels by a pixel every few
+        frames, as far as it moved (without it, a motion below half a pixel a frame never
+        moves the labels, and one of 0.7 pixel moves them a whole pixel every frame).
     death_fraction, birth_fraction
         Retire below, split above these multiples of the target solid angle.
     birth_contrast
@@ -82,6 +95,8 @@ class SuperpixelParams:
     n_iter_first: int = 100
     n_iter: int = 3
     hysteresis: float = 0.05
+    track_hysteresis: float | None = 0.3
+    subpixel_flow: bool = False
     death_fraction: float = 0.2
     birth_fraction: float = 3.0
     birth_contrast: float = 2.0
@@ -198,6 +213,7 @@ class TemporalSuperpixels:
         self._prev_lum: np.ndarray | None = None
         self._prev_ids_map: np.ndarray | None = None  # (H, W) persistent labels
         self._q_mean: dict[int, float] = {}  # persistent label -> mean log intensity
+        self._carry: np.ndarray | None = None  # (H, W, 2) flow the rounding left out
         self._next_id = 0
         self.timings_ms: dict[str, float] = {}
         #: Whether the last :meth:`step` re-seeded (see ``reseed_threshold``).
@@ -211,6 +227,7 @@ class TemporalSuperpixels:
         self._prev_lum = None
         self._prev_ids_map = None
         self._q_mean = {}
+        self._carry = None
 
     def step(self, frame: np.ndarray, lum: np.ndarray | None = None) -> Superpixels:
         """Superpixels of the next frame, with labels carried over from the previous one.
@@ -237,16 +254,23 @@ class TemporalSuperpixels:
             if self.flow_residual > self.params.reseed_threshold:
                 self.reset()  # a scene cut, or a motion the flow could not follow
                 self.reseeded = True
+        hysteresis = self.params.hysteresis
         if self._prev_frame is None:
             ids_map = self._seed(h)
             n_iter = self.params.n_iter_first
         else:
+            if self.params.subpixel_flow:
+                if self._carry is not None:
+                    flow = flow + self._carry
+                self._carry = flow - np.rint(flow)
             ids_map = warp_labels(self._prev_ids_map, flow).ravel()
             n_iter = self.params.n_iter
+            if self.params.track_hysteresis is not None:
+                hysteresis = self.params.track_hysteresis
         t1 = time.perf_counter()
         ids, lab = unique_inverse(ids_map)
         mean_lum = float(lum.mean())
-        self._refine(lab, colour_features(frame, mean_lum), h, n_iter)
+        self._refine(lab, colour_features(frame, mean_lum), h, n_iter, hysteresis)
         enforce_connectivity(lab, h)
         q = np.log1p(lum.ravel() / max(mean_lum, 1e-12))
         sa_pix = flat_solid_angles(h)
@@ -279,7 +303,8 @@ class TemporalSuperpixels:
         self._next_id += k
         return ids
 
-    def _refine(self, lab: np.ndarray, feats: np.ndarray, height: int, n_iter: int) -> None:
+    def _refine(self, lab: np.ndarray, feats: np.ndarray, height: int, n_iter: int,
+                hysteresis: float) -> None:
         """SLIC iterations restricted to boundary pixels and neighbouring labels, in place.
 
         A pixel changes label only when that brings it closer than ``1 - hysteresis`` times its
@@ -289,7 +314,7 @@ class TemporalSuperpixels:
 
         refine(lab, feats, pixel_directions(height).reshape(-1, 3),
                flat_solid_angles(height), height, int(n_iter),
-               float(self.params.hysteresis), 1.0 / self.params.compactness**2,
+               float(hysteresis), 1.0 / self.params.compactness**2,
                1.0 / self._target_sa())
 
     def _retire(self, lab: np.ndarray, ids: np.ndarray, height: int, q: np.ndarray,

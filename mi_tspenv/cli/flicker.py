@@ -1,0 +1,65 @@
+"""``flicker``: where each light set's E(t) comes from, on a render-free probe.
+
+::
+
+    python scripts/flicker.py [--cases flame,room,...] [--runs tsp,q2tree,...]
+        [--data ../shared/data] [--validate] [--out results]
+
+Writes ``OUT/flicker.csv`` and ``OUT/FLICKER.md`` (see :mod:`mi_tspenv.report.flicker`).
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from .args import Parser, UsageError, run_main
+
+PROG = "flicker"
+
+
+def _pick(text: str | None, allowed: Sequence[str], flag: str) -> list[str]:
+    if not text:
+        return list(allowed)
+    names = [x.strip() for x in text.split(",") if x.strip()]
+    for n in names:
+        if n not in allowed:
+            raise UsageError(f"{flag}: unknown {n!r} (choose from {', '.join(allowed)})")
+    return names
+
+
+def main_impl(argv: list[str]) -> int:
+    """Parse ``argv``, sample and decompose every case, write the report."""
+    from ..report.flicker import RUNS, default_cases, run_case, validate, write
+
+    p = Parser(prog=PROG, description="Flicker study: E(t) of tsp and the coherent baselines "
+               "on a closed-form diffuse probe, and tsp's E(t) by source.")
+    p.add_argument("--cases", help="comma-separated case names (default: all)")
+    p.add_argument("--runs", help=f"comma-separated subset of {','.join(RUNS)}")
+    p.add_argument("--data", help="folder with museum.exr / hall.hdr (default ../shared/data)")
+    p.add_argument("--validate", action="store_true",
+                   help="also compare the probe's E(t) with rendered E(t) (needs Mitsuba)")
+    p.add_argument("--out", default="results", help="output folder (default results)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    args = p.parse_args(argv)
+    data = None
+    if args.data:
+        data = Path(args.data)
+        if not data.is_dir():
+            raise UsageError(f"--data: {data} is not a folder")
+    cases = {c.name: c for c in default_cases(data)}
+    picked = _pick(args.cases, list(cases), "--cases")
+    runs = {k: RUNS[k] for k in _pick(args.runs, list(RUNS), "--runs")}
+    say = None if args.quiet else (lambda s: print(s, file=sys.stderr))
+    results = {name: run_case(cases[name], runs, progress=say) for name in picked}
+    check = validate() if args.validate else None
+    command = ("python scripts/flicker.py " + " ".join(argv)).strip()
+    _, md = write(results, Path(args.out), command, check)
+    print(f"{PROG}: wrote {md}", file=sys.stderr)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point: exit status 0, or 2 with one line on stderr for bad input."""
+    return run_main(PROG, main_impl, argv)

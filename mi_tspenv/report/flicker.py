@@ -1,0 +1,424 @@
+"""Where a light set's flicker comes from: a render-free E(t) and its per-source decomposition.
+
+The probe
+    A small diffuse scene evaluated in closed form (:class:`Probe`): points on a ground plane
+    shadowed by three spheres (the layout of ``scenes/spheres.xml``) and points on the spheres
+    themselves. A point ``x`` with normal ``n`` lit by a light of direction ``d`` and luminous
+    power ``p`` receives ``p max(0, n . d) V(x, d) / pi`` (``V``: 1 unless a sphere blocks the
+    ray), so a light set "renders" as ``X = T(d) p`` -- the ``manylights`` integrator on a
+    diffuse scene, without Mitsuba. The reference ``X^`` is one light per environment pixel, as
+    in :mod:`~mi_tspenv.report.stability`. ``E(t)`` is Eq. 9 on these values
+    (:func:`mi_tspenv.metrics.temporal_inconsistency`'s formula), the RMSE the usual one.
+    :func:`validate` compares it with the rendered E(t) of the stability study's scene.
+
+The decomposition
+    Rendering is linear in the lights. Between frames ``t-1`` and ``t``, with ``K`` the lights
+    whose id is on both frames, ``S_i`` a light's stratum and ``p'_i`` the power of this frame's
+    stratum ``S_i^t`` measured on the previous frame's map,
+
+    ``dX = churn + direction + boundary + map``, exactly, where
+
+    - ``churn = T(d_b) p_b - T(d_r) p_r``: lights born (new at ``t``) and retired (of ``t-1``,
+      gone at ``t``; a re-seed retires all of them), changes of the light count included;
+    - ``direction = sum_K p_i^{t-1} (T(d_i^t) - T(d_i^{t-1}))``: kept lights moving;
+    - ``boundary = sum_K (p'_i - p_i^{t-1}) T(d_i^t)``: power a kept light gained or lost because
+      its stratum's pixels changed (on a fixed map), not because the map changed;
+    - ``map = sum_K (p_i^t - p'_i) T(d_i^t)``: what the map itself changed over the strata.
+
+    The residual of Eq. 9 is ``R = dX - dX^``; its sources are the first three terms and
+    ``representation = map - dX^`` (how well fixed strata with point lights follow the map's
+    own change: what a light set that never changed its strata would still get). Since
+    ``E = mean(w |R|) = sum_s mean(w sign(R) R_s)``, each source's **share** of ``E(t)`` is
+    ``mean(w sign(R) R_s)``: the shares add up to ``E(t)`` exactly (a negative share cancels
+    another source). ``alone`` is ``mean(w |R_s|)``, what the source would cause by itself.
+    For a method without strata labels the ``boundary`` term is 0 and ``map`` holds it.
+
+:func:`decompose` gives the per-frame rows, :func:`run_case` samples and decomposes a
+sequence with several methods, :func:`write` writes ``flicker.csv`` and ``FLICKER.md``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from ..lights import FrameLights
+from ..sphere import LUMINANCE, flat_solid_angles, pixel_directions
+
+#: Sources of the decomposition, in table order.
+SOURCES = ("churn", "direction", "boundary", "representation")
+#: Sphere occluders of the probe: (centre, radius), the spheres of ``scenes/spheres.xml``.
+SPHERES = (((-1.7, 0.7, 0.3), 0.7), ((0.0, 0.7, 0.0), 0.7), ((1.7, 0.7, -0.3), 0.7))
+
+
+@dataclass(frozen=True)
+class Probe:
+    """Shading points of the render-free scene.
+
+    Attributes
+    ----------
+    points, normals
+        ``(N, 3)`` positions and unit normals (``+y`` up, as the environment's directions).
+    spheres
+        Occluders ``((centre, radius), ...)``.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray
+    spheres: tuple = SPHERES
+
+    def transport(self, dirs: np.ndarray, chunk: int = 2048) -> np.ndarray:
+        """``(N, L)`` float64 ``max(0, n . d) V(x, d) / pi`` for unit directions ``(L, 3)``."""
+        dirs = np.asarray(dirs, dtype=np.float64).reshape(-1, 3)
+        out = np.empty((self.points.shape[0], dirs.shape[0]))
+        for s in range(0, dirs.shape[0], chunk):
+            d = dirs[s : s + chunk]
+            t = np.maximum(self.normals @ d.T, 0.0) / np.pi
+            for c, r in self.spheres:
+                oc = self.points - np.asarray(c)  # ray x + s d against |y - c| = r
+                b = oc @ d.T
+                cc = (oc * oc).sum(axis=1)[:, None] - r * r
+                disc = b * b - cc
+                hit = (disc > 0) & (-b - np.sqrt(np.maximum(disc, 0.0)) > 1e-6)
+                hit |= (disc > 0) & (cc < 0)  # a point inside a sphere is shadowed
+                t[hit] = 0.0
+            out[:, s : s + chunk] = t
+        return out
+
+
+def default_probe(n_plane: int = 40, n_sphere: int = 12) -> Probe:
+    """The probe: an ``n_plane`` squared grid on the plane ``y = 0`` over ``[-3, 3]^2`` and a
+    ``n_sphere x 2 n_sphere`` grid on each sphere (points lifted off the surfaces by 1e-4)."""
+    g = (np.arange(n_plane) + 0.5) / n_plane * 6.0 - 3.0
+    px, pz = np.meshgrid(g, g)
+    pts = [np.stack([px.ravel(), np.full(px.size, 1e-4), pz.ravel()], axis=1)]
+    nrm = [np.tile([0.0, 1.0, 0.0], (px.size, 1))]
+    th = (np.arange(n_sphere) + 0.5) / n_sphere * np.pi
+    ph = (np.arange(2 * n_sphere) + 0.5) / (2 * n_sphere) * 2 * np.pi
+    tt, pp = np.meshgrid(th, ph, indexing="ij")
+    n = np.stack([np.sin(tt) * np.cos(pp), np.cos(tt), np.sin(tt) * np.sin(pp)], -1).reshape(-1, 3)
+    for c, r in SPHERES:
+        pts.append(np.asarray(c) + n * (r + 1e-4))
+        nrm.append(n)
+    return Probe(np.concatenate(pts), np.concatenate(nrm))
+
+
+@lru_cache(maxsize=4)
+def _pixel_transport(height: int) -> np.ndarray:
+    t = default_probe().transport(pixel_directions(height).reshape(-1, 3))
+    t.setflags(write=False)
+    return t
+
+
+def pixel_power(frame: np.ndarray) -> np.ndarray:
+    """``(P,)`` luminance times solid angle of every pixel of a frame."""
+    h = frame.shape[0]
+    return (frame.reshape(-1, 3).astype(np.float64) @ LUMINANCE) * flat_solid_angles(h)
+
+
+def reference_values(frames: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """The probe's values lit by one light per pixel of each frame (the reference)."""
+    t = _pixel_transport(frames[0].shape[0])
+    return [t @ pixel_power(f) for f in frames]
+
+
+def light_values(res: FrameLights, probe: Probe | None = None) -> np.ndarray:
+    """The probe's values lit by a light set."""
+    probe = probe or default_probe()
+    ls = res.lights
+    if not len(ls):
+        return np.zeros(probe.points.shape[0])
+    return probe.transport(ls.directions) @ (ls.power @ LUMINANCE)
+
+
+def inconsistency(x: Sequence[np.ndarray], xr: Sequence[np.ndarray]) -> np.ndarray:
+    """Eq. 9 on probe values: ``(T-1,)``."""
+    x, xr = np.asarray(x), np.asarray(xr)
+    w = np.abs(x[1:] - xr[1:]) + 1.0
+    return np.mean(w * np.abs((x[1:] - x[:-1]) - (xr[1:] - xr[:-1])), axis=1)
+
+
+def decompose(frames: Sequence[np.ndarray], results: Sequence[FrameLights],
+              reference: Sequence[np.ndarray] | None = None) -> list[dict]:
+    """Per-frame E(t) of a light-set sequence on the probe, and its sources.
+
+    Parameters
+    ----------
+    frames
+        The (cleaned) frames the light sets were made from.
+    results
+        One :class:`~mi_tspenv.lights.FrameLights` per frame.
+    reference
+        :func:`reference_values` of the frames, when already computed.
+
+    Returns
+    -------
+    list of dict
+        One per frame ``t >= 1``: ``t``, ``E``, ``rmse`` (of frame ``t`` against the reference),
+        ``share_<source>`` and ``alone_<source>`` for every source of :data:`SOURCES` (see the
+        module docstring; the shares add up to ``E``), ``n`` (lights), ``born``, ``retired``,
+        ``kept`` (fraction of this frame's lights kept) and ``dn`` (change of the count).
+    """
+    probe = default_probe()
+    ref = list(reference) if reference is not None else reference_values(frames)
+    rows = []
+    prev = None
+    for t, (frame, res) in enumerate(zip(frames, results, strict=True)):
+        ls = res.lights
+        tr = probe.transport(ls.directions) if len(ls) else np.zeros((probe.points.shape[0], 0))
+        p = ls.power @ LUMINANCE
+        x = tr @ p
+        cur = {"ids": ls.ids, "tr": tr, "p": p, "x": x, "labels": res.labels,
+               "pix": pixel_power(frame)}
+        if prev is not None:
+            rows.append(_frame_terms(t, prev, cur, ref[t - 1], ref[t]))
+        prev = cur
+    return rows
+
+
+def _frame_terms(t: int, prev: dict, cur: dict, xr0: np.ndarray, xr1: np.ndarray) -> dict:
+    ids0, ids1 = prev["ids"], cur["ids"]
+    common, i0, i1 = np.intersect1d(ids0, ids1, return_indices=True)
+    born = np.setdiff1d(np.arange(ids1.size), i1)
+    gone = np.setdiff1d(np.arange(ids0.size), i0)
+    tr0, tr1, p0, p1 = prev["tr"], cur["tr"], prev["p"], cur["p"]
+    p_prev_map = p1[i1].copy()
+    if cur["labels"] is not None and i1.size:
+        # this frame's strata measured on the previous frame's map
+        lab = cur["labels"].ravel()
+        on_prev = np.bincount(lab[lab >= 0], prev["pix"][lab >= 0], minlength=ids1.size)
+        p_prev_map = on_prev[i1]
+    terms = {
+        "churn": tr1[:, born] @ p1[born] - tr0[:, gone] @ p0[gone],
+        "direction": (tr1[:, i1] - tr0[:, i0]) @ p0[i0],
+        "boundary": tr1[:, i1] @ (p_prev_map - p0[i0]),
+    }
+    dxr = xr1 - xr0
+    terms["representation"] = tr1[:, i1] @ (p1[i1] - p_prev_map) - dxr
+    resid = (cur["x"] - prev["x"]) - dxr
+    w = np.abs(cur["x"] - xr1) + 1.0
+    sign = np.sign(resid)
+    row = {"t": t, "E": float(np.mean(w * np.abs(resid))),
+           "rmse": float(np.sqrt(np.mean((cur["x"] - xr1) ** 2)))}
+    for s in SOURCES:
+        row[f"share_{s}"] = float(np.mean(w * sign * terms[s]))
+        row[f"alone_{s}"] = float(np.mean(w * np.abs(terms[s])))
+    row.update(n=int(ids1.size), born=int(born.size), retired=int(gone.size),
+               kept=float(common.size / ids1.size) if ids1.size else 1.0,
+               dn=int(ids1.size) - int(ids0.size))
+    return row
+
+
+def summarise(rows: Sequence[dict]) -> dict:
+    """Means over the frames of :func:`decompose`'s rows (``kept``: mean fraction)."""
+    keys = ["E", "rmse"] + [f"share_{s}" for s in SOURCES] + [f"alone_{s}" for s in SOURCES]
+    out = {k: float(np.mean([r[k] for r in rows])) for k in keys}
+    out.update(n=float(np.mean([r["n"] for r in rows])),
+               kept=float(np.mean([r["kept"] for r in rows])),
+               abs_dn=float(np.mean([abs(r["dn"]) for r in rows])))
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Cases: a sequence sampled by several methods, decomposed
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Case:
+    """One sequence of the flicker study.
+
+    ``spec`` is a built-in name (``turntable`` with ``source``/``degrees`` set), ``res`` the
+    environment ``(W, H)``, ``frames`` the frame count."""
+
+    name: str
+    spec: str
+    res: tuple[int, int] = (128, 64)
+    frames: int = 30
+    source: str | None = None
+    degrees: float = 0.5
+
+    def load(self) -> list[np.ndarray]:
+        """The cleaned frames."""
+        import mi_tspenv
+
+        from ..sequence import clean_frame
+
+        kw = {"n_frames": self.frames}
+        if self.source is not None:
+            kw.update(source=self.source, degrees_per_frame=self.degrees)
+        seq = mi_tspenv.load_sequence(self.spec, resolution=self.res, **kw)
+        return [clean_frame(np.asarray(seq[t], dtype=np.float32))[0] for t in range(len(seq))]
+
+
+#: Built-in cases (the real maps are added by :func:`default_cases` when present).
+BUILTIN_CASES = (Case("flame", "flame"), Case("room", "room"), Case("sunsky", "sunsky"),
+                 Case("sun", "sun", frames=16), Case("switch", "switch", frames=16))
+#: Run name -> (method, parameters, budget mode): what :func:`run_case` compares. Budget
+#: ``own``: the method's own count (tsp); ``tsp``: tsp's per-frame count; ``mean``: its mean.
+#: ``tsp-before``: the default ``tsp`` before the flicker remedies (every remedy off).
+RUNS: dict[str, tuple[str, dict, str]] = {
+    "tsp": ("tsp", {}, "own"),
+    "tsp-before": ("tsp", {"subpixel_directions": False, "track_hysteresis": None,
+                            "steady_generators": False, "subpixel_flow": False}, "own"),
+    "tsp-paper": ("tsp", {"preset": "paper"}, "own"),
+    "q2tree": ("q2tree", {}, "tsp"),
+    "q2tree-const": ("q2tree", {}, "mean"),
+    "sts": ("sts", {}, "tsp"),
+    "sts-const": ("sts", {}, "mean"),
+}
+
+
+def default_cases(data: Path | None = None) -> list[Case]:
+    """:data:`BUILTIN_CASES` plus ``museum.exr`` and ``hall.hdr`` turning 0.5 and 2 degrees a
+    frame, when found in ``data`` (default ``../shared/data`` next to the checkout)."""
+    data = data or Path(__file__).resolve().parents[3] / "shared" / "data"
+    cases = list(BUILTIN_CASES)
+    for f in ("museum.exr", "hall.hdr"):
+        if (data / f).is_file():
+            for deg in (0.5, 2.0):
+                cases.append(Case(f"{f.split('.')[0]}-{deg:g}deg", "turntable",
+                                  source=str(data / f), degrees=deg))
+    return cases
+
+
+def run_case(case: Case, runs: dict[str, tuple[str, dict, str]] | None = None,
+             progress: Callable[[str], None] | None = None) -> dict[str, list[dict]]:
+    """Sample one case with every run and decompose it: run name -> per-frame rows (each row
+    also holds ``ms``, the run's mean sampling time per frame)."""
+    import mi_tspenv
+
+    runs = runs or RUNS
+    frames = case.load()
+    ref = reference_values(frames)
+    counts = None
+    out = {}
+    for name, (method, params, budget) in runs.items():
+        n_lights = None
+        if budget != "own":
+            if counts is None:
+                counts = [max(1, len(r.lights)) for r in mi_tspenv.sample_sequence(frames, "tsp")]
+            n_lights = counts if budget == "tsp" else [max(1, round(np.mean(counts)))] * len(counts)
+        t0 = time.perf_counter()
+        results = mi_tspenv.sample_sequence(frames, method, n_lights=n_lights, **params)
+        ms = (time.perf_counter() - t0) * 1e3 / len(frames)
+        rows = decompose(frames, results, ref)
+        for r in rows:
+            r["ms"] = ms
+        out[name] = rows
+        if progress is not None:
+            s = summarise(rows)
+            progress(f"{case.name:14s} {name:14s} E={s['E']:.4g} rmse={s['rmse']:.4g} "
+                     f"n={s['n']:.0f} kept={s['kept']:.3f} ({ms:.1f} ms/frame)")
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Validation against rendered E(t), and the report
+# --------------------------------------------------------------------------------------------
+
+
+def validate(sequence: str = "flame", methods: Sequence[str] = ("tsp", "q2tree", "mediancut"),
+             n_frames: int = 12, env_res: tuple[int, int] = (64, 32),
+             film: tuple[int, int] = (48, 48)) -> dict:
+    """Probe E(t) against the rendered E(t) of the stability study's ``spheres`` scene.
+
+    Renders ``sequence`` with each method and with the one-light-per-pixel reference
+    (:func:`mi_tspenv.report.stability.render_frames`), computes E(t) per frame both ways and
+    returns ``{"pearson": r over all (method, frame) pairs, "rows": [(method, t, probe,
+    rendered), ...]}``.
+    """
+    import mi_tspenv
+
+    from ..metrics import temporal_inconsistency
+    from .stability import render_frames
+
+    seq = mi_tspenv.load_sequence(sequence, resolution=env_res, n_frames=n_frames)
+    frames = [np.asarray(seq[t], dtype=np.float32) for t in range(n_frames)]
+    h, w = frames[0].shape[:2]
+    ref_img = render_frames(sequence, "mediancut", n_frames, env_res, film, 1, n_lights=h * w)
+    ref = reference_values(frames)
+    rows = []
+    for m in methods:
+        e_render = temporal_inconsistency(render_frames(sequence, m, n_frames, env_res, film, 1),
+                                          ref_img)
+        e_probe = [r["E"] for r in decompose(frames, mi_tspenv.sample_sequence(frames, m), ref)]
+        rows += [(m, t + 1, float(a), float(b))
+                 for t, (a, b) in enumerate(zip(e_probe, e_render, strict=True))]
+    a = np.array([r[2] for r in rows])
+    b = np.array([r[3] for r in rows])
+    return {"pearson": float(np.corrcoef(a, b)[0, 1]), "rows": rows}
+
+
+#: Columns of ``flicker.csv``.
+COLUMNS = ("case", "run", "t", "E", "rmse", *(f"share_{s}" for s in SOURCES),
+           *(f"alone_{s}" for s in SOURCES), "n", "born", "retired", "kept", "dn", "ms")
+
+
+def write(results: dict[str, dict[str, list[dict]]], out: Path, command: str = "",
+          validation: dict | None = None) -> tuple[Path, Path]:
+    """Write ``out/flicker.csv`` (every frame) and ``out/FLICKER.md`` (the tables).
+
+    ``results``: case name -> :func:`run_case`'s output."""
+    from ..fileio import atomic_write_bytes
+
+    out.mkdir(parents=True, exist_ok=True)
+    lines_csv = [",".join(COLUMNS)]
+    for case, runs in results.items():
+        for run, rows in runs.items():
+            for r in rows:
+                vals = {"case": case, "run": run, **r}
+                lines_csv.append(",".join(_cell(vals.get(k, "")) for k in COLUMNS))
+    csv_path, md_path = out / "flicker.csv", out / "FLICKER.md"
+    atomic_write_bytes(csv_path, ("\n".join(lines_csv) + "\n").encode())
+    atomic_write_bytes(md_path, markdown(results, command, validation).encode())
+    return csv_path, md_path
+
+
+def _cell(v) -> str:
+    return f"{v:.6g}" if isinstance(v, float) else str(v)
+
+
+def markdown(results: dict[str, dict[str, list[dict]]], command: str = "",
+             validation: dict | None = None) -> str:
+    """The report: E(t) and RMSE per case and run, and tsp's sources of E(t)."""
+    runs = list(dict.fromkeys(r for v in results.values() for r in v))
+    lines = ["# Flicker: where tsp's E(t) comes from", "",
+             f"Generated by `{command or 'python scripts/flicker.py'}`; "
+             "see `mi_tspenv/report/flicker.py` for the probe (a closed-form diffuse scene with "
+             "shadows, one light per pixel as the reference) and the decomposition. Per-frame "
+             "values: `flicker.csv`.", ""]
+    if validation is not None:
+        lines += [f"Probe against rendered E(t) (spheres scene, one light per pixel): Pearson "
+                  f"r = {validation['pearson']:.3f} over {len(validation['rows'])} "
+                  "(method, frame) pairs.", ""]
+    lines += ["## E(t) / RMSE on the probe (mean over frames)", "",
+              "| case | " + " | ".join(runs) + " |", "|---" * (len(runs) + 1) + "|"]
+    for case, v in results.items():
+        cells = []
+        for r in runs:
+            if r in v and v[r]:
+                s = summarise(v[r])
+                cells.append(f"{s['E']:.4g} / {s['rmse']:.4g}")
+            else:
+                cells.append("")
+        lines.append(f"| {case} | " + " | ".join(cells) + " |")
+    lines += ["", "## Sources of E(t), per run of tsp", "",
+              "Share of each source in E(t) (they add up to E; negative: it cancels another), "
+              "then the mean light count, ids kept and mean |change of count|.", "",
+              "| case | run | E | " + " | ".join(SOURCES) + " | lights | kept | abs dn |",
+              "|---" * (len(SOURCES) + 6) + "|"]
+    for case, v in results.items():
+        for r, rows in v.items():
+            if not r.startswith("tsp") or not rows:
+                continue
+            s = summarise(rows)
+            lines.append(f"| {case} | {r} | {s['E']:.4g} | "
+                         + " | ".join(f"{s['share_' + k]:.3g}" for k in SOURCES)
+                         + f" | {s['n']:.0f} | {s['kept']:.3f} | {s['abs_dn']:.1f} |")
+    return "\n".join(lines) + "\n"

@@ -1,0 +1,208 @@
+"""Tests of the flicker decomposition (mi_tspenv.report.flicker) and of tsp's flicker remedies."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from synthetic import disc_frame
+
+import mi_tspenv
+from mi_tspenv.lights import lights_from_labels
+from mi_tspenv.report import flicker
+from mi_tspenv.sphere import (
+    direction_to_pixel,
+    direction_to_uv,
+    pixel_directions,
+    uv_to_direction,
+)
+from mi_tspenv.tsp.sampler import PRESETS
+from mi_tspenv.tsp.superpixels import SuperpixelParams, TemporalSuperpixels
+
+H = 32
+
+
+def moving_frames(n: int = 5, step: float = 0.004) -> list[np.ndarray]:
+    """A bright light moving by a fraction of a pixel a frame, a dim one still."""
+    return [disc_frame(H, [((0.3 + step * t) % 1.0, 0.4, 0.15, 30.0), (0.7, 0.6, 0.25, 3.0)])
+            for t in range(n)]
+
+
+def test_probe_shadows_and_cosine():
+    probe = flicker.default_probe(n_plane=8, n_sphere=2)
+    up = np.array([[0.0, 1.0, 0.0]])
+    t = probe.transport(up)[:64, 0]  # the plane points, lit from straight above
+    # plane points under a sphere are in its shadow, the others get cos(0) / pi
+    under = np.array([any(np.hypot(p[0] - c[0], p[2] - c[2]) < r for c, r in flicker.SPHERES)
+                      for p in probe.points[:64]])
+    assert under.any() and (~under).any()
+    np.testing.assert_allclose(t[~under], 1 / np.pi)
+    np.testing.assert_array_equal(t[under], 0.0)
+    # a light below the horizon lights no plane point
+    assert probe.transport(-up)[:64].max() == 0.0
+
+
+def test_shares_add_up_to_E_and_E_matches_eq9():
+    frames = moving_frames()
+    results = mi_tspenv.sample_sequence(frames, "tsp")
+    ref = flicker.reference_values(frames)
+    rows = flicker.decompose(frames, results, ref)
+    assert len(rows) == len(frames) - 1
+    x = [flicker.light_values(r) for r in results]
+    np.testing.assert_allclose([r["E"] for r in rows], flicker.inconsistency(x, ref), rtol=1e-9)
+    for r in rows:
+        total = sum(r[f"share_{s}"] for s in flicker.SOURCES)
+        assert total == pytest.approx(r["E"], rel=1e-9, abs=1e-15)
+        assert r["E"] > 0
+
+
+def test_a_static_sequence_has_no_flicker_and_a_reseed_is_churn():
+    frame = moving_frames(1)[0]
+    rows = flicker.decompose([frame] * 3, mi_tspenv.sample_sequence([frame] * 3, "tsp"))
+    for r in rows:
+        assert r["E"] == 0.0 and r["kept"] == 1.0 and r["born"] == r["retired"] == 0
+    # the same light sets with every id renewed: all of the change is churn, none is direction
+    res = mi_tspenv.sample_sequence(moving_frames(2), "tsp")
+    res[1].lights.ids = res[1].lights.ids + 10_000
+    (r,) = flicker.decompose(moving_frames(2), res)
+    assert r["kept"] == 0.0 and r["share_direction"] == 0.0 and r["share_boundary"] == 0.0
+
+
+def test_subpixel_directions_move_continuously_and_stay_inside():
+    # one stratum holding a small bright disc moving by a tenth of a pixel a frame
+    w = 2 * H
+    labels = np.zeros((H, w), np.int32)
+    labels[:, w // 2 :] = 1
+    out = {False: [], True: []}
+    for t in range(6):
+        c = uv_to_direction(0.2 + t * 0.1 / w, 0.5)
+        glow = np.exp(-np.sum((pixel_directions(H) - c) ** 2, axis=-1) / 0.01)
+        frame = np.repeat(50.0 * glow[..., None], 3, axis=2).astype(np.float32)
+        for sub in (False, True):
+            ls = lights_from_labels(frame, labels, np.arange(2), subpixel=sub)
+            row, col = direction_to_pixel(ls.directions, H)
+            np.testing.assert_array_equal(labels[row, col], [0, 1])
+            out[sub].append(direction_to_uv(ls.directions[0])[0])
+    snapped, sub = np.diff(out[False]), np.diff(out[True])
+    assert np.count_nonzero(snapped) <= 1  # a pixel centre: still, or a whole-pixel jump
+    assert np.all(sub > 0)  # the sub-pixel direction follows every step
+    np.testing.assert_allclose(sub, 0.1 / w, rtol=0.35)
+
+
+def test_subpixel_direction_outside_its_cell_is_clamped_into_it():
+    # a crescent-like stratum: two pixels far apart, the mean lies in neither
+    w = 2 * H
+    labels = np.ones((H, w), np.int32)
+    labels[H // 2, 10] = labels[H // 2, 14] = 0
+    frame = np.full((H, w, 3), 1e-3, np.float32)
+    frame[H // 2, 10] = frame[H // 2, 14] = 5.0
+    ls = lights_from_labels(frame, labels, np.arange(2), subpixel=True)
+    row, col = direction_to_pixel(ls.directions, H)
+    assert labels[row[0], col[0]] == 0
+    assert np.linalg.norm(ls.directions, axis=1) == pytest.approx(1.0)
+
+
+def test_presets():
+    paper = mi_tspenv.OnlineSampler("tsp", preset="paper")._impl
+    for k, v in PRESETS["paper"].items():
+        got = getattr(paper.st_params, k, getattr(paper.sp_params, k, None))
+        assert got == v, k
+    default = mi_tspenv.OnlineSampler("tsp")._impl
+    assert default.st_params.subpixel_directions and default.sp_params.track_hysteresis
+    # explicit parameters override the preset
+    mixed = mi_tspenv.OnlineSampler("tsp", preset="paper", track_splits=True)._impl
+    assert mixed.st_params.track_splits and not mixed.st_params.steady_split
+    with pytest.raises(ValueError, match="preset"):
+        mi_tspenv.OnlineSampler("tsp", preset="nope")
+
+
+@pytest.mark.parametrize("preset", ["paper", "default"])
+def test_presets_keep_energy_and_never_reuse_ids(preset):
+    from mi_tspenv.sphere import frame_power
+
+    frames = moving_frames(6, step=0.02)
+    results = mi_tspenv.sample_sequence(frames, "tsp", preset=preset)
+    seen: set[int] = set()
+    prev: set[int] = set()
+    for f, r in zip(frames, results, strict=True):
+        total = frame_power(f)
+        assert np.all(np.abs(r.lights.total_power() - total) <= 1e-9 * total)
+        ids = set(r.lights.ids.tolist())
+        assert len(ids) == len(r.lights) and not ((ids - prev) & seen)
+        seen |= ids
+        prev = ids
+
+
+def test_track_hysteresis_keeps_superpixel_boundaries_still():
+    # a slightly noisy static scene: boundary pixels flip with a low hysteresis
+    rng = np.random.default_rng(3)
+    base = moving_frames(1)[0]
+    frames = [base * (1 + 0.15 * rng.standard_normal(base.shape[:2]))[..., None].astype(np.float32)
+              for _ in range(5)]
+    frames = [np.maximum(f, 0) for f in frames]
+    moved = {}
+    for hyst in (None, 0.5):
+        tsp = TemporalSuperpixels(SuperpixelParams(n_superpixels=60, track_hysteresis=hyst))
+        ids = [tsp.step(f) for f in frames]
+        maps = [sp.ids[sp.labels] for sp in ids]
+        moved[hyst] = sum(int((a != b).sum()) for a, b in zip(maps[:-1], maps[1:], strict=True))
+    assert moved[0.5] < moved[None]
+
+
+def test_uv_round_trip_used_by_subpixel():
+    u, v = np.array([0.1, 0.999]), np.array([0.3, 0.7])
+    uu, vv = direction_to_uv(uv_to_direction(u, v))
+    np.testing.assert_allclose(uu, u)
+    np.testing.assert_allclose(vv, v)
+
+
+def _stratum_id_map(res) -> np.ndarray:
+    return res.lights.ids[res.labels]
+
+
+def test_steady_generators_seed_the_next_frame_with_the_k_center_generators():
+    # a large bright disc split into parts
+    frames = [disc_frame(H, [(0.4 + 0.002 * t, 0.5, 0.5, 40.0)]) for t in range(3)]
+    pix = pixel_directions(H).reshape(-1, 3)
+    for steady in (False, True):
+        sampler = mi_tspenv.OnlineSampler("tsp", steady_generators=steady)
+        for f in frames:
+            res = sampler.step(f)
+        parts = sampler._impl.state.parts
+        assert parts  # something was split
+        id_map = _stratum_id_map(res).ravel()
+        on_pixel = []
+        for ids, gens in parts.values():
+            nearest = np.argmax(gens @ pix.T, axis=1)
+            on_pixel.append(np.allclose(pix[nearest], gens, atol=1e-12))
+            if steady:  # each generator is a pixel of its own part
+                np.testing.assert_array_equal(id_map[nearest], ids)
+        # the generators are pixel centres; the centroids of the parts (the paper's seeds, one
+        # Lloyd step a frame) in general are not
+        assert all(on_pixel) if steady else not all(on_pixel)
+
+
+def test_subpixel_flow_moves_labels_as_far_as_the_content_moved():
+    # a texture turning by 0.3 pixel a frame: rounding alone never moves the labels
+    rng = np.random.default_rng(9)
+    w = 2 * H
+    tex = np.exp(rng.standard_normal((H, w))).astype(np.float32)
+    from mi_tspenv.generators._util import shift_u
+
+    base = np.repeat(tex[..., None], 3, axis=2)
+    frames = [np.ascontiguousarray(shift_u(base, 0.3 * t / w), dtype=np.float32)
+              for t in range(11)]
+    shift = {}
+    for sub in (False, True):
+        tsp = TemporalSuperpixels(SuperpixelParams(n_superpixels=40, subpixel_flow=sub,
+                                                   track_hysteresis=1.0))
+        first = last = None
+        for f in frames:
+            sp = tsp.step(f)
+            m = sp.ids[sp.labels]
+            first = m if first is None else first
+            last = m
+        # how far (in columns) the label map moved: the best circular shift of first onto last
+        agree = [np.mean(np.roll(first, k, axis=1) == last) for k in range(-1, 6)]
+        shift[sub] = int(np.argmax(agree)) - 1
+    assert shift[False] == 0
+    assert shift[True] == 3  # 10 frames x 0.3 pixel
