@@ -111,3 +111,42 @@ def representative_pixels(dirs: np.ndarray, lab: np.ndarray, weight: np.ndarray,
             best[lb] = s
             arg[lb] = i
     return arg
+
+
+@njit(cache=True)
+def mean_and_anchor(rgb: np.ndarray, lab: np.ndarray, sa: np.ndarray, dirs: np.ndarray,
+                    lum_w: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per label ``0 .. n-1``: the mean direction weighted by ``max(rgb . lum_w, 0) sa``
+    (by ``sa`` when those weights sum to 0), normalised (``+y`` when it vanishes), and the
+    first pixel of highest ``dirs . mean`` (-1 for a label with no pixel), in two passes.
+    See :func:`mi_tspenv.lights.subpixel_directions`."""
+    wsum = np.zeros(n)
+    mean = np.zeros((n, 3))
+    msa = np.zeros((n, 3))
+    for i in range(lab.size):
+        lb = lab[i]
+        y = rgb[i, 0] * lum_w[0] + rgb[i, 1] * lum_w[1] + rgb[i, 2] * lum_w[2]
+        wi = max(y, 0.0) * sa[i]
+        wsum[lb] += wi
+        for c in range(3):
+            mean[lb, c] += wi * dirs[i, c]
+            msa[lb, c] += sa[i] * dirs[i, c]
+    for j in range(n):
+        if not wsum[j] > 0.0:
+            for c in range(3):
+                mean[j, c] = msa[j, c]
+        norm = np.sqrt(mean[j, 0] ** 2 + mean[j, 1] ** 2 + mean[j, 2] ** 2)
+        if norm > 1e-12:
+            for c in range(3):
+                mean[j, c] /= norm
+        else:
+            mean[j, 0], mean[j, 1], mean[j, 2] = 0.0, 1.0, 0.0
+    best = np.full(n, -1, np.int64)
+    best_dot = np.full(n, -np.inf)
+    for i in range(lab.size):
+        lb = lab[i]
+        d = dirs[i, 0] * mean[lb, 0] + dirs[i, 1] * mean[lb, 1] + dirs[i, 2] * mean[lb, 2]
+        if d > best_dot[lb]:
+            best_dot[lb] = d
+            best[lb] = i
+    return mean, best

@@ -133,62 +133,53 @@ def lights_from_labels(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray,
     lab = labels.ravel().astype(np.int64)
     sa = flat_solid_angles(h)
     rgb, power, solid_angle = light_sums(lab, frame.reshape(-1, 3), sa, n)
-    if directions is None:
+    if directions is None and subpixel:
+        directions = subpixel_directions(frame, labels, n)
+    elif directions is None:
         dirs = pixel_directions(h).reshape(-1, 3)
-        weight = np.maximum(rgb @ LUMINANCE, 0.0)
-        if subpixel:
-            directions = subpixel_directions(dirs, lab, weight, sa, n, h)
-        else:
-            directions = representative_directions(dirs, lab, weight, sa, n)
+        directions = representative_directions(dirs, lab, np.maximum(rgb @ LUMINANCE, 0.0), sa,
+                                               n)
     return LightSet(ids, directions, power, solid_angle)
 
 
-def stratum_directions(frame: np.ndarray, labels: np.ndarray, n: int) -> np.ndarray:
-    """The sub-pixel directions (:func:`subpixel_directions`) of the ``n`` strata ``labels``
-    (``(H, W)``, ``0 .. n-1``) of a frame, weighted by luminance times solid angle."""
-    h = labels.shape[0]
-    lab = labels.ravel().astype(np.int64)
-    sa = flat_solid_angles(h)
-    weight = np.maximum(frame.reshape(-1, 3).astype(np.float64) @ LUMINANCE, 0.0) * sa
-    return subpixel_directions(pixel_directions(h).reshape(-1, 3), lab, weight, sa, n, h)
-
-
-def subpixel_directions(dirs: np.ndarray, lab: np.ndarray, weight: np.ndarray, sa: np.ndarray,
-                        n: int, height: int) -> np.ndarray:
+def subpixel_directions(frame: np.ndarray, labels: np.ndarray, n: int) -> np.ndarray:
     """A direction inside each stratum, as close as possible to its weighted mean direction.
 
-    The stratum's pixel closest to the mean (:func:`representative_directions`) is found, and
-    the mean's lat-long coordinates are clamped into that pixel's cell: the mean itself when
-    that pixel holds it, else the nearest point of the cell (in ``u, v``). A stratum whose
-    content moves by a fraction of a pixel moves its light by as much, not by 0 or 1 pixel.
+    The stratum's pixel closest to its luminance-weighted mean direction (solid-angle-weighted
+    when the stratum is black) is found, and the mean's lat-long coordinates are clamped into
+    that pixel's cell: the mean itself when that pixel holds it, else the nearest point of the
+    cell (in ``u, v``). A stratum whose content moves by a fraction of a pixel moves its light
+    by as much, not by 0 or 1 pixel.
 
     Parameters
     ----------
-    dirs, lab, weight, sa, n
-        As for :func:`representative_directions`.
-    height
-        Map height (the cells are those of an ``height x 2 height`` map).
+    frame
+        ``(H, W, 3)`` radiance.
+    labels
+        ``(H, W)`` integer labels ``0 .. n-1``.
+    n
+        Number of labels.
 
     Returns
     -------
     ndarray
-        ``(n, 3)`` unit directions, each inside a pixel of its stratum.
+        ``(n, 3)`` unit directions, each strictly inside a pixel of its stratum (zero for a
+        label with no pixel).
     """
-    from ._light_kernels import representative_pixels
+    from ._light_kernels import mean_and_anchor
     from .sphere import direction_to_uv, uv_to_direction
 
-    best = representative_pixels(dirs, lab, weight, sa, n)
-    has = best >= 0
-    w = np.where(np.bincount(lab, weight, minlength=n)[lab] > 0, weight, sa)
-    mean = np.stack([np.bincount(lab, w * dirs[:, j], minlength=n) for j in range(3)], axis=1)
-    norm = np.linalg.norm(mean, axis=1)
-    ok = has & (norm > 1e-12)
-    out = np.zeros((n, 3))
-    out[has] = dirs[best[has]]
+    height = labels.shape[0]
+    lab = labels.ravel().astype(np.int64)
+    dirs = pixel_directions(height).reshape(-1, 3)
+    mean, best = mean_and_anchor(np.ascontiguousarray(frame.reshape(-1, 3)), lab,
+                                 flat_solid_angles(height), dirs, LUMINANCE, int(n))
+    out = np.zeros((int(n), 3))
+    ok = best >= 0
     if not ok.any():
         return out
     width = 2 * height
-    u, v = direction_to_uv(mean[ok] / norm[ok, None])
+    u, v = direction_to_uv(mean[ok])
     b = best[ok]
     row, col = b // width, b % width
     du = u * width - (col + 0.5)

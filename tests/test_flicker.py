@@ -206,3 +206,25 @@ def test_subpixel_flow_moves_labels_as_far_as_the_content_moved():
         shift[sub] = int(np.argmax(agree)) - 1
     assert shift[False] == 0
     assert shift[True] == 3  # 10 frames x 0.3 pixel
+
+
+def test_mean_and_anchor_kernel_matches_numpy():
+    from mi_tspenv._light_kernels import mean_and_anchor
+    from mi_tspenv.sphere import LUMINANCE, flat_solid_angles
+
+    rng = np.random.default_rng(2)
+    frame = rng.random((H, 2 * H, 3)).astype(np.float32)
+    frame[:, :5] = 0.0  # a black stratum: its mean is solid-angle weighted
+    labels = np.minimum(np.arange(2 * H) // 5, 9)[None, :].repeat(H, axis=0)
+    lab = labels.ravel().astype(np.int64)
+    sa = flat_solid_angles(H)
+    dirs = pixel_directions(H).reshape(-1, 3)
+    mean, best = mean_and_anchor(frame.reshape(-1, 3), lab, sa, dirs, LUMINANCE, 11)
+    w = np.maximum(frame.reshape(-1, 3).astype(np.float64) @ LUMINANCE, 0) * sa
+    assert best[10] == -1  # label 10 has no pixel
+    for j in range(10):
+        m = lab == j
+        ww = w[m] if w[m].sum() > 0 else sa[m]
+        expect = (ww[:, None] * dirs[m]).sum(axis=0)
+        np.testing.assert_allclose(mean[j], expect / np.linalg.norm(expect), atol=1e-12)
+        assert best[j] == np.flatnonzero(m)[np.argmax(dirs[m] @ mean[j])]

@@ -15,7 +15,7 @@ from dataclasses import fields, replace
 
 import numpy as np
 
-from ..lights import FrameLights, LightSet, lights_from_labels, stratum_directions
+from ..lights import FrameLights, LightSet, lights_from_labels, subpixel_directions
 from ..methods import register_online
 from ..sphere import flat_solid_angles, luminance, pixel_directions
 from .resolution import (
@@ -158,7 +158,7 @@ class TSPSampler:
                 full, ls = full_resolution_lights(lab, ids, work, frame,
                                                   self.res_params.refine_boundaries)
                 if sub:  # the sub-pixel directions of the strata at the input resolution
-                    ls.directions = stratum_directions(frame, full, len(ls.ids))
+                    ls.directions = subpixel_directions(frame, full, len(ls.ids))
                 return full, ls
 
             target_stats = {}
