@@ -228,3 +228,36 @@ def test_mean_and_anchor_kernel_matches_numpy():
         expect = (ww[:, None] * dirs[m]).sum(axis=0)
         np.testing.assert_allclose(mean[j], expect / np.linalg.norm(expect), atol=1e-12)
         assert best[j] == np.flatnonzero(m)[np.argmax(dirs[m] @ mean[j])]
+
+
+def test_run_case_and_report(tmp_path):
+    case = flicker.Case("tiny-flame", "flame", res=(32, 16), frames=3)
+    runs = {k: flicker.RUNS[k] for k in ("tsp", "tsp-before", "q2tree-const")}
+    out = flicker.run_case(case, runs)
+    assert set(out) == set(runs) and all(len(v) == 2 for v in out.values())
+    csv_path, md_path = flicker.write({case.name: out}, tmp_path, "cmd")
+    assert len(csv_path.read_text().splitlines()) == 1 + 3 * 2
+    md = md_path.read_text()
+    assert "tiny-flame" in md and "`cmd`" in md and "| tsp-before |" in md
+
+
+def test_cli_rejects_an_unknown_case(capsys):
+    from mi_tspenv.cli.flicker import main
+
+    assert main(["--cases", "nope", "--out", "/nonexistent"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--cases" in err[0] and "nope" in err[0]
+
+
+def test_eq8_whole_set_maps_at_most_the_previous_groups_and_fewer_than_per_candidate():
+    frames = [disc_frame(H, [((0.3 + 0.01 * t) % 1, 0.4, 0.1, 30.0), (0.7, 0.6, 0.3, 2.0)])
+              for t in range(5)]
+    mapped = {}
+    for whole in (False, True):
+        res = mi_tspenv.sample_sequence(frames, "tsp", eq8_whole_set=whole, track_splits=False)
+        for r in res[1:]:
+            assert 0 <= r.stats["mapped"] <= r.stats["groups_prev"]
+        assert res[1].stats["groups_prev"] > 0
+        mapped[whole] = sum(r.stats["mapped"] for r in res[1:])
+    # the whole set must pass Eq. 8 together, so it is mapped no more often
+    assert mapped[True] <= mapped[False]

@@ -323,35 +323,40 @@ def run_case(case: Case, runs: dict[str, tuple[str, dict, str]] | None = None,
 # --------------------------------------------------------------------------------------------
 
 
-def validate(sequence: str = "flame", methods: Sequence[str] = ("tsp", "q2tree", "mediancut"),
-             n_frames: int = 12, env_res: tuple[int, int] = (64, 32),
-             film: tuple[int, int] = (48, 48)) -> dict:
+def validate(sequences: Sequence[str] = ("room", "flame"),
+             method_names: Sequence[str] | None = None, n_frames: int = 10,
+             env_res: tuple[int, int] = (64, 32), film: tuple[int, int] = (48, 48)) -> dict:
     """Probe E(t) against the rendered E(t) of the stability study's ``spheres`` scene.
 
-    Renders ``sequence`` with each method and with the one-light-per-pixel reference
-    (:func:`mi_tspenv.report.stability.render_frames`), computes E(t) per frame both ways and
-    returns ``{"pearson": r over all (method, frame) pairs, "rows": [(method, t, probe,
-    rendered), ...]}``.
+    Renders each sequence with each method (default: every light-set method) and with the
+    one-light-per-pixel reference (:func:`mi_tspenv.report.stability.render_frames`),
+    computes E(t) per frame both ways and returns ``{"pearson": r over all (sequence, method,
+    frame) triples, "rows": [(sequence, method, t, probe, rendered), ...]}``.
     """
     import mi_tspenv
 
+    from .. import methods
     from ..metrics import temporal_inconsistency
     from .stability import render_frames
 
-    seq = mi_tspenv.load_sequence(sequence, resolution=env_res, n_frames=n_frames)
-    frames = [np.asarray(seq[t], dtype=np.float32) for t in range(n_frames)]
-    h, w = frames[0].shape[:2]
-    ref_img = render_frames(sequence, "mediancut", n_frames, env_res, film, 1, n_lights=h * w)
-    ref = reference_values(frames)
+    names = method_names or methods.names(methods.LIGHTSET_KINDS)
     rows = []
-    for m in methods:
-        e_render = temporal_inconsistency(render_frames(sequence, m, n_frames, env_res, film, 1),
-                                          ref_img)
-        e_probe = [r["E"] for r in decompose(frames, mi_tspenv.sample_sequence(frames, m), ref)]
-        rows += [(m, t + 1, float(a), float(b))
-                 for t, (a, b) in enumerate(zip(e_probe, e_render, strict=True))]
-    a = np.array([r[2] for r in rows])
-    b = np.array([r[3] for r in rows])
+    for sequence in sequences:
+        seq = mi_tspenv.load_sequence(sequence, resolution=env_res, n_frames=n_frames)
+        frames = [np.asarray(seq[t], dtype=np.float32) for t in range(n_frames)]
+        h, w = frames[0].shape[:2]
+        ref_img = render_frames(sequence, "mediancut", n_frames, env_res, film, 1,
+                                n_lights=h * w)
+        ref = reference_values(frames)
+        for m in names:
+            images = render_frames(sequence, m, n_frames, env_res, film, 1)
+            e_render = temporal_inconsistency(images, ref_img)
+            e_probe = [r["E"] for r in decompose(frames, mi_tspenv.sample_sequence(frames, m),
+                                                 ref)]
+            rows += [(sequence, m, t + 1, float(a), float(b))
+                     for t, (a, b) in enumerate(zip(e_probe, e_render, strict=True))]
+    a = np.array([r[3] for r in rows])
+    b = np.array([r[4] for r in rows])
     return {"pearson": float(np.corrcoef(a, b)[0, 1]), "rows": rows}
 
 
@@ -394,9 +399,17 @@ def markdown(results: dict[str, dict[str, list[dict]]], command: str = "",
              "shadows, one light per pixel as the reference) and the decomposition. Per-frame "
              "values: `flicker.csv`.", ""]
     if validation is not None:
-        lines += [f"Probe against rendered E(t) (spheres scene, one light per pixel): Pearson "
-                  f"r = {validation['pearson']:.3f} over {len(validation['rows'])} "
-                  "(method, frame) pairs.", ""]
+        lines += [f"Probe against rendered E(t) (`spheres.xml`, 48x48, one light per pixel, "
+                  f"env 64x32): Pearson r = {validation['pearson']:.3f} over "
+                  f"{len(validation['rows'])} (sequence, method, frame) triples; mean E(t) "
+                  "probe / rendered:", "",
+                  "| sequence | method | probe | rendered |", "|---|---|---|---|"]
+        pairs = dict.fromkeys((r[0], r[1]) for r in validation["rows"])
+        for sq, m in pairs:
+            sel = [r for r in validation["rows"] if (r[0], r[1]) == (sq, m)]
+            lines.append(f"| {sq} | {m} | {np.mean([r[3] for r in sel]):.4g} | "
+                         f"{np.mean([r[4] for r in sel]):.4g} |")
+        lines.append("")
     lines += ["## E(t) / RMSE on the probe (mean over frames)", "",
               "| case | " + " | ".join(runs) + " |", "|---" * (len(runs) + 1) + "|"]
     for case, v in results.items():

@@ -522,7 +522,7 @@ def build_strata(
 
     gamma_prev = state.gamma_a
     stats = {"merges": 0, "splits": 0, "iterations": 0, "mapped": n_mapped,
-             "mapped_splits": stats_parts}
+             "groups_prev": len(state.groups), "mapped_splits": stats_parts}
     merged_labels = None
     split_floor = 0.0
     for it in range(params.max_iter):
