@@ -449,7 +449,11 @@ def markdown(results: dict[str, dict[str, list[dict]]], command: str = "",
         lines += [f"Probe against rendered E(t) (`spheres.xml`, 48x48, one light per pixel, "
                   f"env 64x32): Pearson r = {validation['pearson']:.3f} over "
                   f"{len(validation['rows'])} (sequence, method, frame) triples; mean E(t) "
-                  "probe / rendered:", "",
+                  "probe / rendered below. The probe models the light-set estimate (every "
+                  "light, one shadow ray each, diffuse); the render uses the default "
+                  "`manylights` (since its path-tracer change, MIS with BSDF sampling on the "
+                  "glossy spheres), so a method whose render departs from its light-set "
+                  "estimate shows up as a mismatch here.", "",
                   "| sequence | method | probe | rendered |", "|---|---|---|---|"]
         pairs = dict.fromkeys((r[0], r[1]) for r in validation["rows"])
         for sq, m in pairs:
