@@ -305,4 +305,6 @@ def test_manylights_speed_tiny(jit):
     assert set(row["relative_mse"]) == {"manylights", "manylights_light_set_only",
                                         "direct_lights", "envmap_1", "envmap_4"}
     assert row["relative_mse"]["envmap_4"] < row["relative_mse"]["envmap_1"]
+    rays = row["shadow_rays_alone"]
+    assert 0 < rays["unoccluded"] <= rays["rays"] <= 12 * 12 * row["lights"]
     assert "| 0 |" in format_manylights(res)

@@ -329,6 +329,56 @@ _LIGHT_RENDERS = {"manylights": ("manylights", {}),
                   "direct_lights": ("direct", {})}
 
 
+def shadow_rays_alone(scene, film, spp: int, repeats: int) -> dict:
+    """Time of ``manylights``' shadow rays alone, for the profile of :func:`manylights_speed`.
+
+    The same camera samples' first hits (``spp`` per pixel at fixed positions), then one
+    symbolic loop over the lights as in the integrator's, but with no BSDF: a shadow ray to
+    each light above the shading horizon (where the scene's BSDFs, which reflect only, can be
+    non-zero). Returns the rays traced (and how many were unoccluded), the median wall and CPU
+    ms over ``repeats`` runs after a first, and ns per ray (wall).
+    """
+    import drjit as dr
+    import mitsuba as mi
+
+    from ..render.integrator import find_lightset_emitter
+    from ..render.jit import gather3
+
+    w, h = film
+    env = find_lightset_emitter(scene)
+    dirs, _, count, _ = env.light_tables()
+    idx = dr.arange(mi.UInt32, w * h * spp)
+    pix = idx // spp
+    jitter = mi.Float(idx % spp) / spp + 0.5 / spp
+    pos = mi.Point2f((mi.Float(pix % w) + jitter) / w, (mi.Float(pix // w) + 0.5) / h)
+    ray, _ = scene.sensors()[0].sample_ray(0.0, 0.5, pos, mi.Point2f(0.5))
+
+    def run():
+        si = scene.ray_intersect(ray)
+        hit = si.is_valid()
+
+        def body(i, rays, visible):
+            d = gather3(mi.Vector3f, dirs, i, hit)
+            lit = hit & (si.to_local(d).z * si.wi.z > 0.0)
+            rays += dr.select(lit, 1, 0)
+            visible += dr.select(lit & ~scene.ray_test(si.spawn_ray(d), lit), 1, 0)
+            return i + 1, rays, visible
+
+        _, rays, visible = dr.while_loop(state=(mi.UInt32(0), mi.UInt32(0), mi.UInt32(0)),
+                                         cond=lambda i, *_: hit & (i < count), body=body)
+        return int(dr.sum(rays)[0]), int(dr.sum(visible)[0])
+
+    wall, cpu = [], []
+    for _ in range(repeats + 1):
+        t, c = time.perf_counter(), time.process_time()
+        rays, visible = run()
+        wall.append((time.perf_counter() - t) * 1e3)
+        cpu.append((time.process_time() - c) * 1e3)
+    ms = float(np.median(wall[1:]))
+    return {"rays": rays, "unoccluded": visible, "wall_ms": ms, "cpu_ms": float(np.median(cpu[1:])),
+            "ns_per_ray": ms * 1e6 / max(rays, 1)}
+
+
 def _manylights_frame(scene: Path, t: int, film, spp: int, repeats: int, envmap_spp: tuple,
                       reference_spp: int, tmp: Path, progress) -> dict:
     """One frame of :func:`manylights_speed`."""
@@ -350,6 +400,7 @@ def _manylights_frame(scene: Path, t: int, film, spp: int, repeats: int, envmap_
     for s in envmap_spp:
         scenes[f"envmap_{s}"] = load_scene(scene, envmap, spp=str(s), **size)[0]
     times, images = _timed_renders(scenes, repeats, progress)
+    rays = shadow_rays_alone(scenes["manylights"], film, spp, repeats)
     ref = np.array(mi.render(load_scene(scene, envmap, spp=str(reference_spp), **size)[0],
                              seed=1))
     norm = float(ref.mean()) ** 2
@@ -367,6 +418,9 @@ def _manylights_frame(scene: Path, t: int, film, spp: int, repeats: int, envmap_
             "ns_per_light_sample": {k: times[k]["wall_ms"] * 1e6 / per for k in _LIGHT_RENDERS},
             "ns_per_light_sample_cpu": {k: times[k]["cpu_ms"] * 1e6 / per
                                         for k in _LIGHT_RENDERS},
+            "shadow_rays_alone": rays,
+            "shadow_ray_share": rays["cpu_ms"] / max(times["manylights_light_set_only"]["cpu_ms"],
+                                                     1e-9),
             "envmap_equal_error": eq,
             "envmap_over_manylights": (eq["wall_ms"] / ml_ms if eq["wall_ms"] and ml_ms > 0
                                        else None)}
@@ -377,14 +431,15 @@ def format_manylights(result: dict) -> str:
     lines = [f"`{result['scene']}`, {result['film'][0]}x{result['film'][1]}, "
              f"{result['spp']} spp; medians of {result['repeats']} renders (wall / CPU ms); "
              f"error: relative MSE against `envmap` + `direct` at {result['reference_spp']} "
-             f"spp.", "",
+             f"spp; shadow rays alone: share of `light_set_only`'s CPU time.", "",
              "| frame | lights | manylights ms | ns/light/sample | light_set_only ms | "
-             "ns/light/sample | direct (lights) ms | manylights rel. MSE | envmap spp at "
-             "equal error | envmap ms there | envmap / manylights |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+             "ns/light/sample | direct (lights) ms | shadow rays alone: rays, ms, share | "
+             "manylights rel. MSE | envmap spp at equal error | envmap ms there | "
+             "envmap / manylights |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in result["rows"]:
         t, ns, eq = r["times"], r["ns_per_light_sample"], r["envmap_equal_error"]
-        cpu = r["ns_per_light_sample_cpu"]
+        cpu, rays = r["ns_per_light_sample_cpu"], r["shadow_rays_alone"]
         spp = f"{eq['spp']:.0f}" + (" (extrapolated)" if eq["extrapolated"] else "") \
             if eq["spp"] else "-"
         lines.append(
@@ -394,6 +449,8 @@ def format_manylights(result: dict) -> str:
             f"{t['manylights_light_set_only']['cpu_ms']:.0f} | "
             f"{ns['manylights_light_set_only']:.2f} / {cpu['manylights_light_set_only']:.2f} | "
             f"{t['direct_lights']['wall_ms']:.0f} / {t['direct_lights']['cpu_ms']:.0f} | "
+            f"{rays['rays'] / 1e6:.1f} M, {rays['wall_ms']:.0f} / {rays['cpu_ms']:.0f}, "
+            f"{r['shadow_ray_share']:.0%} | "
             f"{r['relative_mse']['manylights']:.2e} | {spp} | "
             f"{_fmt(eq['wall_ms'])} | {_fmt(r['envmap_over_manylights'])} |")
     return "\n".join(lines)
