@@ -45,7 +45,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "mi_tspenv"
 
 #: Bottom first; a module belongs to the layer of the longest prefix naming it.
 LAYERS = (
-    ("infra", ("mi_tspenv.fileio", "mi_tspenv.llvm", "mi_tspenv._import_hook")),
+    ("infra", ("mi_tspenv.fileio", "mi_tspenv.llvm", "mi_tspenv._import_hook",
+               "mi_tspenv.resources")),
     ("geometry", ("mi_tspenv.sphere", "mi_tspenv._sphere_kernels", "mi_tspenv.lights",
                   "mi_tspenv._light_kernels", "mi_tspenv.kcenter", "mi_tspenv.metrics")),
     ("frames", ("mi_tspenv.frameio", "mi_tspenv.sequence", "mi_tspenv.generators")),

@@ -24,10 +24,11 @@ from pathlib import Path
 
 from ..fileio import atomic_write_bytes, write_json
 from ..report import bench
+from ..resources import scenes_dir
 from .args import Parser, UsageError, parse_wxh, positive_int, run_main
 
 PROG = "bench"
-SCENE = Path(__file__).resolve().parents[2] / "scenes" / "spheres.xml"
+SCENE = scenes_dir() / "spheres.xml"
 
 
 def _parser() -> Parser:
@@ -121,3 +122,7 @@ def _main(argv: list[str]) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``scripts/bench.py``; returns the exit status."""
     return run_main(PROG, _main, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -17,6 +17,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
+from ..resources import scenes_dir
 from .args import (
     Parser,
     UsageError,
@@ -31,7 +32,7 @@ from .args import (
 
 PROG = "render_seq"
 #: The scenes shipped with the project (a source checkout's ``scenes/``).
-SCENES = Path(__file__).resolve().parents[2] / "scenes"
+SCENES = scenes_dir()
 #: The demo rendered when no argument is given.
 DEMO = {"scene": "grace_flame.xml", "out": "out/demo", "frames": "0:120", "res": "160x160",
         "spp": "4", "env_res": "256x128", "mp4": True}

@@ -48,9 +48,10 @@ import numpy as np
 
 from .. import methods as registry
 from ..lights import FrameLights
+from ..resources import scenes_dir
 
 #: The project's scene folder.
-SCENES = Path(__file__).resolve().parents[2] / "scenes"
+SCENES = scenes_dir()
 #: Light-set methods of the study, the paper's first.
 LIGHTSET_METHODS = registry.names(registry.LIGHTSET_KINDS)
 #: ``tsp`` parameters tried for budgets above its own count (fewer merges, more superpixels).

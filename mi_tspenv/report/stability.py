@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ..methods import names
+from ..resources import scenes_dir
 
 #: The stress sequences, in table order.
 SEQUENCES = ("sun", "switch", "pan_fast", "cut", "black", "constant", "broken", "tiny")
@@ -62,7 +63,7 @@ FOUND = (
     "re-seeds when the flow explains less than 80 % of the sphere (reseed_threshold = 0.2).",
 )
 #: The project's scenes folder.
-SCENES = Path(__file__).resolve().parents[2] / "scenes"
+SCENES = scenes_dir()
 
 
 def _lum(x: np.ndarray) -> np.ndarray:
