@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Build the self-contained HTML dashboard of a study's results (see INTERFACE.md).
+"""Build the self-contained HTML dashboard of a study's results (see docs/interface.md).
 
 A thin wrapper of :func:`mi_tspenv.cli.dashboard.main`.
 """

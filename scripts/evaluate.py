@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Compare rendered runs with a reference (see INTERFACE.md): CSV per frame per run, summary JSON.
+"""Compare rendered runs with a reference (docs/interface.md): CSV per frame per run, summary JSON.
 
 A thin wrapper of :func:`mi_tspenv.cli.evaluate.main`.
 """

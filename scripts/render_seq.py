@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Render an environment sequence on a scene (see INTERFACE.md); no arguments: the demo.
+"""Render an environment sequence on a scene (see docs/interface.md); no arguments: the demo.
 
 A thin wrapper of :func:`mi_tspenv.cli.render_seq.main`.
 """

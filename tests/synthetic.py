@@ -1,20 +1,64 @@
 """Synthetic environment frames for tests: small bright lights on a dim background.
 
 Fake data, by design: the tests need lights at exact places (on the seam, at a pole) and exact
-motions, which no captured map provides. Real maps are used where they can be
-(``real_map`` reads ``../shared/data``).
+motions, which no captured map provides. Where a test wants a captured map (``museum.exr``,
+``hall.hdr``), :func:`real_map` and :func:`captured_map_file` give it when the folder of maps
+is there (``$MI_TSPENV_TEST_DATA``, else ``../shared/data`` beside the checkout; a clone has
+neither) and otherwise a generated map of the same character at the same size and in the same
+format: a frame of the built-in ``room`` (HDR, sunlit windows, lamps, a dim interior; about 3 %
+of its pixels ten times the median, as in both maps). ``MI_TSPENV_TEST_DATA=none`` hides the
+folder, so the suite is checked as a clone runs it.
 """
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from mi_tspenv.sphere import pixel_directions, uv_to_direction
 
+#: Where the captured maps are looked for unless ``$MI_TSPENV_TEST_DATA`` says otherwise.
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+#: Captured map -> ((W, H), frame of ``room``): its generated stand-in.
+STAND_INS = {"museum.exr": ((512, 256), 60), "hall.hdr": ((1024, 512), 90)}
+
+
+def data_dir() -> Path | None:
+    """The folder of captured maps to use, or None (``MI_TSPENV_TEST_DATA=none``)."""
+    value = os.environ.get("MI_TSPENV_TEST_DATA")
+    if value is None:
+        return DATA
+    return None if value.strip().lower() in ("", "none") else Path(value)
+
+
+def stand_in(name: str) -> np.ndarray:
+    """The generated map standing in for the captured map ``name`` (same size)."""
+    import mi_tspenv
+
+    size, t = STAND_INS[name]
+    return mi_tspenv.load_sequence("room", resolution=size)[t]
+
+
+def captured_map_file(name: str, folder: Path) -> Path:
+    """The captured map ``name`` when present, else its stand-in written into ``folder`` in
+    the same format (``.exr`` or ``.hdr``)."""
+    folder_of_maps = data_dir()
+    if folder_of_maps is not None and (folder_of_maps / name).is_file():
+        return folder_of_maps / name
+    path = Path(folder) / name
+    if not path.is_file():
+        frame = stand_in(name)
+        if path.suffix == ".hdr":
+            import cv2
+
+            assert cv2.imwrite(str(path), np.ascontiguousarray(frame[..., ::-1]))
+        else:
+            from mi_tspenv.frameio import write_exr
+
+            write_exr(path, frame)
+    return path
 
 
 def disc_frame(height: int, discs, background: float = 0.05, sky: float = 0.1) -> np.ndarray:
@@ -37,13 +81,14 @@ def disc_frame(height: int, discs, background: float = 0.05, sky: float = 0.1) -
 
 
 def real_map(name: str, resolution: tuple[int, int]) -> np.ndarray:
-    """A real map of ``../shared/data`` resampled to ``(W, H)``; skips the test when absent."""
-    from mi_tspenv.sequence import read_frame, resample
+    """The captured map ``name`` (or its stand-in, see the module docstring) resampled to
+    ``(W, H)``."""
+    from mi_tspenv.frameio import read_frame, resample
 
-    path = DATA / name
-    if not path.is_file():
-        pytest.skip(f"{path} not present")
-    return resample(read_frame(path), resolution)
+    folder_of_maps = data_dir()
+    if folder_of_maps is not None and (folder_of_maps / name).is_file():
+        return resample(read_frame(folder_of_maps / name), resolution)
+    return resample(stand_in(name), resolution)
 
 
 def turned(frame: np.ndarray, degrees: float) -> np.ndarray:

@@ -7,8 +7,6 @@ budget, determinism, a black frame, and lights on the longitude seam and at a po
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -31,8 +29,6 @@ from mi_tspenv.sphere import (
     row_solid_angles,
     uv_to_direction,
 )
-
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
 ONLINE_CLASSES = {
     "mediancut": MedianCut,
@@ -573,12 +569,9 @@ def test_sts_per_frame_budgets_black_frames_and_ids():
 
 @pytest.mark.parametrize("name", ALL_METHODS)
 def test_real_map(name):
-    path = DATA / "museum.exr"
-    if not path.is_file():
-        pytest.skip(f"{path} is absent")
-    from mi_tspenv.sequence import read_frame, resample
+    from synthetic import real_map
 
-    frame = resample(read_frame(path), (128, 64))
+    frame = real_map("museum.exr", (128, 64))  # or its generated stand-in
     res = run_method(name, frame, 60)
     assert len(res.lights) == 60
     if name in REGION_METHODS:

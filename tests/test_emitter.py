@@ -15,9 +15,6 @@ from mi_tspenv.render import envtexture
 from mi_tspenv.render.emitter import UNPLACED, is_tspenvmap
 from mi_tspenv.sphere import frame_power
 
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-MUSEUM = DATA / "museum.exr"
-
 
 def random_frame(h: int = 16, seed: int = 0) -> np.ndarray:
     rng = np.random.default_rng(seed)
@@ -161,9 +158,10 @@ def test_chi2_strata(tmp_path, jit, kind, monkeypatch):
         frame = np.ones((32, 64, 3), np.float32)
         extra = env_dict(exr(tmp_path, "c.exr", frame), mode="strata")
     else:
-        if not MUSEUM.is_file():
-            pytest.skip(f"{MUSEUM} is absent")
-        extra = env_dict(str(MUSEUM), mode="strata", resolution="128x64")
+        from synthetic import captured_map_file
+
+        museum = captured_map_file("museum.exr", tmp_path)  # or its generated stand-in
+        extra = env_dict(str(museum), mode="strata", resolution="128x64")
     ok, messages = _chi2(extra)
     assert ok, messages
 
@@ -266,7 +264,7 @@ def test_lights_mode_delta_and_weights(tmp_path, jit):
                                 to_world=to_world, scale=0.5))
     assert env.flags() & mi.EmitterFlags.DeltaDirection
     lights = env.frame_lights.lights
-    # The light powers are the frame's integral (INTERFACE.md), times scale.
+    # The light powers are the frame's integral (docs/interface.md), times scale.
     assert np.allclose(lights.total_power(), frame_power(frame), rtol=1e-5)
     n = 200_000
     sample = mi.Point2f((np.arange(n) + 0.5) / n, np.full(n, 0.5))

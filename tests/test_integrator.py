@@ -9,19 +9,16 @@ import numpy as np
 import pytest
 
 import mi_tspenv  # conftest imported it first: it prepares LLVM and registers the plugins
-from mi_tspenv.frameio import read_frame, resample, write_exr
+from mi_tspenv.frameio import write_exr
 from mi_tspenv.sphere import pixel_directions, pixel_solid_angles
-
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-MUSEUM = DATA / "museum.exr"
 
 
 @pytest.fixture(scope="module")
 def museum(tmp_path_factory) -> tuple[str, np.ndarray]:
-    """The museum map at 128x64 as an EXR file (skip when the shared data is absent)."""
-    if not MUSEUM.is_file():
-        pytest.skip(f"{MUSEUM} is absent")
-    frame = resample(read_frame(MUSEUM), (128, 64))
+    """The museum map (or its generated stand-in) at 128x64 as an EXR file."""
+    from synthetic import real_map
+
+    frame = real_map("museum.exr", (128, 64))
     path = tmp_path_factory.mktemp("museum") / "museum128.exr"
     write_exr(path, frame)
     return str(path), frame

@@ -6,13 +6,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from synthetic import captured_map_file
 
 import mi_tspenv
 from mi_tspenv import sphere
 from mi_tspenv.frameio import read_frame, resample, write_exr
 from mi_tspenv.sequence import EnvSequence, clean_frame, load_sequence
-
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
 
 def _ramp(h: int = 16, w: int = 32, scale: float = 1.0) -> np.ndarray:
@@ -238,15 +237,8 @@ def test_clean_frame():
 # --------------------------------------------------------------------------------- real maps
 
 
-def _data_file(name: str) -> Path:
-    p = DATA / name
-    if not p.is_file():
-        pytest.skip(f"{p} is not present")
-    return p
-
-
-def test_real_museum_exr():
-    p = _data_file("museum.exr")
+def test_real_museum_exr(tmp_path):
+    p = captured_map_file("museum.exr", tmp_path)  # or its generated stand-in
     f = read_frame(p)
     assert f.shape == (256, 512, 3) and f.dtype == np.float32
     assert np.isfinite(f).all() and f.max() > 1.0 and f.min() >= 0.0
@@ -255,8 +247,8 @@ def test_real_museum_exr():
     np.testing.assert_allclose(sphere.frame_power(seq[0]), sphere.frame_power(f), rtol=0.05)
 
 
-def test_real_hall_hdr():
-    p = _data_file("hall.hdr")
+def test_real_hall_hdr(tmp_path):
+    p = captured_map_file("hall.hdr", tmp_path)  # or its generated stand-in, an RGBE file
     f = read_frame(p)
     assert f.shape == (512, 1024, 3) and f.dtype == np.float32
     assert np.isfinite(f).all() and f.max() > 1.0 and f.min() >= 0.0

@@ -8,7 +8,7 @@
         --seed N|frame --out DIR --variant V [--n-lights N] [--params k=v,...] [--mp4] ...
 
 Flags override the scene's ``tspenvmap`` emitter, integrator, film and sampler; what is not
-given comes from the scene file. See ``INTERFACE.md`` and :mod:`mi_tspenv.render.loop`.
+given comes from the scene file. See ``docs/interface.md`` and :mod:`mi_tspenv.render.loop`.
 """
 
 from __future__ import annotations

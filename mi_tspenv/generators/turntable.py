@@ -2,7 +2,7 @@
 
 The camera of a real capture turns; this sequence makes that motion from one still map, so a
 real HDR map can be used where a sequence is needed (the persistence measurement of the README
-uses ``../shared/data/museum.exr`` this way).
+turns a captured museum map this way, ``results/SAMPLER.md``).
 
 Parameters: ``source`` (path of an ``.exr``/``.hdr`` map, required), ``degrees_per_frame``
 (default 0.5), ``start_deg`` (default 0). The map is resampled to the requested resolution

@@ -1,7 +1,7 @@
 """An environment frame read exactly as Mitsuba's ``envmap`` plugin reads its bitmap.
 
 ``envmap`` interpolates its bitmap *bilinearly*, on a grid whose vertices are not the pixel
-centres of ``INTERFACE.md`` in the vertical direction: it appends a copy of column 0 after the
+centres of ``docs/interface.md`` in the vertical direction: it appends a copy of column 0 after the
 last column (longitude wraps) and maps a direction of lat-long coordinates ``(u, v)`` to the
 continuous texel position
 
@@ -108,7 +108,7 @@ def cell_power(frame: np.ndarray) -> np.ndarray:
     The cell of pixel ``(r, c)`` is ``u in [c/W, (c+1)/W]``, ``v in [r/H, (r+1)/H]``; the integral
     is in solid angle (``dOmega = 2 pi^2 sin(pi v) du dv``). The cells tile the sphere, so the sum
     is the exact integral of the radiance ``envmap`` (and ``tspenvmap``) evaluates; it differs
-    from the pixel-constant power of ``INTERFACE.md`` only by the interpolation.
+    from the pixel-constant power of ``docs/interface.md`` only by the interpolation.
 
     Parameters
     ----------
