@@ -47,6 +47,9 @@ CASES = {
     "flame_512_rows64": ("flame", (512, 256), 4, {"work_rows": None}),
     "flame_512_work128": ("flame", (512, 256), 4, {}),
     "museum_256": ("museum.exr", (256, 128), 8, {}),
+    # the same turn of a generated map of the same character (the museum's stand-in of
+    # tests/synthetic.py), so a clone without the captured maps checks that path too
+    "stand_in_256": ("stand-in:museum.exr", (256, 128), 8, {}),
 }
 
 
@@ -56,10 +59,15 @@ def frames_of(name: str) -> list[np.ndarray] | None:
     if spec.endswith(".exr"):
         from mi_tspenv.sequence import read_frame, resample
 
-        path = DATA / spec
-        if not path.is_file():
-            return None
-        base = resample(read_frame(path), res)
+        if spec.startswith("stand-in:"):
+            from synthetic import stand_in
+
+            base = resample(stand_in(spec.split(":", 1)[1]), res)
+        else:
+            path = DATA / spec
+            if not path.is_file():
+                return None
+            base = resample(read_frame(path), res)
         # turned about the vertical axis by 1.3 pixels a frame (linear interpolation)
         out = []
         for t in range(n):
