@@ -18,6 +18,7 @@ COMMANDS = {
     "bench": ("bench", "speed per stage and per method"),
     "stability": ("stability", "every method on the stress sequences"),
     "sampler-study": ("sampler_study", "figures and tables of the tsp sampler"),
+    "flicker": ("flicker", "the flicker study: E(t) of tsp and the coherent baselines"),
     "cache": ("cache", "inspect, clear or bound the light-set store"),
 }
 PROG = "mi-tspenv"

@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SOURCES = ("mi_tspenv", "scenes", "pyproject.toml", "setup.py", "MANIFEST.in", "README.md",
            "LICENSE", "_mi_tspenv_startup.py", "mi_tspenv_startup.pth")
 CLI_MODULES = ("render_seq", "sample_seq", "evaluate", "dashboard", "experiment", "bench",
-               "stability", "sampler_study", "cache")
+               "stability", "sampler_study", "cache", "flicker")
 
 
 def _env() -> dict[str, str]:

@@ -63,3 +63,7 @@ def main_impl(argv: list[str]) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point: exit status 0, or 2 with one line on stderr for bad input."""
     return run_main(PROG, main_impl, argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
