@@ -30,13 +30,13 @@
      - no
    * - ``warp``
      - string
-     - ``patches``
+     - ``nested``
      - ``strata``: ``patches`` or ``nested`` (:mod:`~mi_tspenv.render.stratawarp`).
      - no
    * - ``order``
      - string
-     - ``id``
-     - ``strata``: ``id``, ``id-morton`` or ``morton`` (patch order of the CDF).
+     - ``rows``
+     - ``strata``: ``rows``, ``id``, ``id-morton`` or ``morton`` (patch order of the CDF).
      - no
    * - ``hold``
      - float
@@ -112,8 +112,11 @@ Both modes show the frame as the background (``eval``) exactly as Mitsuba's ``en
     by its integral (:func:`~mi_tspenv.render.envtexture.patch_tables`). It is continuous on
     the sphere and positive wherever ``eval`` is (the pole rows included, which ``envmap``
     cannot sample), and ``pdf_direction`` is exactly what ``sample_direction`` draws from.
-    A patch is picked from a CDF ordered by stratum (the light's persistent id), then a point
-    in it (``mi.warp.square_to_bilinear``). Stock integrators (``direct``, ``path``,
+    By default the first sample number picks a row of patches, the second a patch in it, their
+    remainders a point in it (``mi.warp.square_to_bilinear``): a warp that moves samples little
+    and locally when the frame changes (fixed seed: less flicker). Ordering the CDF by stratum
+    (``order=id``, the light's persistent id) is available and measured to flicker more
+    (:mod:`~mi_tspenv.report.strata_study`). Stock integrators (``direct``, ``path``,
     ``volpath``, ``ptracer``) converge to the same image as with ``envmap``.
 
 Light tracing (``sample_ray``, e.g. ``ptracer``) needs the scene's bounding sphere, which
@@ -159,7 +162,15 @@ from .jit import (
     zeros_like_struct,
 )
 from .options import parse_params, parse_resolution
-from .stratawarp import ORDERS, WARPS, StrataWarp, mixture_variance, stratum_ranks
+from .stratawarp import (
+    DEFAULT_ORDER,
+    DEFAULT_WARP,
+    ORDERS,
+    WARPS,
+    StrataWarp,
+    mixture_variance,
+    stratum_ranks,
+)
 
 #: Emitter modes.
 MODES = ("lights", "strata")
@@ -294,10 +305,10 @@ class TspEnvmap:
         self.mode = str(props.get("mode", "lights"))
         if self.mode not in MODES:
             raise ValueError(f"mode: unknown {self.mode!r} (choose from {', '.join(MODES)})")
-        self.warp = str(props.get("warp", "patches"))
+        self.warp = str(props.get("warp", DEFAULT_WARP))
         if self.warp not in WARPS:
             raise ValueError(f"warp: unknown {self.warp!r} (choose from {', '.join(WARPS)})")
-        self.order = str(props.get("order", "id"))
+        self.order = str(props.get("order", DEFAULT_ORDER))
         if self.order not in ORDERS:
             raise ValueError(f"order: unknown {self.order!r} (choose from {', '.join(ORDERS)})")
         self.hold = float(props.get("hold", 0.0))
@@ -432,9 +443,10 @@ class TspEnvmap:
         self._held = None
         if self.hold > 0 and not self._cur.black:
             self.held_frame = self._held_frame(self.frame_index)
-            if self.held_frame != self.frame_index:
-                t = self.held_frame
-                self._held = self._warp_of(clean_frame(self.sequence[t])[0], self.lights[t])
+            t = self.held_frame  # the current frame's own density when it is the held one,
+            # so that the warp keeps its form (the mixture) from frame to frame
+            self._held = (self._cur if t == self.frame_index else
+                          self._warp_of(clean_frame(self.sequence[t])[0], self.lights[t]))
 
     def _warp_of(self, image: np.ndarray, fl) -> StrataWarp:
         h = self.height

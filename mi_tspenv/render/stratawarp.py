@@ -32,8 +32,14 @@ from .jit import float_table, gather1, uint_table
 WARPS = ("patches", "nested")
 #: Order of the patches in the CDF: ``id``, by stratum (persistent light id), then in raster
 #: order; ``id-morton``, by stratum, then along a Morton (Z) curve; ``morton``, along the Morton
-#: curve alone (strata ignored).
-ORDERS = ("id", "id-morton", "morton")
+#: curve alone; ``rows``, each row of patches taken as a stratum (with ``nested``: the row from
+#: the first number, the column from the second, a marginal-conditional warp). The last two
+#: ignore the light set's strata.
+ORDERS = ("id", "id-morton", "morton", "rows")
+#: The defaults: the marginal-conditional warp (``mi_tspenv.report.strata_study``, 8 frames,
+#: 16 spp, ``direct``: E(t) 1.17 / 1.49 / 2.34 x ``envmap`` on flame / room / sunsky, against
+#: 2.6 / 6.6 / 7.1 x for the CDF in stratum-id order).
+DEFAULT_WARP, DEFAULT_ORDER = "nested", "rows"
 
 
 def morton_index(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
@@ -95,8 +101,8 @@ class StrataWarp:
         Per stratum, its share of the sampled mass.
     """
 
-    def __init__(self, frame: np.ndarray, strata: np.ndarray, warp: str = "patches",
-                 order: str = "id") -> None:
+    def __init__(self, frame: np.ndarray, strata: np.ndarray, warp: str = DEFAULT_WARP,
+                 order: str = DEFAULT_ORDER) -> None:
         h, w = frame.shape[:2]
         self.width, self.height, self.warp = w, h, warp
         t = envtexture.patch_tables(frame)
@@ -104,13 +110,16 @@ class StrataWarp:
         if order == "morton":
             strata = np.zeros_like(strata)
             patch_lab = np.zeros_like(patch_lab)
+        elif order == "rows":  # each row of patches a stratum: with nested, row then column
+            patch_lab = np.repeat(np.arange(h - 1), w)
+            strata = np.arange(h - 1)[:, None]
         self.mass = mass = t.mass.ravel()
         total = float(mass.sum())
         self.black = not total > 0
         n_strata = int(strata.max()) + 1
         s_k = np.bincount(patch_lab, mass, minlength=n_strata)
         self.stratum_probability = s_k / total if total > 0 else np.zeros(n_strata)
-        if order == "id":
+        if order in ("id", "rows"):
             perm = np.argsort(patch_lab, kind="stable")
         else:
             kk, ii = np.divmod(np.arange(mass.size), w)

@@ -63,8 +63,8 @@ class StrataStudyConfig:
     spp: int = 16
     ref_spp: int = 1024
     samplers: tuple[str, ...] = ("independent", "multijitter")
-    warps: tuple[str, ...] = ("patches", "nested", "patches:morton", "patches:id:0.1",
-                              "patches:morton:0.1", "nested:id:0.1")
+    warps: tuple[str, ...] = ("nested:rows", "patches:id", "nested:id", "patches:morton",
+                              "nested:rows:0.1")
     seeds: int = 3
 
 
