@@ -140,8 +140,6 @@ def test_scalar_variant_tiny_image(museum):
 # ---------------------------------------------------------------- a path tracer for real scenes
 
 SPHERES = Path(__file__).resolve().parents[1] / "scenes" / "reading_room_spheres.xml"
-#: Centres and radii of the mirror and the glass sphere of reading_room_spheres.xml.
-BALLS = {"mirror": ((-1.15, 0.32, -0.25), 0.32), "glass": ((0.6, 0.3, -1.0), 0.3)}
 
 
 def furnace_map(tmp_path, value: float = 1.0) -> str:
@@ -254,28 +252,22 @@ def test_indirect_light_and_determinism(jit):
     assert a.mean() > 1.05 * direct.mean()  # light bounces off the floor, chairs and table
 
 
-def test_spheres_scene_matches_path_with_envmap(tmp_path, jit):
-    from mi_tspenv.render.scene import SceneOverrides, load_scene
+def test_spheres_scene_matches_path_with_envmap(jit):
+    from mi_tspenv.report.pathcheck import compare_with_path
 
-    scene = spheres_scene(spp=64)
-    img = np.array(mi.render(scene, seed=1))
-    frame = tmp_path / "frame.exr"
-    write_exr(frame, scene.emitters()[0].frame_image)
-    params = {"width": "40", "height": "30"}
-    ref_scene, _ = load_scene(SPHERES, SceneOverrides(
-        envmap=str(frame), integrator="path", integrator_props={"max_depth": 8}), spp="2048",
-        **params)
-    params["env_res"] = "64x32"
-    ref = np.array(mi.render(ref_scene, seed=2))
-    aov, _ = load_scene(SPHERES, SceneOverrides(
-        emitter={"cache_dir": "none"}, integrator="aov",
-        integrator_props={"aovs": "pp:position"}), spp="1", **params)
-    pos = np.array(mi.render(aov, seed=0))[..., :3]
-    assert abs(img.mean() / ref.mean() - 1.0) < 0.02
-    for name, (centre, radius) in BALLS.items():
-        mask = np.linalg.norm(pos - centre, axis=-1) < radius * 1.02
-        assert mask.sum() > 20, name
-        assert abs(img[mask].mean() / ref[mask].mean() - 1.0) < 0.05, name
+    res = compare_with_path(film=(40, 30), spp=64, reference_spp=2048, env_res="64x32")
+    assert abs(res["mean"]) < 0.02
+    for name, ball in res["balls"].items():
+        assert ball["pixels"] > 20, name
+        assert abs(ball["relative"]) < 0.05, name
+
+
+def test_pathcheck_cli_bad_input_is_one_line(capsys):
+    from mi_tspenv.cli.pathcheck import main
+
+    assert main(["--spp", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--spp" in err[0]
 
 
 # ---------------------------------------------------------------- the speed measurement (bench)
