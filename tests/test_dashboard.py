@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
@@ -50,6 +51,61 @@ def test_build_self_contained(results, tmp_path, capsys):
     capsys.readouterr()
     assert main(["--results", str(tmp_path / "missing"), "--out", str(out)]) == 2
     assert "summary.json" in capsys.readouterr().err
+
+
+def _grey_run(path: Path, values, ms: float, info: dict) -> Path:
+    """A run folder of uniform 16 x 16 frames ``values[t]`` as render_seq writes them."""
+    from mi_tspenv.frameio import write_exr
+
+    path.mkdir(parents=True)
+    for t, v in enumerate(values):
+        write_exr(path / f"frame_{t:04d}.exr", np.full((16, 16, 3), v, np.float32))
+        (path / f"frame_{t:04d}.json").write_text(json.dumps(
+            {"frame": t, "lights": 8, "sample_ms": ms, "render_ms": ms}))
+    (path / "run.json").write_text(json.dumps(info))
+    return path
+
+
+def test_dashboard_of_evaluate_output(tmp_path, capsys):
+    """A user's own runs (any folder names) get a page from evaluate's summary, not a
+    KeyError: one line per run in each per-frame chart, a point per run, the table."""
+    from mi_tspenv.cli.dashboard import main
+    from mi_tspenv.cli.evaluate import main as evaluate
+
+    ref = _grey_run(tmp_path / "ref", [0.5] * 3, 50.0, {"method": "envmap", "spp": 64})
+    mine = _grey_run(tmp_path / "my<run", [0.55, 0.7, 0.55], 1.0, {"method": "tsp"})
+    other = _grey_run(tmp_path / "other", [0.6, 0.62, 0.6], 4.0, {"method": "sis"})
+    ref2 = _grey_run(tmp_path / "ref2", [0.51] * 3, 50.0, {"method": "envmap"})
+    ev = tmp_path / "ev"
+    assert evaluate(["--runs", str(mine), str(other), "--reference", str(ref), "--reference2",
+                     str(ref2), "--out", str(ev)]) == 0
+    out = tmp_path / "page" / "dash.html"
+    assert main(["--results", str(ev), "--out", str(out)]) == 0
+    html = out.read_text()
+    assert html.startswith("<!DOCTYPE html>") and html.rstrip().endswith("</html>")
+    assert "<script" not in html.lower()
+    assert html.count("<svg") == 7  # 4 per-frame charts, 3 speed-accuracy charts
+    assert "my&lt;run" in html and "my<run" not in html and "reference2" in html
+    # each per-frame chart: a line per run in the run's colour (every value > 0, so the log
+    # charts have no gap either; E(t) starts at frame 1: two points)
+    for i in range(2):
+        assert html.count(f'stroke="{charts.run_colour(i)}" stroke-width="1.6"') == 4
+    # the table: one row per run and the floor; "my<run" (fastest) is on every front,
+    # "other" (slower, worse RMSE, steadier) on the E(t) front only
+    assert html.count("<tr") == 1 + 2 + 1
+    pareto = json.loads((ev / "summary.json").read_text())["pareto"]
+    assert pareto == {"rmse": ["my<run"], "pu_ssim": ["my<run"], "E": ["my<run", "other"]}
+    assert "my&lt;run *" in html and "other *" in html
+    assert not list(out.parent.glob(".dash.html.*"))
+    # not a summary of either kind: one line, status 2
+    (tmp_path / "bad").mkdir()
+    (tmp_path / "bad" / "summary.json").write_text("{}")
+    (tmp_path / "bad" / "frames.csv").write_text("run,frame\n")
+    capsys.readouterr()
+    assert main(["--results", str(tmp_path / "bad"), "--out", str(tmp_path / "b.html")]) == 2
+    err = capsys.readouterr().err
+    assert "summary.json" in err and "Traceback" not in err
+    assert not (tmp_path / "b.html").exists()
 
 
 def test_chart_helpers():

@@ -5,8 +5,10 @@
     python scripts/dashboard.py --results DIR --out FILE.html
 
 ``DIR`` is a results folder written by ``scripts/experiment.py`` (``summary.json``,
-``frames.csv``, ``figures/``). The page inlines its charts (SVG) and pictures (PNG as data URLs)
-and has no script: it loads nothing from the network.
+``frames.csv``, ``figures/``), or the output folder of ``scripts/evaluate.py`` (a user's own
+runs against a reference: per-frame charts, speed against accuracy, the table of runs). The
+page inlines its charts (SVG) and pictures (PNG as data URLs) and has no script: it loads
+nothing from the network.
 """
 
 from __future__ import annotations
@@ -22,8 +24,9 @@ PROG = "dashboard"
 def build_parser() -> Parser:
     """The argument parser."""
     p = Parser(prog=PROG, description="Build the self-contained HTML dashboard of a study's "
-               "results folder.")
-    p.add_argument("--results", required=True, metavar="DIR", help="results folder")
+               "results folder or of evaluate's output.")
+    p.add_argument("--results", required=True, metavar="DIR", help="results folder (experiment) "
+                   "or output folder (evaluate)")
     p.add_argument("--out", required=True, metavar="FILE", help="HTML file to write")
     return p
 

@@ -440,3 +440,43 @@ def study_charts(summary: dict, rows: Sequence[dict]) -> dict[str, str]:
             if c.get("pixels"):
                 out[f"{c['combo']}_pareto_pixels_{m}"] = pareto_chart(c, m, pixels=True)
     return out
+
+
+#: Colours of a user's own runs (:func:`runs_charts`), one per run in order (tab10).
+RUN_COLOURS = ("#d62728", "#1f77b4", "#2ca02c", "#ff7f0e", "#9467bd", "#8c564b", "#e377c2",
+               "#7f7f7f", "#bcbd22", "#17becf")
+
+
+def run_colour(i: int) -> str:
+    """Colour of the ``i``-th run of :func:`runs_charts` (the palette repeats)."""
+    return RUN_COLOURS[i % len(RUN_COLOURS)]
+
+
+def runs_charts(summary: dict, rows: Sequence[dict]) -> dict[str, str]:
+    """The charts of ``evaluate``'s output (any run names, one reference): ``frames_<metric>``
+    (one line per run) and ``pareto_<metric>`` (one point per run)."""
+    from .evaluate import error_of, pareto_front
+
+    names = [r["run"] for r in summary["runs"]]
+    out = {}
+    for m in ("ssim", "rmse", "pu_ssim", "E"):
+        series = []
+        for i, name in enumerate(names):
+            pts = sorted((row["frame"], row[m]) for row in rows if row["run"] == name)
+            series.append({"name": name, "colour": run_colour(i), "xs": [p[0] for p in pts],
+                           "ys": [p[1] for p in pts]})
+        out[f"frames_{m}"] = line_chart(series, f"{METRIC_TITLES[m]} per frame", "frame",
+                                        METRIC_TITLES[m], log_y=m in ("rmse", "E"))
+    floor = summary.get("floor") or {}
+    for m in ("rmse", "pu_ssim", "E"):
+        pts = [(r.get("time_ms") if r.get("time_ms") is not None else math.nan,
+                error_of(m, r[m]) if r.get(m) is not None else math.nan)
+               for r in summary["runs"]]
+        groups = [{"name": name, "colour": run_colour(i), "points": [(*p, "")]}
+                  for i, (name, p) in enumerate(zip(names, pts, strict=True))]
+        fv = floor.get(m)
+        out[f"pareto_{m}"] = scatter_chart(
+            groups, [pts[i] for i in pareto_front(pts)], f"{ERROR_TITLES[m]} vs time",
+            "time per frame, sampling + render (ms, log)", f"{ERROR_TITLES[m]} (log)",
+            floor=error_of(m, fv) if fv is not None else None)
+    return out

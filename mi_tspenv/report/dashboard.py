@@ -14,6 +14,7 @@ import time
 from html import escape
 from pathlib import Path
 
+from ..fileio import atomic_write_bytes
 from . import charts, tables
 from .evaluate import read_csv
 
@@ -115,7 +116,9 @@ def build_dashboard(results: str | Path, out: str | Path) -> Path:
     Parameters
     ----------
     results
-        A study's results folder (``summary.json``, ``frames.csv``, ``figures/``).
+        A study's results folder (``summary.json``, ``frames.csv``, ``figures/``) or
+        ``evaluate``'s output folder (``summary.json``, ``frames.csv``): its runs get the
+        per-frame and speed-accuracy charts and the table.
     out
         The HTML file to write.
 
@@ -128,14 +131,24 @@ def build_dashboard(results: str | Path, out: str | Path) -> Path:
     ------
     FileNotFoundError
         When ``summary.json`` or ``frames.csv`` is missing.
+    ValueError
+        When ``summary.json`` is neither kind of summary.
     """
     results = Path(results)
     for name in ("summary.json", "frames.csv"):
         if not (results / name).is_file():
             raise FileNotFoundError(f"--results: {results / name}: no such file (run "
-                                    "scripts/experiment.py first)")
-    summary = json.loads((results / "summary.json").read_text())
+                                    "scripts/experiment.py or scripts/evaluate.py first)")
+    try:
+        summary = json.loads((results / "summary.json").read_text())
+    except ValueError as e:
+        raise ValueError(f"--results: {results / 'summary.json'}: not JSON ({e})") from None
     rows = read_csv(results / "frames.csv")
+    if "combos" not in summary:
+        if not isinstance(summary.get("runs"), list):
+            raise ValueError(f"--results: {results / 'summary.json'}: neither a study's "
+                             "summary (combos) nor evaluate's (runs)")
+        return _write(out, _runs_page(summary, rows, results))
     svgs = charts.study_charts(summary, rows)
     cfg = summary["config"]
     ref = summary["reference"]
@@ -215,7 +228,36 @@ def build_dashboard(results: str | Path, out: str | Path) -> Path:
                   f'<img class="fig" alt="{escape(p.stem)}" width="{zoom * w}" '
                   f'style="aspect-ratio: {w} / {ht}" src="{_data_url(p)}">']
     h.append("</body></html>")
+    return _write(out, h)
+
+
+def _write(out: str | Path, lines: list[str]) -> Path:
+    """Write the page's lines to ``out`` atomically."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text("\n".join(h))
+    atomic_write_bytes(out, "\n".join(lines).encode())
     return out
+
+
+def _runs_page(summary: dict, rows: list[dict], results: Path) -> list[str]:
+    """The page of ``evaluate``'s output: a user's own runs against one reference (per-frame
+    charts, speed against accuracy, every run's table)."""
+    svgs = charts.runs_charts(summary, rows)
+    ref = summary.get("reference") or {}
+    floor = " Noise floor: a second reference (reference2 in the table)." \
+        if summary.get("floor") else ""
+    h = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+         f"<title>mi-tspenv runs: {escape(results.name)}</title>",
+         f"<style>{CSS}</style></head><body>",
+         f"<h1>mi-tspenv: runs against a reference — <em>{escape(results.name)}</em></h1>",
+         f'<p class="note">{len(summary["runs"])} run(s) against the reference '
+         f"<code>{escape(str(ref.get('dir', '')))}</code> ({ref.get('frames', '?')} frames), "
+         f"as compared by evaluate.{floor} Built {time.strftime('%Y-%m-%d %H:%M')}.</p>",
+         "<h2>Per frame, against the reference</h2>", '<div class="charts">']
+    h += [svgs[f"frames_{m}"] for m in ("ssim", "rmse", "pu_ssim", "E")]
+    h += ["</div>", "<h2>Speed against accuracy (one point per run; circled: Pareto front; "
+          "dashed: noise floor)</h2>", '<div class="charts">']
+    h += [svgs[f"pareto_{m}"] for m in ("rmse", "pu_ssim", "E")]
+    h += ["</div>", "<h2>Every run (* on a Pareto front)</h2>", _runs_table(summary),
+          "</body></html>"]
+    return h
