@@ -31,7 +31,6 @@ import numpy as np
 import mi_tspenv
 
 DIGESTS = Path(__file__).resolve().parent / "data" / "tsp_digests.json"
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
 #: name -> (spec, (W, H), frames, tsp parameters): the fixed sequences. ``flame_512`` keeps
 #: the flow at full detail (``flow_rows=None``, the only setting before it existed), so its
@@ -64,8 +63,11 @@ def frames_of(name: str) -> list[np.ndarray] | None:
 
             base = resample(stand_in(spec.split(":", 1)[1]), res)
         else:
-            path = DATA / spec
-            if not path.is_file():
+            from synthetic import data_dir  # $MI_TSPENV_TEST_DATA, else ../shared/data
+
+            folder = data_dir()
+            path = folder / spec if folder is not None else None
+            if path is None or not path.is_file():
                 return None
             base = resample(read_frame(path), res)
         # turned about the vertical axis by 1.3 pixels a frame (linear interpolation)
