@@ -134,8 +134,14 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     cur = digests()
     if args.write:
+        # a case whose data is absent here keeps its stored digests (not dropped)
+        old = json.loads(DIGESTS.read_text()) if DIGESTS.is_file() else {}
+        kept = {k: v for k, v in old.items() if k in CASES and k not in cur}
+        if kept:
+            print(f"kept the stored digests of {', '.join(kept)} (data absent here)")
         DIGESTS.parent.mkdir(parents=True, exist_ok=True)
-        DIGESTS.write_text(json.dumps({"_machine": machine_key(), **cur}, indent=1) + "\n")
+        DIGESTS.write_text(json.dumps({"_machine": machine_key(), **{**kept, **cur}}, indent=1)
+                           + "\n")
         print(f"wrote {DIGESTS}")
         return 0
     ref = json.loads(DIGESTS.read_text())
