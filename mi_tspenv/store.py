@@ -528,7 +528,12 @@ class SequenceLights:
         while self._next <= t:
             i = self._next
             key = self.keys.key(i)
-            res = self._sampler.step(self.seq[i], n_lights=self.budget(i))
+            frame, budget = self.seq[i], self.budget(i)
+            try:
+                res = self._sampler.step(frame, n_lights=budget)
+            except BaseException:
+                self._sampler = None  # maybe half-updated: never checkpointed, never reused
+                raise
             self.computed += 1
             self._next, self._at = i + 1, key
             self._since_checkpoint += 1

@@ -444,3 +444,29 @@ def test_cache_command(tmp_path, capsys):
     assert cache.main(["clear", "--cache-dir", str(tmp_path / "a_file")]) == 0
     (tmp_path / "f").write_text("x")
     assert cache.main(["clear", "--cache-dir", str(tmp_path / "f")]) == 2
+
+
+def test_a_step_interrupted_midway_is_never_checkpointed(tmp_path, monkeypatch):
+    """Ctrl-C inside a sampler step leaves a half-updated sampler: close() must not save it."""
+    seq = mi_tspenv.load_sequence("flame", (32, 16), n_frames=4)
+    store = LightStore(tmp_path / "store")
+    step = mi_tspenv.OnlineSampler.step
+    calls = {"n": 0}
+
+    def dying(self, frame, n_lights=None):
+        calls["n"] += 1
+        if calls["n"] == 3:
+            self._impl.superpixels._next_id += 1000  # half an update ...
+            raise KeyboardInterrupt  # ... then the interruption
+        return step(self, frame, n_lights)
+
+    monkeypatch.setattr(mi_tspenv.OnlineSampler, "step", dying)
+    a = _lights(seq, store)
+    with pytest.raises(KeyboardInterrupt):
+        a[3]
+    a.close()
+    assert not (store.root / "states").exists() or not any((store.root / "states").iterdir())
+    monkeypatch.setattr(mi_tspenv.OnlineSampler, "step", step)
+    got = a[3]  # starts over: the same result as an uninterrupted run
+    ref = mi_tspenv.sample_sequence(seq, "tsp")[3]
+    np.testing.assert_array_equal(got.lights.ids, ref.lights.ids)
