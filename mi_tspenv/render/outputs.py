@@ -80,42 +80,69 @@ def frame_done(out_dir: Path, t: int) -> bool:
     return (out_dir / f"frame_{t:04d}.json").is_file()
 
 
+#: Quality of :func:`write_mp4` on imageio-ffmpeg's 0-10 scale (8: libx264 CRF 10, close to
+#: lossless, so the video shows the renders' flicker and not the codec's).
+MP4_QUALITY = 8
+
+
+def _read_rgb(path: str) -> np.ndarray:
+    """A PNG as ``(H, W, 3)`` uint8 RGB."""
+    import cv2
+
+    img = cv2.imread(path, cv2.IMREAD_COLOR)
+    if img is None:
+        raise ValueError(f"mp4: {path}: not a readable image")
+    return img[..., ::-1]
+
+
 def write_mp4(path: str | os.PathLike, pngs: Sequence[str | os.PathLike], fps: float = 24.0
               ) -> None:
-    """Encode PNG frames (all of one size) into an MP4 (OpenCV ``mp4v``), atomically.
+    """Encode PNG frames into an H.264 MP4 that browsers play in ``<video>``, atomically.
 
-    The video is encoded in a temporary folder of the system's and then copied into place
-    (temporary file, rename), so a run killed while encoding leaves nothing in ``path``'s folder.
+    The encoder is the ffmpeg binary that imageio-ffmpeg ships: libx264, ``yuv420p``, the
+    index at the front of the file (``+faststart``). yuv420p needs even dimensions, so an odd
+    width or height is padded by repeating the last column or row (the pixels stay 1:1). Frames
+    of another size than the first are resized to it. The video is encoded in a temporary
+    folder of the system's and then copied into place (temporary file, rename), so a run killed
+    or failing while encoding leaves nothing in ``path``'s folder and an earlier ``path`` intact.
 
     Raises
     ------
     ValueError
-        When there is no frame, or ``fps`` is not > 0.
+        When there is no frame, a frame is not a readable image, or ``fps`` is not > 0.
     OSError
-        When OpenCV cannot open a video writer.
+        When ffmpeg fails.
     """
     import shutil
     import tempfile
 
     import cv2
+    import imageio_ffmpeg
 
     pngs = [str(p) for p in pngs]
     if not pngs:
         raise ValueError("mp4: no frames to encode")
     if not fps > 0:
         raise ValueError(f"fps: the MP4 frame rate must be > 0, got {fps}")
-    first = cv2.imread(pngs[0], cv2.IMREAD_COLOR)
-    h, w = first.shape[:2]
+    h, w = _read_rgb(pngs[0]).shape[:2]
+    pad = ((0, h % 2), (0, w % 2), (0, 0))
     with tempfile.TemporaryDirectory(prefix="mi_tspenv_mp4.") as tmpdir:
         video = os.path.join(tmpdir, "video.mp4")
-        writer = cv2.VideoWriter(video, cv2.VideoWriter_fourcc(*"mp4v"), float(fps), (w, h))
-        if not writer.isOpened():
-            raise OSError(f"{path}: OpenCV cannot write MP4 here")
-        for p in pngs:
-            img = cv2.imread(p, cv2.IMREAD_COLOR)
-            if img.shape[:2] != (h, w):
-                img = cv2.resize(img, (w, h))
-            writer.write(img)
-        writer.release()
+        writer = imageio_ffmpeg.write_frames(
+            video, (w + w % 2, h + h % 2), pix_fmt_in="rgb24", pix_fmt_out="yuv420p",
+            fps=float(fps), codec="libx264", quality=MP4_QUALITY, macro_block_size=1,
+            output_params=["-movflags", "+faststart"])
+        try:
+            writer.send(None)
+            for p in pngs:
+                img = _read_rgb(p)
+                if img.shape[:2] != (h, w):
+                    img = cv2.resize(img, (w, h))
+                writer.send(np.ascontiguousarray(np.pad(img, pad, mode="edge")))
+            writer.close()
+        except (OSError, RuntimeError, BrokenPipeError) as e:
+            raise OSError(f"{path}: ffmpeg could not encode the video ({e})") from None
+        finally:
+            writer.close()
         with atomic_path(path, suffix=".mp4") as tmp:
             shutil.copyfile(video, tmp)
