@@ -37,9 +37,12 @@ def clean_frame(frame: np.ndarray) -> tuple[np.ndarray, int]:
     n_bad : int
         Number of pixels that had at least one bad channel.
     """
-    bad = ~np.isfinite(frame) | (frame < 0)
-    if not bad.any():
+    if frame.size == 0:
         return frame, 0
+    low, high = frame.min(), frame.max()  # two reductions: NaN, -inf, inf or < 0 show here
+    if low >= 0 and np.isfinite(high):
+        return frame, 0
+    bad = ~np.isfinite(frame) | (frame < 0)
     out = np.where(bad, 0.0, frame).astype(np.float32)
     return out, int(bad.any(axis=-1).sum())
 

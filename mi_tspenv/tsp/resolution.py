@@ -30,6 +30,7 @@ pixels, and the same content at 256x128, 512x256, 1024x512 and 2048x1024 gets th
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -130,15 +131,20 @@ def full_resolution_lights(labels: np.ndarray, ids: np.ndarray, small: np.ndarra
     return full, LightSet(ids, anchor_directions(h, big_h)[r, c], power, solid_angle)
 
 
+@lru_cache(maxsize=8)
 def anchor_directions(height: int, big_height: int) -> np.ndarray:
     """``(h, 2h, 3)``: for every working pixel of an ``height``-row map, the direction of the
     input pixel (of a ``big_height``-row map) that holds its centre, its anchor: the light of
-    a stratum whose direction is working pixel ``(r, c)`` is placed there."""
+    a stratum whose direction is working pixel ``(r, c)`` is placed there (cached,
+    read-only)."""
     scale = height / big_height
     ar = np.minimum(((np.arange(height) + 0.5) / scale).astype(np.int64), big_height - 1)
     ac = np.minimum(((np.arange(2 * height) + 0.5) / scale).astype(np.int64),
                     2 * big_height - 1)
-    return uv_to_direction((ac[None, :] + 0.5) / (2 * big_height), (ar[:, None] + 0.5) / big_height)
+    out = uv_to_direction((ac[None, :] + 0.5) / (2 * big_height),
+                          (ar[:, None] + 0.5) / big_height)
+    out.setflags(write=False)
+    return out
 
 
 def nearest_labels(labels: np.ndarray, height: int) -> np.ndarray:
