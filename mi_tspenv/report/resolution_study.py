@@ -121,7 +121,8 @@ def markdown(result: dict, command: str) -> str:
         "median over the frames of the count's relative difference from the count at "
         f"{2 * ref}x{ref}, and the mean agreement of the strata with those at {2 * ref}x{ref} "
         "(fraction of the sphere where they coincide); `power`: the largest relative error "
-        "of the lights' total power.",
+        "of the lights' total power; `ms/frame`: wall clock of this run (median over the "
+        "frames after the first; on a shared machine: `results/BENCH.md` measures speed).",
         "",
         f"| sequence | mode | variant | resolution | count | count vs {2 * ref}x{ref} | "
         f"strata agree | power | ms/frame |",

@@ -165,7 +165,7 @@ class TSPSampler:
             if self.target_params.target_error is None:
                 labels, lights = make(strata.labels, strata.ids)
             else:
-                centres = (pixel_directions(h) if work is frame
+                centres = (None if sub else pixel_directions(h) if work is frame
                            else anchor_directions(work.shape[0], h))
                 labels, lights, target_stats, self._target_state = apply_target(
                     work, strata.labels, strata.ids, self.target_params, self._target_state,

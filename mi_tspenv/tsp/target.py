@@ -145,7 +145,7 @@ def _lobes(power: np.ndarray, dirs: np.ndarray, normals: np.ndarray) -> np.ndarr
 
 
 def merge_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs: np.ndarray,
-                    moments: np.ndarray, centres: np.ndarray, ref: np.ndarray,
+                    moments: np.ndarray, centres: np.ndarray | None, ref: np.ndarray,
                     params: TargetParams, state: TargetState
                     ) -> tuple[np.ndarray, np.ndarray, dict, TargetState]:
     """Merge strata while the irradiance error stays at or below the target.
@@ -168,7 +168,8 @@ def merge_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
     centres
         ``(h, w, 3)``: where the light of a stratum whose mean direction falls in each pixel
         is placed (the pixel's centre; above the working resolution, its anchor's:
-        :func:`~mi_tspenv.tsp.resolution.anchor_directions`).
+        :func:`~mi_tspenv.tsp.resolution.anchor_directions`), or None: at the mean direction
+        itself (``subpixel_directions``).
     ref
         ``(N,)`` the frame's irradiance at the normals (:func:`reference_irradiance`).
     params
@@ -222,7 +223,8 @@ def merge_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
         if not norm > 0:  # a black pair: no light to place
             return np.zeros(len(normals)), True
         r, c = direction_to_pixel(m / norm, h)
-        lobe = np.maximum(normals @ centres[r, c], 0.0) * (power[i] + power[j])
+        d = m / norm if centres is None else centres[r, c]
+        lobe = np.maximum(normals @ d, 0.0) * (power[i] + power[j])
         return lobe, root(int(labels[r, c])) in (i, j)
 
     def entry(i: int, j: int) -> tuple:
@@ -299,7 +301,7 @@ def merge_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
 
 
 def apply_target(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray, params: TargetParams,
-                 state: TargetState, make, centres: np.ndarray
+                 state: TargetState, make, centres: np.ndarray | None
                  ) -> tuple[np.ndarray, LightSet, dict, TargetState]:
     """:func:`merge_to_target` of a frame's strata, checked with the lights they make.
 
