@@ -108,3 +108,9 @@ class SequenceStore:
             self._store.drop_checkpoint(self._checkpoint)
         self._checkpoint = key
         return True
+
+
+def stored_lights(lights: SequenceLights, t: int) -> FrameLights | None:
+    """Frame ``t``'s light set from the store behind an emitter's light sets
+    (``TspEnvmap.lights``), or None when the store lacks it (or is in memory only)."""
+    return lights.store.get(lights.key(t)) if lights.store is not None else None

@@ -54,6 +54,11 @@ def _parser() -> Parser:
                    help="only manylights on reading_room (issue 11): ns per light per sample "
                         "and time against envmap at equal error (default out "
                         "results/bench_manylights.json)")
+    p.add_argument("--farm", action="store_true",
+                   help="instead: the Dask farm, 1 and 2 local workers against a serial render "
+                        "(24 frames, 256x256, 16 spp; --quick 8 frames, 64x64, 4 spp) -> "
+                        "results/farm_bench.json")
+    p.add_argument("--repeats", default="1", help="--farm: runs per worker count (default 1)")
     return p
 
 
@@ -74,6 +79,14 @@ def _main(argv: list[str]) -> int:
     if args.manylights:
         return _manylights(args)
     quick = args.quick
+    if args.farm:
+        from ..report import farm_bench
+
+        return farm_bench.run_cli(quick, args.out,
+                                  positive_int(args.frames, "--frames") if args.frames else None,
+                                  positive_int(args.repeats, "--repeats"),
+                                  lambda line: print(f"{PROG}: {line}", file=sys.stderr,
+                                                     flush=True))
     resolutions = (tuple(parse_wxh(r.strip(), "--resolutions")
                          for r in args.resolutions.split(",")) if args.resolutions
                    else bench.QUICK_RESOLUTIONS if quick else bench.RESOLUTIONS)

@@ -73,8 +73,37 @@ def build_parser() -> Parser:
     p.add_argument("--tonemap", default="reinhard", help="PNG tone mapping: reinhard or clip")
     p.add_argument("--mp4", action="store_true", help="also write DIR/sequence.mp4 of the PNGs")
     p.add_argument("--fps", default="24", help="MP4 frame rate (default 24)")
+    p.add_argument("--workers", help="render on a local Dask cluster of N worker processes "
+                   "(the sample pass runs first; needs the 'farm' extra)")
+    p.add_argument("--scheduler", help="render on an existing Dask scheduler, e.g. "
+                   "tcp://host:8786 (instead of --workers)")
+    p.add_argument("--threads-per-worker", help="Dr.Jit threads of each Dask worker "
+                   "(default: the cores divided among the local workers)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     return p
+
+
+def farm_from_args(args):
+    """The :class:`~mi_tspenv.render.farm.FarmConfig` of ``--workers``/``--scheduler``, or None
+    for a serial render."""
+    if args.workers is None and args.scheduler is None and args.threads_per_worker is None:
+        return None
+    if args.workers is not None and args.scheduler is not None:
+        raise UsageError("--workers: give --workers or --scheduler, not both")
+    if args.workers is None and args.scheduler is None:
+        raise UsageError("--threads-per-worker: needs --workers or --scheduler")
+    try:
+        import distributed  # noqa: F401 - the optional 'farm' extra
+    except ImportError as e:
+        raise UsageError(f"--workers: Dask is not installed ({e}); pip install "
+                         "'mi-tspenv[farm]'") from None
+    from ..render.farm import FarmConfig
+
+    tpw = args.threads_per_worker
+    return FarmConfig(workers=positive_int(args.workers, "--workers") if args.workers else None,
+                      scheduler=args.scheduler,
+                      threads_per_worker=positive_int(tpw, "--threads-per-worker") if tpw
+                      else None)
 
 
 def _float(text: str, name: str) -> float:
@@ -174,7 +203,14 @@ def _main(argv: list[str]) -> int:
         print(f"{PROG}: no arguments: rendering the demo ({Path(cfg.scene).name}, frames "
               f"{DEMO['frames']}, {DEMO['res']} px, {DEMO['spp']} spp) into {cfg.out}",
               file=sys.stderr)
-    res = render_sequence(cfg, progress=None if args.quiet else Progress())
+    farm = farm_from_args(args)
+    if farm is None:
+        res = render_sequence(cfg, progress=None if args.quiet else Progress())
+    else:
+        from ..render.farm import render_farm
+
+        res = render_farm(cfg, farm, progress=None if args.quiet else Progress(),
+                          sample_progress=None if args.quiet else Progress())
     line = (f"{PROG}: {res['rendered']} frames rendered, {res['skipped']} already complete, "
             f"in {res['wall_s']:.1f} s -> {Path(res['out']).resolve()}")
     if res["mp4"]:

@@ -402,13 +402,29 @@ class TspEnvmap:
         self.m_to_world = opaque(self.m_to_world)
         self._to_local = opaque(mi.Transform4f(np.linalg.inv(m).astype(np.float32)))
 
-    def _load_frame(self, t: int) -> None:
+    def set_frame_lights(self, t: int, frame_lights, image: np.ndarray | None = None) -> None:
+        """Show frame ``t`` lit by a given light set: the public way to hand the emitter one.
+
+        Parameters
+        ----------
+        t
+            The frame index (``frame_index`` becomes ``t``; the traversable ``frame`` is left
+            as it is).
+        frame_lights
+            The frame's :class:`~mi_tspenv.lights.FrameLights` (e.g. read from a store).
+        image
+            ``(H, W, 3)`` radiance shown as the background and sampled in ``strata`` mode;
+            None: the sequence's frame ``t``.
+        """
+        self._load_frame(t, frame_lights, image)
+
+    def _load_frame(self, t: int, frame_lights=None, image: np.ndarray | None = None) -> None:
         n = len(self.sequence)
         if not 0 <= t < n:
             raise ValueError(f"frame: {t} is outside the sequence {self.spec!r} (0..{n - 1})")
         start, computed = time.perf_counter(), self.lights.computed
-        self.frame_lights = self.lights[t]
-        self.frame_image = clean_frame(self.sequence[t])[0]
+        self.frame_lights = self.lights[t] if frame_lights is None else frame_lights
+        self.frame_image = clean_frame(self.sequence[t] if image is None else image)[0]
         self.frame_index = t
         self._texture = float_table(envtexture.padded(self.frame_image))
         self._build_lights()

@@ -321,6 +321,118 @@ def _frame_keys(record: dict, env, seq):
     return lambda t: chain_key(run, frame_digest(seq[t]))
 
 
+@dataclass
+class RenderSession:
+    """A configuration's scene, loaded once, ready to render any of its frames in memory.
+
+    Attributes
+    ----------
+    cfg, plan
+        The configuration and its :func:`plan`.
+    scene, params, env, env_id
+        The loaded scene, its ``mi.traverse`` parameters, its ``tspenvmap`` emitter (None with
+        ``method="envmap"``) and the environment emitter's id.
+    record
+        What ``run.json`` holds (:data:`RUN_KEY` and the rest).
+    folder
+        The output folder (:class:`~mi_tspenv.runfolder.RunFolder`; checked, not yet opened).
+    key
+        ``t -> key`` of frame ``t``'s files (recorded in its JSON).
+    """
+
+    cfg: RenderConfig
+    plan: dict
+    scene: object
+    params: object
+    env: object
+    env_id: str
+    record: dict
+    folder: object
+    key: Callable[[int], str]
+
+    def done(self) -> set[int]:
+        """The frames complete in the folder with their current key.
+
+        Raises
+        ------
+        RunMismatch
+            When a complete frame was made from other input.
+        """
+        frames = self.plan["frames"]
+        if not any(self.folder.marker(t).is_file() for t in frames):
+            return set()
+        return {t for t in frames if self.folder.done(t, self.key(t))}
+
+    def close(self) -> None:
+        """Let the emitter's light sets go (the sampler's checkpoint, the store's size bound)."""
+        if self.env is not None:
+            self.env.lights.close()
+
+
+def open_session(cfg: RenderConfig, p: dict | None = None) -> RenderSession:
+    """Check ``cfg`` and its output folder, and load its scene for :func:`render_frame`.
+
+    Nothing is written (``session.folder.open()`` writes ``run.json``).
+
+    Parameters
+    ----------
+    cfg
+        The configuration.
+    p
+        Its :func:`plan`, if already made.
+
+    Raises
+    ------
+    FileNotFoundError, ValueError
+        On bad input (see :func:`plan` and :func:`check_options`), or
+        :class:`~mi_tspenv.runfolder.RunMismatch`.
+    """
+    from ..runfolder import RunFolder
+
+    check_options(cfg)
+    p = plan(cfg) if p is None else p
+    folder = RunFolder(cfg.out, {}, RUN_KEY, flag="out")
+    folder.check_place([*p["sequence"].files, cfg.scene])
+    scene, env_id, env, load_ms = _load(cfg, p)
+    try:
+        record = _run_record(cfg, p, scene, env)
+        record["load_ms"] = load_ms
+        folder.record = record
+        folder.check_record()
+        key = _frame_keys(record, env, p["sequence"])
+    except BaseException:
+        if env is not None:
+            env.lights.close()
+        raise
+    return RenderSession(cfg, p, scene, mi.traverse(scene), env, env_id, record, folder, key)
+
+
+def render_frame(session: RenderSession, t: int, lights=None) -> tuple[np.ndarray, dict]:
+    """Render frame ``t`` of a session in memory: the one frame renderer of every driver.
+
+    Parameters
+    ----------
+    session
+        The loaded scene (:func:`open_session`).
+    t
+        The frame.
+    lights
+        Frame ``t``'s :class:`~mi_tspenv.lights.FrameLights` to render with (handed to the
+        emitter through ``set_frame_lights``); None: the emitter reads or computes them.
+
+    Returns
+    -------
+    image
+        ``(H, W, 3)`` float32 linear radiance.
+    info
+        What the frame's JSON holds (frame, key, lights, timings, seed, ...).
+    """
+    s = session
+    info = _render_frame(s.scene, s.params, s.env, s.env_id, s.plan, s.cfg, t, s.record, lights)
+    info["key"] = s.key(t)
+    return info.pop("_image"), info
+
+
 def render_sequence(cfg: RenderConfig,
                     progress: Callable[[int, int, dict | None], None] | None = None) -> dict:
     """Render the frames of ``cfg`` into ``cfg.out``.
@@ -344,26 +456,12 @@ def render_sequence(cfg: RenderConfig,
         On bad input (see :func:`plan` and :func:`check_options`), or
         :class:`~mi_tspenv.runfolder.RunMismatch`; nothing is written then.
     """
-    from ..runfolder import RunFolder
-
     wall0 = time.perf_counter()
-    check_options(cfg)
-    p = plan(cfg)
-    folder = RunFolder(cfg.out, {}, RUN_KEY, flag="out")
-    folder.check_place([*p["sequence"].files, cfg.scene])
-    scene, env_id, env, load_ms = _load(cfg, p)
-    frames = p["frames"]
+    session = open_session(cfg)
+    folder, frames = session.folder, session.plan["frames"]
     try:
-        record = _run_record(cfg, p, scene, env)
-        record["load_ms"] = load_ms
-        folder.record = record
-        folder.check_record()
-        key = _frame_keys(record, env, p["sequence"])
-        done = set()
-        if any(folder.marker(t).is_file() for t in frames):
-            done = {t for t in frames if folder.done(t, key(t))}  # RunMismatch: other input
+        done = session.done()
         folder.open()
-        params = mi.traverse(scene)
         if progress is not None:
             progress(0, len(frames), None)
         rendered = 0
@@ -372,23 +470,27 @@ def render_sequence(cfg: RenderConfig,
                 if progress is not None:
                     progress(n_done, len(frames), None)
                 continue
-            info = _render_frame(scene, params, env, env_id, p, cfg, t, record)
-            info["key"] = key(t)
-            write_frame(folder.path, t, info.pop("_image"), info, cfg.exposure, cfg.tonemap)
+            image, info = render_frame(session, t)
+            write_frame(folder.path, t, image, info, cfg.exposure, cfg.tonemap)
             rendered += 1
             if progress is not None:
                 progress(n_done, len(frames), info)
     finally:
-        if env is not None:
-            env.lights.close()  # the sampler's checkpoint, the store's size bound
-    mp4 = None
-    if cfg.mp4:
-        pngs = [folder.path / f"frame_{t:04d}.png" for t in frames]
-        mp4 = folder.path / "sequence.mp4"
-        write_mp4(mp4, [png for png in pngs if png.is_file()], cfg.fps)
+        session.close()
     return {"out": str(folder.path), "rendered": rendered, "skipped": len(done),
             "frames": len(frames), "wall_s": time.perf_counter() - wall0,
-            "mp4": str(mp4) if mp4 else None}
+            "mp4": write_sequence_mp4(cfg, frames)}
+
+
+def write_sequence_mp4(cfg: RenderConfig, frames: list[int]) -> str | None:
+    """``cfg.out/sequence.mp4`` of the frames' PNGs found, when ``cfg.mp4``; its path or None."""
+    if not cfg.mp4:
+        return None
+    out = Path(cfg.out)
+    pngs = [out / f"frame_{t:04d}.png" for t in frames]
+    mp4 = out / "sequence.mp4"
+    write_mp4(mp4, [png for png in pngs if png.is_file()], cfg.fps)
+    return str(mp4)
 
 
 def _load(cfg: RenderConfig, p: dict):
@@ -429,10 +531,12 @@ def _is_tspenvmap(e) -> bool:
 
 
 def _render_frame(scene, params, env, env_id: str, p: dict, cfg: RenderConfig, t: int,
-                  record: dict) -> dict:
+                  record: dict, lights=None) -> dict:
     """Move the environment to frame ``t``, render, and describe the result."""
     if env is not None:
-        if env.frame_index != t:
+        if lights is not None:
+            env.set_frame_lights(t, lights)
+        elif env.frame_index != t:
             params[f"{env_id}.frame"] = t
             params.update()
         sample_ms = env.last_load_ms  # light set computed or read, emitter tables built
