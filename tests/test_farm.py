@@ -18,10 +18,10 @@ import pytest
 distributed = pytest.importorskip("distributed")
 
 from mi_tspenv.cli import render_seq, sample_seq  # noqa: E402
+from mi_tspenv.frameio import read_frame  # noqa: E402
 from mi_tspenv.render.farm import FrameNotStored, render_farm, render_farm_frame  # noqa: E402
 from mi_tspenv.render.loop import RenderConfig, render_sequence  # noqa: E402
 from mi_tspenv.sample_pass import SampleConfig, sample_pass  # noqa: E402
-from mi_tspenv.sequence import read_frame  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = str(ROOT / "scenes" / "spheres.xml")

@@ -182,7 +182,7 @@ def _farm_run(cfg, out: Path, n: int, threads: int, ref: Path) -> FarmRun:
 def _same(a: Path, b: Path, cfg) -> bool:
     import numpy as np
 
-    from ..sequence import read_frame
+    from ..frameio import read_frame
 
     return all(np.array_equal(read_frame(a / f"frame_{t:04d}.exr"),
                               read_frame(b / f"frame_{t:04d}.exr"))
