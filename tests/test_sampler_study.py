@@ -19,3 +19,13 @@ def test_modes_and_mapped_groups():
         result["runs"].append({"sequence": "flame", "mode": mode, **row})
     md = sampler_study.markdown(result, "cmd")
     assert md.count("| flame | 64x32 |") == 3 and " of " in md and "| paper |" in md
+
+
+def test_cli_data_folder_without_maps(tmp_path):
+    from mi_tspenv.cli.sampler_study import main
+
+    out = tmp_path / "out"
+    assert main(["--frames", "2", "--res", "64x32", "--data", str(tmp_path), "--out",
+                 str(out)]) == 0
+    md = (out / "SAMPLER.md").read_text()
+    assert md.count("| 64x32 |") == 9 and "turntable" not in md  # 3 sequences x 3 modes

@@ -3,6 +3,7 @@
 ::
 
     python scripts/sampler_study.py [--frames 120] [--res 256x128,512x256] [--out results]
+        [--data ../shared/data]
 
 Writes ``OUT/sampler_study.json`` and ``OUT/SAMPLER.md`` (see
 :mod:`mi_tspenv.report.sampler_study`).
@@ -21,17 +22,20 @@ PROG = "sampler_study"
 
 def main_impl(argv: list[str]) -> int:
     """Parse ``argv`` and run the study."""
-    from ..report.sampler_study import study, write
+    from ..report.sampler_study import DATA, study, write
 
     p = Parser(prog=PROG, description="Figures of the tsp sampler: strata counts, id "
                "persistence, balance of importance and ms per frame.")
     p.add_argument("--frames", default="120", help="frames per sequence (default 120)")
     p.add_argument("--res", default="256x128,512x256", help="comma-separated WxH list")
     p.add_argument("--out", default="results", help="output folder (default results)")
+    p.add_argument("--data", default=str(DATA),
+                   help="folder with museum.exr and hall.hdr (turntables skipped when absent)")
     args = p.parse_args(argv)
     n = positive_int(args.frames, "--frames")
     resolutions = [parse_wxh(r, "--res") for r in args.res.split(",") if r.strip()]
-    result = study(n, resolutions, progress=lambda s: print(s, file=sys.stderr))
+    result = study(n, resolutions, progress=lambda s: print(s, file=sys.stderr),
+                   data=Path(args.data))
     command = "python scripts/sampler_study.py " + " ".join(argv)
     write(result, Path(args.out), command.strip())
     print(f"{PROG}: wrote {Path(args.out) / 'SAMPLER.md'}", file=sys.stderr)

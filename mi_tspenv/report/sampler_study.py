@@ -100,22 +100,24 @@ def run_sequence(seq, **params) -> dict:
     }
 
 
-def sequences(n_frames: int, resolution: tuple[int, int]) -> dict:
-    """The study's sequences: the built-ins and the real maps turning (when present)."""
+def sequences(n_frames: int, resolution: tuple[int, int], data: Path = DATA) -> dict:
+    """The study's sequences: the built-ins and the real maps of ``data`` turning (when
+    present)."""
     out = {name: load_sequence(name, resolution, n_frames=n_frames)
            for name in ("flame", "room", "sunsky")}
     for name in ("museum.exr", "hall.hdr"):
-        if (DATA / name).is_file():
+        if (data / name).is_file():
             out[f"turntable:{name}"] = load_sequence(
-                "turntable", resolution, n_frames=n_frames, source=str(DATA / name))
+                "turntable", resolution, n_frames=n_frames, source=str(data / name))
     return out
 
 
-def study(n_frames: int = 120, resolutions=((256, 128), (512, 256)), progress=print) -> dict:
+def study(n_frames: int = 120, resolutions=((256, 128), (512, 256)), progress=print,
+          data: Path = DATA) -> dict:
     """The whole study: every sequence, every mode of :func:`modes`, each resolution."""
     out: dict = {"n_frames": n_frames, "modes": modes(), "runs": []}
     for res in resolutions:
-        for name, seq in sequences(n_frames, res).items():
+        for name, seq in sequences(n_frames, res, data).items():
             for mode, params in out["modes"].items():
                 row = {"sequence": name, "mode": mode, **run_sequence(seq, **params)}
                 out["runs"].append(row)
