@@ -103,7 +103,11 @@ def test_wheel_in_a_fresh_venv_renders_the_demo_scene_from_any_folder(wheel, tmp
                             "print(os.environ.get('DRJIT_LIBLLVM_PATH')); "
                             "print(mi_tspenv.__file__)"], **run)
     assert probe.returncode == 0, probe.stderr[-2000:]
-    assert str(site) in probe.stdout and str(ROOT) not in probe.stdout  # the installed copy
+    # the installed copy is imported, not the checkout (the libLLVM line may name a folder
+    # inside the checkout: CI's venv lives there)
+    llvm_line, file_line = probe.stdout.splitlines()[-2:]
+    assert llvm_line.endswith(".so") or ".so." in llvm_line, probe.stdout
+    assert file_line.startswith(str(site)) and not file_line.startswith(str(ROOT)), file_line
     proc = subprocess.run([str(venv / "bin" / "mi-tspenv"), "render", "--sequence", "tiny",
                            "--frames", "0:2", "--res", "16x16", "--spp", "1", "--out", "demo",
                            "--quiet"], **run)
