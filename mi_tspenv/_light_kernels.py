@@ -1,15 +1,8 @@
 """Compiled kernels (numba) of :mod:`mi_tspenv.lights`: the power, solid angle and representative
 pixel of every stratum.
 
-Each kernel is a plain loop over pixels that replaces a chain of whole-array numpy operations
-(or a sort) with one pass. They compute exactly what the numpy code they replace computed, bit
-for bit: the same float64 operations in the same order (sums run over pixels in index order,
-as ``numpy.bincount`` does), no fast-math, and the same tie rules. ``tests/test_kernels.py``
-checks each against a numpy reference.
-
-This module imports numba, which takes a moment: callers import it inside the functions that
-need it, so ``import mi_tspenv`` does not pay for it. Compiled code is cached on disk
-(``cache=True``), so only the first run on a machine compiles.
+The rules every kernel module follows (bit for bit what the numpy code it replaced computed,
+imported lazily, cached on disk) are in ``docs/architecture.md``.
 """
 
 from __future__ import annotations

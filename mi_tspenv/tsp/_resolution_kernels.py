@@ -2,9 +2,8 @@
 resolution brought to the input resolution, with the pixels near label boundaries decided again
 at full resolution.
 
-This module imports numba, which takes a moment: callers import it inside the functions that
-need it, so ``import mi_tspenv`` does not pay for it. Compiled code is cached on disk
-(``cache=True``), so only the first run on a machine compiles.
+The rules every kernel module follows (bit for bit what the numpy code it replaced computed,
+imported lazily, cached on disk) are in ``docs/architecture.md``.
 """
 
 from __future__ import annotations
