@@ -61,6 +61,18 @@ def parse_env_res(text: str, name: str = "--env-res") -> tuple[int, int]:
         raise UsageError(f"{name}: {str(e).split(': ', 1)[-1]}") from None
 
 
+def name_list(text: str | None, allowed: Sequence[str], flag: str) -> list[str]:
+    """A comma-separated subset of ``allowed`` (all of it when ``text`` is empty), raising
+    :class:`UsageError` naming ``flag`` for an unknown name."""
+    if not text:
+        return list(allowed)
+    names = [x.strip() for x in text.split(",") if x.strip()]
+    for n in names:
+        if n not in allowed:
+            raise UsageError(f"{flag}: unknown {n!r} (choose from {', '.join(allowed)})")
+    return names
+
+
 def parse_frames(text: str) -> tuple[int, int | None]:
     """``"A:B"`` (half-open), ``"A:"`` (to the end), ``":B"`` or ``"N"`` (one frame)."""
     t = text.strip()

@@ -16,7 +16,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from .args import Parser, UsageError, parse_wxh, positive_int, run_main
+from .args import Parser, UsageError, name_list, parse_env_res, parse_wxh, positive_int, run_main
 
 PROG = "coherence_study"
 
@@ -51,18 +51,10 @@ def main_impl(argv: list[str]) -> int:
     n = positive_int(args.frames, "--frames")
     if n < 2:
         raise UsageError(f"--frames: E(t) needs at least 2 frames, got {n}")
-    env_res = parse_wxh(args.env_res, "--env-res")
-    if env_res[0] != 2 * env_res[1]:
-        raise UsageError(f"--env-res: a lat-long resolution must be 2:1 (W = 2H), got "
-                         f"{env_res[0]}x{env_res[1]}")
+    env_res = parse_env_res(args.env_res)
     cases = default_cases(Path(args.data))
     if args.cases:
-        names = [c.strip() for c in args.cases.split(",") if c.strip()]
-        known = {c.name for c in cases}
-        for name in names:
-            if name not in known:
-                raise UsageError(f"--cases: unknown {name!r} (choose from "
-                                 f"{', '.join(sorted(known))})")
+        names = name_list(args.cases, sorted(c.name for c in cases), "--cases")
         cases = tuple(c for c in cases if c.name in names)
     cfg = CoherenceConfig(cases=cases, n_frames=n, film=parse_wxh(args.res, "--res"),
                           env_res=env_res, ref_spp=positive_int(args.ref_spp, "--ref-spp"),

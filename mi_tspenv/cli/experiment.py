@@ -18,7 +18,7 @@ import sys
 from collections.abc import Sequence
 from dataclasses import replace
 
-from .args import Parser, UsageError, parse_wxh, positive_int, run_main
+from .args import Parser, UsageError, parse_env_res, parse_wxh, positive_int, run_main
 
 PROG = "experiment"
 
@@ -61,10 +61,7 @@ def config_from_args(args):
     if args.res:
         cfg = replace(cfg, film=parse_wxh(args.res, "--res"))
     if args.env_res:
-        w, h = parse_wxh(args.env_res, "--env-res")
-        if w != 2 * h:
-            raise UsageError(f"--env-res: a lat-long frame must be 2:1 (W = 2H), got {w}x{h}")
-        cfg = replace(cfg, env_res=(w, h))
+        cfg = replace(cfg, env_res=parse_env_res(args.env_res))
     if args.budgets:
         try:
             budgets = tuple(float(x) for x in args.budgets.split(","))

@@ -14,19 +14,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from .args import Parser, UsageError, run_main
+from .args import Parser, UsageError, name_list, run_main
 
 PROG = "flicker"
-
-
-def _pick(text: str | None, allowed: Sequence[str], flag: str) -> list[str]:
-    if not text:
-        return list(allowed)
-    names = [x.strip() for x in text.split(",") if x.strip()]
-    for n in names:
-        if n not in allowed:
-            raise UsageError(f"{flag}: unknown {n!r} (choose from {', '.join(allowed)})")
-    return names
 
 
 def main_impl(argv: list[str]) -> int:
@@ -49,8 +39,8 @@ def main_impl(argv: list[str]) -> int:
         if not data.is_dir():
             raise UsageError(f"--data: {data} is not a folder")
     cases = {c.name: c for c in default_cases(data)}
-    picked = _pick(args.cases, list(cases), "--cases")
-    runs = {k: RUNS[k] for k in _pick(args.runs, list(RUNS), "--runs")}
+    picked = name_list(args.cases, list(cases), "--cases")
+    runs = {k: RUNS[k] for k in name_list(args.runs, list(RUNS), "--runs")}
     say = None if args.quiet else (lambda s: print(s, file=sys.stderr))
     results = {name: run_case(cases[name], runs, progress=say) for name in picked}
     check = validate() if args.validate else None

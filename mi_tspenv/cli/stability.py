@@ -15,19 +15,9 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from .args import Parser, UsageError, parse_wxh, positive_int, run_main
+from .args import Parser, UsageError, name_list, parse_env_res, parse_wxh, positive_int, run_main
 
 PROG = "stability"
-
-
-def _names(text: str | None, allowed: Sequence[str], flag: str) -> list[str]:
-    if not text:
-        return list(allowed)
-    names = [x.strip() for x in text.split(",") if x.strip()]
-    for n in names:
-        if n not in allowed:
-            raise UsageError(f"{flag}: unknown {n!r} (choose from {', '.join(allowed)})")
-    return names
 
 
 def main_impl(argv: list[str]) -> int:
@@ -50,14 +40,11 @@ def main_impl(argv: list[str]) -> int:
     n = positive_int(args.frames, "--frames")
     if n < 2:
         raise UsageError(f"--frames: the study needs at least 2 frames, got {n}")
-    env_res = parse_wxh(args.env_res, "--env-res")
-    if env_res[0] != 2 * env_res[1]:
-        raise UsageError(f"--env-res: a lat-long resolution must be 2:1 (W = 2H), got "
-                         f"{env_res[0]}x{env_res[1]}")
+    env_res = parse_env_res(args.env_res)
     rows = study(n, env_res, parse_wxh(args.res, "--res"), positive_int(args.spp, "--spp"),
                  positive_int(args.envmap_spp, "--envmap-spp"),
-                 _names(args.sequences, SEQUENCES, "--sequences"),
-                 _names(args.methods, METHODS, "--methods"), render=not args.no_render,
+                 name_list(args.sequences, SEQUENCES, "--sequences"),
+                 name_list(args.methods, METHODS, "--methods"), render=not args.no_render,
                  progress=None if args.quiet else (lambda s: print(s, file=sys.stderr)))
     command = ("python scripts/stability.py " + " ".join(argv)).strip()
     _, md = write(rows, Path(args.out), command)
