@@ -10,8 +10,8 @@ Keys
     all frames for offline ones) and of everything that decides what the sampler does with them.
     :func:`config_key` digests the latter: method, parameters, light budget, the source of every
     module that can change a light set (:func:`code_digest`: the whole package but its Mitsuba
-    layer, reports and command line), the versions of the libraries that compute (numpy, SciPy,
-    OpenCV, numba, scikit-image, OpenEXR, Python) and the store format.
+    layer, reports, studies and command line), the versions of the libraries that compute
+    (numpy, SciPy, OpenCV, numba, scikit-image, OpenEXR, Python) and the store format.
     :class:`SequenceKeys` chains it with the frames' content digests
     (:func:`~mi_tspenv.sequence.frame_digest`, blake2b of the float32 pixels):
     ``key(t) = blake2b(key(t - 1), digest(t))``, ``key(-1) = config_key``. So a byte-identical
@@ -154,10 +154,10 @@ def code_files() -> list[Path]:
     """The source files of every module that can change a light set.
 
     That is every ``.py`` file of the package except the Mitsuba layer (``render/``), the
-    studies and reports (``report/``) and the command line (``cli/``).
+    evaluation library (``report/``), the studies (``studies/``) and the command line (``cli/``).
     """
     root = Path(__file__).resolve().parent
-    skip = {"render", "report", "cli"}
+    skip = {"render", "report", "studies", "cli"}
     return sorted(p for p in root.rglob("*.py")
                   if p.relative_to(root).parts[0] not in skip and p.name != "__main__.py")
 

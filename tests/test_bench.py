@@ -8,7 +8,7 @@ import json
 import pytest
 
 from mi_tspenv.cli.bench import main
-from mi_tspenv.report import bench
+from mi_tspenv.studies import bench
 
 
 @pytest.fixture(scope="module")

@@ -11,8 +11,8 @@ import pytest
 from synthetic import disc_frame
 
 from mi_tspenv.cli.coherence_study import main
-from mi_tspenv.report import coherence_study as cs
-from mi_tspenv.report.experiment import mode_budgets
+from mi_tspenv.studies import coherence_study as cs
+from mi_tspenv.studies.experiment import mode_budgets
 
 
 def test_mode_budgets():

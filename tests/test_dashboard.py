@@ -23,7 +23,7 @@ CHART_RGB = ((0xD6, 0x27, 0x28), (0x17, 0xBE, 0xCF))
 @pytest.fixture(scope="module")
 def results(tmp_path_factory) -> Path:
     """A quick study's results folder."""
-    from mi_tspenv.report.experiment import QUICK, run_study
+    from mi_tspenv.studies.experiment import QUICK, run_study
 
     root = tmp_path_factory.mktemp("dash")
     run_study(QUICK, root / "study", root / "results", command="test")

@@ -143,7 +143,7 @@ def test_a_worker_killed_mid_run_loses_nothing(tmp_path, client):
 
 def test_the_farm_benchmark_runs_small(tmp_path):
     """Also the path of ``--workers N``: a local cluster started and stopped."""
-    from mi_tspenv.report.farm_bench import farm_benchmark, format_table
+    from mi_tspenv.studies.farm_bench import farm_benchmark, format_table
 
     bench = farm_benchmark(frames=3, resolution=(16, 12), spp=1, env_resolution=(32, 16),
                            workers=(2,), work_dir=tmp_path)

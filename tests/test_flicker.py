@@ -1,4 +1,4 @@
-"""Tests of the flicker decomposition (mi_tspenv.report.flicker) and of tsp's flicker remedies."""
+"""Tests of the flicker decomposition (mi_tspenv.studies.flicker) and of tsp's flicker remedies."""
 
 from __future__ import annotations
 
@@ -8,13 +8,13 @@ from synthetic import disc_frame
 
 import mi_tspenv
 from mi_tspenv.lights import lights_from_labels
-from mi_tspenv.report import flicker
 from mi_tspenv.sphere import (
     direction_to_pixel,
     direction_to_uv,
     pixel_directions,
     uv_to_direction,
 )
+from mi_tspenv.studies import flicker
 from mi_tspenv.tsp.sampler import PRESETS
 from mi_tspenv.tsp.superpixels import SuperpixelParams, TemporalSuperpixels
 

@@ -253,7 +253,7 @@ def test_indirect_light_and_determinism(jit):
 
 
 def test_spheres_scene_matches_path_with_envmap(jit):
-    from mi_tspenv.report.pathcheck import compare_with_path
+    from mi_tspenv.studies.pathcheck import compare_with_path
 
     res = compare_with_path(film=(40, 30), spp=64, reference_spp=2048, env_res="64x32")
     assert abs(res["mean"]) < 0.02
@@ -273,7 +273,7 @@ def test_pathcheck_cli_bad_input_is_one_line(capsys):
 # ---------------------------------------------------------------- the speed measurement (bench)
 
 def test_equal_error_spp_inverts_a_monte_carlo_error_curve():
-    from mi_tspenv.report.bench import equal_error_spp
+    from mi_tspenv.studies.bench import equal_error_spp
 
     spp = np.array([4, 16, 64, 256])
     mse = 0.8 / spp + 0.001  # variance 0.8 / spp, reference noise 0.001
@@ -285,7 +285,7 @@ def test_equal_error_spp_inverts_a_monte_carlo_error_curve():
 
 
 def test_manylights_speed_tiny(jit):
-    from mi_tspenv.report.bench import format_manylights, manylights_speed
+    from mi_tspenv.studies.bench import format_manylights, manylights_speed
 
     res = manylights_speed(film=(12, 12), spp=1, frames=(0,), repeats=1, envmap_spp=(1, 4),
                            reference_spp=16)

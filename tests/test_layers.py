@@ -56,6 +56,7 @@ LAYERS = (
                "mi_tspenv.sample_pass", "mi_tspenv.runfolder")),
     ("render", ("mi_tspenv.render",)),
     ("report", ("mi_tspenv.report",)),
+    ("studies", ("mi_tspenv.studies",)),
     ("cli", ("mi_tspenv.cli", "mi_tspenv.__main__")),
 )
 #: Importing the package itself gives its public API, which needs the registry layer and below.

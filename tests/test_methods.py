@@ -46,7 +46,8 @@ def test_facts_are_distinct():
 
 
 def test_studies_and_reports_read_the_registry():
-    from mi_tspenv.report import bench, charts, experiment, pictures, stability
+    from mi_tspenv.report import charts, pictures
+    from mi_tspenv.studies import bench, experiment, stability
 
     lightsets = methods.names(methods.LIGHTSET_KINDS)
     assert bench.ONLINE + bench.OFFLINE == lightsets

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import mi_tspenv
-from mi_tspenv.report import sampler_study
+from mi_tspenv.studies import sampler_study
 
 
 def test_modes_and_mapped_groups():

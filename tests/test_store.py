@@ -313,7 +313,7 @@ def test_key_covers_every_module_method_and_library():
                    "generators/flame.py", "tsp/sampler.py", "baselines/sts.py", "state.py"):
         assert module in names, module
     assert any("kernel" in n for n in names)
-    assert not any(n.startswith(("render/", "report/", "cli/")) for n in names)
+    assert not any(n.startswith(("render/", "report/", "studies/", "cli/")) for n in names)
     base = config_key("tsp", {}, 0)
     assert base != config_key("tsp", {"n_superpixels": 200}, 0)
     assert base != config_key("tsp", {}, 40) != config_key("sis", {}, 40)

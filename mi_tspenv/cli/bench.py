@@ -1,4 +1,4 @@
-"""``bench``: the speed benchmark of issue 6 (see :mod:`mi_tspenv.report.bench`).
+"""``bench``: the speed benchmark of issue 6 (see :mod:`mi_tspenv.studies.bench`).
 
 ::
 
@@ -23,8 +23,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from ..fileio import atomic_write_bytes, write_json
-from ..report import bench
 from ..resources import scenes_dir
+from ..studies import bench
 from .args import Parser, UsageError, parse_wxh, positive_int, run_main
 
 PROG = "bench"
@@ -80,7 +80,7 @@ def _main(argv: list[str]) -> int:
         return _manylights(args)
     quick = args.quick
     if args.farm:
-        from ..report import farm_bench
+        from ..studies import farm_bench
 
         return farm_bench.run_cli(quick, args.out,
                                   positive_int(args.frames, "--frames") if args.frames else None,

@@ -7,7 +7,7 @@
         [--sts-sweep] [--out results]
 
 Writes ``OUT/COHERENCE.md``, ``OUT/coherence.json``, ``OUT/coherence.csv`` and
-``OUT/coherence_frames.csv`` (see :mod:`mi_tspenv.report.coherence_study`).
+``OUT/coherence_frames.csv`` (see :mod:`mi_tspenv.studies.coherence_study`).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ PROG = "coherence_study"
 
 def main_impl(argv: list[str]) -> int:
     """Parse ``argv``, run the study and write its results."""
-    from ..report.coherence_study import (
+    from ..studies.coherence_study import (
         DATA,
         STS_BEFORE,
         STS_SWEEP,

@@ -1,4 +1,4 @@
-"""``experiment``: the whole study in one command (see :mod:`mi_tspenv.report.experiment`).
+"""``experiment``: the whole study in one command (see :mod:`mi_tspenv.studies.experiment`).
 
 ::
 
@@ -44,8 +44,8 @@ def build_parser() -> Parser:
 
 
 def config_from_args(args):
-    """The :class:`~mi_tspenv.report.experiment.StudyConfig` the arguments ask for."""
-    from ..report.experiment import FULL, QUICK
+    """The :class:`~mi_tspenv.studies.experiment.StudyConfig` the arguments ask for."""
+    from ..studies.experiment import FULL, QUICK
 
     cfg = FULL if args.full else QUICK
     if args.combos:
@@ -74,7 +74,7 @@ def config_from_args(args):
     if args.ref_spp:
         cfg = replace(cfg, ref_spp=positive_int(args.ref_spp, "--ref-spp"))
     for _, scene in cfg.combos:
-        from ..report.experiment import scene_path
+        from ..studies.experiment import scene_path
 
         try:
             scene_path(scene)
@@ -86,7 +86,7 @@ def config_from_args(args):
 def _main(argv: list[str]) -> int:
     import mi_tspenv  # noqa: F401 - variant and plugins
 
-    from ..report.experiment import run_study
+    from ..studies.experiment import run_study
 
     args = build_parser().parse_args(argv)
     cfg = config_from_args(args)

@@ -5,7 +5,7 @@
     python scripts/flicker.py [--cases flame,room,...] [--runs tsp,q2tree,...]
         [--data ../shared/data] [--validate] [--out results]
 
-Writes ``OUT/flicker.csv`` and ``OUT/FLICKER.md`` (see :mod:`mi_tspenv.report.flicker`).
+Writes ``OUT/flicker.csv`` and ``OUT/FLICKER.md`` (see :mod:`mi_tspenv.studies.flicker`).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ PROG = "flicker"
 
 def main_impl(argv: list[str]) -> int:
     """Parse ``argv``, sample and decompose every case, write the report."""
-    from ..report.flicker import RUNS, default_cases, run_case, validate, write
+    from ..studies.flicker import RUNS, default_cases, run_case, validate, write
 
     p = Parser(prog=PROG, description="Flicker study: E(t) of tsp and the coherent baselines "
                "on a closed-form diffuse probe, and tsp's E(t) by source.")

@@ -6,14 +6,14 @@
     python -m mi_tspenv.cli.pathcheck --film 80x60 --spp 32 --reference-spp 1024
 
 Prints the relative difference of the image means and of the mirror's and the glass's pixels
-(see :mod:`mi_tspenv.report.pathcheck`).
+(see :mod:`mi_tspenv.studies.pathcheck`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
-from ..report import pathcheck
+from ..studies import pathcheck
 from .args import Parser, parse_wxh, positive_int, run_main
 
 PROG = "pathcheck"

@@ -6,7 +6,7 @@ resolutions.
     python scripts/resolution_study.py [--frames 10] [--res 256x128,...,2048x1024] [--out results]
 
 Writes ``OUT/resolution_study.json`` and ``OUT/RESOLUTION.md`` (see
-:mod:`mi_tspenv.report.resolution_study`).
+:mod:`mi_tspenv.studies.resolution_study`).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ PROG = "resolution_study"
 
 def main_impl(argv: list[str]) -> int:
     """Parse ``argv`` and run the study."""
-    from ..report.resolution_study import SEQUENCES, study, write
+    from ..studies.resolution_study import SEQUENCES, study, write
 
     p = Parser(prog=PROG, description="tsp's strata and light count for the same content "
                "at several resolutions (generated at each, and stored: area averages).")

@@ -6,7 +6,7 @@
         [--data ../shared/data]
 
 Writes ``OUT/sampler_study.json`` and ``OUT/SAMPLER.md`` (see
-:mod:`mi_tspenv.report.sampler_study`).
+:mod:`mi_tspenv.studies.sampler_study`).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ PROG = "sampler_study"
 
 def main_impl(argv: list[str]) -> int:
     """Parse ``argv`` and run the study."""
-    from ..report.sampler_study import DATA, study, write
+    from ..studies.sampler_study import DATA, study, write
 
     p = Parser(prog=PROG, description="Figures of the tsp sampler: strata counts, id "
                "persistence, balance of importance and ms per frame.")

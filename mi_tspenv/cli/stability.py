@@ -6,7 +6,7 @@
         [--envmap-spp 16] [--sequences sun,cut,...] [--methods tsp,sis,...] [--no-render]
         [--out results]
 
-Writes ``OUT/stability.csv`` and ``OUT/stability.md`` (see :mod:`mi_tspenv.report.stability`).
+Writes ``OUT/stability.csv`` and ``OUT/stability.md`` (see :mod:`mi_tspenv.studies.stability`).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ PROG = "stability"
 
 def main_impl(argv: list[str]) -> int:
     """Parse ``argv``, run the study and write the tables."""
-    from ..report.stability import METHODS, SEQUENCES, study, write
+    from ..studies.stability import METHODS, SEQUENCES, study, write
 
     p = Parser(prog=PROG, description="Stability study: every method on every stress "
                "sequence (crash, NaN, energy, caps, black frames, bad pixels, E(t), RMSE).")

@@ -5,7 +5,7 @@
     python scripts/target_study.py [--frames 30] [--res 512x256] [--out results]
 
 Writes ``OUT/TARGET.md``, ``OUT/target_study.csv`` and ``OUT/target_study.json`` (see
-:mod:`mi_tspenv.report.target_study`).
+:mod:`mi_tspenv.studies.target_study`).
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ PROG = "target_study"
 
 def main_impl(argv: list[str]) -> int:
     """Parse ``argv`` and run the study."""
-    from ..report.target_study import SEQUENCES, TARGETS, study, write
+    from ..studies.target_study import SEQUENCES, TARGETS, study, write
 
     p = Parser(prog=PROG, description="Light count against irradiance error: tsp with "
                "target_error over a range of targets.")

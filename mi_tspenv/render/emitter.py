@@ -116,7 +116,7 @@ Both modes show the frame as the background (``eval``) exactly as Mitsuba's ``en
     remainders a point in it (``mi.warp.square_to_bilinear``): a warp that moves samples little
     and locally when the frame changes (fixed seed: less flicker). Ordering the CDF by stratum
     (``order=id``, the light's persistent id) is available and measured to flicker more
-    (:mod:`~mi_tspenv.report.strata_study`). Stock integrators (``direct``, ``path``,
+    (:mod:`~mi_tspenv.studies.strata_study`). Stock integrators (``direct``, ``path``,
     ``volpath``, ``ptracer``) converge to the same image as with ``envmap``.
 
 Light tracing (``sample_ray``, e.g. ``ptracer``) needs the scene's bounding sphere, which

@@ -36,7 +36,7 @@ WARPS = ("patches", "nested")
 #: the first number, the column from the second, a marginal-conditional warp). The last two
 #: ignore the light set's strata.
 ORDERS = ("id", "id-morton", "morton", "rows")
-#: The defaults: the marginal-conditional warp (``mi_tspenv.report.strata_study``, 8 frames,
+#: The defaults: the marginal-conditional warp (``mi_tspenv.studies.strata_study``, 8 frames,
 #: 16 spp, ``direct``: E(t) 1.17 / 1.49 / 2.34 x ``envmap`` on flame / room / sunsky, against
 #: 2.6 / 6.6 / 7.1 x for the CDF in stratum-id order).
 DEFAULT_WARP, DEFAULT_ORDER = "nested", "rows"

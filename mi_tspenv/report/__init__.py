@@ -1,1 +1,1 @@
-"""Reports: pictures of strata, charts and the dashboard."""
+"""The evaluation library: evaluation, charts, tables, pictures, figures and the dashboard."""

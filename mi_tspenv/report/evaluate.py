@@ -2,7 +2,7 @@
 
 A *run* is a folder of ``frame_%04d.exr`` (linear) with ``frame_%04d.json`` (at least
 ``frame``, ``lights``, ``sample_ms``, ``render_ms``) and ``run.json``, as written by
-``scripts/render_seq.py`` and by the study (:mod:`mi_tspenv.report.experiment`). Every frame a
+``scripts/render_seq.py`` and by the study (:mod:`mi_tspenv.studies.experiment`). Every frame a
 run shares with the reference is compared with the metrics of :mod:`mi_tspenv.metrics`: RMSE,
 SSIM, PU21-PSNR, PU21-SSIM, and the temporal inconsistency ``E(t)`` of Eq. 9 between a frame and
 the previous one (when both are in the run and in the reference), raw and normalised by the

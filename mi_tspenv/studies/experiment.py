@@ -471,7 +471,7 @@ def render_combo(sequence: str, scene: str, frames: Sequence[np.ndarray],
 
     ``root/reference`` and ``root/reference2`` hold the two references.
     """
-    from .pixelcentres import render_centres
+    from ..report.pixelcentres import render_centres
 
     xml = scene_path(scene)
     root.mkdir(parents=True, exist_ok=True)
@@ -657,8 +657,8 @@ def run_study(cfg: StudyConfig, out: str | Path, results: str | Path | None = No
     dict
         The study summary (what ``summary.json`` holds).
     """
-    from . import dashboard, pictures, tables
-    from .evaluate import evaluate_runs
+    from ..report import dashboard, pictures, tables
+    from ..report.evaluate import evaluate_runs
 
     out = Path(out)
     results = Path(results) if results is not None else out / "results"
@@ -761,8 +761,8 @@ def summary_rows(summary: dict) -> list[dict]:
 
 def write_results(summary: dict, rows: list[dict], results: Path) -> None:
     """``frames.csv``, ``summary.csv``, ``summary.json`` and the charts of a study."""
-    from . import charts
-    from .evaluate import _jsonable, write_csv
+    from ..report import charts
+    from ..report.evaluate import _jsonable, write_csv
 
     results.mkdir(parents=True, exist_ok=True)
     write_csv(results / "frames.csv", rows, STUDY_FRAME_COLUMNS)

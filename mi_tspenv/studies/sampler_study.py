@@ -4,7 +4,7 @@ For each sequence it runs ``tsp`` in the modes of :func:`modes`: with split part
 project's default), ``untracked`` (``track_splits=False``: parts renewed every frame, Eq. 8
 still tested per superpixel) and as the paper has it (``paper``: no tracked parts, Eq. 8 on the
 whole mapped set, the literal split mean, the plain k-center;
-:func:`mi_tspenv.report.coherence_study.paper_params`), and reports
+:func:`mi_tspenv.studies.coherence_study.paper_params`), and reports
 
 - the number of strata per frame (the algorithm's own count, as the paper reports 260 and 97);
 - the fraction of lights whose id was already there on the previous frame (plain and

@@ -533,7 +533,7 @@ def worker(job: dict) -> dict:
 
 def _run_worker(job: dict, timeout: float) -> dict:
     """Run :func:`worker` in a fresh Python process and return its result."""
-    cmd = [sys.executable, "-m", "mi_tspenv.report.bench", json.dumps(job)]
+    cmd = [sys.executable, "-m", "mi_tspenv.studies.bench", json.dumps(job)]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     if proc.returncode != 0:
         tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["(no output)"]
@@ -923,5 +923,5 @@ def run_bench(resolutions=RESOLUTIONS, sequences=SEQUENCES, n_frames: int = 30,
     return result
 
 
-if __name__ == "__main__":  # a worker: python -m mi_tspenv.report.bench JOB_JSON
+if __name__ == "__main__":  # a worker: python -m mi_tspenv.studies.bench JOB_JSON
     print(json.dumps(worker(json.loads(sys.argv[1]))))

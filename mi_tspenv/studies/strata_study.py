@@ -3,7 +3,7 @@
 Issue 11's target, at equal samples per pixel with ``direct`` on every scene of the study: the
 temporal inconsistency ``E(t)`` of ``strata`` mode at most half that of ``envmap`` with a fixed
 seed, and its RMSE at most ``envmap``'s. For each (sequence, scene) of
-:data:`~mi_tspenv.report.experiment.FULL` this renders the first frames with
+:data:`~mi_tspenv.studies.experiment.FULL` this renders the first frames with
 
 - ``envmap`` and ``tspenvmap`` (``strata`` mode, each warp of
   :data:`~mi_tspenv.render.emitter.WARPS`), ``direct``, ``spp`` samples per pixel, one seed for
@@ -110,8 +110,8 @@ def study_combo(sequence: str, scene: str, cfg: StrataStudyConfig, tmp: Path,
     """The rows of one (sequence, scene): one per (method, sampler)."""
     from ..frameio import write_exr
     from ..metrics import rmse, temporal_inconsistency
+    from ..report.pixelcentres import render_centres
     from .experiment import StudyConfig, load_frames, scene_path
-    from .pixelcentres import render_centres
 
     study = StudyConfig(name="strata", combos=((sequence, scene),), n_frames=cfg.n_frames,
                         film=cfg.film, env_res=cfg.env_res)
@@ -201,7 +201,7 @@ def markdown(rows: Sequence[dict], cfg: StrataStudyConfig) -> str:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m mi_tspenv.report.strata_study [--quick] [--frames N] [--out DIR]``."""
+    """``python -m mi_tspenv.studies.strata_study [--quick] [--frames N] [--out DIR]``."""
     import argparse
     from dataclasses import replace
 

@@ -1,0 +1,1 @@
+"""Studies: the experiments that use the library below them and write ``results/``."""
