@@ -230,7 +230,8 @@ def test_strata_one_pixel_on_pole_rows_is_unbiased(tmp_path, jit, row, col):
 
 @pytest.mark.parametrize("warp, order", [("nested", "id"), ("patches", "id-morton"),
                                          ("nested", "id-morton"), ("patches", "morton"),
-                                         ("nested", "rows")])
+                                         ("nested", "rows"), ("conditional", "rows"),
+                                         ("hierarchical", "rows")])
 def test_chi2_strata_warps(tmp_path, jit, monkeypatch, warp, order):
     """Every warp and order of the patches draws from the same density."""
     monkeypatch.chdir(tmp_path)
@@ -489,3 +490,4 @@ def test_hold_keeps_a_density_that_serves_and_stays_unbiased(tmp_path, jit, monk
     params["frame"] = 1  # the held frame depends on the frame alone
     params.update()
     assert env.held_frame == 0
+

@@ -14,6 +14,17 @@ goes where, never the density:
     The first number picks the stratum (CDF over strata in the order of their persistent ids),
     the second the patch within it, their remainders the point: a stratum's samples do not move
     when other strata change.
+``conditional``
+    The exact marginal-conditional inverse of the density: the first number gives
+    ``cos theta`` (by the marginal, piecewise quadratic in it), the second ``x`` by the
+    conditional at that ``cos theta`` (piecewise linear in ``x``). The map from the unit
+    square is continuous, and continuous in the density: a small change of the frame moves
+    every sample a little. Ignores the order and the strata.
+``hierarchical``
+    Hierarchical sample warping (as ``envmap``'s ``Hierarchical2D``) over a quadtree of patch
+    masses: at each level the second number picks the row of the 2 x 2 children, the first the
+    child in it, their remainders go on; a point in the patch at the end. Ignores the order
+    and the strata.
 
 :func:`mixture_variance` measures how well one frame's density serves another, for the emitter's
 ``hold`` (the density of an earlier frame kept while it serves the current one well).
@@ -29,7 +40,7 @@ from . import envtexture
 from .jit import float_table, gather1, uint_table
 
 #: Warps (see the module documentation).
-WARPS = ("patches", "nested")
+WARPS = ("patches", "nested", "conditional", "hierarchical")
 #: Order of the patches in the CDF: ``id``, by stratum (persistent light id), then in raster
 #: order; ``id-morton``, by stratum, then along a Morton (Z) curve; ``morton``, along the Morton
 #: curve alone; ``rows``, each row of patches taken as a stratum (with ``nested``: the row from
@@ -129,6 +140,10 @@ class StrataWarp:
             np.ones(1, np.float32) if self.black else mass[perm].astype(np.float32))
         if warp == "nested":
             self._build_nested(patch_lab[perm], mass[perm], s_k)
+        elif warp == "conditional":
+            self._build_conditional(t.vertex, t.z)
+        elif warp == "hierarchical":
+            self._build_hierarchical(t.mass)
         self._vertex = float_table(t.vertex * (1.0 / total if total > 0 else 0.0))
         self._z = float_table(t.z)
 
@@ -144,6 +159,37 @@ class StrataWarp:
         self._stratum = uint_table(stratum)
         self._local = float_table(np.minimum(local, 1.0))
         self._n = len(stratum)
+
+    def _build_conditional(self, vertex: np.ndarray, z: np.ndarray) -> None:
+        """Row masses and, per texel row, the cumulative patch sums of that row's vertices."""
+        trap = 0.5 * (vertex[:, :-1] + vertex[:, 1:])  # (H, W): a row's patch sums
+        cum = np.concatenate([np.zeros((len(vertex), 1)), np.cumsum(trap, axis=1)], axis=1)
+        scale = 1.0 / max(float(cum[:, -1].max()), 1e-300)
+        r = cum[:, -1] * scale
+        row_mass = (z[:-1] - z[1:]) * (r[:-1] + r[1:])
+        self._rdistr = mi.DiscreteDistribution(
+            np.ones(1, np.float32) if self.black else row_mass.astype(np.float32))
+        self._rowsum = float_table(r)
+        self._cum = float_table(cum * scale)
+
+    def _build_hierarchical(self, mass: np.ndarray) -> None:
+        """Patch masses padded with zeros to powers of two, and their sums level by level."""
+        rows = 1 << int(np.ceil(np.log2(mass.shape[0])))
+        cols = 1 << int(np.ceil(np.log2(mass.shape[1])))
+        level = np.zeros((rows, cols))
+        level[: mass.shape[0], : mass.shape[1]] = mass / max(float(mass.sum()), 1e-300)
+        levels = [level]
+        while level.shape != (1, 1):
+            r, c = level.shape
+            if r > 1:
+                level = level[0::2] + level[1::2]
+            if c > 1:
+                level = level[:, 0::2] + level[:, 1::2]
+            levels.append(level)
+        # coarse to fine, with whether each step splits rows and columns
+        pairs = zip(levels[:0:-1], levels[-2::-1], strict=True)
+        self._levels = [(float_table(lv), lv.shape[1], lv.shape[0] > up.shape[0],
+                         lv.shape[1] > up.shape[1]) for up, lv in pairs]
 
     # ------------------------------------------------------------------ kernels
 
@@ -174,14 +220,79 @@ class StrataWarp:
                 gather1(self._vertex, i00 + row, active),
                 gather1(self._vertex, i00 + row + 1, active))
 
-    def sample(self, sample, active):
-        """A local direction of this frame's density for a uniform 2D ``sample``."""
+    def _locate(self, sample, active):
+        """Patch ``(k, i)`` and the point ``st`` in it (``st.y`` along ``cos theta``)."""
         w = self.width
+        if self.warp == "conditional":
+            return self._locate_conditional(sample, active)
+        if self.warp == "hierarchical":
+            return self._locate_hierarchical(sample, active)
         idx, x, y = self._pick(sample, active)
         patch = gather1(self._order, idx, active)
         k = patch // w
         i = patch - k * w
         st, _ = mi.warp.square_to_bilinear(*self._corners(k, i, active), mi.Point2f(x, y))
+        return k, i, st
+
+    def _locate_conditional(self, sample, active):
+        w = self.width
+        k, x = self._rdistr.sample_reuse(sample.x, active)
+        r0 = gather1(self._rowsum, k, active)
+        r1 = gather1(self._rowsum, k + 1, active)
+        t = dr.clip(mi.warp.interval_to_linear(r0, r1, x), 0.0, 1.0)
+        row = w + 1
+        base0, base1 = k * row, (k + 1) * row
+
+        def cum(i):  # cumulative patch sum of the row at t up to vertex column i
+            return dr.lerp(gather1(self._cum, base0 + i, active),
+                           gather1(self._cum, base1 + i, active), t)
+
+        target = sample.y * cum(w)
+        i = dr.binary_search(0, w - 1, lambda j: cum(j + 1) < target)
+        c_lo, c_hi = cum(i), cum(i + 1)
+        y = dr.clip((target - c_lo) / dr.maximum(c_hi - c_lo, 1e-30), 0.0, 1.0)
+        v00, v10, v01, v11 = self._corners(k, i, active)
+        s = dr.clip(mi.warp.interval_to_linear(dr.lerp(v00, v01, t), dr.lerp(v10, v11, t), y),
+                    0.0, 1.0)
+        return k, i, mi.Point2f(s, t)
+
+    def _locate_hierarchical(self, sample, active):
+        p = mi.Point2f(sample)
+        k = mi.UInt32(0)
+        i = mi.UInt32(0)
+        for table, cols, split_r, split_c in self._levels:
+            if split_r:
+                k = k * 2
+            if split_c:
+                i = i * 2
+            if split_r:  # the row of children from the second number
+                a = gather1(table, k * cols + i, active)
+                b = gather1(table, (k + 1) * cols + i, active)
+                if split_c:
+                    a = a + gather1(table, k * cols + i + 1, active)
+                    b = b + gather1(table, (k + 1) * cols + i + 1, active)
+                y = p.y * (a + b)
+                down = (y > a) | (a <= 0)
+                p.y = dr.clip(dr.select(down, (y - a) / dr.maximum(b, 1e-30),
+                                        y / dr.maximum(a, 1e-30)), 0.0, 1.0)
+                k = dr.select(down, k + 1, k)
+            if split_c:  # the child in the row from the first
+                a = gather1(table, k * cols + i, active)
+                b = gather1(table, k * cols + i + 1, active)
+                x = p.x * (a + b)
+                right = (x > a) | (a <= 0)
+                p.x = dr.clip(dr.select(right, (x - a) / dr.maximum(b, 1e-30),
+                                        x / dr.maximum(a, 1e-30)), 0.0, 1.0)
+                i = dr.select(right, i + 1, i)
+        k = dr.minimum(k, self.height - 2)
+        i = dr.minimum(i, self.width - 1)
+        st, _ = mi.warp.square_to_bilinear(*self._corners(k, i, active), p)
+        return k, i, st
+
+    def sample(self, sample, active):
+        """A local direction of this frame's density for a uniform 2D ``sample``."""
+        w = self.width
+        k, i, st = self._locate(sample, active)
         u = (mi.Float(i) + st.x + 0.5) / w
         u = u - dr.floor(u)
         z_top = gather1(self._z, k, active)
