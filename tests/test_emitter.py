@@ -491,3 +491,25 @@ def test_hold_keeps_a_density_that_serves_and_stays_unbiased(tmp_path, jit, monk
     params.update()
     assert env.held_frame == 0
 
+
+def test_envmap_data_shows_the_frame(tmp_path, jit):
+    """``envmap`` given a frame through ``envmap_data`` (as the studies and ``--method envmap``
+    do) evaluates and samples exactly as one loaded from that frame's file (Mitsuba 3.9 keeps
+    its bitmap as ``(H, W + 2, 3)``: a ``W + 1`` tensor shifted and squeezed the map)."""
+    from mi_tspenv.render.scene import envmap_data
+
+    first, frame = random_frame(16, seed=3), random_frame(16, seed=4)
+    frame[9, 0], frame[9, 31] = 500.0, 200.0  # sharp features on both sides of the seam
+    fresh = mi.load_dict({"type": "envmap", "filename": exr(tmp_path, "b.exr", frame)})
+    env = mi.load_dict({"type": "envmap", "filename": exr(tmp_path, "a.exr", first)})
+    params = mi.traverse(env)
+    params["data"] = envmap_data(frame)
+    params.update()
+    d = unit_directions(20000)
+    a, b = eval_directions(env, d), eval_directions(fresh, d)
+    assert np.allclose(a, b, rtol=1e-5, atol=1e-4)
+    it = dr.zeros(mi.Interaction3f, len(d))
+    ds = dr.zeros(mi.DirectionSample3f, len(d))
+    ds.d = mi.Vector3f(d.T.astype(np.float32))
+    assert np.allclose(np.array(env.pdf_direction(it, ds)), np.array(fresh.pdf_direction(it, ds)),
+                       rtol=1e-4, atol=1e-6)

@@ -11,12 +11,11 @@ from __future__ import annotations
 import re
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
+from functools import cache
 from pathlib import Path
 
 import mitsuba as mi
 import numpy as np
-
-from .envtexture import padded
 
 #: ``id`` given to the scene's ``tspenvmap`` emitter when it has none.
 DEFAULT_EMITTER_ID = "env"
@@ -239,5 +238,39 @@ def load_error_message(error: Exception) -> str:
 
 
 def envmap_data(frame: np.ndarray):
-    """The ``data`` tensor of an ``envmap`` emitter showing ``frame`` (``(H, W + 1, 3)``)."""
-    return mi.TensorXf(padded(frame))
+    """The ``data`` tensor of an ``envmap`` emitter showing ``frame``.
+
+    ``envmap`` keeps its bitmap with columns copied around the seam, how many depends on the
+    Mitsuba version (3.9: the last column before the first and the first after the last,
+    ``(H, W + 2, 3)``); a tensor of another layout is taken as a map of another width, shifted
+    and squeezed. The layout is read once from the installed plugin
+    (:func:`envmap_padding`).
+    """
+    frame = np.asarray(frame, dtype=np.float32)
+    before, after = envmap_padding(mi.variant())
+    w = frame.shape[1]
+    cols = np.concatenate([np.arange(w - before, w), np.arange(w), np.arange(after)]) % w
+    return mi.TensorXf(np.ascontiguousarray(frame[:, cols]))
+
+
+@cache
+def envmap_padding(variant: str) -> tuple[int, int]:
+    """Columns ``envmap`` adds before the first and after the last column of its bitmap.
+
+    Read from the ``data`` of an ``envmap`` made from a ``4 x 2`` bitmap whose columns are
+    ``1 .. 4``; ``variant`` keys the cache.
+
+    Raises
+    ------
+    RuntimeError
+        When the plugin's ``data`` is not the bitmap with copied columns.
+    """
+    probe = np.broadcast_to(np.arange(1, 5, dtype=np.float32)[None, :, None], (2, 4, 3))
+    env = mi.load_dict({"type": "envmap", "bitmap": mi.Bitmap(np.ascontiguousarray(probe))})
+    row = np.array(mi.traverse(env)["data"])[0, :, 0]
+    before = int(np.argmax(row == 1.0))
+    after = len(row) - before - 4
+    cols = np.concatenate([np.arange(4 - before, 4), np.arange(4), np.arange(after)]) % 4
+    if after < 0 or not np.array_equal(row, cols + 1.0):
+        raise RuntimeError(f"envmap: unexpected layout of its data {row.tolist()}")
+    return before, after
