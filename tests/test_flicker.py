@@ -261,3 +261,50 @@ def test_eq8_whole_set_maps_at_most_the_previous_groups_and_fewer_than_per_candi
         mapped[whole] = sum(r.stats["mapped"] for r in res[1:])
     # the whole set must pass Eq. 8 together, so it is mapped no more often
     assert mapped[True] <= mapped[False]
+
+
+def test_hysteresis_contrast_is_on_by_default_and_checked():
+    assert SuperpixelParams().hysteresis_contrast == 1.0
+    with pytest.raises(ValueError, match="hysteresis_contrast"):
+        SuperpixelParams(hysteresis_contrast=-1.0)
+    # without track_hysteresis (the paper preset) it has nothing to act on: same results
+    frames = moving_frames(4, step=0.02)
+    a = mi_tspenv.sample_sequence(frames, "tsp", track_hysteresis=None)
+    b = mi_tspenv.sample_sequence(frames, "tsp", track_hysteresis=None, hysteresis_contrast=None)
+    for ra, rb in zip(a, b, strict=True):
+        np.testing.assert_array_equal(ra.labels, rb.labels)
+
+
+def test_local_reseed_keeps_the_superpixels_a_switch_did_not_touch():
+    """A lamp switched on re-seeds the superpixels it changed, not the whole sphere."""
+    seq = mi_tspenv.load_sequence("switch", resolution=(64, 32), n_frames=6)
+    frames = [np.asarray(seq[t], dtype=np.float32) for t in range(6)]
+    kept = {}
+    for local in (None, 0.5):
+        tsp = TemporalSuperpixels(SuperpixelParams(reseed_local=local, reseed_all=1.1))
+        prev, seen, fractions, n_local = None, set(), [], 0
+        for f in frames:
+            sp = tsp.step(f)
+            ids = set(sp.ids.tolist())
+            if prev is not None:
+                assert not ((ids - prev) & seen)  # never reused
+                fractions.append(len(ids & prev) / len(ids))
+            n_local += sp.reseeded
+            assert tsp.reseeded == (local is None and tsp.flow_residual > 0.2)
+            seen |= ids
+            prev = ids
+        kept[local] = fractions
+        assert (n_local > 0) == (local is not None)
+    # frame 4 (all off -> desk and floor lamps on) re-seeds, locally only part of the sphere
+    assert tsp.params.reseed_threshold < 0.5
+    assert kept[None][3] == 0.0 and 0.2 < kept[0.5][3] < 1.0
+    assert min(kept[0.5]) > 0.0
+
+
+def test_local_reseed_still_reseeds_a_cut_everywhere():
+    seq = mi_tspenv.load_sequence("cut", resolution=(64, 32), n_frames=6)
+    results = mi_tspenv.sample_sequence(seq, "tsp", reseed_local=0.5)
+    assert [t for t, r in enumerate(results) if r.stats["reseeded"]] == [3]
+    assert not np.isin(results[3].lights.ids, results[2].lights.ids).any()
+    with pytest.raises(ValueError, match="reseed_local"):
+        SuperpixelParams(reseed_local=2.0)

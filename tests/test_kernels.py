@@ -82,7 +82,8 @@ def ref_fill(lab: np.ndarray, nb: np.ndarray, group) -> None:
         lab[idx[ok]] = best[ok]
 
 
-def ref_refine(lab, feats, x, w, nb, n_iter, hysteresis, inv_m2, inv_s2) -> None:
+def ref_refine(lab, feats, x, w, nb, n_iter, hysteresis, inv_m2, inv_s2, contrast=np.inf,
+               free_hysteresis=0.0) -> None:
     for _ in range(n_iter):
         n = int(lab.max()) + 1
         wsum = np.maximum(np.bincount(lab, w, minlength=n), 1e-300)
@@ -100,7 +101,8 @@ def ref_refine(lab, feats, x, w, nb, n_iter, hysteresis, inv_m2, inv_s2) -> None
         dist = df * inv_m2 + dx * inv_s2
         best = np.argmin(dist, axis=0)
         cols = np.arange(idx.size)
-        move = dist[best, cols] < (1.0 - hysteresis) * dist[0]
+        keep = np.where(df[0] * inv_m2 > contrast, 1.0 - free_hysteresis, 1.0 - hysteresis)
+        move = dist[best, cols] < keep * dist[0]
         if not move.any():
             return
         lab[idx[move]] = cands[best[move], cols[move]]
@@ -151,18 +153,25 @@ def test_fill_unlabelled_equals_the_numpy_code(grouped):
 
 
 @pytest.mark.parametrize("n_iter", [1, 3, 50])
-def test_refine_equals_the_numpy_code(n_iter):
+@pytest.mark.parametrize("contrast", [None, 1.0])
+def test_refine_equals_the_numpy_code(n_iter, contrast):
     h = 32
     rng = np.random.default_rng(7)
     lab = blobs(h, 40, 8).ravel()
     feats = np.log1p(rng.random((lab.size, 3)) * 4)
     x = pixel_directions(h).reshape(-1, 3)
     w = np.repeat(row_solid_angles(h), 2 * h)
-    args = (n_iter, 0.05, 4.0, 1.0 / (4 * np.pi / 40))
+    args = (n_iter, 0.3 if contrast else 0.05, 4.0, 1.0 / (4 * np.pi / 40))
+    if contrast is not None:  # hysteresis 0.3, 0.05 for pixels unlike their label
+        args += (contrast, 0.05)
     a, b = lab.copy(), lab.copy()
     spk.refine(a, feats, x, w, h, *args)
     ref_refine(b, feats, x, w, neighbour_indices(h), *args)
     np.testing.assert_array_equal(a, b)
+    if contrast is not None:  # the contrast term decides: without it fewer pixels move
+        c = lab.copy()
+        spk.refine(c, feats, x, w, h, *args[:4])
+        assert (c != lab).sum() < (a != lab).sum()
 
 
 def test_warp_equals_the_numpy_code():
@@ -282,6 +291,7 @@ def test_region_sums_mismatch_rows_and_u8():
     warped = ref_warp(prev, flow)
     bad = np.abs(warped.astype(np.int16) - cur.astype(np.int16)) > 32
     np.testing.assert_array_equal(fk.mismatch_rows(prev, cur, flow, 32), bad.sum(axis=1))
+    np.testing.assert_array_equal(fk.mismatch_map(prev, cur, flow, 32), bad)
     v = rng.random((50, 60)) * 3 - 0.5
     np.testing.assert_array_equal(fk.scale_to_u8(v, 91.3),
                                   np.clip(v * 91.3, 0, 255).astype(np.uint8))

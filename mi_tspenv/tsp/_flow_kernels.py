@@ -63,3 +63,17 @@ def mismatch_rows(prev: np.ndarray, cur: np.ndarray, flow: np.ndarray,
             if abs(np.int64(src[_source(r, c, flow, h, w)]) - np.int64(cur[r, c])) > levels:
                 out[r] += 1
     return out
+
+
+@njit(cache=True)
+def mismatch_map(prev: np.ndarray, cur: np.ndarray, flow: np.ndarray,
+                 levels: int) -> np.ndarray:
+    """The pixels :func:`mismatch_rows` counts, ``(H, W)`` bool."""
+    h, w = cur.shape
+    src = prev.ravel()
+    out = np.zeros((h, w), np.bool_)
+    for r in range(h):
+        for c in range(w):
+            if abs(np.int64(src[_source(r, c, flow, h, w)]) - np.int64(cur[r, c])) > levels:
+                out[r, c] = True
+    return out

@@ -16,7 +16,8 @@ from .._sphere_kernels import _root, _union
 
 @njit(cache=True)
 def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, height: int,
-           n_iter: int, hysteresis: float, inv_m2: float, inv_s2: float) -> int:
+           n_iter: int, hysteresis: float, inv_m2: float, inv_s2: float,
+           contrast: float = np.inf, free_hysteresis: float = 0.0) -> int:
     """SLIC iterations restricted to boundary pixels and neighbouring labels, in place.
 
     Every iteration recomputes the centres (solid-angle weighted mean direction, normalised,
@@ -24,8 +25,10 @@ def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, hei
     4 neighbours' on the sphere (east, west, south, north, as
     :func:`mi_tspenv.sphere.neighbour_indices`; the first in that order at the smallest
     distance ``|f - f_k|^2 inv_m2 + |x - x_k|^2 inv_s2``) when that is below
-    ``(1 - hysteresis)`` times the distance to its own; all moves of an iteration are decided
-    on the labels before it. Stops early when no pixel is on a boundary or none moves.
+    ``(1 - hysteresis)`` times the distance to its own -- ``(1 - free_hysteresis)`` for a
+    pixel whose colour term to its own label, ``|f - f_own|^2 inv_m2``, exceeds ``contrast``
+    (inf: never); all moves of an iteration are decided on the labels before it. Stops early
+    when no pixel is on a boundary or none moves.
 
     Returns
     -------
@@ -38,6 +41,7 @@ def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, hei
     moved_idx = np.empty(p, np.int64)
     moved_lab = np.empty(p, np.int64)
     keep = 1.0 - hysteresis
+    keep_free = 1.0 - free_hysteresis
     cand = np.empty(5, np.int64)
     k = 0  # labels only take labels already there: the largest cannot grow
     for i in range(p):
@@ -95,6 +99,7 @@ def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, hei
                 best_d = 0.0
                 best_l = own
                 d0 = 0.0
+                df0 = 0.0
                 for d in range(5):
                     lb = cand[d]
                     seen = False  # a label met before has the same distance: it cannot win
@@ -114,11 +119,12 @@ def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, hei
                     dist = df * inv_m2 + dx * inv_s2
                     if d == 0:
                         d0 = dist
+                        df0 = df * inv_m2
                         best_d = dist
                     elif dist < best_d:
                         best_d = dist
                         best_l = lb
-                if best_d < keep * d0:
+                if best_d < (keep_free if df0 > contrast else keep) * d0:
                     moved_idx[n_moved] = i
                     moved_lab[n_moved] = best_l
                     n_moved += 1

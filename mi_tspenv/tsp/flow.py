@@ -128,6 +128,19 @@ def flow_residual(prev: np.ndarray, cur: np.ndarray, flow: np.ndarray,
     return float((bad * sa).sum() / (sa.sum() * gc.shape[1]))
 
 
+def mismatched_pixels(flow: np.ndarray, tone_mapped: tuple[np.ndarray, np.ndarray],
+                      levels: int = RESIDUAL_LEVELS) -> np.ndarray:
+    """``(H, W)`` bool: the pixels :func:`flow_residual` counts as not explained by the flow.
+
+    ``tone_mapped``: :func:`tone_map_pair` of the two frames.
+    """
+    from ._flow_kernels import mismatch_map
+
+    gp, gc = tone_mapped
+    return mismatch_map(np.ascontiguousarray(gp), np.ascontiguousarray(gc),
+                        np.ascontiguousarray(flow), int(levels))
+
+
 def warp_labels(labels: np.ndarray, flow: np.ndarray) -> np.ndarray:
     """Pull a label map of the previous frame onto the current one along a backward flow.
 

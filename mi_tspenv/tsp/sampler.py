@@ -52,8 +52,9 @@ class TSPSampler:
     **params
         Any field of :class:`~mi_tspenv.tsp.superpixels.SuperpixelParams` (``n_superpixels``,
         ``compactness``, ``n_iter_first``, ``n_iter``, ``hysteresis``,
-        ``track_hysteresis``, ``subpixel_flow``, ``death_fraction``, ``birth_fraction``,
-        ``birth_contrast``, ``flow_preset``, ``flow_rows``, ``reseed_threshold``) or of
+        ``track_hysteresis``, ``hysteresis_contrast``, ``subpixel_flow``, ``death_fraction``,
+        ``birth_fraction``, ``birth_contrast``, ``flow_preset``, ``flow_rows``,
+        ``reseed_threshold``, ``reseed_local``, ``reseed_all``) or of
         :class:`~mi_tspenv.tsp.strata.StrataParams` (``a``, ``b``, ``alpha``, ``beta``,
         ``intensity_eps``, ``epsilon``, ``max_iter``, ``map_merged``, ``track_splits``,
         ``weighted_split``, ``steady_split``, ``max_lights``, ``eq8_whole_set``,
@@ -67,9 +68,10 @@ class TSPSampler:
         :class:`~mi_tspenv.tsp.target.TargetParams` (``target_error``, ``error_normals``): as
         few lights as keep the irradiance error at or below ``target_error``
         (:mod:`~mi_tspenv.tsp.target`). The flicker remedies (``subpixel_directions``,
-        ``track_hysteresis``, ``steady_generators``) are on by default and off in
-        ``preset="paper"``; ``subpixel_flow`` and ``decision_hysteresis`` are off (measured
-        mixed); ``results/FLICKER.md`` has what each one measurably does.
+        ``track_hysteresis`` with ``hysteresis_contrast``, ``steady_generators``) are on by
+        default and off in ``preset="paper"``; ``subpixel_flow``, ``reseed_local`` and
+        ``decision_hysteresis`` are off (measured mixed); ``results/FLICKER.md`` has what each
+        one measurably does.
 
     Notes
     -----

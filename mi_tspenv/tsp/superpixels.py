@@ -41,7 +41,14 @@ from ..sphere import (
     pixel_directions,
     unique_inverse,
 )
-from .flow import FLOW_ROWS, backward_flow, flow_residual, tone_map_pair, warp_labels
+from .flow import (
+    FLOW_ROWS,
+    backward_flow,
+    flow_residual,
+    mismatched_pixels,
+    tone_map_pair,
+    warp_labels,
+)
 
 
 @dataclass
@@ -66,6 +73,14 @@ class SuperpixelParams:
         would move power and direction between the lights on either side. 0.3 by default:
         0.5 keeps the boundaries stiller on ``room`` but lets the superpixel of the ``sun``
         stress sequence lag behind the sun (E(t) and RMSE up by 60-70 %).
+    hysteresis_contrast
+        Flicker remedy (with ``track_hysteresis``): a boundary pixel whose colour term to its
+        own superpixel, ``|f_p - f_k|^2 / m^2``, exceeds this no longer looks like it (the
+        content under it changed: a light moved in or out) and changes superpixel with the
+        first frame's ``hysteresis`` instead of ``track_hysteresis``, so a superpixel follows
+        a moving light without lagging while still boundaries stay still. None: off. 1 by
+        default (probe E(t), 128x64: ``sun`` -20 %, ``sunsky`` -9 %, ``room`` -6 %, ``flame``
+        -4 %; the turntables 0 to +10 %; ``results/FLICKER.md``).
     subpixel_flow
         Flicker remedy: labels are carried by the flow to the nearest pixel, and the part of
         the displacement the rounding left out is carried over to the next frame, so content
@@ -88,6 +103,14 @@ class SuperpixelParams:
         fraction of the sphere is not explained by the flow
         (:func:`~mi_tspenv.tsp.flow.flow_residual`): after a scene cut or a motion the flow
         could not follow. Above 1: never.
+    reseed_local
+        Flicker remedy: when the residual is above ``reseed_threshold`` but at most
+        ``reseed_all``, only the superpixels more than this fraction of whose solid angle
+        (where the flow carried them) the flow does not explain are seeded afresh, with new
+        labels; the others keep theirs (a lamp switching on changes part of the sphere, not
+        all of it). None: every re-seed is of the whole sphere.
+    reseed_all
+        With ``reseed_local``: above this residual the whole sphere is re-seeded (a cut).
     """
 
     n_superpixels: int = 300
@@ -96,6 +119,7 @@ class SuperpixelParams:
     n_iter: int = 3
     hysteresis: float = 0.05
     track_hysteresis: float | None = 0.3
+    hysteresis_contrast: float | None = 1.0
     subpixel_flow: bool = False
     death_fraction: float = 0.2
     birth_fraction: float = 3.0
@@ -103,12 +127,19 @@ class SuperpixelParams:
     flow_preset: str = "medium"
     flow_rows: int | None = FLOW_ROWS
     reseed_threshold: float = 0.2
+    reseed_local: float | None = None
+    reseed_all: float = 0.6
 
     def __post_init__(self) -> None:
         if int(self.n_superpixels) < 1:
             raise ValueError(f"n_superpixels: must be >= 1, got {self.n_superpixels}")
         if not self.compactness > 0:
             raise ValueError(f"compactness: must be > 0, got {self.compactness}")
+        if self.hysteresis_contrast is not None and not self.hysteresis_contrast >= 0:
+            raise ValueError("hysteresis_contrast: must be >= 0 or None, got "
+                             f"{self.hysteresis_contrast}")
+        if self.reseed_local is not None and not 0 <= self.reseed_local <= 1:
+            raise ValueError(f"reseed_local: must be in [0, 1] or None, got {self.reseed_local}")
         if self.flow_rows is not None and int(self.flow_rows) < 1:
             raise ValueError(f"flow_rows: must be >= 1 or None, got {self.flow_rows}")
         if not 0 <= self.death_fraction < 1 < self.birth_fraction:
@@ -127,12 +158,15 @@ class Superpixels:
         ``(K,)`` int64 persistent label of each superpixel.
     births, deaths
         Superpixels born and retired at this frame.
+    reseeded
+        Superpixels seeded afresh at this frame by a local re-seed (``reseed_local``).
     """
 
     labels: np.ndarray
     ids: np.ndarray
     births: int = 0
     deaths: int = 0
+    reseeded: int = 0
 
 
 def fibonacci_directions(n: int) -> np.ndarray:
@@ -245,6 +279,8 @@ class TemporalSuperpixels:
         if self._prev_frame is not None and self._prev_frame.shape != frame.shape:
             self.reset()
         self.reseeded, self.flow_residual = False, 0.0
+        mismatched = None
+        n_local = 0
         if self._prev_frame is not None:
             images = tone_map_pair(self._prev_frame, frame, (self._prev_lum, lum))
             flow = backward_flow(self._prev_frame, frame, self.params.flow_preset, images,
@@ -252,9 +288,14 @@ class TemporalSuperpixels:
             self.flow_residual = flow_residual(self._prev_frame, frame, flow,
                                                tone_mapped=images)
             if self.flow_residual > self.params.reseed_threshold:
-                self.reset()  # a scene cut, or a motion the flow could not follow
-                self.reseeded = True
+                if (self.params.reseed_local is not None
+                        and self.flow_residual <= self.params.reseed_all):
+                    mismatched = mismatched_pixels(flow, images).ravel()
+                else:
+                    self.reset()  # a scene cut, or a motion the flow could not follow
+                    self.reseeded = True
         hysteresis = self.params.hysteresis
+        contrast = np.inf
         if self._prev_frame is None:
             ids_map = self._seed(h)
             n_iter = self.params.n_iter_first
@@ -265,12 +306,18 @@ class TemporalSuperpixels:
                 self._carry = flow - np.rint(flow)
             ids_map = warp_labels(self._prev_ids_map, flow).ravel()
             n_iter = self.params.n_iter
+            if mismatched is not None:
+                ids_map, n_local = self._reseed_part(ids_map, mismatched, h)
+                if n_local:
+                    n_iter = self.params.n_iter_first
             if self.params.track_hysteresis is not None:
                 hysteresis = self.params.track_hysteresis
+                if self.params.hysteresis_contrast is not None:
+                    contrast = float(self.params.hysteresis_contrast)
         t1 = time.perf_counter()
         ids, lab = unique_inverse(ids_map)
         mean_lum = float(lum.mean())
-        self._refine(lab, colour_features(frame, mean_lum), h, n_iter, hysteresis)
+        self._refine(lab, colour_features(frame, mean_lum), h, n_iter, hysteresis, contrast)
         enforce_connectivity(lab, h)
         q = np.log1p(lum.ravel() / max(mean_lum, 1e-12))
         sa_pix = flat_solid_angles(h)
@@ -285,7 +332,8 @@ class TemporalSuperpixels:
         q_mean = wq_sum / sa
         self._q_mean = dict(zip(ids.tolist(), q_mean.tolist(), strict=True))
         self.timings_ms = {"flow": (t1 - t0) * 1e3, "refine": (time.perf_counter() - t1) * 1e3}
-        return Superpixels(lab.reshape(h, 2 * h).astype(np.int32), ids, births, deaths)
+        return Superpixels(lab.reshape(h, 2 * h).astype(np.int32), ids, births, deaths,
+                           n_local)
 
     # -- stages ------------------------------------------------------------------------------
 
@@ -303,19 +351,44 @@ class TemporalSuperpixels:
         self._next_id += k
         return ids
 
+    def _reseed_part(self, ids_map: np.ndarray, mismatched: np.ndarray,
+                     height: int) -> tuple[np.ndarray, int]:
+        """Seed afresh (new labels, nearest of the first frame's centres) the pixels of the
+        superpixels of ``ids_map`` (persistent labels, flat) mismatched on more than
+        ``reseed_local`` of their solid angle; returns the new map and how many new labels."""
+        from scipy.spatial import cKDTree
+
+        from ._superpixel_kernels import region_sums
+
+        sa = flat_solid_angles(height)
+        ids, lab = unique_inverse(ids_map)
+        bad_sa, sp_sa, _ = region_sums(lab, mismatched * sa, sa, ids.size)
+        redo = bad_sa > self.params.reseed_local * sp_sa
+        if not redo.any():
+            return ids_map, 0
+        pix = np.flatnonzero(redo[lab])
+        k = min(int(self.params.n_superpixels), 2 * height * height)
+        _, nearest = cKDTree(fibonacci_directions(k)).query(
+            pixel_directions(height).reshape(-1, 3)[pix])
+        out = ids_map.copy()
+        out[pix] = self._next_id + nearest.astype(np.int64)
+        self._next_id += k
+        return out, int(np.unique(nearest).size)
+
     def _refine(self, lab: np.ndarray, feats: np.ndarray, height: int, n_iter: int,
-                hysteresis: float) -> None:
+                hysteresis: float, contrast: float = np.inf) -> None:
         """SLIC iterations restricted to boundary pixels and neighbouring labels, in place.
 
         A pixel changes label only when that brings it closer than ``1 - hysteresis`` times its
-        current distance, so that an unchanged frame leaves the superpixels unchanged.
+        current distance, so that an unchanged frame leaves the superpixels unchanged; one
+        whose colour term exceeds ``contrast`` with ``1 - params.hysteresis``.
         """
         from ._superpixel_kernels import refine
 
         refine(lab, feats, pixel_directions(height).reshape(-1, 3),
                flat_solid_angles(height), height, int(n_iter),
                float(hysteresis), 1.0 / self.params.compactness**2,
-               1.0 / self._target_sa())
+               1.0 / self._target_sa(), contrast, float(self.params.hysteresis))
 
     def _retire(self, lab: np.ndarray, ids: np.ndarray, height: int, q: np.ndarray,
                 wq: np.ndarray):
