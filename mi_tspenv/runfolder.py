@@ -11,6 +11,11 @@ scene's fingerprint; the run's parameters). A rerun into the same folder
   the scene changed since): the folder never mixes results of two inputs;
 - skips the frames complete with the same key, and redoes the others.
 
+Every file is written atomically (:mod:`mi_tspenv.fileio`), so a writer killed mid-write leaves
+at most a hidden temporary file (``.frame_0007.exr.<host>-<pid>.<random>.exr``);
+:meth:`RunFolder.open` removes those of writers that are gone (:meth:`RunFolder.clean_litter`),
+and nothing else.
+
 Before anything is written, :meth:`RunFolder.check_place` refuses a folder that is a file, lies
 under a file or cannot be written, and one that holds the run's own input files (the sequence's
 frames, the scene), which the outputs could overwrite.
@@ -20,10 +25,14 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
-from .fileio import write_json
+from .fileio import stale_temps, write_json
+
+#: The files of a run folder whose temporary files :meth:`RunFolder.clean_litter` removes.
+RUN_FILES = re.compile(r"frame_[0-9]{4,}\.(?:exr|png|json)|run\.json|sequence\.mp4")
 
 
 class RunMismatch(ValueError):
@@ -123,13 +132,28 @@ class RunFolder:
         return old if isinstance(old, dict) else None
 
     def open(self) -> None:
-        """Create the folder and write ``run.json`` (``ValueError`` naming the folder if the
-        system refuses)."""
+        """Create the folder, remove the litter of killed writers (:meth:`clean_litter`) and
+        write ``run.json`` (``ValueError`` naming the folder if the system refuses)."""
         try:
             self.path.mkdir(parents=True, exist_ok=True)
+            self.clean_litter()
             write_json(self.path / "run.json", self.record)
         except OSError as e:
             raise ValueError(f"{self.flag}: cannot write {self.path} ({e.strerror or e})") from None
+
+    def clean_litter(self) -> list[Path]:
+        """Remove the temporary files that writers of this folder's own files (:data:`RUN_FILES`)
+        left when they were killed mid-write (:func:`~mi_tspenv.fileio.stale_temps`: their
+        process is gone, or another host's file is an hour old); returns them. Writes in flight
+        and every other file are left alone."""
+        removed = []
+        for p in stale_temps(self.path, RUN_FILES):
+            try:
+                p.unlink()
+            except FileNotFoundError:
+                continue  # another run removed it first
+            removed.append(p)
+        return removed
 
     def done(self, t: int, key: str) -> bool:
         """Whether frame ``t`` is complete with ``key``.
