@@ -98,6 +98,11 @@ class SequenceStore:
                     return t + 1, sampler
         return None
 
+    def save_manifest(self, stop: int) -> bool:
+        """Write the key manifest of frames ``0 .. stop - 1`` (see
+        :meth:`~mi_tspenv.store.SequenceLights.save_manifest`); False if nothing was written."""
+        return self.provider.save_manifest(stop)
+
     def save_checkpoint(self, next_frame: int, sampler) -> bool:
         """Save a sampler that has seen frames ``0 .. next_frame - 1``; False if it cannot be.
         The checkpoint it supersedes (loaded or saved through this object) is removed."""

@@ -13,6 +13,11 @@ last checkpoint stands), and a later pass goes on from the
 last checkpoint at or before the first frame missing from the store. Frames already stored are
 never rewritten. Offline methods (``sts``) are computed over the whole sequence at once.
 
+For a sequence of files the pass also writes the store's key manifest (frame -> content digest,
+store key, file size and times; :meth:`~mi_tspenv.store.SequenceLights.save_manifest`), so that
+a render shard of frames ``A:B`` (or a later pass asked for them, ``start=A``) reads frames
+``A .. B - 1`` only: frames ``0 .. A - 1`` are not read again while their files are unchanged.
+
 This module is part of the core: it does not import Mitsuba.
 """
 
@@ -52,8 +57,9 @@ class SampleConfig:
         Frame count of a built-in sequence (None: its default).
     store
         The store's folder (None: :func:`~mi_tspenv.store.default_store_dir`).
-    stop
-        Fill frames ``0 .. stop - 1`` (None: the whole sequence).
+    start, stop
+        The store must hold frames ``start .. stop - 1`` (``stop`` None: to the end); the
+        sampler runs over frames before ``start`` only when some of them are missing.
     checkpoint_every
         Frames between two checkpoints of the sampler state (and one at the end).
     """
@@ -67,6 +73,7 @@ class SampleConfig:
     store: str | None = None
     stop: int | None = None
     checkpoint_every: int = CHECKPOINT_EVERY
+    start: int = 0
 
 
 @dataclass
@@ -78,7 +85,7 @@ class SampleResult:
     store
         The folder of the sequence's and method's light sets.
     frames
-        Frames the store now holds of ``0 .. stop - 1`` (all of them).
+        Frames the store now holds of ``start .. stop - 1`` (all of them).
     computed
         Sampler steps run (frames already stored but needed to reach later ones included).
     written
@@ -140,8 +147,8 @@ def check_config(cfg: SampleConfig, n: int) -> int:
         raise ValueError(f"method: unknown {cfg.method!r} (choose from {', '.join(names)})")
     check_method_params(cfg.method, cfg.params)
     stop = n if cfg.stop is None else int(cfg.stop)
-    if not 0 < stop <= n:
-        raise ValueError(f"frames: 0:{stop} is outside the sequence {cfg.sequence!r} "
+    if not 0 <= int(cfg.start) < stop <= n:
+        raise ValueError(f"frames: {cfg.start}:{stop} is outside the sequence {cfg.sequence!r} "
                          f"(frames 0:{n})")
     if int(cfg.checkpoint_every) < 1:
         raise ValueError(f"checkpoint_every: must be >= 1, got {cfg.checkpoint_every}")
@@ -150,7 +157,7 @@ def check_config(cfg: SampleConfig, n: int) -> int:
 
 def sample_pass(cfg: SampleConfig, on_frame: FrameHook | None = None,
                 progress: ProgressHook | None = None) -> SampleResult:
-    """Fill the store with the light sets of frames ``0 .. cfg.stop - 1``.
+    """Fill the store with the light sets of frames ``cfg.start .. cfg.stop - 1``.
 
     Parameters
     ----------
@@ -174,17 +181,19 @@ def sample_pass(cfg: SampleConfig, on_frame: FrameHook | None = None,
     seq = load_config_sequence(cfg)
     stop = check_config(cfg, len(seq))
     store = open_store(cfg, seq)
-    missing = store.missing(range(stop))
+    start = int(cfg.start)
+    missing = store.missing(range(start, stop))
     stats = {"computed": 0, "written": 0, "resumed_from": 0, "checkpoints": 0}
     if progress is not None:
-        progress(stop - len(missing), stop, None)
+        progress(stop - start - len(missing), stop - start, None)
     if missing and store.offline:
         store.compute_all()
         stats["computed"] = stats["written"] = len(seq)
     elif missing:
-        _run_online(cfg, seq, store, missing, stats, on_frame, progress, stop)
-    return SampleResult(store=str(store.dir), frames=stop, wall_s=time.perf_counter() - wall0,
-                        **stats)
+        _run_online(cfg, seq, store, missing, stats, on_frame, progress, start, stop)
+    store.save_manifest(len(seq) if store.offline else stop)
+    return SampleResult(store=str(store.dir), frames=stop - start,
+                        wall_s=time.perf_counter() - wall0, **stats)
 
 
 @contextmanager
@@ -206,7 +215,8 @@ def _interrupt_between_frames() -> Iterator[list]:
 
 
 def _run_online(cfg: SampleConfig, seq, store: SequenceStore, missing: list[int], stats: dict,
-                on_frame: FrameHook | None, progress: ProgressHook | None, stop: int) -> None:
+                on_frame: FrameHook | None, progress: ProgressHook | None, start: int,
+                stop: int) -> None:
     """Step the sampler from the best checkpoint to the last missing frame."""
     from .methods import OnlineSampler
 
@@ -216,7 +226,7 @@ def _run_online(cfg: SampleConfig, seq, store: SequenceStore, missing: list[int]
     else:
         nxt, sampler = 0, OnlineSampler(cfg.method, **cfg.params)
     stats["resumed_from"] = last_saved = nxt
-    done = stop - len(missing)
+    done = stop - start - len(missing)
     every = int(cfg.checkpoint_every)
     clean = True  # False while a step is in progress: its sampler may be half-updated
     try:
@@ -233,15 +243,15 @@ def _run_online(cfg: SampleConfig, seq, store: SequenceStore, missing: list[int]
                 if wrote:
                     store.save(t, res)
                     stats["written"] += 1
-                    done += 1
+                    done += t >= start
                 if on_frame is not None:
                     on_frame(t, frame, res, sampler, ms)
                 if nxt % every == 0 and store.save_checkpoint(nxt, sampler):
                     stats["checkpoints"] += 1
                     last_saved = nxt
-                if progress is not None and wrote:
-                    progress(done, stop, {"frame": t, "lights": len(res.lights),
-                                          "sample_ms": ms})
+                if progress is not None and wrote and t >= start:
+                    progress(done, stop - start, {"frame": t, "lights": len(res.lights),
+                                                  "sample_ms": ms})
                 if interrupted:
                     raise KeyboardInterrupt
     finally:

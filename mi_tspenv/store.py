@@ -23,11 +23,17 @@ Layout (portable: copy or share the folder; any process can read it while others
     ``ROOT/lights/<key[:2]>/<key>.npz``: one frame's :class:`~mi_tspenv.lights.LightSet`, labels
     and JSON info (stats, timings), and the key itself; ``ROOT/states/<key>.npz``: a checkpoint
     of an online sampler that has just seen the frame of that key (no pickle:
-    :mod:`mi_tspenv.state`). Every file is written to a temporary name, fsynced and renamed, so
-    two writers of one key (they write the same bytes) and readers never see a part; reading
-    changes nothing (a store may be read-only). :meth:`LightStore.prune` removes the oldest
-    files beyond a size bound (``$MI_TSPENV_CACHE_MAX_BYTES``, default 20 GiB, applied when a
-    :class:`SequenceLights` closes); ``python -m mi_tspenv.cli.cache clear`` empties a store.
+    :mod:`mi_tspenv.state`); ``ROOT/manifests/<id>.json``: the key manifest of a sequence of
+    files (:func:`manifest_id`: configuration, paths, resolution), frame ``t`` -> its digest,
+    key and file stat (size, time, change time), written by the sample pass, so that a render
+    shard of frames ``A:B`` reads frames ``A .. B - 1`` only, not ``0 .. A - 1``
+    (:class:`SequenceKeys`: a key is taken from it when the frame's own digest and the files
+    of the frames before it are as recorded). Every file is written to a temporary name,
+    fsynced and renamed, so two writers of one key (they write the same bytes) and readers
+    never see a part; reading changes nothing (a store may be read-only).
+    :meth:`LightStore.prune` removes the oldest files beyond a size bound
+    (``$MI_TSPENV_CACHE_MAX_BYTES``, default 20 GiB, applied when a :class:`SequenceLights`
+    closes); ``python -m mi_tspenv.cli.cache clear`` empties a store.
 
 A damaged entry (unreadable, another key inside) is warned about, removed, recomputed and written
 again. Checkpoints are written every :data:`CHECKPOINT_EVERY` sampler steps and when a
@@ -89,6 +95,8 @@ FORMAT = 2
 #: Light-set budget meaning "as ``sample_sequence`` chooses": self-sized methods pick their own
 #: count, the others follow ``tsp``'s count frame by frame.
 AUTO = 0
+#: Key manifest format; bump when its content changes.
+MANIFEST_FORMAT = 1
 #: Sampler steps between two checkpoints.
 CHECKPOINT_EVERY = 16
 #: Distributions whose versions go into every key.
@@ -190,43 +198,149 @@ def config_key(method: str, params: dict | None = None, n_lights: int | None = A
     return _blake(json.dumps(blob, sort_keys=True))
 
 
+def file_stat(path: str | os.PathLike) -> list[int] | None:
+    """``[size, mtime_ns, ctime_ns]`` of a file (None if it cannot be read): what a manifest
+    records of a frame's file. The change time cannot be set back by a writer, so a file
+    rewritten in place, even with its old size and modification time, no longer matches."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return [st.st_size, st.st_mtime_ns, st.st_ctime_ns]
+
+
+def manifest_id(config: str, seq) -> str | None:
+    """Name of the key manifest of a sequence of files for one configuration (None for a
+    sequence without one file per frame): the configuration, the frames' absolute paths and the
+    resolution they are resampled to. Only a name: what it holds is checked against the files."""
+    files = list(getattr(seq, "files", []) or [])
+    if not files or len(files) != len(seq):
+        return None
+    res = getattr(seq, "resolution", None)
+    return _blake(config, json.dumps({"files": [os.path.abspath(f) for f in files],
+                                      "resolution": list(res) if res else None}))
+
+
 class SequenceKeys:
     """The store key of every frame of a sequence for one configuration.
 
     Parameters
     ----------
     seq
-        The sequence (anything with ``len`` and ``seq[t] -> frame``).
+        The sequence (anything with ``len`` and ``seq[t] -> frame``; a sequence of files has
+        ``files``, one per frame).
     config
         :func:`config_key` of the method.
     offline
         Offline methods see the whole sequence: every key covers every frame.
+    manifest
+        :meth:`manifest_entries` of an earlier pass over the same files (:class:`LightStore`
+        keeps them, see :meth:`LightStore.get_manifest`): frame ``t``'s key is taken from it,
+        without reading frames ``0 .. t - 1``, when frame ``t``'s own digest matches the
+        manifest's and the files of frames ``0 .. t`` (all frames, offline) have the size, time
+        and change time the manifest recorded. Otherwise (or without a manifest) keys are
+        chained from the digests of every frame before.
+
+    Attributes
+    ----------
+    reads
+        The frames read (digested) so far, in order.
     """
 
-    def __init__(self, seq, config: str, offline: bool = False) -> None:
+    def __init__(self, seq, config: str, offline: bool = False,
+                 manifest: list[list] | None = None) -> None:
         self.seq = seq
         self.config = config
         self.offline = offline
-        self._digests: list[str] = []
-        self._keys: list[str] = []
+        files = list(getattr(seq, "files", []) or [])
+        self._files = files if len(files) == len(seq) else []
+        self._manifest = manifest if self._files else None
+        self._digests: dict[int, str] = {}
+        self._stats: dict[int, list[int] | None] = {}
+        self._keys: dict[int, str] = {}
+        self._unchanged = 0  # frames 0 .. _unchanged - 1: files as the manifest recorded
+        self._bad = len(seq)  # the first frame read whose digest differs from the manifest's
+        self.reads: list[int] = []
 
     def digest(self, t: int) -> str:
-        """Content digest of frame ``t`` (frames are read in order, each once)."""
-        while len(self._digests) <= t:
-            self._digests.append(frame_digest(self.seq[len(self._digests)]))
+        """Content digest of frame ``t`` (read once)."""
+        if t not in self._digests:
+            if self._files:
+                self._stats[t] = file_stat(self._files[t])  # before the read: a change after
+            self._digests[t] = frame_digest(self.seq[t])   # it shows as a stale stat
+            self.reads.append(t)
+            m = self._manifest
+            if m is not None and t < len(m) and m[t][0] != self._digests[t]:
+                self._bad = min(self._bad, t)
         return self._digests[t]
+
+    def _files_unchanged(self, upto: int) -> bool:
+        """Whether the files of frames ``0 .. upto`` are as the manifest recorded."""
+        m = self._manifest
+        while self._unchanged <= upto:
+            i = self._unchanged
+            if i >= len(m) or file_stat(self._files[i]) != m[i][2]:
+                return False
+            self._unchanged += 1
+        return True
+
+    def _from_manifest(self, t: int) -> str | None:
+        """Frame ``t``'s key from the manifest if it holds for the frames as they are now."""
+        m = self._manifest
+        if m is None or t >= len(m) or t >= self._bad:
+            return None
+        if not self._files_unchanged(len(self.seq) - 1 if self.offline else t):
+            return None
+        if self.digest(t) != m[t][0] or t >= self._bad:
+            return None
+        return m[t][1]
 
     def key(self, t: int) -> str:
         """Key of frame ``t``'s light set."""
         if not 0 <= t < len(self.seq):
             raise FrameIndexError(f"frame {t} is outside the sequence (0..{len(self.seq) - 1})")
-        if self.offline:
+        if t in self._keys:
+            return self._keys[t]
+        trusted = self._from_manifest(t)
+        if trusted is not None:
+            self._keys[t] = trusted
+        elif self.offline:
             whole = _blake(self.config, *(self.digest(i) for i in range(len(self.seq))))
-            return _blake(whole, str(t))
-        while len(self._keys) <= t:
-            i = len(self._keys)
-            self._keys.append(chain_key(self._keys[-1] if i else self.config, self.digest(i)))
+            self._keys[t] = _blake(whole, str(t))
+        else:
+            self._chain_to(t)
         return self._keys[t]
+
+    def _chain_to(self, t: int) -> None:
+        """Chain the keys up to ``t`` from the latest frame before it whose key is known (or
+        held by the manifest)."""
+        i = t - 1
+        while i >= 0 and i not in self._keys:
+            trusted = self._from_manifest(i)
+            if trusted is not None:
+                self._keys[i] = trusted
+                break
+            i -= 1
+        prev = self._keys[i] if i >= 0 else self.config
+        for j in range(i + 1, t + 1):
+            prev = self._keys[j] = chain_key(prev, self.digest(j))
+
+    def manifest_entries(self, stop: int) -> list[list]:
+        """``[digest, key, file stat]`` of frames ``0 .. stop - 1`` (for
+        :meth:`LightStore.put_manifest`); frames still vouched for by the manifest are not
+        read. Empty for a sequence without one file per frame."""
+        if not self._files:
+            return []
+        out = []
+        for t in range(stop):
+            m = self._manifest
+            if (t not in self._digests and m is not None and t < len(m) and t < self._bad
+                    and self._files_unchanged(len(self.seq) - 1 if self.offline else t)):
+                out.append(list(m[t]))
+                continue
+            key = self.key(t)
+            out.append([self.digest(t), key, self._stats.get(t)])
+        return out
 
 
 # -- the store ---------------------------------------------------------------------------------
@@ -332,6 +446,38 @@ class LightStore:
         return {"key": key, "method": method,
                 "params": [[k, repr(v)] for k, v in sorted((params or {}).items())]}
 
+    def manifest_path(self, mid: str) -> Path:
+        """File of the key manifest ``mid`` (:func:`manifest_id`)."""
+        return self.root / "manifests" / f"{mid}.json"
+
+    def get_manifest(self, mid: str) -> list[list] | None:
+        """The entries (``[digest, key, [size, mtime_ns, ctime_ns] or None]`` per frame from
+        frame 0) of manifest ``mid``, or None when absent or malformed (JSON, never code)."""
+        try:
+            data = json.loads(self.manifest_path(mid).read_text())
+        except (OSError, ValueError):
+            return None
+        if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
+            return None
+        entries = data.get("frames")
+        if not isinstance(entries, list) or not all(map(_manifest_entry, entries)):
+            return None
+        return entries
+
+    def put_manifest(self, mid: str, entries: list[list]) -> bool:
+        """Record ``entries`` (frames ``0 .. len - 1``) as manifest ``mid``, keeping the stored
+        entries of later frames when they follow from the same keys; False when the stored
+        manifest already says all of it (nothing written)."""
+        old = self.get_manifest(mid) or []
+        n = len(entries)
+        if n and len(old) > n and old[n - 1][1] == entries[-1][1]:
+            entries = [*entries, *old[n:]]
+        if old[:len(entries)] == entries and len(old) >= len(entries):
+            return False
+        text = json.dumps({"format": MANIFEST_FORMAT, "frames": entries})
+        atomic_write_bytes(self.manifest_path(mid), text.encode())
+        return True
+
     def _files(self) -> list[Path]:
         return [p for sub in ("lights", "states") if (self.root / sub).is_dir()
                 for p in (self.root / sub).rglob("*.npz")]
@@ -368,9 +514,16 @@ class LightStore:
         return removed
 
     def clear(self) -> None:
-        """Remove every entry and checkpoint (the store's own folders only)."""
-        for sub in ("lights", "states"):
+        """Remove every entry, checkpoint and key manifest (the store's own folders only)."""
+        for sub in ("lights", "states", "manifests"):
             shutil.rmtree(self.root / sub, ignore_errors=True)
+
+
+def _manifest_entry(e) -> bool:
+    """Whether ``e`` is a well-formed manifest entry."""
+    return (isinstance(e, list) and len(e) == 3 and all(isinstance(x, str) for x in e[:2])
+            and (e[2] is None or (isinstance(e[2], list) and len(e[2]) == 3
+                                  and all(type(x) is int for x in e[2]))))
 
 
 def _jsonable(d: dict) -> dict:
@@ -443,10 +596,22 @@ class SequenceLights:
         _OPEN.add(self)
 
     def bind(self, seq) -> None:
-        """Use ``seq`` from now on (its frames are digested again: content may have changed)."""
+        """Use ``seq`` from now on (its frames are digested again: content may have changed;
+        the store's key manifest of its files, if any, saves reading frames before the ones
+        asked for)."""
         self.seq = seq
-        self.keys = SequenceKeys(seq, self.config, self.offline)
+        self.manifest_id = manifest_id(self.config, seq) if self.store is not None else None
+        manifest = self.store.get_manifest(self.manifest_id) if self.manifest_id else None
+        self.keys = SequenceKeys(seq, self.config, self.offline, manifest)
         self._budget_source = None  # tsp's counts of this sequence, looked up again
+
+    def save_manifest(self, stop: int) -> bool:
+        """Write the store's key manifest of frames ``0 .. stop - 1`` of this sequence (frame
+        -> digest, key, file stat) so that a later process finds frame ``t``'s key reading frame
+        ``t`` alone; False when there is nothing to write (no store, no files, up to date)."""
+        if self.manifest_id is None:
+            return False
+        return self.store.put_manifest(self.manifest_id, self.keys.manifest_entries(stop))
 
     def __len__(self) -> int:
         return len(self.seq)

@@ -331,7 +331,8 @@ class TspEnvmap:
         check_params(self.method, self.params)
         self.lights = sequence_lights(self.sequence, self.method, self.params, self.n_lights,
                                       self.cache_dir)
-        h = self.sequence[0].shape[0]
+        first = min(max(int(props.get("frame", 0)), 0), len(self.sequence) - 1)
+        h = self.sequence[first].shape[0]  # the frame shown first: read once (shards of A:B)
         if h < 2:
             raise ValueError("tspenvmap: frames need at least 2 rows")
         self.height, self.width = h, 2 * h

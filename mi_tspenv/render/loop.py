@@ -254,7 +254,7 @@ def _run_record(cfg: RenderConfig, p: dict, scene, env) -> dict:
         "integrator": p["integrator"],
         "resolution": [int(size[0]), int(size[1])],
         "spp": int(sensor.sampler().sample_count()),
-        "env_resolution": list(p["sequence"][0].shape[1::-1]),
+        "env_resolution": list(p["sequence"][p["frames"][0]].shape[1::-1]),
         "seed": cfg.seed,
         "n_lights": int(props.get("n_lights", "0") or 0),
         "params": props.get("params", ""),
