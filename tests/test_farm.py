@@ -19,7 +19,12 @@ distributed = pytest.importorskip("distributed")
 
 from mi_tspenv.cli import render_seq, sample_seq  # noqa: E402
 from mi_tspenv.frameio import read_frame  # noqa: E402
-from mi_tspenv.render.farm import FrameNotStored, render_farm, render_farm_frame  # noqa: E402
+from mi_tspenv.render.farm import (  # noqa: E402
+    FrameNotStored,
+    render_farm,
+    render_farm_frame,
+    runs_of,
+)
 from mi_tspenv.render.loop import RenderConfig, render_sequence  # noqa: E402
 from mi_tspenv.sample_pass import SampleConfig, sample_pass  # noqa: E402
 
@@ -139,6 +144,14 @@ def test_a_worker_killed_mid_run_loses_nothing(tmp_path, client):
     assert result["rendered"] + result["skipped"] == N
     assert killed not in client.run(os.getpid).values()  # the nanny started a new worker
     assert_same_frames(tmp_path / "serial", tmp_path / "farm", range(N))
+    assert not list((tmp_path / "farm").glob(".*")), "the killed worker's litter is left"
+
+
+def test_tasks_are_runs_of_frames_longest_first():
+    runs = runs_of(list(range(24)), 2)
+    assert [len(r) for r in runs] == [6, 5, 4, 3, 2, 1, 1, 1, 1]
+    assert [t for r in runs for t in r] == list(range(24))
+    assert runs_of([5], 4) == [[5]] and runs_of([], 2) == []
 
 
 def test_the_farm_benchmark_runs_small(tmp_path):

@@ -7,10 +7,26 @@ repeats, so a change of load on the machine hits both alike), and once serially 
 warmed before the clock starts (scene loaded, one frame rendered and discarded), so a run's time
 is the render phase alone: from the first task submitted to the last frame written.
 
-Per run: frames per second, the median time inside a task (render and writing the files), and
-the scheduling overhead per frame, ``(render_s * workers - sum of task times) / frames``: what
-the workers were not rendering (scheduler round trips, results sent back, the idle tail).
-Every run's images are compared with the serial render's, bit for bit.
+Per run: frames per second, the median time inside a task's frame (render and writing the
+files) and, from the start and end of every frame on every worker (one clock: a local cluster),
+where the workers' time went besides rendering:
+
+``scheduling_ms`` (the target, <= 50 ms a frame)
+    Per frame, the workers' time from the first submission to their last frame that was not
+    spent inside a frame: the wait for the first task, the gaps between two frames (a task's
+    result sent back, the next task received and started, a worker waiting while the others
+    hold the remaining tasks). ``sum over workers (last end - first submission - busy) /
+    frames``.
+``tail_ms``
+    Per frame, the workers' time from their last frame to the end of the run (the last result
+    back in the caller): the run cannot end before its slowest frame, so with ``n`` frames on
+    ``w`` workers a worker waits up to about one frame at the end. Granularity, not scheduling;
+    reported apart. ``scheduling_ms + tail_ms`` is all the time the workers did not render.
+
+``round_trip_ms``: the median of 20 empty tasks submitted one after the other to the same
+cluster (the scheduler's cost of one task, for scale). The tasks themselves are runs of frames
+(:func:`mi_tspenv.render.farm.runs_of`). Every run's images are compared with the serial
+render's, bit for bit; :func:`format_table` gives medians over the repeats.
 """
 
 from __future__ import annotations
@@ -34,6 +50,11 @@ class FarmRun:
     render_s: float
     task_ms: list[float]
     identical: bool
+    scheduling_ms: float = 0.0
+    tail_ms: float = 0.0
+    tasks: int = 0
+    round_trip_ms: float | None = None
+    phases_ms: dict[str, float] = field(default_factory=dict)
 
     @property
     def fps(self) -> float:
@@ -41,10 +62,33 @@ class FarmRun:
         return len(self.task_ms) / self.render_s if self.render_s > 0 else 0.0
 
     @property
-    def overhead_ms(self) -> float:
-        """Milliseconds per frame the workers spent not in a task."""
+    def idle_ms(self) -> float:
+        """Milliseconds per frame the workers spent not in a frame (scheduling and tail)."""
         n = max(1, self.workers)
         return (self.render_s * 1e3 * n - sum(self.task_ms)) / max(1, len(self.task_ms))
+
+
+def timeline(tasks: list[dict], submitted: float, end: float) -> tuple[float, float]:
+    """``(scheduling_ms, tail_ms)`` per frame of a farm run (see the module docstring).
+
+    Parameters
+    ----------
+    tasks
+        Per frame: ``pid`` (the worker), ``start`` and ``end`` (``time.time()`` seconds).
+    submitted, end
+        When the first task was submitted and the last result came back.
+    """
+    by_worker: dict[int, list[dict]] = {}
+    for t in tasks:
+        by_worker.setdefault(t["pid"], []).append(t)
+    scheduling = tail = 0.0
+    for frames in by_worker.values():
+        last = max(f["end"] for f in frames)
+        busy = sum(f["end"] - f["start"] for f in frames)
+        scheduling += last - submitted - busy
+        tail += max(0.0, end - last)
+    n = max(1, len(tasks))
+    return scheduling * 1e3 / n, tail * 1e3 / n
 
 
 @dataclass
@@ -72,14 +116,20 @@ class FarmBench:
         """JSON-ready, with each run's fps and overhead."""
         d = asdict(self)
         for r, run in zip(d["runs"], self.runs, strict=True):
-            r.update(fps=run.fps, overhead_ms=run.overhead_ms)
+            r.update(fps=run.fps, idle_ms=run.idle_ms)
         counts = sorted({r.workers for r in self.runs if r.workers > 0})
         d["median_render_s"] = {str(w): self.median_s(w) for w in counts}
         if 1 in counts:
             d["speedup_vs_1"] = {str(w): self.speedup(w) for w in counts}
-        d["overhead_ms_max"] = max((r.overhead_ms for r in self.runs if r.workers > 0),
-                                   default=None)
+        d["scheduling_ms_median"] = {str(w): self.median(w, "scheduling_ms") for w in counts}
+        d["scheduling_ms_max"] = max((r.scheduling_ms for r in self.runs if r.workers > 0),
+                                     default=None)
+        d["tail_ms_median"] = {str(w): self.median(w, "tail_ms") for w in counts}
         return d
+
+    def median(self, workers: int, name: str) -> float:
+        """Median of a run attribute over the runs with ``workers`` workers."""
+        return statistics.median(getattr(r, name) for r in self.runs if r.workers == workers)
 
 
 def farm_benchmark(frames: int = 24, resolution: tuple[int, int] = (256, 256), spp: int = 16,
@@ -133,8 +183,9 @@ def farm_benchmark(frames: int = 24, resolution: tuple[int, int] = (256, 256), s
 def _say(progress, run: FarmRun) -> None:
     if progress is not None:
         who = f"{run.workers} workers" if run.workers else "serial"
-        progress(f"{who}: {run.render_s:.2f} s, {run.fps:.2f} frames/s, overhead "
-                 f"{run.overhead_ms:.1f} ms/frame, identical {run.identical}")
+        progress(f"{who}: {run.render_s:.2f} s, {run.fps:.2f} frames/s, scheduling "
+                 f"{run.scheduling_ms:.1f} ms/frame, tail {run.tail_ms:.1f} ms/frame, identical "
+                 f"{run.identical}")
 
 
 def _sample(cfg) -> None:
@@ -176,7 +227,25 @@ def _farm_run(cfg, out: Path, n: int, threads: int, ref: Path) -> FarmRun:
     farm = FarmConfig(workers=n, threads_per_worker=threads)
     with farm_client(farm) as client:
         res = render_farm(cfg, farm, client=client, warm=True)
-    return FarmRun(n, threads, res["render_s"], res["task_ms"], _same(ref, out, cfg))
+        trip = _round_trip_ms(client)
+    scheduling, tail = timeline(res["tasks"], res["submitted"],
+                                res["submitted"] + res["render_s"])
+    phases = {k: statistics.median(t["phases"][k] for t in res["tasks"])
+              for k in res["tasks"][0]["phases"]}
+    return FarmRun(n, threads, res["render_s"], res["task_ms"], _same(ref, out, cfg),
+                   scheduling, tail, res["tasks_submitted"], trip, phases)
+
+
+def _round_trip_ms(client, n: int = 20) -> float:
+    """Median milliseconds of an empty task submitted and its result back, one at a time."""
+    import os
+
+    times = []
+    for _ in range(n):
+        tic = time.perf_counter()
+        client.submit(os.getpid, pure=False).result()
+        times.append((time.perf_counter() - tic) * 1e3)
+    return statistics.median(times)
 
 
 def _same(a: Path, b: Path, cfg) -> bool:
@@ -190,27 +259,47 @@ def _same(a: Path, b: Path, cfg) -> bool:
 
 
 def format_table(bench: FarmBench) -> str:
-    """A Markdown table of the runs and the two targets."""
+    """Markdown: the runs, where the time inside a frame went, and the targets (medians over
+    the repeats)."""
     lines = [f"{bench.frames} frames of `{bench.sequence}` at {bench.resolution[0]}x"
              f"{bench.resolution[1]}, {bench.spp} spp (environment {bench.env_resolution[0]}x"
              f"{bench.env_resolution[1]}), `{Path(bench.scene).name}`; sample pass "
              f"{bench.sample_s:.1f} s", "",
-             "| run | Dr.Jit threads per worker | render s | frames/s | median task ms | "
-             "overhead ms/frame | identical to serial |",
-             "| --- | --- | --- | --- | --- | --- | --- |"]
+             "| run | Dr.Jit threads per worker | render s | frames/s | tasks | median frame ms "
+             "| scheduling ms/frame | idle tail ms/frame | empty task round trip ms "
+             "| identical to serial |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in bench.runs:
         who = f"{r.workers} workers" if r.workers else "serial (1 process)"
+        farm = r.workers > 0
         lines.append(f"| {who} | {r.threads_per_worker or 'default'} | {r.render_s:.2f} | "
-                     f"{r.fps:.2f} | {statistics.median(r.task_ms):.0f} | "
-                     f"{r.overhead_ms:.1f} | {'yes' if r.identical else 'NO'} |")
-    counts = sorted({r.workers for r in bench.runs if r.workers > 1})
-    if counts and any(r.workers == 1 for r in bench.runs):
+                     f"{r.fps:.2f} | {r.tasks if farm else '-'} | "
+                     f"{statistics.median(r.task_ms):.0f} | "
+                     f"{f'{r.scheduling_ms:.1f}' if farm else '-'} | "
+                     f"{f'{r.tail_ms:.1f}' if farm else '-'} | "
+                     f"{f'{r.round_trip_ms:.1f}' if farm else '-'} | "
+                     f"{'yes' if r.identical else 'NO'} |")
+    farms = [r for r in bench.runs if r.workers > 0]
+    if farms:
+        names = list(farms[0].phases_ms)
+        lines += ["", "Inside a frame on a worker (median ms): "
+                  + ", ".join(f"{k.removesuffix('_ms')} "
+                              f"{statistics.median(r.phases_ms[k] for r in farms):.1f}"
+                              for k in names)]
+    counts = sorted({r.workers for r in farms})
+    if counts:
         lines.append("")
         for w in counts:
-            lines.append(f"{w} workers / 1 worker (median render time): "
-                         f"{bench.speedup(w):.2f}x (target >= 1.7x)")
-        worst = max(r.overhead_ms for r in bench.runs if r.workers > 0)
-        lines.append(f"worst scheduling overhead: {worst:.1f} ms/frame (target <= 50 ms)")
+            if w > 1 and 1 in counts:
+                lines.append(f"{w} workers / 1 worker (median render time): "
+                             f"{bench.speedup(w):.2f}x (target >= 1.7x)")
+        for w in counts:
+            lines.append(f"{w} workers: scheduling overhead {bench.median(w, 'scheduling_ms'):.1f}"
+                         f" ms/frame (median of {sum(r.workers == w for r in farms)}), idle "
+                         f"tail {bench.median(w, 'tail_ms'):.1f} ms/frame")
+        worst = max(r.scheduling_ms for r in farms)
+        lines.append(f"worst scheduling overhead of any run: {worst:.1f} ms/frame "
+                     "(target <= 50 ms)")
     return "\n".join(lines)
 
 
