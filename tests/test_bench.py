@@ -4,6 +4,7 @@ timed assertions: the speed targets are checked by running the benchmark, not by
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
@@ -62,7 +63,7 @@ def test_memory_ratios_growth_targets_and_render(result):
 
 
 def test_table_prints_every_section(result):
-    text = bench.format_table(result[0])
+    text = bench.format_table(bench.BenchResult.from_dict(result[0]))
     for part in ("flame: ms per frame", "room: ms per frame", "Table 1", "baseline",
                  "peak memory", "growth exponent", "render", "targets"):
         assert part in text
@@ -83,7 +84,46 @@ def test_bad_input_is_one_line(capsys):
 def test_flow_rows_change_compares_the_two_flows():
     rows = bench.flow_rows_change(["flame"], (256, 128), 3)
     (r,) = rows
-    assert 0 < r["agreement_frame_to_frame"] <= 1 + 1e-12
-    assert r["agreement"] == pytest.approx(1.0)  # 128 rows: the preset's own levels
-    for k in ("before", "after"):
-        assert 0 <= r[k]["ids_kept"] <= 1 and r[k]["lights_median"] >= 1
+    assert 0 < r.agreement_frame_to_frame <= 1 + 1e-12
+    assert r.agreement == pytest.approx(1.0)  # 128 rows: the preset's own levels
+    for side in (r.before, r.after):
+        assert 0 <= side.ids_kept <= 1 and side.lights_median >= 1
+
+
+RESULTS = Path(__file__).resolve().parents[1] / "results"
+
+
+def _same_or_added_none(saved, new) -> bool:
+    """``new`` holds every key and value of ``saved``; keys it adds hold None (fields measured
+    since the file was written)."""
+    if isinstance(saved, dict):
+        return (isinstance(new, dict) and all(_same_or_added_none(v, new.get(k))
+                                              for k, v in saved.items() if k in new)
+                and set(saved) <= set(new)
+                and all(new[k] is None for k in set(new) - set(saved)))
+    if isinstance(saved, list):
+        return (isinstance(new, list) and len(new) == len(saved)
+                and all(_same_or_added_none(a, b) for a, b in zip(saved, new, strict=True)))
+    return saved == new
+
+
+@pytest.mark.parametrize("name, cls", [("bench.json", "BenchResult"),
+                                       ("bench_manylights.json", "ManylightsSpeed")])
+def test_saved_results_read_back_as_dataclasses(name, cls):
+    """The result dataclasses describe the saved files: read back and written again, every
+    key and value is kept."""
+    saved = json.loads((RESULTS / name).read_text())
+    again = bench.to_plain(getattr(bench, cls).from_dict(saved))
+    assert _same_or_added_none(saved, again)
+
+
+def test_fresh_result_reads_back_and_writes_the_same_json(result):
+    res, _ = result
+    assert bench.to_plain(bench.BenchResult.from_dict(res)) == res
+    saved = json.loads((RESULTS / "bench.json").read_text())
+    assert set(res) == set(saved)
+    tsp, saved_tsp = res["runs"][0]["methods"]["tsp"], saved["runs"][0]["methods"]["tsp"]
+    assert set(saved_tsp) <= set(tsp) and set(tsp) - set(saved_tsp) <= {"over", "cpu_over"}
+    assert set(res["runs"][0]["methods"]["sts"]) == set(saved["runs"][0]["methods"]["sts"])
+    assert set(res["render"]["envmap"]) == set(saved["render"]["envmap"])
+    assert set(res["render"]["manylights"]) == set(saved["render"]["manylights"])

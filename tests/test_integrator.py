@@ -278,10 +278,10 @@ def test_equal_error_spp_inverts_a_monte_carlo_error_curve():
     spp = np.array([4, 16, 64, 256])
     mse = 0.8 / spp + 0.001  # variance 0.8 / spp, reference noise 0.001
     eq = equal_error_spp(spp, mse, 0.8 / 32 + 0.001)
-    assert eq["spp"] == pytest.approx(32, rel=1e-6) and not eq["extrapolated"]
-    assert eq["reference_mse"] == pytest.approx(0.001, rel=1e-6)
-    assert equal_error_spp(spp, mse, 0.0005)["spp"] is None  # below the reference's noise
-    assert equal_error_spp(spp, mse, 0.8 / 1024 + 0.001)["extrapolated"]
+    assert eq.spp == pytest.approx(32, rel=1e-6) and not eq.extrapolated
+    assert eq.reference_mse == pytest.approx(0.001, rel=1e-6)
+    assert equal_error_spp(spp, mse, 0.0005).spp is None  # below the reference's noise
+    assert equal_error_spp(spp, mse, 0.8 / 1024 + 0.001).extrapolated
 
 
 def test_manylights_speed_tiny(jit):
@@ -289,11 +289,11 @@ def test_manylights_speed_tiny(jit):
 
     res = manylights_speed(film=(12, 12), spp=1, frames=(0,), repeats=1, envmap_spp=(1, 4),
                            reference_spp=16)
-    row = res["rows"][0]
-    assert row["lights"] > 0 and row["ns_per_light_sample"]["manylights"] > 0
-    assert set(row["relative_mse"]) == {"manylights", "manylights_light_set_only",
-                                        "direct_lights", "envmap_1", "envmap_4"}
-    assert row["relative_mse"]["envmap_4"] < row["relative_mse"]["envmap_1"]
-    rays = row["shadow_rays_alone"]
-    assert 0 < rays["unoccluded"] <= rays["rays"] <= 12 * 12 * row["lights"]
+    row = res.rows[0]
+    assert row.lights > 0 and row.ns_per_light_sample["manylights"] > 0
+    assert set(row.relative_mse) == {"manylights", "manylights_light_set_only",
+                                     "direct_lights", "envmap_1", "envmap_4"}
+    assert row.relative_mse["envmap_4"] < row.relative_mse["envmap_1"]
+    rays = row.shadow_rays_alone
+    assert 0 < rays.unoccluded <= rays.rays <= 12 * 12 * row.lights
     assert "| 0 |" in format_manylights(res)

@@ -68,7 +68,7 @@ def _manylights(args) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     result = bench.manylights_speed(film=film, progress=lambda line: print(
         f"{PROG}: {line}", file=sys.stderr, flush=True))
-    write_json(out, result)
+    write_json(out, bench.to_plain(result))
     print(bench.format_manylights(result))
     print(f"\nwrote {out}")
     return 0
@@ -124,7 +124,7 @@ def _main(argv: list[str]) -> int:
 
     result = bench.run_bench(resolutions, sequences, n_frames, methods, memory, render,
                              flow_rows, progress)
-    write_json(out, result)
+    write_json(out, bench.to_plain(result))
     chart = out.with_suffix(".svg")
     atomic_write_bytes(chart, bench.chart_svg(result).encode())
     print(bench.format_table(result))

@@ -27,6 +27,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 
 import numpy as np
@@ -70,6 +71,313 @@ PAPER_TABLE1 = {
 }
 
 
+# -- results -----------------------------------------------------------------------------------
+#
+# Every result is a dataclass; :func:`to_plain` gives the JSON (field order, a field marked
+# ``_OMIT`` left out where None) and each ``from_dict`` reads it back (the workers' output, a
+# saved ``bench.json``). Dicts remain only where the keys are data: method, stage, render and
+# target names.
+
+_OMIT = {"omit_none": True}
+
+
+def to_plain(obj):
+    """A result as JSON-ready builtins: dataclasses as dicts in field order (fields marked
+    ``omit_none`` left out where None), tuples as lists."""
+    if is_dataclass(obj):
+        return {f.name: to_plain(getattr(obj, f.name)) for f in fields(obj)
+                if not (f.metadata.get("omit_none") and getattr(obj, f.name) is None)}
+    if isinstance(obj, dict):
+        return {k: to_plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_plain(v) for v in obj]
+    return obj
+
+
+@dataclass
+class MethodTime:
+    """One method's times on one sequence and resolution (:func:`time_methods`).
+
+    ``ms_median``/``cpu_ms_median``: frames after the first (offline methods: the whole run
+    over the frames); ``ms_first``: the first frame (online methods). ``tsp`` only:
+    ``stages_ms`` (medians; ``other`` the rest), ``stages_first_ms``, and per baseline ``over``
+    / ``cpu_over``: the median over the frames after the first of tsp's time over the
+    baseline's on the same frame (wall clock / CPU).
+    """
+
+    ms_median: float
+    ms_first: float | None = field(metadata=_OMIT)
+    cpu_ms_median: float
+    lights_median: float
+    stages_ms: dict[str, float] | None = field(default=None, metadata=_OMIT)
+    stages_first_ms: dict[str, float] | None = field(default=None, metadata=_OMIT)
+    over: dict[str, float | None] | None = field(default=None, metadata=_OMIT)
+    cpu_over: dict[str, float | None] | None = field(default=None, metadata=_OMIT)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> MethodTime:
+        return cls(**{**d, "ms_first": d.get("ms_first")})
+
+
+@dataclass
+class Run:
+    """Every method's times on one sequence at one resolution."""
+
+    sequence: str
+    resolution: list[int]
+    pixels: int
+    frames: int
+    methods: dict[str, MethodTime]
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Run:
+        return cls(**{**d, "methods": {m: MethodTime.from_dict(v)
+                                       for m, v in d["methods"].items()}})
+
+
+@dataclass
+class PeakMemory:
+    """Peak resident memory of one run (:func:`peak_memory`), MiB: the process's peak, all
+    included, and above what it held before (interpreter, libraries, kernels, frames)."""
+
+    peak_rss_mib: float
+    delta_rss_mib: float
+
+
+@dataclass
+class MemoryRun:
+    """:class:`PeakMemory` of one method on one sequence at one resolution."""
+
+    sequence: str
+    resolution: list[int]
+    method: str
+    peak_rss_mib: float
+    delta_rss_mib: float
+
+
+@dataclass(kw_only=True)
+class RenderSide:
+    """One side of :func:`render_times`: ``integrator`` (``envmap`` only), samples per pixel,
+    rays per pixel and the median render ms."""
+
+    integrator: str | None = field(default=None, metadata=_OMIT)
+    spp: int
+    rays_per_pixel: int
+    render_ms_median: float
+
+
+@dataclass
+class RenderTimes:
+    """:func:`render_times`: ``manylights`` against ``envmap`` at about equal rays."""
+
+    scene: str
+    sequence: str
+    env_resolution: list[int]
+    film: list[int]
+    frames: int
+    lights_median: int
+    manylights: RenderSide
+    envmap: RenderSide
+    manylights_over_envmap: float | None
+
+    @classmethod
+    def from_dict(cls, d: dict) -> RenderTimes:
+        return cls(**{**d, "manylights": RenderSide(**d["manylights"]),
+                      "envmap": RenderSide(**d["envmap"])})
+
+
+@dataclass
+class FlowRun:
+    """One side of :func:`flow_rows_change`: ids kept from frame to frame (plain and
+    power-weighted), the median light count and flow ms."""
+
+    ids_kept: float
+    ids_kept_power: float
+    lights_median: float
+    flow_ms_median: float
+
+
+@dataclass
+class FlowRowsChange:
+    """:func:`flow_rows_change` on one sequence."""
+
+    sequence: str
+    resolution: list[int]
+    frames: int
+    agreement: float
+    agreement_frame_to_frame: float
+    before: FlowRun
+    after: FlowRun
+
+    @classmethod
+    def from_dict(cls, d: dict) -> FlowRowsChange:
+        return cls(**{**d, "before": FlowRun(**d["before"]), "after": FlowRun(**d["after"])})
+
+
+@dataclass
+class PaperRatio:
+    """The paper's ms per frame over ours, per stage and method (:func:`paper_ratios`)."""
+
+    sequence: str
+    paper_sequence: str
+    resolution: list[int]
+    speedup: dict[str, float]
+
+
+@dataclass
+class MethodRatio:
+    """``tsp``'s ms per frame over each baseline's, ours and the paper's
+    (:func:`method_ratios`)."""
+
+    sequence: str
+    resolution: list[int]
+    tsp_over: dict[str, float]
+    paper_tsp_over: dict[str, float]
+
+
+@dataclass
+class Growth:
+    """Growth exponents of one method's ms per frame against pixels: per sequence, their
+    median, between consecutive resolutions (median over the sequences) and fitted over
+    512x256 and above (median over the sequences)."""
+
+    per_sequence: dict[str, float]
+    median: float
+    local: list[float]
+    above_512x256: float | None = None  # None also in files from before it was measured
+
+
+@dataclass
+class Summary:
+    """:func:`summarize`: growth per method and the targets (name -> value or met)."""
+
+    growth: dict[str, Growth]
+    targets: dict[str, float | bool | None]
+
+    @classmethod
+    def from_dict(cls, d: dict) -> Summary:
+        return cls({m: Growth(**g) for m, g in d["growth"].items()}, dict(d["targets"]))
+
+
+@dataclass
+class BenchConfig:
+    """What :func:`run_bench` timed."""
+
+    resolutions: list[list[int]]
+    sequences: list[str]
+    frames: int
+    methods: list[str]
+
+
+@dataclass
+class BenchResult:
+    """What :func:`run_bench` returns and ``bench.json`` holds."""
+
+    version: int
+    created: str
+    machine: dict[str, object]
+    config: BenchConfig
+    paper_table1: dict
+    runs: list[Run]
+    memory: list[MemoryRun]
+    render: RenderTimes | None
+    flow_rows_change: list[FlowRowsChange] | None
+    paper_ratios: list[PaperRatio]
+    method_ratios: list[MethodRatio]
+    summary: Summary
+
+    @classmethod
+    def from_dict(cls, d: dict) -> BenchResult:
+        """Read back :func:`to_plain` of a result (a saved ``bench.json``)."""
+        return cls(
+            version=d["version"], created=d["created"], machine=dict(d["machine"]),
+            config=BenchConfig(**d["config"]), paper_table1=d["paper_table1"],
+            runs=[Run.from_dict(r) for r in d["runs"]],
+            memory=[MemoryRun(**m) for m in d["memory"]],
+            render=RenderTimes.from_dict(d["render"]) if d["render"] else None,
+            flow_rows_change=([FlowRowsChange.from_dict(r) for r in d["flow_rows_change"]]
+                              if d["flow_rows_change"] is not None else None),
+            paper_ratios=[PaperRatio(**r) for r in d["paper_ratios"]],
+            method_ratios=[MethodRatio(**r) for r in d["method_ratios"]],
+            summary=Summary.from_dict(d["summary"]))
+
+
+@dataclass
+class WallCpu:
+    """Median wall-clock and CPU milliseconds."""
+
+    wall_ms: float
+    cpu_ms: float
+
+
+@dataclass
+class ShadowRays:
+    """:func:`shadow_rays_alone`: rays traced (unoccluded), median ms, ns per ray (wall)."""
+
+    rays: int
+    unoccluded: int
+    wall_ms: float
+    cpu_ms: float
+    ns_per_ray: float
+
+
+@dataclass
+class EqualError:
+    """:func:`equal_error_spp`: the ``envmap`` sample count at a target error (None below the
+    reference's noise), the fit's ``A`` and ``C``, whether it is outside the measured range,
+    and (:func:`manylights_speed`) the ms a linear fit of the times gives there."""
+
+    spp: float | None
+    variance_constant: float
+    reference_mse: float
+    extrapolated: bool
+    wall_ms: float | None = None
+
+
+@dataclass
+class ManylightsFrame:
+    """One frame of :func:`manylights_speed` (``times``, ``relative_mse`` and the ns per light
+    and sample by render name)."""
+
+    frame: int
+    lights: int
+    times: dict[str, WallCpu]
+    relative_mse: dict[str, float]
+    ns_per_light_sample: dict[str, float]
+    ns_per_light_sample_cpu: dict[str, float]
+    shadow_rays_alone: ShadowRays
+    shadow_ray_share: float
+    envmap_equal_error: EqualError
+    envmap_over_manylights: float | None
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ManylightsFrame:
+        return cls(**{**d, "times": {k: WallCpu(**v) for k, v in d["times"].items()},
+                      "shadow_rays_alone": ShadowRays(**d["shadow_rays_alone"]),
+                      "envmap_equal_error": EqualError(**d["envmap_equal_error"])})
+
+
+@dataclass
+class ManylightsSpeed:
+    """What :func:`manylights_speed` returns and ``bench_manylights.json`` holds."""
+
+    scene: str
+    film: list[int]
+    spp: int
+    frames: list[int]
+    repeats: int
+    envmap_spp: list[int]
+    reference_spp: int
+    machine: dict[str, object]
+    created: str
+    rows: list[ManylightsFrame]
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ManylightsSpeed:
+        """Read back :func:`to_plain` of a result (a saved ``bench_manylights.json``)."""
+        return cls(**{**d, "rows": [ManylightsFrame.from_dict(r) for r in d["rows"]]})
+
+
 # -- measuring (runs in a worker process) ------------------------------------------------------
 
 
@@ -104,7 +412,7 @@ def _reset_peak() -> None:
         pass
 
 
-def time_methods(frames: np.ndarray, methods: list[str]) -> dict:
+def time_methods(frames: np.ndarray, methods: list[str]) -> dict[str, MethodTime]:
     """Time the methods on the same frames, in turn frame by frame.
 
     Parameters
@@ -117,12 +425,8 @@ def time_methods(frames: np.ndarray, methods: list[str]) -> dict:
     Returns
     -------
     dict
-        Per method: ``ms_median`` and ``cpu_ms_median`` (frames after the first), ``ms_first``,
-        ``lights_median``; for ``tsp`` also ``stages_ms`` (medians), ``stages_first_ms`` and,
-        per baseline, ``over`` (the median over the frames after the first of tsp's time over
-        the baseline's on the same frame: the two ran one after the other, so a change of
-        load hits both) and ``cpu_over`` (the same of CPU time).
-        Offline methods: ``ms_median`` is the whole run divided by the frames.
+        Method -> :class:`MethodTime` (``tsp``'s ``over``: the two ran one after the other on
+        each frame, so a change of load hits both).
     """
     from ..methods import OnlineSampler, sample_sequence
 
@@ -146,35 +450,34 @@ def time_methods(frames: np.ndarray, methods: list[str]) -> dict:
             if m == "tsp":
                 budgets.append(budget_from_tsp(res))
                 stages.append({k: float(res.timings_ms.get(v, 0.0)) for k, v in STAGES.items()})
-    out: dict[str, dict] = {}
+    out: dict[str, MethodTime] = {}
+    rest = slice(1, None) if len(frames) > 1 else slice(None)
     for m in online:
-        rest = slice(1, None) if len(frames) > 1 else slice(None)
-        out[m] = {"ms_median": float(np.median(wall[m][rest])), "ms_first": wall[m][0],
-                  "cpu_ms_median": float(np.median(cpu[m][rest])),
-                  "lights_median": float(np.median(lights[m]))}
+        out[m] = MethodTime(ms_median=float(np.median(wall[m][rest])), ms_first=wall[m][0],
+                            cpu_ms_median=float(np.median(cpu[m][rest])),
+                            lights_median=float(np.median(lights[m])))
     if "tsp" in out:
-        rest = stages[1:] if len(stages) > 1 else stages
-        med = {k: float(np.median([s[k] for s in rest])) for k in STAGES}
-        med["other"] = max(0.0, out["tsp"]["ms_median"] - sum(med.values()))
-        out["tsp"]["stages_ms"] = med
-        out["tsp"]["stages_first_ms"] = stages[0]
-        rest = slice(1, None) if len(frames) > 1 else slice(None)
-        out["tsp"]["over"], out["tsp"]["cpu_over"] = {}, {}
+        tsp = out["tsp"]
+        later = stages[1:] if len(stages) > 1 else stages
+        med = {k: float(np.median([s[k] for s in later])) for k in STAGES}
+        med["other"] = max(0.0, tsp.ms_median - sum(med.values()))
+        tsp.stages_ms, tsp.stages_first_ms = med, stages[0]
+        tsp.over, tsp.cpu_over = {}, {}
         for m in online:
             if m == "tsp":
                 continue
-            for key, times in (("over", wall), ("cpu_over", cpu)):
+            for ratios, times in ((tsp.over, wall), (tsp.cpu_over, cpu)):
                 r = [a / b for a, b in zip(times["tsp"][rest], times[m][rest], strict=True)
                      if b > 0]
-                out["tsp"][key][m] = float(np.median(r)) if r else None
+                ratios[m] = float(np.median(r)) if r else None
     for m in methods:
         if m in OFFLINE:
             c0, w0 = time.process_time(), time.perf_counter()
             res = sample_sequence(list(frames), m, n_lights=budgets)
             n = len(frames)
-            out[m] = {"ms_median": (time.perf_counter() - w0) * 1e3 / n,
-                      "cpu_ms_median": (time.process_time() - c0) * 1e3 / n,
-                      "lights_median": float(np.median([len(r.lights) for r in res]))}
+            out[m] = MethodTime(ms_median=(time.perf_counter() - w0) * 1e3 / n, ms_first=None,
+                                cpu_ms_median=(time.process_time() - c0) * 1e3 / n,
+                                lights_median=float(np.median([len(r.lights) for r in res])))
     return out
 
 
@@ -187,28 +490,20 @@ def _warm_up(methods: list[str]) -> None:
         sample_sequence(tiny, m, n_lights=None if m == "tsp" else 4)
 
 
-def peak_memory(frames: np.ndarray, method: str, n_lights: int | None) -> dict:
+def peak_memory(frames: np.ndarray, method: str, n_lights: int | None) -> PeakMemory:
     """Peak resident memory of running one method on the frames (this process, MiB), with
-    ``n_lights`` lights a frame (``tsp``: None, its own count).
-
-    Returns
-    -------
-    dict
-        ``peak_rss_mib`` (the process's peak during the run, all included) and
-        ``delta_rss_mib`` (above what it held before: interpreter, libraries, compiled
-        kernels and the frames).
-    """
+    ``n_lights`` lights a frame (``tsp``: None, its own count)."""
     from ..methods import sample_sequence
 
     _reset_peak()
     before = _rss_mib()[0]
     sample_sequence(list(frames), method, n_lights=n_lights)
     peak = _rss_mib()[1]
-    return {"peak_rss_mib": peak, "delta_rss_mib": max(0.0, peak - before)}
+    return PeakMemory(peak_rss_mib=peak, delta_rss_mib=max(0.0, peak - before))
 
 
 def render_times(sequence: str, env_resolution: tuple[int, int], film: tuple[int, int],
-                 n_frames: int, scene: Path) -> dict:
+                 n_frames: int, scene: Path) -> RenderTimes:
     """Render ms per frame of ``manylights`` (tsp lights) and of ``envmap`` at equal rays.
 
     ``manylights`` traces one shadow ray to each of the ``N`` lights per pixel (1 spp);
@@ -236,12 +531,13 @@ def render_times(sequence: str, env_resolution: tuple[int, int], film: tuple[int
         return float(np.median([r["render_ms"] for r in rows]))
 
     ml_ms, em_ms = med(ml), med(em)
-    return {"scene": scene.name, "sequence": sequence, "env_resolution": list(env_resolution),
-            "film": list(film), "frames": n_frames, "lights_median": n,
-            "manylights": {"spp": 1, "rays_per_pixel": n, "render_ms_median": ml_ms},
-            "envmap": {"integrator": "direct", "spp": spp, "rays_per_pixel": 2 * spp,
-                       "render_ms_median": em_ms},
-            "manylights_over_envmap": ml_ms / em_ms if em_ms > 0 else None}
+    return RenderTimes(
+        scene=scene.name, sequence=sequence, env_resolution=list(env_resolution),
+        film=list(film), frames=n_frames, lights_median=n,
+        manylights=RenderSide(spp=1, rays_per_pixel=n, render_ms_median=ml_ms),
+        envmap=RenderSide(integrator="direct", spp=spp, rays_per_pixel=2 * spp,
+                          render_ms_median=em_ms),
+        manylights_over_envmap=ml_ms / em_ms if em_ms > 0 else None)
 
 
 # -- manylights: ns per light per sample, and time against envmap at equal error (issue 11) ---
@@ -250,7 +546,7 @@ def render_times(sequence: str, env_resolution: tuple[int, int], film: tuple[int
 MANYLIGHTS_SCENE = Path(__file__).resolve().parents[2] / "scenes" / "reading_room.xml"
 
 
-def equal_error_spp(spp, mse, target_mse: float) -> dict:
+def equal_error_spp(spp, mse, target_mse: float) -> EqualError:
     """The ``envmap`` sample count whose error equals ``target_mse``.
 
     The measured ``mse`` (against a reference that has noise of its own) is fitted as
@@ -260,7 +556,7 @@ def equal_error_spp(spp, mse, target_mse: float) -> dict:
 
     Returns
     -------
-    dict
+    EqualError
         ``spp`` (None where the target is below the reference's noise), ``variance_constant``
         (``A``), ``reference_mse`` (``C``), ``extrapolated`` (outside the measured range).
     """
@@ -271,11 +567,12 @@ def equal_error_spp(spp, mse, target_mse: float) -> dict:
     c = max(float(c), 0.0)
     left = target_mse - c
     spp_eq = float(a / left) if a > 0 and left > 0 else None
-    return {"spp": spp_eq, "variance_constant": float(a), "reference_mse": c,
-            "extrapolated": spp_eq is None or not s.min() <= spp_eq <= s.max()}
+    return EqualError(spp=spp_eq, variance_constant=float(a), reference_mse=c,
+                      extrapolated=spp_eq is None or not s.min() <= spp_eq <= s.max())
 
 
-def _timed_renders(scenes: dict, repeats: int, progress=None) -> tuple[dict, dict]:
+def _timed_renders(scenes: dict, repeats: int,
+                   progress=None) -> tuple[dict[str, WallCpu], dict]:
     """Wall and CPU ms of each scene's render, repeated in turn; medians after the first."""
     import drjit as dr
     import mitsuba as mi
@@ -294,7 +591,7 @@ def _timed_renders(scenes: dict, repeats: int, progress=None) -> tuple[dict, dic
             images[k] = np.array(img)
         if progress:
             progress("manylights speed: one round of renders")
-    med = {k: {"wall_ms": float(np.median(wall[k][1:])), "cpu_ms": float(np.median(cpu[k][1:]))}
+    med = {k: WallCpu(wall_ms=float(np.median(wall[k][1:])), cpu_ms=float(np.median(cpu[k][1:])))
            for k in scenes}
     return med, images
 
@@ -302,7 +599,7 @@ def _timed_renders(scenes: dict, repeats: int, progress=None) -> tuple[dict, dic
 def manylights_speed(scene: Path = MANYLIGHTS_SCENE, film: tuple[int, int] = (256, 256),
                      spp: int = 4, frames=(0, 60), repeats: int = 4,
                      envmap_spp=(4, 16, 64, 256), reference_spp: int = 1024,
-                     progress=None) -> dict:
+                     progress=None) -> ManylightsSpeed:
     """``manylights`` ns per light per sample, and ``envmap`` + ``direct`` at equal error.
 
     Per frame of the scene's sequence, in one process and in turn (so load hits all alike):
@@ -318,10 +615,10 @@ def manylights_speed(scene: Path = MANYLIGHTS_SCENE, film: tuple[int, int] = (25
     with tempfile.TemporaryDirectory(prefix="mi_tspenv_bench_") as tmp:
         rows = [_manylights_frame(Path(scene), t, film, spp, repeats, tuple(envmap_spp),
                                   reference_spp, Path(tmp), progress) for t in frames]
-    return {"scene": Path(scene).name, "film": list(film), "spp": spp, "frames": list(frames),
-            "repeats": repeats, "envmap_spp": list(envmap_spp), "reference_spp": reference_spp,
-            "machine": machine(), "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-            "rows": rows}
+    return ManylightsSpeed(scene=Path(scene).name, film=list(film), spp=spp, frames=list(frames),
+                           repeats=repeats, envmap_spp=list(envmap_spp),
+                           reference_spp=reference_spp, machine=machine(),
+                           created=time.strftime("%Y-%m-%dT%H:%M:%S%z"), rows=rows)
 
 
 _LIGHT_RENDERS = {"manylights": ("manylights", {}),
@@ -329,7 +626,7 @@ _LIGHT_RENDERS = {"manylights": ("manylights", {}),
                   "direct_lights": ("direct", {})}
 
 
-def shadow_rays_alone(scene, film, spp: int, repeats: int) -> dict:
+def shadow_rays_alone(scene, film, spp: int, repeats: int) -> ShadowRays:
     """Time of ``manylights``' shadow rays alone, for the profile of :func:`manylights_speed`.
 
     The same camera samples' first hits (``spp`` per pixel at fixed positions), then one
@@ -375,12 +672,12 @@ def shadow_rays_alone(scene, film, spp: int, repeats: int) -> dict:
         wall.append((time.perf_counter() - t) * 1e3)
         cpu.append((time.process_time() - c) * 1e3)
     ms = float(np.median(wall[1:]))
-    return {"rays": rays, "unoccluded": visible, "wall_ms": ms, "cpu_ms": float(np.median(cpu[1:])),
-            "ns_per_ray": ms * 1e6 / max(rays, 1)}
+    return ShadowRays(rays=rays, unoccluded=visible, wall_ms=ms,
+                      cpu_ms=float(np.median(cpu[1:])), ns_per_ray=ms * 1e6 / max(rays, 1))
 
 
 def _manylights_frame(scene: Path, t: int, film, spp: int, repeats: int, envmap_spp: tuple,
-                      reference_spp: int, tmp: Path, progress) -> dict:
+                      reference_spp: int, tmp: Path, progress) -> ManylightsFrame:
     """One frame of :func:`manylights_speed`."""
     import mitsuba as mi
 
@@ -407,57 +704,55 @@ def _manylights_frame(scene: Path, t: int, film, spp: int, repeats: int, envmap_
     errors = {k: float(np.mean((v - ref) ** 2) / norm) for k, v in images.items()}
     eq = equal_error_spp(envmap_spp, [errors[f"envmap_{s}"] for s in envmap_spp],
                          errors["manylights"])
-    em_ms = [times[f"envmap_{s}"]["wall_ms"] for s in envmap_spp]
+    em_ms = [times[f"envmap_{s}"].wall_ms for s in envmap_spp]
     slope, offset = np.polyfit(np.asarray(envmap_spp, dtype=np.float64), em_ms, 1)
-    eq["wall_ms"] = float(offset + slope * eq["spp"]) if eq["spp"] else None
-    ml_ms = times["manylights"]["wall_ms"]
+    eq.wall_ms = float(offset + slope * eq.spp) if eq.spp else None
+    ml_ms = times["manylights"].wall_ms
     per = w * h * spp * max(n, 1)
     if progress:
         progress(f"manylights speed: frame {t}, {n} lights, {ml_ms:.0f} ms")
-    return {"frame": int(t), "lights": n, "times": times, "relative_mse": errors,
-            "ns_per_light_sample": {k: times[k]["wall_ms"] * 1e6 / per for k in _LIGHT_RENDERS},
-            "ns_per_light_sample_cpu": {k: times[k]["cpu_ms"] * 1e6 / per
-                                        for k in _LIGHT_RENDERS},
-            "shadow_rays_alone": rays,
-            "shadow_ray_share": rays["cpu_ms"] / max(times["manylights_light_set_only"]["cpu_ms"],
-                                                     1e-9),
-            "envmap_equal_error": eq,
-            "envmap_over_manylights": (eq["wall_ms"] / ml_ms if eq["wall_ms"] and ml_ms > 0
-                                       else None)}
+    return ManylightsFrame(
+        frame=int(t), lights=n, times=times, relative_mse=errors,
+        ns_per_light_sample={k: times[k].wall_ms * 1e6 / per for k in _LIGHT_RENDERS},
+        ns_per_light_sample_cpu={k: times[k].cpu_ms * 1e6 / per for k in _LIGHT_RENDERS},
+        shadow_rays_alone=rays,
+        shadow_ray_share=rays.cpu_ms / max(times["manylights_light_set_only"].cpu_ms, 1e-9),
+        envmap_equal_error=eq,
+        envmap_over_manylights=eq.wall_ms / ml_ms if eq.wall_ms and ml_ms > 0 else None)
 
 
-def format_manylights(result: dict) -> str:
+def format_manylights(result: ManylightsSpeed) -> str:
     """Markdown table of :func:`manylights_speed`'s result."""
-    lines = [f"`{result['scene']}`, {result['film'][0]}x{result['film'][1]}, "
-             f"{result['spp']} spp; medians of {result['repeats']} renders (wall / CPU ms); "
-             f"error: relative MSE against `envmap` + `direct` at {result['reference_spp']} "
+    lines = [f"`{result.scene}`, {result.film[0]}x{result.film[1]}, "
+             f"{result.spp} spp; medians of {result.repeats} renders (wall / CPU ms); "
+             f"error: relative MSE against `envmap` + `direct` at {result.reference_spp} "
              f"spp; shadow rays alone: share of `light_set_only`'s CPU time.", "",
              "| frame | lights | manylights ms | ns/light/sample | light_set_only ms | "
              "ns/light/sample | direct (lights) ms | shadow rays alone: rays, ms, share | "
              "manylights rel. MSE | envmap spp at equal error | envmap ms there | "
              "envmap / manylights |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in result["rows"]:
-        t, ns, eq = r["times"], r["ns_per_light_sample"], r["envmap_equal_error"]
-        cpu, rays = r["ns_per_light_sample_cpu"], r["shadow_rays_alone"]
-        spp = f"{eq['spp']:.0f}" + (" (extrapolated)" if eq["extrapolated"] else "") \
-            if eq["spp"] else "-"
+    for r in result.rows:
+        t, ns, eq = r.times, r.ns_per_light_sample, r.envmap_equal_error
+        cpu, rays = r.ns_per_light_sample_cpu, r.shadow_rays_alone
+        ml, lso, dl = t["manylights"], t["manylights_light_set_only"], t["direct_lights"]
+        spp = f"{eq.spp:.0f}" + (" (extrapolated)" if eq.extrapolated else "") \
+            if eq.spp else "-"
         lines.append(
-            f"| {r['frame']} | {r['lights']} | {t['manylights']['wall_ms']:.0f} / "
-            f"{t['manylights']['cpu_ms']:.0f} | {ns['manylights']:.2f} / {cpu['manylights']:.2f}"
-            f" | {t['manylights_light_set_only']['wall_ms']:.0f} / "
-            f"{t['manylights_light_set_only']['cpu_ms']:.0f} | "
+            f"| {r.frame} | {r.lights} | {ml.wall_ms:.0f} / {ml.cpu_ms:.0f} | "
+            f"{ns['manylights']:.2f} / {cpu['manylights']:.2f} | "
+            f"{lso.wall_ms:.0f} / {lso.cpu_ms:.0f} | "
             f"{ns['manylights_light_set_only']:.2f} / {cpu['manylights_light_set_only']:.2f} | "
-            f"{t['direct_lights']['wall_ms']:.0f} / {t['direct_lights']['cpu_ms']:.0f} | "
-            f"{rays['rays'] / 1e6:.1f} M, {rays['wall_ms']:.0f} / {rays['cpu_ms']:.0f}, "
-            f"{r['shadow_ray_share']:.0%} | "
-            f"{r['relative_mse']['manylights']:.2e} | {spp} | "
-            f"{_fmt(eq['wall_ms'])} | {_fmt(r['envmap_over_manylights'])} |")
+            f"{dl.wall_ms:.0f} / {dl.cpu_ms:.0f} | "
+            f"{rays.rays / 1e6:.1f} M, {rays.wall_ms:.0f} / {rays.cpu_ms:.0f}, "
+            f"{r.shadow_ray_share:.0%} | "
+            f"{r.relative_mse['manylights']:.2e} | {spp} | "
+            f"{_fmt(eq.wall_ms)} | {_fmt(r.envmap_over_manylights)} |")
     return "\n".join(lines)
 
 
 def flow_rows_change(sequences=SEQUENCES, resolution: tuple[int, int] = (512, 256),
-                     n_frames: int = 30) -> list[dict]:
+                     n_frames: int = 30) -> list[FlowRowsChange]:
     """What ``flow_rows`` (the one speed change that changes results) does to ``tsp``.
 
     Runs ``tsp`` with ``flow_rows=None`` (the flow at the preset's own levels, as before the
@@ -495,31 +790,32 @@ def flow_rows_change(sequences=SEQUENCES, resolution: tuple[int, int] = (512, 25
             sampler = OnlineSampler("tsp", **params)
             runs[name] = [sampler.step(f) for f in frames]
         old, new = runs["before"], runs["after"]
-        row = {"sequence": s, "resolution": list(resolution), "frames": len(frames),
-               "agreement": float(np.mean([agreement(a.labels, b.labels)
-                                           for a, b in zip(old[1:], new[1:], strict=True)])),
-               "agreement_frame_to_frame": float(np.mean(
-                   [agreement(a.labels, b.labels) for a, b in zip(old[1:], old[:-1],
-                                                                   strict=True)]))}
+        sides = {}
         for name, res in runs.items():
             k, kw = kept(res)
-            row[name] = {"ids_kept": k, "ids_kept_power": kw,
-                         "lights_median": float(np.median([len(r.lights) for r in res])),
-                         "flow_ms_median": float(np.median([r.timings_ms["flow"]
-                                                            for r in res[1:]]))}
-        out.append(row)
+            sides[name] = FlowRun(
+                ids_kept=k, ids_kept_power=kw,
+                lights_median=float(np.median([len(r.lights) for r in res])),
+                flow_ms_median=float(np.median([r.timings_ms["flow"] for r in res[1:]])))
+        out.append(FlowRowsChange(
+            sequence=s, resolution=list(resolution), frames=len(frames),
+            agreement=float(np.mean([agreement(a.labels, b.labels)
+                                     for a, b in zip(old[1:], new[1:], strict=True)])),
+            agreement_frame_to_frame=float(np.mean(
+                [agreement(a.labels, b.labels) for a, b in zip(old[1:], old[:-1], strict=True)])),
+            **sides))
     return out
 
 
-def worker(job: dict) -> dict:
+def worker(job: dict):
     """One measurement in this process: ``job["kind"]`` is ``time``, ``memory`` or
     ``render`` or ``flow_rows`` (see :func:`time_methods`, :func:`peak_memory`,
-    :func:`render_times`, :func:`flow_rows_change`)."""
+    :func:`render_times`, :func:`flow_rows_change`); their result, to print as JSON
+    (:func:`to_plain`)."""
     import mi_tspenv  # noqa: F401 - variant and plugins, before any Dr.Jit use
 
     if job["kind"] == "flow_rows":
-        return {"rows": flow_rows_change(job["sequences"], tuple(job["resolution"]),
-                                         int(job["frames"]))}
+        return flow_rows_change(job["sequences"], tuple(job["resolution"]), int(job["frames"]))
     if job["kind"] == "render":
         return render_times(job["sequence"], tuple(job["env_resolution"]), tuple(job["film"]),
                             int(job["frames"]), Path(job["scene"]))
@@ -531,8 +827,8 @@ def worker(job: dict) -> dict:
     return peak_memory(frames, methods[0], job.get("n_lights"))
 
 
-def _run_worker(job: dict, timeout: float) -> dict:
-    """Run :func:`worker` in a fresh Python process and return its result."""
+def _run_worker(job: dict, timeout: float):
+    """Run :func:`worker` in a fresh Python process and return its result as JSON data."""
     cmd = [sys.executable, "-m", "mi_tspenv.studies.bench", json.dumps(job)]
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     if proc.returncode != 0:
@@ -551,71 +847,69 @@ def growth_exponent(pixels: list[float], ms: list[float]) -> float | None:
     return float(np.polyfit(np.log(pixels), np.log(ms), 1)[0])
 
 
-def paper_ratios(runs: list[dict]) -> list[dict]:
+def paper_ratios(runs: list[Run]) -> list[PaperRatio]:
     """Per sequence that stands for one of the paper's and resolution: the paper's ms per
     frame (Table 1 / 120 frames) divided by ours, per stage and per method."""
     frames = PAPER_TABLE1["frames"]
     out = []
     for run in runs:
-        paper = PAPER_SEQUENCE.get(run["sequence"])
+        paper = PAPER_SEQUENCE.get(run.sequence)
         if paper is None:
             continue
         sec = PAPER_TABLE1["seconds"][paper]
-        ours = run["methods"]
-        row = {"sequence": run["sequence"], "paper_sequence": paper,
-               "resolution": run["resolution"], "speedup": {}}
+        ours = run.methods
+        speedup: dict[str, float] = {}
         flame_sec = PAPER_TABLE1["seconds"]["grace_flame"]
         tsp = ours.get("tsp")
         if tsp is not None:
-            st = tsp["stages_ms"]
+            st = tsp.stages_ms
             paper_total = sum(flame_sec[k] for k in ("tsp_flow", "tsp_superpixels",
                                                      "tsp_sampling"))
             sampling = st["mapping"] + st["merge_split"] + st["lights"]
-            row["speedup"]["tsp"] = paper_total * 1e3 / frames / tsp["ms_median"]
-            row["speedup"]["tsp_flow"] = flame_sec["tsp_flow"] * 1e3 / frames / st["flow"]
-            row["speedup"]["tsp_superpixels"] = (flame_sec["tsp_superpixels"] * 1e3 / frames
-                                                 / st["superpixels"])
-            row["speedup"]["tsp_sampling"] = flame_sec["tsp_sampling"] * 1e3 / frames / sampling
+            speedup["tsp"] = paper_total * 1e3 / frames / tsp.ms_median
+            speedup["tsp_flow"] = flame_sec["tsp_flow"] * 1e3 / frames / st["flow"]
+            speedup["tsp_superpixels"] = (flame_sec["tsp_superpixels"] * 1e3 / frames
+                                          / st["superpixels"])
+            speedup["tsp_sampling"] = flame_sec["tsp_sampling"] * 1e3 / frames / sampling
         for m in sec:  # the methods the paper timed
-            if m in ours and ours[m]["ms_median"] > 0:
-                row["speedup"][m] = sec[m] * 1e3 / frames / ours[m]["ms_median"]
-        out.append(row)
+            if m in ours and ours[m].ms_median > 0:
+                speedup[m] = sec[m] * 1e3 / frames / ours[m].ms_median
+        out.append(PaperRatio(run.sequence, paper, run.resolution, speedup))
     return out
 
 
-def method_ratios(runs: list[dict]) -> list[dict]:
+def method_ratios(runs: list[Run]) -> list[MethodRatio]:
     """``tsp``'s ms per frame over each baseline's, per sequence and resolution, next to the
     paper's (grace_flame: its tsp pipeline over each baseline's)."""
     sec = PAPER_TABLE1["seconds"]["grace_flame"]
     paper_tsp = sec["tsp_flow"] + sec["tsp_superpixels"] + sec["tsp_sampling"]
     out = []
     for run in runs:
-        ours = run["methods"]
+        ours = run.methods
         if "tsp" not in ours:
             continue
-        row = {"sequence": run["sequence"], "resolution": run["resolution"],
-               "tsp_over": {}, "paper_tsp_over": {}}
+        row = MethodRatio(run.sequence, run.resolution, {}, {})
         for m, r in ours.items():
-            if m != "tsp" and r["ms_median"] > 0:
-                row["tsp_over"][m] = ours["tsp"]["ms_median"] / r["ms_median"]
+            if m != "tsp" and r.ms_median > 0:
+                row.tsp_over[m] = ours["tsp"].ms_median / r.ms_median
                 if m in sec:
-                    row["paper_tsp_over"][m] = paper_tsp / sec[m]
+                    row.paper_tsp_over[m] = paper_tsp / sec[m]
         out.append(row)
     return out
 
 
-def summarize(runs: list[dict], memory: list[dict]) -> dict:
+def summarize(runs: list[Run], memory: list[MemoryRun]) -> Summary:
     """Growth exponents and the targets: tsp at 512x256 (issue 6), at 1024x512 and 2048x1024,
     against q2-tree on the same frames, its growth above 512x256, its first frame and its
     memory at 1024x512 and 2048x1024 (issue 12)."""
-    growth: dict[str, dict] = {}
+    growth: dict[str, Growth] = {}
     for m in ONLINE + OFFLINE:
         per_seq, local, above = {}, [], {}
-        for s in sorted({r["sequence"] for r in runs}):
-            rows = sorted((r for r in runs if r["sequence"] == s and m in r["methods"]),
-                          key=lambda r: r["pixels"])
-            px = [r["pixels"] for r in rows]
-            ms = [r["methods"][m]["ms_median"] for r in rows]
+        for s in sorted({r.sequence for r in runs}):
+            rows = sorted((r for r in runs if r.sequence == s and m in r.methods),
+                          key=lambda r: r.pixels)
+            px = [r.pixels for r in rows]
+            ms = [r.methods[m].ms_median for r in rows]
             e = growth_exponent(px, ms)
             if e is not None:
                 per_seq[s] = e
@@ -626,34 +920,33 @@ def summarize(runs: list[dict], memory: list[dict]) -> dict:
             if e is not None:
                 above[s] = e
         if per_seq:
-            growth[m] = {"per_sequence": per_seq,
-                         "median": float(np.median(list(per_seq.values()))),
-                         # between consecutive resolutions, the median over the sequences
-                         "local": [float(np.median(c)) for c in zip(*local, strict=True)],
-                         # fit over 512x256 and above, the median over the sequences
-                         "above_512x256": (float(np.median(list(above.values())))
-                                           if above else None)}
+            growth[m] = Growth(
+                per_sequence=per_seq, median=float(np.median(list(per_seq.values()))),
+                # between consecutive resolutions, the median over the sequences
+                local=[float(np.median(c)) for c in zip(*local, strict=True)],
+                # fit over 512x256 and above, the median over the sequences
+                above_512x256=float(np.median(list(above.values()))) if above else None)
+
+    tsps = [(r, r.methods["tsp"]) for r in runs if "tsp" in r.methods]
 
     def tsp_at(wh):
-        return [r["methods"]["tsp"]["ms_median"] for r in runs
-                if tuple(r["resolution"]) == wh and "tsp" in r["methods"]]
+        return [t.ms_median for r, t in tsps if tuple(r.resolution) == wh]
 
     def peak(wh):
-        return [m["peak_rss_mib"] for m in memory
-                if m["method"] == "tsp" and tuple(m["resolution"]) == wh]
+        return [m.peak_rss_mib for m in memory
+                if m.method == "tsp" and tuple(m.resolution) == wh]
 
     at512, mem1024, mem2048 = tsp_at((512, 256)), peak((1024, 512)), peak((2048, 1024))
-    over = [r["methods"]["tsp"]["over"]["q2tree"] for r in runs
-            if "tsp" in r["methods"] and r["methods"]["tsp"].get("over", {}).get("q2tree")]
-    first = [r["methods"]["tsp"]["ms_first"] / r["methods"]["tsp"]["ms_median"] for r in runs
-             if "tsp" in r["methods"] and r["methods"]["tsp"]["ms_median"] > 0
-             and r["pixels"] >= 512 * 256]
-    above = growth.get("tsp", {}).get("above_512x256")
+    over = [t.over["q2tree"] for _, t in tsps if (t.over or {}).get("q2tree")]
+    first = [t.ms_first / t.ms_median for r, t in tsps
+             if t.ms_median > 0 and r.pixels >= 512 * 256]
+    g_tsp = growth.get("tsp")
+    above = g_tsp.above_512x256 if g_tsp else None
     targets = {
         "tsp_ms_512x256": max(at512) if at512 else None,
         "tsp_ms_512x256_met": (max(at512) <= TARGET_MS) if at512 else None,
-        "tsp_growth_exponent": growth.get("tsp", {}).get("median"),
-        "tsp_growth_met": (growth["tsp"]["median"] <= 1.0) if "tsp" in growth else None,
+        "tsp_growth_exponent": g_tsp.median if g_tsp else None,
+        "tsp_growth_met": (g_tsp.median <= 1.0) if g_tsp else None,
         "tsp_peak_mib_1024x512": max(mem1024) if mem1024 else None,
         "tsp_peak_mib_1024x512_met": (max(mem1024) < TARGET_MIB) if mem1024 else None,
     }
@@ -673,87 +966,85 @@ def summarize(runs: list[dict], memory: list[dict]) -> dict:
         "tsp_peak_mib_2048x1024": max(mem2048) if mem2048 else None,
         "tsp_peak_mib_2048x1024_met": (max(mem2048) <= TARGET_MIB_2048) if mem2048 else None,
     })
-    return {"growth": growth, "targets": targets}
+    return Summary(growth, targets)
 
 
 # -- report ------------------------------------------------------------------------------------
 
 
-def format_table(result: dict) -> str:
+def _res(wh) -> str:
+    return f"{wh[0]}x{wh[1]}"
+
+
+def format_table(result: BenchResult) -> str:
     """A plain-text report of a benchmark result."""
     lines = []
     baselines = [m for m in ONLINE + OFFLINE if m != "tsp"]
-    for s in result["config"]["sequences"]:
+    for s in result.config.sequences:
         lines.append(f"\n{s}: ms per frame (median, wall clock; tsp per stage)")
         head = (["res", "reduce", "flow", "superpx", "mapping", "merge", "lights", "other", "tsp",
                  "tsp cpu", "tsp 1st", "lights#"] + baselines)
         lines.append(" ".join(f"{h:>9s}" for h in head))
-        for r in (r for r in result["runs"] if r["sequence"] == s):
-            t = r["methods"]["tsp"]
-            st = t["stages_ms"]
-            vals = [st[k] for k in (*STAGES, "other")] + [t["ms_median"], t["cpu_ms_median"],
-                                                          t["ms_first"], t["lights_median"]]
-            vals += [r["methods"][m]["ms_median"] if m in r["methods"] else float("nan")
+        for r in (r for r in result.runs if r.sequence == s):
+            t = r.methods["tsp"]
+            vals = [t.stages_ms[k] for k in (*STAGES, "other")] + [
+                t.ms_median, t.cpu_ms_median, t.ms_first, t.lights_median]
+            vals += [r.methods[m].ms_median if m in r.methods else float("nan")
                      for m in baselines]
-            res = f"{r['resolution'][0]}x{r['resolution'][1]}"
-            lines.append(f"{res:>9s} " + " ".join(f"{v:9.1f}" for v in vals))
+            lines.append(f"{_res(r.resolution):>9s} " + " ".join(f"{v:9.1f}" for v in vals))
     lines.append("\nspeed-up over the paper's Table 1 (its ms per frame / ours)")
-    for row in result["paper_ratios"]:
-        res = f"{row['resolution'][0]}x{row['resolution'][1]}"
-        items = ", ".join(f"{k} {v:,.0f}x" for k, v in row["speedup"].items())
-        lines.append(f"  {row['sequence']:6s} {res:>9s}: {items}")
+    for row in result.paper_ratios:
+        items = ", ".join(f"{k} {v:,.0f}x" for k, v in row.speedup.items())
+        lines.append(f"  {row.sequence:6s} {_res(row.resolution):>9s}: {items}")
     lines.append("\ntsp's time over each baseline's (ours; the paper's in brackets)")
-    for row in result["method_ratios"]:
-        res = f"{row['resolution'][0]}x{row['resolution'][1]}"
+    for row in result.method_ratios:
         items = ", ".join(
-            f"{m} {v:.2f}" + (f" [{row['paper_tsp_over'][m]:.0f}]" if m in row["paper_tsp_over"]
+            f"{m} {v:.2f}" + (f" [{row.paper_tsp_over[m]:.0f}]" if m in row.paper_tsp_over
                               else "")
-            for m, v in row["tsp_over"].items())
-        lines.append(f"  {row['sequence']:6s} {res:>9s}: {items}")
-    if result["memory"]:
+            for m, v in row.tsp_over.items())
+        lines.append(f"  {row.sequence:6s} {_res(row.resolution):>9s}: {items}")
+    if result.memory:
         lines.append("\npeak memory (MiB, resident; above the warmed-up process in brackets)")
-        for m in result["memory"]:
-            res = f"{m['resolution'][0]}x{m['resolution'][1]}"
-            lines.append(f"  {m['method']:9s} {m['sequence']:6s} {res:>9s}: "
-                         f"{m['peak_rss_mib']:7.0f} [{m['delta_rss_mib']:6.0f}]")
-    same = [r for r in result["runs"] if r["methods"]["tsp"].get("over")]
+        for m in result.memory:
+            lines.append(f"  {m.method:9s} {m.sequence:6s} {_res(m.resolution):>9s}: "
+                         f"{m.peak_rss_mib:7.0f} [{m.delta_rss_mib:6.0f}]")
+    same = [r for r in result.runs if r.methods["tsp"].over]
     if same:
         lines.append("\ntsp's time over each online baseline's on the same frames (median of "
                      "per-frame ratios, wall clock; CPU time in brackets)")
         for r in same:
-            t = r["methods"]["tsp"]
-            res = f"{r['resolution'][0]}x{r['resolution'][1]}"
-            items = ", ".join(f"{m} {v:.2f} [{t['cpu_over'][m]:.2f}]"
-                              for m, v in t["over"].items() if v is not None)
-            lines.append(f"  {r['sequence']:6s} {res:>9s}: {items}; first frame "
-                         f"{t['ms_first'] / t['ms_median']:.1f}x a steady one")
-    g = result["summary"]["growth"]
+            t = r.methods["tsp"]
+            items = ", ".join(f"{m} {v:.2f} [{t.cpu_over[m]:.2f}]"
+                              for m, v in t.over.items() if v is not None)
+            lines.append(f"  {r.sequence:6s} {_res(r.resolution):>9s}: {items}; first frame "
+                         f"{t.ms_first / t.ms_median:.1f}x a steady one")
+    g = result.summary.growth
     lines.append("\ngrowth exponent of ms per frame against pixels (1 = linear; between "
                  "consecutive resolutions in brackets): "
-                 + ", ".join(f"{m} {v['median']:.2f} ["
-                             + " ".join(f"{x:.2f}" for x in v["local"]) + "]"
+                 + ", ".join(f"{m} {v.median:.2f} ["
+                             + " ".join(f"{x:.2f}" for x in v.local) + "]"
                              for m, v in g.items()))
-    if result.get("render"):
-        r = result["render"]
-        lines.append(f"\nrender {r['scene']} {r['film'][0]}x{r['film'][1]}, "
-                     f"{r['lights_median']} lights: manylights "
-                     f"{r['manylights']['render_ms_median']:.1f} ms "
-                     f"({r['manylights']['rays_per_pixel']} shadow rays/px), envmap direct "
-                     f"{r['envmap']['render_ms_median']:.1f} ms ({r['envmap']['spp']} spp, "
-                     f"{r['envmap']['rays_per_pixel']} rays/px)")
-    if result.get("flow_rows_change"):
+    if result.render:
+        r = result.render
+        lines.append(f"\nrender {r.scene} {_res(r.film)}, "
+                     f"{r.lights_median} lights: manylights "
+                     f"{r.manylights.render_ms_median:.1f} ms "
+                     f"({r.manylights.rays_per_pixel} shadow rays/px), envmap direct "
+                     f"{r.envmap.render_ms_median:.1f} ms ({r.envmap.spp} spp, "
+                     f"{r.envmap.rays_per_pixel} rays/px)")
+    if result.flow_rows_change:
         lines.append("\nflow_rows=64 (default) against None (the flow before it): strata "
                      "agreement, ids kept (plain/power), lights, flow ms")
-        for r in result["flow_rows_change"]:
-            b, a = r["before"], r["after"]
+        for r in result.flow_rows_change:
+            b, a = r.before, r.after
             lines.append(
-                f"  {r['sequence']:6s} {r['resolution'][0]}x{r['resolution'][1]}: agree "
-                f"{r['agreement']:.3f} (frame to frame {r['agreement_frame_to_frame']:.3f}); "
-                f"ids {b['ids_kept']:.3f}/{b['ids_kept_power']:.3f} -> "
-                f"{a['ids_kept']:.3f}/{a['ids_kept_power']:.3f}; lights "
-                f"{b['lights_median']:.0f} -> {a['lights_median']:.0f}; flow "
-                f"{b['flow_ms_median']:.1f} -> {a['flow_ms_median']:.1f} ms")
-    tg = result["summary"]["targets"]
+                f"  {r.sequence:6s} {_res(r.resolution)}: agree "
+                f"{r.agreement:.3f} (frame to frame {r.agreement_frame_to_frame:.3f}); "
+                f"ids {b.ids_kept:.3f}/{b.ids_kept_power:.3f} -> "
+                f"{a.ids_kept:.3f}/{a.ids_kept_power:.3f}; lights "
+                f"{b.lights_median:.0f} -> {a.lights_median:.0f}; flow "
+                f"{b.flow_ms_median:.1f} -> {a.flow_ms_median:.1f} ms")
+    tg = result.summary.targets
     lines.append("\ntargets: " + ", ".join(f"{k} = {_fmt(v)}" for k, v in tg.items()))
     return "\n".join(lines)
 
@@ -762,17 +1053,17 @@ def _fmt(v) -> str:
     return f"{v:.2f}" if isinstance(v, float) else str(v)
 
 
-def chart_svg(result: dict, width: int = 640, height: int = 420) -> str:
+def chart_svg(result: BenchResult, width: int = 640, height: int = 420) -> str:
     """An SVG chart of ms per frame against pixels (log-log), one line per method (median
     over the sequences), with the 33 ms real-time line."""
     colours = {m: info(m).colour for m in ONLINE + OFFLINE}
-    res = sorted({tuple(r["resolution"]) for r in result["runs"]}, key=lambda r: r[0] * r[1])
+    res = sorted({tuple(r.resolution) for r in result.runs}, key=lambda r: r[0] * r[1])
     series = {}
     for m in colours:
         pts = []
         for wh in res:
-            v = [r["methods"][m]["ms_median"] for r in result["runs"]
-                 if tuple(r["resolution"]) == wh and m in r["methods"]]
+            v = [r.methods[m].ms_median for r in result.runs
+                 if tuple(r.resolution) == wh and m in r.methods]
             if v:
                 pts.append((wh[0] * wh[1], float(np.median(v))))
         if pts:
@@ -793,7 +1084,7 @@ def chart_svg(result: dict, width: int = 640, height: int = 420) -> str:
            f'font-family="sans-serif" font-size="12">',
            f'<rect width="{width}" height="{height}" fill="white"/>',
            f'<text x="{left}" y="18" font-size="14">ms per frame against resolution '
-           f'(median over {", ".join(result["config"]["sequences"])})</text>']
+           f'(median over {", ".join(result.config.sequences)})</text>']
     for e in range(ly0, ly1 + 1):
         y = py(10.0**e)
         out.append(f'<line x1="{left}" x2="{width - right}" y1="{y:.1f}" y2="{y:.1f}" '
@@ -849,8 +1140,9 @@ def machine() -> dict:
 
 def run_bench(resolutions=RESOLUTIONS, sequences=SEQUENCES, n_frames: int = 30,
               methods=ONLINE + OFFLINE, memory=ONLINE + OFFLINE, render: dict | None = None,
-              flow_rows: dict | None = None, progress=None, timeout: float = 1800.0) -> dict:
-    """Run the benchmark; returns the result that :func:`main` saves as JSON.
+              flow_rows: dict | None = None, progress=None,
+              timeout: float = 1800.0) -> BenchResult:
+    """Run the benchmark; returns the result that ``bench`` saves as JSON (:func:`to_plain`).
 
     Parameters
     ----------
@@ -875,53 +1167,47 @@ def run_bench(resolutions=RESOLUTIONS, sequences=SEQUENCES, n_frames: int = 30,
     methods = list(methods)
     if "tsp" not in methods:
         raise ValueError("methods: tsp is needed (the baselines take its light count)")
-    runs, mem = [], []
+    runs: list[Run] = []
+    mem: list[MemoryRun] = []
     with tempfile.TemporaryDirectory(prefix="mi_tspenv_bench_") as tmp:
         for s in sequences:
             for wh in resolutions:
                 frames = _frames(s, wh, n_frames)
                 path = Path(tmp) / f"{s}_{wh[0]}.npy"
                 np.save(path, frames)
-                res = _run_worker({"kind": "time", "frames_file": str(path),
-                                   "methods": methods}, timeout)
-                runs.append({"sequence": s, "resolution": list(wh), "pixels": wh[0] * wh[1],
-                             "frames": int(frames.shape[0]), "methods": res})
+                res = {m: MethodTime.from_dict(v) for m, v in _run_worker(
+                    {"kind": "time", "frames_file": str(path), "methods": methods},
+                    timeout).items()}
+                runs.append(Run(s, list(wh), wh[0] * wh[1], int(frames.shape[0]), res))
                 if progress:
-                    progress(f"{s} {wh[0]}x{wh[1]}: tsp {res['tsp']['ms_median']:.1f} ms/frame")
+                    progress(f"{s} {_res(wh)}: tsp {res['tsp'].ms_median:.1f} ms/frame")
                 np.save(path, frames[:3])
                 for m in (m for m in memory if m in methods):
-                    n = None if m == "tsp" else max(1, int(res["tsp"]["lights_median"]))
-                    r = _run_worker({"kind": "memory", "frames_file": str(path),
-                                     "methods": [m], "n_lights": n}, timeout)
-                    mem.append({"sequence": s, "resolution": list(wh), "method": m, **r})
+                    n = None if m == "tsp" else max(1, int(res["tsp"].lights_median))
+                    r = PeakMemory(**_run_worker({"kind": "memory", "frames_file": str(path),
+                                                  "methods": [m], "n_lights": n}, timeout))
+                    mem.append(MemoryRun(s, list(wh), m, r.peak_rss_mib, r.delta_rss_mib))
                 path.unlink()
-    result = {
-        "version": 1,
-        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        "machine": machine(),
-        "config": {"resolutions": [list(r) for r in resolutions], "sequences": list(sequences),
-                   "frames": n_frames, "methods": methods},
-        "paper_table1": PAPER_TABLE1,
-        "runs": runs,
-        "memory": mem,
-        "render": None,
-        "flow_rows_change": None,
-    }
+    created, host = time.strftime("%Y-%m-%dT%H:%M:%S%z"), machine()
+    render_result = None
     if render is not None:
         job = {"kind": "render", **render, "scene": str(render["scene"])}
-        result["render"] = _run_worker(job, timeout)
+        render_result = RenderTimes.from_dict(_run_worker(job, timeout))
         if progress:
             progress("render done")
+    flow = None
     if flow_rows is not None:
         job = {"kind": "flow_rows", **flow_rows}
-        result["flow_rows_change"] = _run_worker(job, timeout)["rows"]
+        flow = [FlowRowsChange.from_dict(r) for r in _run_worker(job, timeout)]
         if progress:
             progress("flow_rows change measured")
-    result["paper_ratios"] = paper_ratios(runs)
-    result["method_ratios"] = method_ratios(runs)
-    result["summary"] = summarize(runs, mem)
-    return result
+    return BenchResult(
+        version=1, created=created, machine=host,
+        config=BenchConfig([list(r) for r in resolutions], list(sequences), n_frames, methods),
+        paper_table1=PAPER_TABLE1, runs=runs, memory=mem, render=render_result,
+        flow_rows_change=flow, paper_ratios=paper_ratios(runs),
+        method_ratios=method_ratios(runs), summary=summarize(runs, mem))
 
 
 if __name__ == "__main__":  # a worker: python -m mi_tspenv.studies.bench JOB_JSON
-    print(json.dumps(worker(json.loads(sys.argv[1]))))
+    print(json.dumps(to_plain(worker(json.loads(sys.argv[1])))))
