@@ -143,3 +143,67 @@ def mean_and_anchor(rgb: np.ndarray, lab: np.ndarray, sa: np.ndarray, dirs: np.n
             best_dot[lb] = d
             best[lb] = i
     return mean, best
+
+
+@njit(cache=True)
+def mean_and_anchor_grid(rgb: np.ndarray, lab: np.ndarray, sa_rows: np.ndarray,
+                         st: np.ndarray, ct: np.ndarray, sphi: np.ndarray, cphi: np.ndarray,
+                         lum_w: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`mean_and_anchor` of a whole lat-long map, bit for bit, without its per-pixel
+    arrays: ``rgb`` ``(H, W, 3)``, ``lab`` ``(H, W)`` (any integer type), the solid angle of a
+    pixel of each row ``sa_rows`` and the pixel directions as the products
+    ``(st[r] sphi[c], ct[r], -st[r] cphi[c])`` (what :func:`mi_tspenv.sphere.pixel_directions`
+    holds, checked by the caller). Reads the frame and the labels only (at 2048x1024 about a
+    quarter of the memory traffic), and a run of pixels of one label is summed in registers
+    onto the label's running sums (the same additions in the same order)."""
+    h, w = lab.shape
+    acc = np.zeros((n, 7))  # weight sum, weighted mean (3), solid-angle mean (3)
+    for r in range(h):
+        sa = sa_rows[r]
+        s, dy = st[r], ct[r]
+        c = 0
+        while c < w:
+            lb = lab[r, c]
+            a0, a1, a2, a3 = acc[lb, 0], acc[lb, 1], acc[lb, 2], acc[lb, 3]
+            a4, a5, a6 = acc[lb, 4], acc[lb, 5], acc[lb, 6]
+            while c < w and lab[r, c] == lb:
+                dx, dz = s * sphi[c], -s * cphi[c]
+                y = rgb[r, c, 0] * lum_w[0] + rgb[r, c, 1] * lum_w[1] + rgb[r, c, 2] * lum_w[2]
+                wi = max(y, 0.0) * sa
+                a0 += wi
+                a1 += wi * dx
+                a2 += wi * dy
+                a3 += wi * dz
+                a4 += sa * dx
+                a5 += sa * dy
+                a6 += sa * dz
+                c += 1
+            acc[lb, 0], acc[lb, 1], acc[lb, 2], acc[lb, 3] = a0, a1, a2, a3
+            acc[lb, 4], acc[lb, 5], acc[lb, 6] = a4, a5, a6
+    mean = np.zeros((n, 3))
+    for j in range(n):
+        off = 1 if acc[j, 0] > 0.0 else 4
+        for k in range(3):
+            mean[j, k] = acc[j, off + k]
+        norm = np.sqrt(mean[j, 0] ** 2 + mean[j, 1] ** 2 + mean[j, 2] ** 2)
+        if norm > 1e-12:
+            for k in range(3):
+                mean[j, k] /= norm
+        else:
+            mean[j, 0], mean[j, 1], mean[j, 2] = 0.0, 1.0, 0.0
+    best = np.full(n, -1, np.int64)
+    best_dot = np.full(n, -np.inf)
+    for r in range(h):
+        s, dy = st[r], ct[r]
+        c = 0
+        while c < w:
+            lb = lab[r, c]
+            m0, m1, m2 = mean[lb, 0], mean[lb, 1], mean[lb, 2]
+            bd, bi = best_dot[lb], best[lb]
+            while c < w and lab[r, c] == lb:
+                d = (s * sphi[c]) * m0 + dy * m1 + (-s * cphi[c]) * m2
+                if d > bd:
+                    bd, bi = d, r * w + c
+                c += 1
+            best_dot[lb], best[lb] = bd, bi
+    return mean, best

@@ -253,6 +253,31 @@ def test_representative_pixels_equal_the_numpy_code():
     np.testing.assert_array_equal(best, ref_representative(dirs, lab, weight, sa, 25))
 
 
+@pytest.mark.parametrize("h", [16, 48, 256])
+def test_mean_and_anchor_on_the_grid_equals_the_per_pixel_kernel(h):
+    """The grid kernel (row and column direction factors, 2-D int32 labels) gives the per-pixel
+    kernel's means and anchors bit for bit, black strata and empty labels included."""
+    from mi_tspenv.lights import _direction_factors, _mean_and_anchor
+    from mi_tspenv.sphere import LUMINANCE
+
+    factors = _direction_factors(h)
+    assert factors is not None  # else the grid kernel is never used on this machine
+    lab = blobs(h, 30, h).astype(np.int32)
+    lab[lab == 7] = 8  # label 7: no pixel
+    rng = np.random.default_rng(h)
+    frame = (rng.random((h, 2 * h, 3)) ** 6 * 40).astype(np.float32)
+    frame[lab == 3] = 0.0  # a black stratum: solid-angle weighted
+    sa = np.repeat(row_solid_angles(h), 2 * h)
+    expect = lk.mean_and_anchor(frame.reshape(-1, 3), lab.ravel().astype(np.int64), sa,
+                                pixel_directions(h).reshape(-1, 3), LUMINANCE, 31)
+    got = lk.mean_and_anchor_grid(frame, lab, row_solid_angles(h), *factors, LUMINANCE, 31)
+    for a, b in zip(got, expect, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert got[1][7] == -1 and got[1][30] == -1
+    for a, b in zip(_mean_and_anchor(frame, lab, 31), expect, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_stray_pieces_over_some_pixels_equal_the_whole_map():
     from mi_tspenv.tsp.superpixels import enforce_connectivity
 

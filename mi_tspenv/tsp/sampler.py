@@ -180,7 +180,12 @@ class TSPSampler:
             stats = dict(strata.stats, n_superpixels=int(sp.ids.size), births=sp.births,
                          deaths=sp.deaths, **reseed, **target_stats)
             res = FrameLights(lights, labels, stats, timings)
-        self._last, self._last_frame, self._last_params = res, frame.copy(), params
+        self._last, self._last_params = res, params
+        if self._last_frame is not None and self._last_frame.shape == frame.shape \
+                and self._last_frame.dtype == frame.dtype:
+            np.copyto(self._last_frame, frame)  # into the last copy: no new pages
+        else:
+            self._last_frame = frame.copy()
         return res
 
     @property
