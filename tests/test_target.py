@@ -66,11 +66,38 @@ def test_merged_lights_keep_their_ids(runs):
     assert np.mean(kept) >= 0.8
 
 
-def test_strata_already_above_the_target_are_left_alone(frames, runs):
+def test_a_target_below_the_strata_error_splits_them(frames, runs):
+    """Below the merge-and-split's own error the strata are split until the target is met:
+    more lights than without a target, the error at or below it (also measured from every
+    pixel), powers exact, ids unique and mostly kept from frame to frame."""
+    before = [r.stats for r in run(frames, target_error=1.0)]  # nothing to merge or split
+    target = 0.6 * max(s["irradiance_error_before"] for s in before)
+    res = run(frames, target_error=target)
+    for frame, r, plain in zip(frames, res, runs[None], strict=True):
+        assert r.stats["target_splits"] > 0 and r.stats["target_merges"] == 0
+        assert len(r.lights) > len(plain.lights)
+        assert r.stats["irradiance_error"] <= target
+        assert irradiance_error(frame, r.lights) <= 1.25 * target
+        assert irradiance_error(frame, r.lights) < irradiance_error(frame, plain.lights)
+        np.testing.assert_allclose(r.lights.total_power(), frame_power(frame), rtol=1e-9)
+        n = len(r.lights)
+        assert np.bincount(r.labels.ravel(), minlength=n).min() > 0
+        assert np.unique(r.lights.ids).size == n
+    kept = [np.isin(a.lights.ids, b.lights.ids).mean() for a, b in zip(res[1:], res[:-1],
+                                                                       strict=True)]
+    assert np.mean(kept) >= 0.75
+
+
+def test_an_unreachable_target_splits_up_to_the_limit(frames, runs):
+    from mi_tspenv.tsp.target import SPLIT_LIMIT
+
     res = run(frames[:1], target_error=1e-7)[0]
-    assert len(res.lights) == len(runs[None][0].lights)
-    assert res.stats["target_merges"] == 0
-    assert res.stats["irradiance_error"] > 1e-7
+    k = res.stats["n_strata_before_target"]
+    assert k == len(runs[None][0].lights)
+    assert k < len(res.lights) <= SPLIT_LIMIT * k
+    assert res.stats["irradiance_error"] < 0.5 * res.stats["irradiance_error_before"]
+    capped = run(frames[:1], target_error=1e-7, max_lights=k + 10)[0]
+    assert len(capped.lights) <= k + 10
 
 
 def test_the_target_works_above_the_working_resolution():
@@ -85,3 +112,18 @@ def test_the_target_works_above_the_working_resolution():
 def test_bad_target_is_refused():
     with pytest.raises(ValueError, match="target_error"):
         mi_tspenv.OnlineSampler("tsp", target_error=0.0)
+
+
+def test_target_study_reports_both_directions(tmp_path):
+    from mi_tspenv.studies import target_study
+
+    res = target_study.study(("flame",), (64, 32), n_frames=2, targets=(1e-4, 0.05),
+                             progress=lambda *_: None)
+    rows = {r["target"]: r for r in res["rows"]}
+    assert rows[1e-4]["splits_median"] > 0 and rows[0.05]["splits_median"] == 0
+    assert rows[1e-4]["lights_median"] > rows[None]["lights_median"] > rows[0.05]["lights_median"]
+    assert rows[0.05]["met"] == 1.0
+    target_study.write(res, tmp_path, "cmd")
+    md = (tmp_path / "TARGET.md").read_text()
+    assert md.count("| flame |") == 3 and "| met | splits |" in md
+    assert len((tmp_path / "target_study.csv").read_text().splitlines()) == 4

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 #: Targets of the curve (relative irradiance error), and the sequences.
-TARGETS = (0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1)
+TARGETS = (0.0003, 0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1)
 SEQUENCES = ("flame", "room", "sunsky")
 #: Rows of the study's reference irradiance.
 CHECK_ROWS = 128
@@ -32,18 +32,21 @@ def run(frames: list[np.ndarray], target: float | None) -> dict:
     from ..tsp.target import light_set_error
 
     sampler = OnlineSampler("tsp", target_error=target)
-    counts, errors, kept, ms, prev = [], [], [], [], None
+    counts, errors, kept, ms, splits, prev = [], [], [], [], [], None
     for f in frames:
         t0 = time.perf_counter()
         res = sampler.step(f)
         ms.append((time.perf_counter() - t0) * 1e3)
         counts.append(len(res.lights))
+        splits.append(int(res.stats.get("target_splits", 0)))
         errors.append(light_set_error(f, res.lights, rows=CHECK_ROWS))
         if prev is not None and len(res.lights):
             kept.append(float(np.isin(res.lights.ids, prev).mean()))
         prev = res.lights.ids
         ms[-1] = res.timings_ms.get("target", 0.0)
-    return {"target": target, "counts": counts, "errors": errors,
+    met = None if target is None else float(np.mean([e <= target for e in errors]))
+    return {"target": target, "counts": counts, "errors": errors, "splits": splits,
+            "met": met, "splits_median": float(np.median(splits)),
             "lights_median": float(np.median(counts)), "error_median": float(np.median(errors)),
             "error_max": float(np.max(errors)), "ids_kept": float(np.mean(kept)) if kept else None,
             "target_ms_median": float(np.median(ms))}
@@ -67,16 +70,18 @@ def study(sequences=SEQUENCES, resolution: tuple[int, int] = (512, 256), n_frame
 
 
 def to_csv(result: dict) -> str:
-    """The curve as CSV: sequence, target, lights (median, min, max), error (median, max), ids
-    kept, target ms."""
+    """The curve as CSV: sequence, target, lights (median, min, max), error (median, max),
+    fraction of frames at or below the target, splits (median), ids kept, target ms."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["sequence", "target_error", "lights_median", "lights_min", "lights_max",
-                "error_median", "error_max", "ids_kept", "target_ms_median"])
+                "error_median", "error_max", "met", "splits_median", "ids_kept",
+                "target_ms_median"])
     for r in result["rows"]:
         w.writerow([r["sequence"], "" if r["target"] is None else r["target"],
                     r["lights_median"], min(r["counts"]), max(r["counts"]),
                     f"{r['error_median']:.6f}", f"{r['error_max']:.6f}",
+                    "" if r["met"] is None else f"{r['met']:.3f}", r["splits_median"],
                     "" if r["ids_kept"] is None else f"{r['ids_kept']:.4f}",
                     f"{r['target_ms_median']:.2f}"])
     return buf.getvalue()
@@ -93,17 +98,22 @@ def markdown(result: dict, command: str) -> str:
         "`target`: `tsp`'s `target_error` (none: the merge-and-split's own strata). `error`: "
         "relative error of the irradiance the lights give over 256 normals, against the "
         f"frame at {CHECK_ROWS} rows (median and largest over the frames). `kept`: fraction of "
-        "lights whose id was on the previous frame. `ms`: the target step per frame.",
+        "lights whose id was on the previous frame. `met`: fraction of the frames whose error is "
+        "at or below the target. `splits`: median strata split per frame (a target below the "
+        "merge-and-split's own error splits its strata; above it, they are merged). `ms`: the "
+        "target step per frame.",
         "",
-        "| sequence | target | lights (median, min-max) | error (median / max) | kept | ms |",
-        "|---|---|---|---|---|---|",
+        "| sequence | target | lights (median, min-max) | error (median / max) | met | splits "
+        "| kept | ms |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in result["rows"]:
         t = "none" if r["target"] is None else f"{r['target']:g}"
         kept = "" if r["ids_kept"] is None else f"{r['ids_kept']:.3f}"
+        met = "" if r["met"] is None else f"{r['met']:.2f}"
         lines.append(f"| {r['sequence']} | {t} | {r['lights_median']:.0f} ({min(r['counts'])}-"
                      f"{max(r['counts'])}) | {r['error_median']:.4f} / {r['error_max']:.4f} | "
-                     f"{kept} | {r['target_ms_median']:.1f} |")
+                     f"{met} | {r['splits_median']:.0f} | {kept} | {r['target_ms_median']:.1f} |")
     return "\n".join(lines) + "\n"
 
 

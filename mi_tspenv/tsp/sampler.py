@@ -65,8 +65,8 @@ class TSPSampler:
         ``refine_boundaries``): frames taller than ``work_rows`` are sampled at that working
         resolution and their strata brought back to the input pixels, whose powers make the
         lights (:mod:`~mi_tspenv.tsp.resolution`), or of
-        :class:`~mi_tspenv.tsp.target.TargetParams` (``target_error``, ``error_normals``): as
-        few lights as keep the irradiance error at or below ``target_error``
+        :class:`~mi_tspenv.tsp.target.TargetParams` (``target_error``, ``error_normals``): the
+        strata merged or split until the irradiance error is at or below ``target_error``
         (:mod:`~mi_tspenv.tsp.target`). The flicker remedies (``subpixel_directions``,
         ``track_hysteresis`` with ``hysteresis_contrast``, ``steady_generators``) are on by
         default and off in ``preset="paper"``; ``subpixel_flow``, ``reseed_local`` and
@@ -171,7 +171,7 @@ class TSPSampler:
                            else anchor_directions(work.shape[0], h))
                 labels, lights, target_stats, self._target_state = apply_target(
                     work, strata.labels, strata.ids, self.target_params, self._target_state,
-                    make, centres)
+                    make, centres, self._new_id, params.max_lights)
                 timings["target"] = (time.perf_counter() - t2) * 1e3
             if work is not frame:
                 timings["reduce"] = t_reduce * 1e3

@@ -22,9 +22,15 @@ group keeps the id of the member that led it on the previous frame while that me
 whose mean direction falls outside the union is not made; the lights themselves are then made
 from the merged strata as usual (exact powers, a direction inside each). The merge-and-split's
 own strata, and what it leaves for the next frame, are unchanged: the target only decides how
-many of them are lit as one. When those strata are already above the target (too few
-superpixels for it), nothing is merged and ``stats["irradiance_error"]`` says how far they are;
-more ``n_superpixels`` give more strata to start from.
+many of them are lit as one.
+
+When those strata are already above the target, they are **split** instead
+(:func:`split_to_target`): the stratum whose light is furthest from its own irradiance is cut
+in two by a luminance-weighted 2-means of its pixel directions, and so on until the target is
+met (at most :data:`SPLIT_LIMIT` times the strata, or ``max_lights``); the larger part keeps
+the stratum's id and the other takes the id the same split gave on the previous frame. So the
+target is reached from either side: ``stats["target_merges"]`` or ``stats["target_splits"]``
+says which way, and ``stats["irradiance_error"]`` how close the lights made are.
 """
 
 from __future__ import annotations
@@ -53,6 +59,8 @@ REFERENCE_ROWS = 128
 #: fraction of the target (one that was: at or below the target), so that a group is not
 #: made and unmade from frame to frame by small changes of the error.
 NEW_MERGE_MARGIN = 0.9
+#: A split makes at most this many times the merge-and-split's strata (unless ``max_lights``).
+SPLIT_LIMIT = 4
 #: Times the merges are made again against a lower target when the lights made from them are
 #: above the target (see :func:`apply_target`).
 ATTEMPTS = 3
@@ -90,12 +98,16 @@ class TargetState:
     group_of
         Stratum id -> id of its merged group.
     goal
-        The target the merges were made against (at most the target; see
+        The target the merges or splits were made against (at most the target; see
         :func:`apply_target`).
+    children
+        Stratum id -> the ids its split parts took, in the order of the splits (the next
+        frame's splits of that stratum take them again).
     """
 
     group_of: dict[int, int] = field(default_factory=dict)
     goal: float | None = None
+    children: dict[int, list[int]] = field(default_factory=dict)
 
 
 @lru_cache(maxsize=4)
@@ -295,15 +307,142 @@ def merge_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
     new_ids = ids[best]
     new_state = TargetState({int(ids[s]): int(new_ids[group[s]]) for s in range(k)})
     stats = {"irradiance_error": err, "irradiance_error_before": before,
-             "target_merges": merges, "n_strata_before_target": k, "n_strata": int(roots.size)}
+             "target_merges": merges, "target_splits": 0, "n_strata_before_target": k,
+             "n_strata": int(roots.size)}
     return group[labels].astype(np.int32), new_ids, stats, new_state
 
 
 
+def _split_in_two(d: np.ndarray, wts: np.ndarray) -> np.ndarray | None:
+    """Sides (bool) of a weighted 2-means of the directions ``d`` ``(P, 3)``: started on the
+    plane through their weighted mean across their widest spread, two Lloyd steps; None when
+    a side is empty."""
+    m = wts @ d / wts.sum()
+    x = d - m
+    _, vec = np.linalg.eigh((x * wts[:, None]).T @ x)
+    side = x @ vec[:, -1] > 0.0
+    for _ in range(2):
+        if side.all() or not side.any():
+            return None
+        ca, cb = wts[side] @ d[side], wts[~side] @ d[~side]
+        side = d @ ca / np.linalg.norm(ca) >= d @ cb / np.linalg.norm(cb)
+    return None if side.all() or not side.any() else side
+
+
+def split_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs: np.ndarray,
+                    y: np.ndarray, centres: np.ndarray | None, ref: np.ndarray,
+                    params: TargetParams, state: TargetState, new_id, max_strata: int
+                    ) -> tuple[np.ndarray, np.ndarray, dict, TargetState]:
+    """Split strata until the irradiance error is at or below the target.
+
+    The stratum whose own light is furthest from its own irradiance (the norm over the normals
+    of ``E_s - E_light``) is cut in two (a luminance-weighted 2-means of its pixel directions,
+    :func:`_split_in_two`), each part lit by one light at its mean direction (placed as
+    :func:`merge_to_target` places a merged one), and so on while the error is above the
+    target, the split lowers it and there are fewer than ``max_strata`` strata. A split that
+    does not lower the error is undone and that stratum left whole.
+
+    Parameters
+    ----------
+    labels, ids, power, dirs, centres, ref, params, state
+        As for :func:`merge_to_target` (``power`` and ``dirs`` of the lights made).
+    y
+        ``(P,)`` ``Y dOmega`` of every pixel of ``labels``.
+    new_id
+        ``new_id() -> int``: a fresh persistent id (for a part that had none on the last frame).
+    max_strata
+        Most strata to end with.
+
+    Returns
+    -------
+    labels, ids, stats, state
+        As for :func:`merge_to_target`; ``stats["target_splits"]`` counts the splits. The part
+        with more power keeps its stratum's id, the other takes the id the same split gave on
+        the last frame (``state.children``), else a new one.
+    """
+    normals = fibonacci_directions(int(params.error_normals))
+    h, w = labels.shape
+    k = ids.size
+    flat = labels.ravel()
+    pix_dirs = pixel_directions(h).reshape(-1, 3)
+    sa = flat_solid_angles(h)
+    cos = _cosines(int(params.error_normals), h)
+    order = np.argsort(flat, kind="stable")
+    starts = np.searchsorted(flat[order], np.arange(k + 1))
+    members = [order[starts[i]:starts[i + 1]] for i in range(k)]
+    lobes = list(_lobes(np.asarray(power, np.float64), dirs, normals))
+    total = np.sum(lobes, axis=0)
+    before = err = relative_error(total, ref)
+    target = float(params.target_error)
+
+    def own_error(idx: np.ndarray, lobe: np.ndarray) -> float:
+        e = cos[:, idx] @ y[idx].astype(np.float32) - lobe
+        return float(np.sqrt(e @ e))
+
+    def lit(idx: np.ndarray) -> np.ndarray:
+        """The irradiance of one light for the pixels ``idx``, placed as a merged one."""
+        wts = np.maximum(y[idx], 0.0)
+        m = (wts if wts.sum() > 0 else sa[idx]) @ pix_dirs[idx]
+        norm = np.sqrt(m @ m)
+        if not norm > 0:
+            return np.zeros(len(normals))
+        r, c = direction_to_pixel(m / norm, h)
+        d = m / norm if centres is None else centres[r, c]
+        return np.maximum(normals @ d, 0.0) * wts.sum()
+
+    heap = [(-own_error(members[i], lobes[i]), i) for i in range(k) if members[i].size > 1]
+    heapq.heapify(heap)
+    new_ids = [int(s) for s in ids.tolist()]
+    used = set(new_ids)
+    count = {s: 0 for s in new_ids}
+    children: dict[int, list[int]] = {}
+    splits = 0
+    while heap and err > target and len(members) < max_strata:
+        _, i = heapq.heappop(heap)
+        idx = members[i]
+        wts = np.maximum(y[idx], 0.0)
+        side = _split_in_two(pix_dirs[idx], wts if wts.sum() > 0 else sa[idx])
+        if side is None:
+            continue
+        a, b = idx[side], idx[~side]
+        if y[a].sum() < y[b].sum():
+            a, b = b, a
+        la, lb = lit(a), lit(b)
+        trial = total - lobes[i] + la + lb
+        e = relative_error(trial, ref)
+        if not e < err:
+            continue
+        total, err = trial, e
+        members[i], lobes[i] = a, la
+        members.append(b)
+        lobes.append(lb)
+        parent = new_ids[i]
+        prev = state.children.get(parent, [])
+        n_done = count.get(parent, 0)
+        child = prev[n_done] if n_done < len(prev) and prev[n_done] not in used else new_id()
+        used.add(child)
+        count[parent] = n_done + 1
+        children.setdefault(parent, []).append(child)
+        new_ids.append(child)
+        for j, part in ((i, a), (len(members) - 1, b)):
+            if part.size > 1:
+                heapq.heappush(heap, (-own_error(part, lobes[j]), j))
+        splits += 1
+    out = np.empty(h * w, np.int32)
+    for j, idx in enumerate(members):
+        out[idx] = j
+    stats = {"irradiance_error": err, "irradiance_error_before": before, "target_merges": 0,
+             "target_splits": splits, "n_strata_before_target": k, "n_strata": len(members)}
+    return (out.reshape(h, w), np.array(new_ids, dtype=ids.dtype), stats,
+            TargetState({s: s for s in new_ids}, children=children))
+
+
 def apply_target(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray, params: TargetParams,
-                 state: TargetState, make, centres: np.ndarray | None
+                 state: TargetState, make, centres: np.ndarray | None, new_id=None,
+                 max_lights: int | None = None
                  ) -> tuple[np.ndarray, LightSet, dict, TargetState]:
-    """:func:`merge_to_target` of a frame's strata, checked with the lights they make.
+    """:func:`merge_to_target` or :func:`split_to_target` of a frame's strata, checked with the
+    lights they make.
 
     Parameters
     ----------
@@ -319,21 +458,29 @@ def apply_target(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray, params:
     centres
         Where a light falling in each pixel of ``frame`` is made (see
         :func:`merge_to_target`).
+    new_id
+        ``new_id() -> int``: a fresh persistent id, for split parts (None: strata are never
+        split, only merged).
+    max_lights
+        Most lights a split may make (None: :data:`SPLIT_LIMIT` times the strata).
 
     Returns
     -------
     labels, lights, stats, state
-        The strata and lights made, ``stats`` of :func:`merge_to_target` (with
-        ``irradiance_error`` the error of the lights made) and the state for the next frame.
+        The strata and lights made, ``stats`` of :func:`merge_to_target` or
+        :func:`split_to_target` (with ``irradiance_error`` the error of the lights made) and
+        the state for the next frame.
 
     Notes
     -----
-    The lights made can light a little differently from the merges' estimate. So their error is
-    measured, and when it is above the target the merges are made again against a
-    proportionally lower goal (up to :data:`ATTEMPTS` times; then the strata are left
-    unmerged). The goal carries over to the next frame (and rises back towards the target by
-    5 % a frame while the lights made stay below 90 % of it), so the count does not jump
-    between frames that need a lower goal and frames that do not.
+    When the merge-and-split's own lights are at or below the target, strata are merged;
+    above it, split. The lights made can light a little differently from the estimate. So
+    their error is measured, and when it is above the target the merges or splits are made
+    again against a proportionally lower goal (up to :data:`ATTEMPTS` times; then merges are
+    not made, and the last splits are kept: the most lights the limit allows). The goal
+    carries over to the next frame (and rises back towards the target by 5 % a frame while
+    the lights made stay below 90 % of it), so the count does not jump between frames that
+    need a lower goal and frames that do not.
     """
     from ._strata_kernels import weighted_label_sums
 
@@ -344,28 +491,55 @@ def apply_target(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray, params:
     full, lights = make(labels, ids)
     power = lights.power @ LUMINANCE
     h = frame.shape[0]
-    moments = weighted_label_sums(labels.ravel().astype(np.int64),
-                                  (frame.reshape(-1, 3) @ LUMINANCE) * flat_solid_angles(h),
-                                  pixel_directions(h).reshape(-1, 3), ids.size)
+    y = (frame.reshape(-1, 3) @ LUMINANCE) * flat_solid_angles(h)
 
     def error(ls: LightSet) -> float:
         return relative_error(_lobes(ls.power @ LUMINANCE, ls.directions, normals).sum(0), ref)
 
     goal = target if state.goal is None else min(target, state.goal)
-    for _ in range(ATTEMPTS):
-        merged, new_ids, stats, new_state = merge_to_target(
-            labels, ids, power, lights.directions, moments, centres, ref,
-            replace(params, target_error=goal), state)
-        if stats["target_merges"] == 0:
-            break
-        out, made = make(merged, new_ids)
-        err = error(made)
-        if err <= target:
-            stats["irradiance_error"] = err
-            new_state.goal = goal if err > 0.9 * target else min(target, 1.05 * goal)
-            return out, made, stats, new_state
-        goal *= 0.9 * target / err
-    stats = {"irradiance_error": error(lights), "irradiance_error_before": error(lights),
-             "target_merges": 0, "n_strata_before_target": int(ids.size),
+    start = error(lights)
+    if start > target and new_id is not None:
+        fresh: list[int] = []  # the new ids of the first attempt, taken again by the next
+        taken = [0]
+
+        def new_id_once() -> int:
+            if taken[0] == len(fresh):
+                fresh.append(int(new_id()))
+            taken[0] += 1
+            return fresh[taken[0] - 1]
+
+        limit = SPLIT_LIMIT * int(ids.size) if max_lights is None else int(max_lights)
+        for attempt in range(ATTEMPTS):
+            taken[0] = 0
+            split, new_ids, stats, new_state = split_to_target(
+                labels, ids, power, lights.directions, y, centres, ref,
+                replace(params, target_error=goal), state, new_id_once, limit)
+            if stats["target_splits"] == 0:
+                break
+            out, made = make(split, new_ids)
+            err = error(made)
+            if err <= target or attempt == ATTEMPTS - 1:
+                stats["irradiance_error"] = err
+                new_state.goal = goal if err > 0.9 * target else min(target, 1.05 * goal)
+                return out, made, stats, new_state
+            goal *= 0.9 * target / err
+    elif start <= target:
+        moments = weighted_label_sums(labels.ravel().astype(np.int64), y,
+                                      pixel_directions(h).reshape(-1, 3), ids.size)
+        for _ in range(ATTEMPTS):
+            merged, new_ids, stats, new_state = merge_to_target(
+                labels, ids, power, lights.directions, moments, centres, ref,
+                replace(params, target_error=goal), state)
+            if stats["target_merges"] == 0:
+                break
+            out, made = make(merged, new_ids)
+            err = error(made)
+            if err <= target:
+                stats["irradiance_error"] = err
+                new_state.goal = goal if err > 0.9 * target else min(target, 1.05 * goal)
+                return out, made, stats, new_state
+            goal *= 0.9 * target / err
+    stats = {"irradiance_error": start, "irradiance_error_before": start,
+             "target_merges": 0, "target_splits": 0, "n_strata_before_target": int(ids.size),
              "n_strata": int(ids.size)}
     return full, lights, stats, TargetState({int(s): int(s) for s in ids.tolist()}, goal)
