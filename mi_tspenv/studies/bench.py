@@ -482,12 +482,16 @@ def time_methods(frames: np.ndarray, methods: list[str]) -> dict[str, MethodTime
 
 
 def _warm_up(methods: list[str]) -> None:
-    """Run every method on two tiny frames: imports done, compiled kernels loaded."""
+    """Run every method on two tiny frames: imports done, compiled kernels loaded (for ``tsp``
+    also those of its working resolution, which frames above ``work_rows`` take: without,
+    the first such frame paid their loading, 0.1-1.5 s)."""
     from ..methods import sample_sequence
 
     tiny = [np.full((8, 16, 3), v, np.float32) for v in (1.0, 2.0)]
     for m in methods:
         sample_sequence(tiny, m, n_lights=None if m == "tsp" else 4)
+        if m == "tsp":
+            sample_sequence(tiny, m, work_rows=4)
 
 
 def peak_memory(frames: np.ndarray, method: str, n_lights: int | None) -> PeakMemory:
