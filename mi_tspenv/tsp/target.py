@@ -370,6 +370,7 @@ def split_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
     order = np.argsort(flat, kind="stable")
     starts = np.searchsorted(flat[order], np.arange(k + 1))
     members = [order[starts[i]:starts[i + 1]] for i in range(k)]
+    pw = [float(p) for p in np.asarray(power, np.float64)]
     lobes = list(_lobes(np.asarray(power, np.float64), dirs, normals))
     total = np.sum(lobes, axis=0)
     before = err = relative_error(total, ref)
@@ -379,8 +380,9 @@ def split_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
         e = cos[:, idx] @ y[idx].astype(np.float32) - lobe
         return float(np.sqrt(e @ e))
 
-    def lit(idx: np.ndarray) -> np.ndarray:
-        """The irradiance of one light for the pixels ``idx``, placed as a merged one."""
+    def lit(idx: np.ndarray, p: float) -> np.ndarray:
+        """The irradiance of a light of power ``p`` for the pixels ``idx``, placed as a merged
+        one."""
         wts = np.maximum(y[idx], 0.0)
         m = (wts if wts.sum() > 0 else sa[idx]) @ pix_dirs[idx]
         norm = np.sqrt(m @ m)
@@ -388,7 +390,7 @@ def split_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
             return np.zeros(len(normals))
         r, c = direction_to_pixel(m / norm, h)
         d = m / norm if centres is None else centres[r, c]
-        return np.maximum(normals @ d, 0.0) * wts.sum()
+        return np.maximum(normals @ d, 0.0) * p
 
     heap = [(-own_error(members[i], lobes[i]), i) for i in range(k) if members[i].size > 1]
     heapq.heapify(heap)
@@ -405,9 +407,13 @@ def split_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
         if side is None:
             continue
         a, b = idx[side], idx[~side]
-        if y[a].sum() < y[b].sum():
-            a, b = b, a
-        la, lb = lit(a), lit(b)
+        ya, yb = wts[side].sum(), wts[~side].sum()
+        if ya < yb:
+            a, b, ya, yb = b, a, yb, ya
+        # the parts share the light's power (exact at the input resolution) as the working
+        # pixels share it
+        pa = pw[i] * (ya / (ya + yb)) if ya + yb > 0 else pw[i] * (a.size / idx.size)
+        la, lb = lit(a, pa), lit(b, pw[i] - pa)
         trial = total - lobes[i] + la + lb
         e = relative_error(trial, ref)
         if not e < err:
@@ -416,6 +422,8 @@ def split_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
         members[i], lobes[i] = a, la
         members.append(b)
         lobes.append(lb)
+        pw.append(pw[i] - pa)
+        pw[i] = pa
         parent = new_ids[i]
         prev = state.children.get(parent, [])
         n_done = count.get(parent, 0)
