@@ -14,8 +14,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from mi_tspenv.report import charts
-
 #: Colours the screenshot must contain (tsp's red, envmap's cyan: chart marks and lines).
 CHART_RGB = ((0xD6, 0x27, 0x28), (0x17, 0xBE, 0xCF))
 
@@ -48,6 +46,15 @@ def test_build_self_contained(results, tmp_path, capsys):
                   "structured IS", "envmap, seed per frame", "PU21-SSIM per frame",
                   "one light per pixel"):
         assert title in html
+    # the chart files of results/charts: matplotlib SVG, labels as text, the budgets on the
+    # speed-accuracy points, times at the realistic film
+    pareto = (results / "charts" / "flame-spheres_pareto_rmse.svg").read_text()
+    assert pareto.startswith("<svg") and "<script" not in pareto
+    assert ">x1</text>" in pareto and ">x2</text>" in pareto and "1280x720" in pareto
+    assert ">tsp (lights)</text>" in pareto
+    frames_e = (results / "charts" / "flame-spheres_frames_E.svg").read_text()
+    assert ">flame-spheres: E(t) (Eq. 9) per frame (x1)</text>" in frames_e
+    assert len(list((results / "charts").glob("*.svg"))) == 14
     capsys.readouterr()
     assert main(["--results", str(tmp_path / "missing"), "--out", str(out)]) == 2
     assert "summary.json" in capsys.readouterr().err
@@ -86,10 +93,15 @@ def test_dashboard_of_evaluate_output(tmp_path, capsys):
     assert "<script" not in html.lower()
     assert html.count("<svg") == 7  # 4 per-frame charts, 3 speed-accuracy charts
     assert "my&lt;run" in html and "my<run" not in html and "reference2" in html
-    # each per-frame chart: a line per run in the run's colour (every value > 0, so the log
-    # charts have no gap either; E(t) starts at frame 1: two points)
-    for i in range(2):
-        assert html.count(f'stroke="{charts.run_colour(i)}" stroke-width="1.6"') == 4
+    # the charts name each run in their legend: the 4 per-frame ones and the RMSE and E(t)
+    # speed-accuracy ones (uniform frames: PU-SSIM 1, an error of 0 has no place on a log
+    # axis); the speed-accuracy points are labelled with the runs' light counts
+    for name in ("my&lt;run", "other"):
+        assert html.count(f">{name}</text>") == 6, name
+    assert html.count(">8 lights</text>") == 2 * 2
+    # each chart's ids are its own (c<i>-...), so no chart draws another's markers or clips
+    ids = re.findall(r'\bid="([^"]+)"', html)
+    assert len(ids) == len(set(ids)) and all(i.startswith("c") for i in ids)
     # the table: one row per run and the floor; "my<run" (fastest) is on every front,
     # "other" (slower, worse RMSE, steadier) on the E(t) front only
     assert html.count("<tr") == 1 + 2 + 1
@@ -106,27 +118,6 @@ def test_dashboard_of_evaluate_output(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "summary.json" in err and "Traceback" not in err
     assert not (tmp_path / "b.html").exists()
-
-
-def test_chart_helpers():
-    assert charts.family("tsp-lights-x0.5") == "tsp"
-    assert charts.family("tsp-strata-x2") == "tsp-strata"
-    assert charts.family("envmap-frame-x1") == "envmap-frame"
-    assert charts.family("q2tree-lights-x4") == "q2tree"
-    assert charts.budget_of("sis-lights-x0.5") == 0.5 and charts.budget_of("reference") is None
-    assert charts.linear_ticks(0.0, 1.0)[0] <= 0.0 and charts.linear_ticks(0.0, 1.0)[-1] >= 1.0
-    t = charts.log_ticks(3e-3, 0.2)
-    assert t[0] <= 3e-3 and t[-1] >= 0.2 and len(t) <= 10
-    svg = charts.scatter_chart([{"name": "a<b", "colour": "#ff0000",
-                                 "points": [(1.0, 0.1, "x1"), (2.0, 0.05, "x2")]}],
-                               [(1.0, 0.1), (2.0, 0.05)], "t", "x", "y", floor=0.01)
-    assert svg.startswith("<svg") and "a&lt;b" in svg and "noise floor" in svg
-    line = charts.line_chart([{"name": "s", "colour": "#00ff00", "xs": [0, 1, 2],
-                               "ys": [1.0, float("nan"), 2.0]}], "t", "x", "y")
-    assert "<polyline" not in line  # a gap leaves no segment of two points
-    line = charts.line_chart([{"name": "s", "colour": "#00ff00", "xs": [0, 1, 2],
-                               "ys": [1.0, 1.5, 2.0]}], "t", "x", "y")
-    assert line.count("<polyline") == 1
 
 
 def _chromium() -> str | None:

@@ -129,7 +129,8 @@ def non_negative_int(text: str, name: str) -> int:
 def run_main(prog: str, fn: Callable[[list[str]], int], argv: Sequence[str] | None) -> int:
     """Run ``fn(argv)``, mapping bad input to one stderr line and exit status 2.
 
-    ``UsageError``, ``ValueError`` and ``FileNotFoundError`` are bad input; a
+    ``UsageError``, ``ValueError`` and ``FileNotFoundError`` are bad input, and so is a
+    missing optional extra (:class:`~mi_tspenv.report.charts.MissingExtra`); a
     ``KeyboardInterrupt`` gives status 130.
     """
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -138,6 +139,13 @@ def run_main(prog: str, fn: Callable[[list[str]], int], argv: Sequence[str] | No
     except (UsageError, ValueError, FileNotFoundError) as e:
         msg = " ".join(str(e).split()) or type(e).__name__
         print(f"{prog}: error: {msg}", file=sys.stderr)
+        return 2
+    except ImportError as e:
+        from ..report.charts import MissingExtra
+
+        if not isinstance(e, MissingExtra):
+            raise
+        print(f"{prog}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"{prog}: interrupted", file=sys.stderr)

@@ -1,15 +1,16 @@
 """The dashboard: one self-contained HTML page of a study's results.
 
-Everything is inline: the charts are SVG drawn from ``frames.csv`` and ``summary.json``
-(:mod:`~mi_tspenv.report.charts`), the pictures are PNG files of ``figures/`` embedded as
-``data:`` URLs, the style is one ``<style>`` element, and there is no script. The page loads
-nothing from the network.
+Everything is inline: the charts are SVG drawn by matplotlib from ``frames.csv`` and
+``summary.json`` (:mod:`~mi_tspenv.report.charts`), the pictures are PNG files of
+``figures/`` embedded as ``data:`` URLs, the style is one ``<style>`` element, and there is
+no script. The page loads nothing from the network.
 """
 
 from __future__ import annotations
 
 import base64
 import json
+import re
 import time
 from html import escape
 from pathlib import Path
@@ -43,6 +44,18 @@ nav a { margin-right: 10px; }
 def _data_url(path: Path) -> str:
     kind = "jpeg" if path.suffix.lower() in (".jpg", ".jpeg") else "png"
     return f"data:image/{kind};base64," + base64.b64encode(path.read_bytes()).decode("ascii")
+
+
+def inline_svgs(svgs: dict[str, str]) -> dict[str, str]:
+    """The charts made fit to share one page: every ``id`` (and every reference to one) of
+    the ``i``-th chart gets the prefix ``c<i>-``, so no chart uses another's definitions."""
+    out = {}
+    for i, (name, svg) in enumerate(svgs.items()):
+        p = f"c{i}-"
+        svg = re.sub(r'\bid="', f'id="{p}', svg)
+        svg = svg.replace('href="#', f'href="#{p}').replace("url(#", f"url(#{p}")
+        out[name] = svg
+    return out
 
 
 def image_size(path: Path) -> tuple[int, int]:
@@ -149,7 +162,7 @@ def build_dashboard(results: str | Path, out: str | Path) -> Path:
             raise ValueError(f"--results: {results / 'summary.json'}: neither a study's "
                              "summary (combos) nor evaluate's (runs)")
         return _write(out, _runs_page(summary, rows, results))
-    svgs = charts.study_charts(summary, rows)
+    svgs = inline_svgs(charts.study_charts(summary, rows))
     cfg = summary["config"]
     ref = summary["reference"]
     seqs = list(dict.fromkeys(c["sequence"] for c in summary["combos"]))
@@ -201,8 +214,11 @@ def build_dashboard(results: str | Path, out: str | Path) -> Path:
     for c in summary["combos"]:
         name = c["combo"]
         h += [f'<h2 id="{escape(name)}">{escape(name)}</h2>',
-              "<h3>Speed against accuracy (one point per method and budget; circled: Pareto "
-              "front; dashed: noise floor)</h3>", '<div class="charts">']
+              "<h3>Speed against accuracy (one point per method and budget, labelled with the "
+              "budget; circled: Pareto front; dotted: noise floor; times per frame at "
+              f"{charts.REALISTIC_FILM[0]}x{charts.REALISTIC_FILM[1]}: the render time measured "
+              f"at {cfg['film'][0]}x{cfg['film'][1]} scaled by the pixel count)</h3>",
+              '<div class="charts">']
         h += [svgs[f"{name}_pareto_{m}"] for m in ("rmse", "pu_ssim", "E")]
         if f"{name}_pareto_pixels_rmse" in svgs:
             h += ["</div>", "<h3>Light sets against one light per pixel</h3>",
@@ -242,7 +258,7 @@ def _write(out: str | Path, lines: list[str]) -> Path:
 def _runs_page(summary: dict, rows: list[dict], results: Path) -> list[str]:
     """The page of ``evaluate``'s output: a user's own runs against one reference (per-frame
     charts, speed against accuracy, every run's table)."""
-    svgs = charts.runs_charts(summary, rows)
+    svgs = inline_svgs(charts.runs_charts(summary, rows))
     ref = summary.get("reference") or {}
     floor = " Noise floor: a second reference (reference2 in the table)." \
         if summary.get("floor") else ""
@@ -255,8 +271,9 @@ def _runs_page(summary: dict, rows: list[dict], results: Path) -> list[str]:
          f"as compared by evaluate.{floor} Built {time.strftime('%Y-%m-%d %H:%M')}.</p>",
          "<h2>Per frame, against the reference</h2>", '<div class="charts">']
     h += [svgs[f"frames_{m}"] for m in ("ssim", "rmse", "pu_ssim", "E")]
-    h += ["</div>", "<h2>Speed against accuracy (one point per run; circled: Pareto front; "
-          "dashed: noise floor)</h2>", '<div class="charts">']
+    h += ["</div>", "<h2>Speed against accuracy (one point per run, labelled with its budget; "
+          "circled: Pareto front; dotted: noise floor; times as measured)</h2>",
+          '<div class="charts">']
     h += [svgs[f"pareto_{m}"] for m in ("rmse", "pu_ssim", "E")]
     h += ["</div>", "<h2>Every run (* on a Pareto front)</h2>", _runs_table(summary),
           "</body></html>"]
