@@ -55,6 +55,12 @@ def test_build_self_contained(results, tmp_path, capsys):
     frames_e = (results / "charts" / "flame-spheres_frames_E.svg").read_text()
     assert ">flame-spheres: E(t) (Eq. 9) per frame (x1)</text>" in frames_e
     assert len(list((results / "charts").glob("*.svg"))) == 14
+    # a video per method at x1 (the constant-budget baselines aside), H.264, named by the page
+    names = sorted(p.name for p in (tmp_path / "dash_videos").iterdir())
+    assert len(names) == html.count("<video ") == 9
+    assert "flame-spheres_tsp-lights-x1.mp4" in names
+    assert 'src="dash_videos/flame-spheres_tsp-lights-x1.mp4"' in html
+    assert "Video: h264" in probe(tmp_path / "dash_videos" / names[0])
     capsys.readouterr()
     assert main(["--results", str(tmp_path / "missing"), "--out", str(out)]) == 2
     assert "summary.json" in capsys.readouterr().err
@@ -71,6 +77,41 @@ def _grey_run(path: Path, values, ms: float, info: dict) -> Path:
             {"frame": t, "lights": 8, "sample_ms": ms, "render_ms": ms}))
     (path / "run.json").write_text(json.dumps(info))
     return path
+
+
+def probe(video: Path) -> str:
+    """ffmpeg's line describing the video stream of a file."""
+    import imageio_ffmpeg
+
+    proc = subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-i", str(video)],
+                          capture_output=True, text=True, timeout=60)
+    return next(ln for ln in proc.stderr.splitlines() if "Video:" in ln)
+
+
+def check_video(video: Path, values, ref: float) -> None:
+    """A side-by-side video of uniform 16 x 16 frames ``values[t]`` against a uniform
+    reference ``ref``: H.264 yuv420p, 3 frames of 584 x 214 (panels enlarged 12 times under a
+    22-row title strip), each panel the colour it should have."""
+    import imageio_ffmpeg
+
+    from mi_tspenv.render.outputs import tonemap
+    from mi_tspenv.report.videos import DIFF_FULL, difference_colours
+
+    stream = probe(video)
+    assert "Video: h264" in stream and "yuv420p" in stream and "584x214" in stream, stream
+    gen = imageio_ffmpeg.read_frames(str(video))
+    meta = gen.__next__()
+    assert meta["codec"] == "h264" and tuple(meta["size"]) == (584, 214)
+    frames = [np.frombuffer(f, np.uint8).reshape(214, 584, 3).astype(int) for f in gen]
+    assert len(frames) == len(values)
+    grey = np.ones((1, 1, 3), np.float32)
+    for img, v in zip(frames, values, strict=True):
+        want = [tonemap(v * grey)[0, 0], tonemap(ref * grey)[0, 0],
+                difference_colours(v * grey, ref * grey, DIFF_FULL * ref)[0, 0]]
+        for i, colour in enumerate(want):
+            x = i * (192 + 4) + 96
+            got = img[22 + 96, x]
+            assert np.abs(got - colour.astype(int)).max() <= 12, (v, i, got, colour)
 
 
 def test_dashboard_of_evaluate_output(tmp_path, capsys):
@@ -109,6 +150,14 @@ def test_dashboard_of_evaluate_output(tmp_path, capsys):
     assert pareto == {"rmse": ["my<run"], "pu_ssim": ["my<run"], "E": ["my<run", "other"]}
     assert "my&lt;run *" in html and "other *" in html
     assert not list(out.parent.glob(".dash.html.*"))
+    # a video per run, H.264 that the page names by a relative path: run | reference | diff
+    for name, value in (("my_run", 0.55), ("other", 0.6)):
+        video = out.parent / "dash_videos" / f"{name}.mp4"
+        assert f'src="dash_videos/{name}.mp4"' in html
+        check_video(video, [value, 0.7 if name == "my_run" else 0.62, value], 0.5)
+    assert sorted(p.name for p in (out.parent / "dash_videos").iterdir()) == [
+        "my_run.mp4", "other.mp4"]
+    assert html.count("<video ") == 2
     # not a summary of either kind: one line, status 2
     (tmp_path / "bad").mkdir()
     (tmp_path / "bad" / "summary.json").write_text("{}")
@@ -160,3 +209,66 @@ def test_browser_loads_it(results, tmp_path):
     for colour in CHART_RGB:
         near = (np.abs(rgb - np.array(colour)).sum(axis=2) < 40).sum()
         assert near > 30, f"screenshot shows no chart pixels of colour {colour}"
+
+
+#: Reports, in the DOM, whether the page's first video loaded (a page of the test's own, in
+#: the dashboard's folder: the dashboard itself has no script).
+PLAYER = """<!DOCTYPE html><html><body><video id="v" src="SRC" muted preload="auto"></video>
+<pre id="out">pending</pre><script>
+const v = document.getElementById("v"), o = document.getElementById("out");
+v.addEventListener("loadeddata", () => {
+  o.textContent = "loaded " + v.videoWidth + "x" + v.videoHeight + " " + v.duration; });
+v.addEventListener("error", () => { o.textContent = "error " + (v.error && v.error.code); });
+</script></body></html>"""
+
+
+def test_browser_plays_the_dashboard_videos(tmp_path):
+    """Chromium decodes the video the dashboard names (H.264 in a <video>), and shows the
+    page with it. Runs wherever the chromium binary is (CI installs it: see .ci/run)."""
+    from mi_tspenv.cli.dashboard import main
+    from mi_tspenv.cli.evaluate import main as evaluate
+
+    browser = _chromium()
+    if browser is None:
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail("chromium is not installed (CI must install it: see .ci/run)")
+        pytest.skip("chromium not found (apt-get install chromium); runs in CI")
+    ref = _grey_run(tmp_path / "ref", [0.5] * 4, 50.0, {"method": "envmap"})
+    run = _grey_run(tmp_path / "tsp", [0.55, 0.7, 0.55, 0.6], 1.0, {"method": "tsp"})
+    assert evaluate(["--runs", str(run), "--reference", str(ref), "--out",
+                     str(tmp_path / "ev")]) == 0
+    page = tmp_path / "page" / "dash.html"
+    assert main(["--results", str(tmp_path / "ev"), "--out", str(page)]) == 0
+    src = re.search(r'<video [^>]*src="([^"]+)"', page.read_text()).group(1)
+    assert src == "dash_videos/tsp.mp4"
+    player = page.parent / "player.html"
+    player.write_text(PLAYER.replace("SRC", src))
+    log = _run_chromium(browser, ["--allow-file-access-from-files",
+                                  "--virtual-time-budget=8000", "--dump-dom",
+                                  player.resolve().as_uri()])
+    m = re.search(r'<pre id="out">([^<]*)</pre>', log)
+    assert m and m.group(1).startswith("loaded 584x214 "), log[-2000:]
+    assert float(m.group(1).split()[-1]) == pytest.approx(4 / 12, abs=0.05)  # 4 frames, 12 fps
+    shot = tmp_path / "shot.png"
+    _run_chromium(browser, [f"--screenshot={shot}", "--window-size=1200,1400",
+                            page.resolve().as_uri()])
+    import cv2
+
+    img = cv2.imread(str(shot), cv2.IMREAD_COLOR)
+    assert img is not None and img.shape[:2] == (1400, 1200)
+    assert img.astype(np.int32).std() > 20  # charts drawn, not a blank page
+
+
+def _run_chromium(browser: str, args: list[str]) -> str:
+    """Run headless Chromium with a fresh profile; its stdout and stderr."""
+    profile = tempfile.mkdtemp(prefix="chromium-profile-")
+    try:
+        proc = subprocess.run(
+            [browser, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
+             "--no-first-run", "--disable-background-networking", "--disable-component-update",
+             "--disable-sync", f"--user-data-dir={profile}", *args],
+            capture_output=True, text=True, timeout=180)
+    finally:
+        shutil.rmtree(profile, ignore_errors=True)
+    assert proc.returncode == 0, (proc.stdout + proc.stderr)[-2000:]
+    return proc.stdout + proc.stderr

@@ -6,8 +6,9 @@ reader (or a resumed run) never sees a half-written file.
 
 from __future__ import annotations
 
+import itertools
 import os
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +17,7 @@ from ..fileio import atomic_path, atomic_write_bytes, write_json
 from ..frameio import write_exr
 
 __all__ = ["atomic_write_bytes", "write_json", "tonemap", "write_png", "write_frame",
-           "frame_done", "write_mp4"]
+           "frame_done", "write_mp4", "encode_mp4"]
 
 #: Tone-mapping operators for the PNGs.
 TONEMAPS = ("reinhard", "clip")
@@ -97,7 +98,26 @@ def _read_rgb(path: str) -> np.ndarray:
 
 def write_mp4(path: str | os.PathLike, pngs: Sequence[str | os.PathLike], fps: float = 24.0
               ) -> None:
-    """Encode PNG frames into an H.264 MP4 that browsers play in ``<video>``, atomically.
+    """Encode PNG frames into an H.264 MP4 that browsers play in ``<video>``, atomically
+    (:func:`encode_mp4` of the images).
+
+    Raises
+    ------
+    ValueError
+        When there is no frame, a frame is not a readable image, or ``fps`` is not > 0.
+    OSError
+        When ffmpeg fails.
+    """
+    pngs = [str(p) for p in pngs]
+    if not pngs:
+        raise ValueError("mp4: no frames to encode")
+    encode_mp4(path, (_read_rgb(p) for p in pngs), fps)
+
+
+def encode_mp4(path: str | os.PathLike, frames: Iterable[np.ndarray], fps: float = 24.0
+               ) -> None:
+    """Encode RGB frames (``(H, W, 3)`` uint8) into an H.264 MP4 that browsers play in
+    ``<video>``, atomically.
 
     The encoder is the ffmpeg binary that imageio-ffmpeg ships: libx264, ``yuv420p``, the
     index at the front of the file (``+faststart``). yuv420p needs even dimensions, so an odd
@@ -109,7 +129,7 @@ def write_mp4(path: str | os.PathLike, pngs: Sequence[str | os.PathLike], fps: f
     Raises
     ------
     ValueError
-        When there is no frame, a frame is not a readable image, or ``fps`` is not > 0.
+        When there is no frame, or ``fps`` is not > 0 (and whatever ``frames`` raises).
     OSError
         When ffmpeg fails.
     """
@@ -119,12 +139,13 @@ def write_mp4(path: str | os.PathLike, pngs: Sequence[str | os.PathLike], fps: f
     import cv2
     import imageio_ffmpeg
 
-    pngs = [str(p) for p in pngs]
-    if not pngs:
-        raise ValueError("mp4: no frames to encode")
     if not fps > 0:
         raise ValueError(f"fps: the MP4 frame rate must be > 0, got {fps}")
-    h, w = _read_rgb(pngs[0]).shape[:2]
+    frames = iter(frames)
+    first = next(frames, None)
+    if first is None:
+        raise ValueError("mp4: no frames to encode")
+    h, w = first.shape[:2]
     pad = ((0, h % 2), (0, w % 2), (0, 0))
     with tempfile.TemporaryDirectory(prefix="mi_tspenv_mp4.") as tmpdir:
         video = os.path.join(tmpdir, "video.mp4")
@@ -134,8 +155,8 @@ def write_mp4(path: str | os.PathLike, pngs: Sequence[str | os.PathLike], fps: f
             output_params=["-movflags", "+faststart"])
         try:
             writer.send(None)
-            for p in pngs:
-                img = _read_rgb(p)
+            for img in itertools.chain([first], frames):
+                img = np.asarray(img, dtype=np.uint8)[..., :3]
                 if img.shape[:2] != (h, w):
                     img = cv2.resize(img, (w, h))
                 writer.send(np.ascontiguousarray(np.pad(img, pad, mode="edge")))

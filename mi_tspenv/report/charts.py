@@ -265,6 +265,7 @@ def scatter_figure(groups: Sequence[dict], front: Sequence[tuple[float, float]],
             ax.axhline(floor, color="#000000", linestyle=":", linewidth=1.0,
                        label="noise floor")
         if drawn:
+            ax.margins(x=0.12, y=0.1)  # room for the labels of the outermost points
             if log_x:
                 ax.set_xscale("log")
             if log_y:

@@ -3,7 +3,11 @@
 Everything is inline: the charts are SVG drawn by matplotlib from ``frames.csv`` and
 ``summary.json`` (:mod:`~mi_tspenv.report.charts`), the pictures are PNG files of
 ``figures/`` embedded as ``data:`` URLs, the style is one ``<style>`` element, and there is
-no script. The page loads nothing from the network.
+no script. The page loads nothing from the network. The one exception to "inline": the
+side-by-side videos (run | reference | difference, H.264, :mod:`~mi_tspenv.report.videos`)
+are files in ``<page>_videos/`` beside the page, which it names by relative paths (a study's
+videos at x1, an evaluation's of every run), made from the render folders that
+``summary.json`` names, when they are there.
 """
 
 from __future__ import annotations
@@ -12,8 +16,10 @@ import base64
 import json
 import re
 import time
+from collections.abc import Sequence
 from html import escape
 from pathlib import Path
+from urllib.parse import quote
 
 from ..fileio import atomic_write_bytes
 from . import charts, tables
@@ -38,6 +44,9 @@ img.fig { border: 1px solid #ddd; background: #fff; image-rendering: pixelated;
           max-width: 100%; height: auto; }
 .note { color: #555; font-size: 12px; max-width: 1100px; }
 nav a { margin-right: 10px; }
+.videos { display: flex; flex-wrap: wrap; gap: 10px; }
+.videos figure { margin: 0; font-size: 12px; }
+.videos video { border: 1px solid #ddd; background: #000; image-rendering: pixelated; }
 """
 
 
@@ -123,6 +132,50 @@ def _runs_table(combo: dict) -> str:
     return "\n".join(out)
 
 
+def video_dir(out: str | Path) -> Path:
+    """The folder of a page's videos: ``<stem>_videos`` beside the page ``out``."""
+    out = Path(out)
+    return out.parent / f"{out.stem}_videos"
+
+
+def _videos(entries: Sequence[tuple[str, str, str | None]], ref_dir: str | None, out: Path,
+            prefix: str = "") -> list[str]:
+    """The ``<video>`` elements of runs against their reference, writing the videos.
+
+    ``entries`` are ``(name, label, run folder)``; a run whose folder (or the reference's) is
+    not found gets a line saying so instead of a video.
+    """
+    from .videos import safe_name, side_by_side
+
+    if not entries:
+        return []
+    folder = video_dir(out)
+    h = ['<div class="videos">']
+    missing = []
+    cache: dict = {}
+    for name, label, run_dir in entries:
+        if not (run_dir and ref_dir and Path(run_dir).is_dir() and Path(ref_dir).is_dir()):
+            missing.append(label)
+            continue
+        file = folder / f"{safe_name(prefix + name)}.mp4"
+        try:
+            v = side_by_side(run_dir, ref_dir, file, label, ref_cache=cache)
+        except FileNotFoundError:
+            v = None
+        if v is None:
+            missing.append(label)
+            continue
+        src = f"{quote(folder.name)}/{quote(file.name)}"
+        h.append(f'<figure><video controls loop muted playsinline preload="metadata" '
+                 f'width="{v["width"]}" height="{v["height"]}" src="{escape(src)}"></video>'
+                 f"<figcaption>{escape(label)}: {v['frames']} frames</figcaption></figure>")
+    h.append("</div>")
+    if missing:
+        h.append(f'<p class="note">No video of {escape(", ".join(missing))}: the render '
+                 f"folders (or the reference's, {escape(str(ref_dir))}) are not here.</p>")
+    return h
+
+
 def build_dashboard(results: str | Path, out: str | Path) -> Path:
     """Write the dashboard of a results folder.
 
@@ -133,7 +186,7 @@ def build_dashboard(results: str | Path, out: str | Path) -> Path:
         ``evaluate``'s output folder (``summary.json``, ``frames.csv``): its runs get the
         per-frame and speed-accuracy charts and the table.
     out
-        The HTML file to write.
+        The HTML file to write; the videos go to :func:`video_dir` of it.
 
     Returns
     -------
@@ -161,7 +214,7 @@ def build_dashboard(results: str | Path, out: str | Path) -> Path:
         if not isinstance(summary.get("runs"), list):
             raise ValueError(f"--results: {results / 'summary.json'}: neither a study's "
                              "summary (combos) nor evaluate's (runs)")
-        return _write(out, _runs_page(summary, rows, results))
+        return _write(out, _runs_page(summary, rows, results, Path(out)))
     svgs = inline_svgs(charts.study_charts(summary, rows))
     cfg = summary["config"]
     ref = summary["reference"]
@@ -233,6 +286,16 @@ def build_dashboard(results: str | Path, out: str | Path) -> Path:
                   "paper's protocol for Figures 7-9)</h3>", '<div class="charts">']
             h += [svgs[f"{name}_frames_pixels_{m}"] for m in ("ssim", "rmse", "pu_ssim", "E")]
         h += ["</div>", "<h3>Every run (* on a Pareto front)</h3>", _runs_table(c)]
+        x1 = [r for r in c["runs"] if charts.budget_of(r["run"]) == 1.0
+              and not charts.family(r).endswith("-const")]
+        x1.sort(key=lambda r: charts.ORDER.index(charts.family(r))
+                if charts.family(r) in charts.ORDER else len(charts.ORDER))
+        if x1:
+            h += ["<h3>Videos at x1: method | reference | difference (played in a loop; the "
+                  "difference in luminance, black where equal)</h3>"]
+            h += _videos([(r["run"], charts.LABELS.get(charts.family(r), r["run"]),
+                           r.get("dir")) for r in x1], c["reference"].get("dir"), Path(out),
+                         prefix=f"{name}_")
         for rel in figures.get(name, []):
             p = results / rel
             if not p.is_file():
@@ -255,7 +318,7 @@ def _write(out: str | Path, lines: list[str]) -> Path:
     return out
 
 
-def _runs_page(summary: dict, rows: list[dict], results: Path) -> list[str]:
+def _runs_page(summary: dict, rows: list[dict], results: Path, out: Path) -> list[str]:
     """The page of ``evaluate``'s output: a user's own runs against one reference (per-frame
     charts, speed against accuracy, every run's table)."""
     svgs = inline_svgs(charts.runs_charts(summary, rows))
@@ -276,5 +339,9 @@ def _runs_page(summary: dict, rows: list[dict], results: Path) -> list[str]:
           '<div class="charts">']
     h += [svgs[f"pareto_{m}"] for m in ("rmse", "pu_ssim", "E")]
     h += ["</div>", "<h2>Every run (* on a Pareto front)</h2>", _runs_table(summary),
-          "</body></html>"]
+          "<h2>Videos: run | reference | difference (played in a loop; the difference in "
+          "luminance, black where equal)</h2>"]
+    h += _videos([(r["run"], r["run"], r.get("dir")) for r in summary["runs"]],
+                 ref.get("dir"), out)
+    h.append("</body></html>")
     return h
