@@ -123,6 +123,24 @@ def test_study_pareto_times_at_the_realistic_film():
         assert charts.LABELS[m] in frames
 
 
+def test_fixed_render_cost_is_set_apart_before_scaling():
+    """The fixed cost of a render call (the intercept of render time against light count over
+    the manylights runs) is not multiplied by the pixel ratio."""
+    runs = [{"run": f"tsp-lights-x{k}", "integrator": "manylights", "lights": n,
+             "render_ms": 2.0 + 0.1 * n, "sample_ms": 1.0} for k, n in ((1, 10), (2, 20), (4, 40))]
+    runs.append({"run": "envmap-fixed-x1", "integrator": "direct", "lights": 10,
+                 "render_ms": 50.0, "sample_ms": 0.1})
+    fixed = charts.fixed_render_ms(runs)
+    assert fixed == pytest.approx(2.0)
+    assert charts.frame_time_ms(runs[1], 100.0, fixed) == pytest.approx(1.0 + 2.0 + 100 * 2.0)
+    assert charts.frame_time_ms(runs[3], 100.0, fixed) == pytest.approx(0.1 + 2.0 + 100 * 48.0)
+    # clamped: never below 0 nor above the fastest render; one light count: no fit
+    steep = [{**r, "render_ms": 0.5 * r["lights"] - 4.0} for r in runs[:3]]
+    assert charts.fixed_render_ms(steep) == 0.0
+    assert charts.fixed_render_ms(runs[:1]) == 0.0
+    assert charts.frame_time_ms({"time_ms": 7.0, "sample_ms": 1, "render_ms": 6}) == 7.0
+
+
 def test_missing_matplotlib_is_one_clear_error(monkeypatch):
     import sys
 

@@ -11,11 +11,13 @@ searched and the charts inlined in the dashboard; the output is deterministic (n
 hash salt).
 
 The speed-accuracy charts of a study give each run's time per frame at :data:`REALISTIC_FILM`
-(1280x720): its sampling time plus its render time measured at the study's film, scaled by the
-ratio of pixel counts (a render's cost is linear in the pixels at a given spp and light count;
-the fixed cost of a render call is scaled too, so small films overstate it a little). The
-studies render small films so that the quality comparison runs in minutes; at those sizes the
-sampling time dominates, which no user sees at a real film size.
+(1280x720): its sampling time, plus its render time measured at the study's small film scaled
+by the ratio of pixel counts, the fixed cost of a render call set apart first
+(:func:`fixed_render_ms`: the intercept of render time against light count over the study's
+``manylights`` runs of the scene, at four budgets each; a render's cost is otherwise linear in
+pixels, samples and lights). The studies render small films so that the quality comparison
+runs in minutes; at those sizes sampling and the fixed cost dominate, which no user sees at a
+real film size. An evaluation's runs (a user's own, at their film) keep their measured times.
 """
 
 from __future__ import annotations
@@ -315,33 +317,50 @@ def film_scale(film: Sequence[int] | None, to: Sequence[int] = REALISTIC_FILM) -
     return (to[0] * to[1]) / max(1, int(film[0]) * int(film[1]))
 
 
-def frame_time_ms(run: dict, scale: float = 1.0) -> float:
+def fixed_render_ms(runs: Sequence[dict]) -> float:
+    """The fixed cost of one render call at a study's film: the intercept of a least-squares
+    line of ``render_ms`` against ``lights`` over the ``manylights`` runs (whose cost is that
+    intercept plus a cost per light), clamped to ``[0, the smallest render_ms]``; 0 with fewer
+    than two light counts."""
+    pts = [(float(r["lights"]), float(r["render_ms"])) for r in runs
+           if r.get("integrator") == "manylights" and r.get("lights") is not None
+           and r.get("render_ms") is not None and math.isfinite(float(r["render_ms"]))]
+    if len({x for x, _ in pts}) < 2:
+        return 0.0
+    mx = sum(x for x, _ in pts) / len(pts)
+    my = sum(y for _, y in pts) / len(pts)
+    slope = sum((x - mx) * (y - my) for x, y in pts) / sum((x - mx) ** 2 for x, _ in pts)
+    return min(max(my - slope * mx, 0.0), min(y for _, y in pts))
+
+
+def frame_time_ms(run: dict, scale: float = 1.0, fixed_ms: float = 0.0) -> float:
     """A run's time per frame: its ``time_ms`` at ``scale`` 1, else its sampling time plus
-    ``scale`` times its render time (NaN when missing)."""
+    ``fixed_ms`` plus ``scale`` times the rest of its render time (NaN when missing)."""
     s, r, t = run.get("sample_ms"), run.get("render_ms"), run.get("time_ms")
     if scale == 1.0 and t is not None:
         return float(t)
     if s is None or r is None:
         return math.nan
-    return float(s) + scale * float(r)
+    fixed = min(float(fixed_ms), float(r))
+    return float(s) + fixed + scale * (float(r) - fixed)
 
 
-def pareto_groups(runs: Sequence[dict], metric: str, scale: float = 1.0
-                  ) -> tuple[list[dict], list[tuple]]:
+def pareto_groups(runs: Sequence[dict], metric: str, scale: float = 1.0,
+                  fixed_ms: float = 0.0) -> tuple[list[dict], list[tuple]]:
     """Scatter groups (one per family, points in budget order, labelled ``x<budget>``) and the
-    Pareto points, with times from :func:`frame_time_ms` at ``scale``."""
+    Pareto points, with times from :func:`frame_time_ms` at ``scale`` and ``fixed_ms``."""
     from .evaluate import error_of, pareto_front
 
     groups = []
     for fam in _sorted_families([r["run"] for r in runs]):
         mine = sorted((r for r in runs if family(r) == fam),
                       key=lambda r: budget_of(r["run"]) or 0.0)
-        pts = [(frame_time_ms(r, scale), error_of(metric, r[metric]),
+        pts = [(frame_time_ms(r, scale, fixed_ms), error_of(metric, r[metric]),
                 f"x{budget_of(r['run']):g}" if budget_of(r["run"]) is not None else "")
                for r in mine if r.get(metric) is not None]
         groups.append({"name": LABELS.get(fam, fam), "colour": COLOURS.get(fam, "#333333"),
                        "points": pts, "emphasis": fam in EMPHASISED})
-    pts = [(frame_time_ms(r, scale),
+    pts = [(frame_time_ms(r, scale, fixed_ms),
             error_of(metric, r[metric]) if r.get(metric) is not None else math.nan)
            for r in runs]
     front = [pts[i] for i in pareto_front(pts)]
@@ -358,7 +377,7 @@ def time_title(film: Sequence[int] | None) -> str:
         return "time per frame, sampling + render (ms, log)"
     w, h = REALISTIC_FILM
     return (f"ms per frame at {w}x{h}, log (sampling + render; render measured at "
-            f"{film[0]}x{film[1]}, scaled by pixels)")
+            f"{film[0]}x{film[1]}, scaled by pixels past its fixed cost)")
 
 
 def pareto_chart(combo: dict, metric: str, pixels: bool = False,
@@ -369,7 +388,8 @@ def pareto_chart(combo: dict, metric: str, pixels: bool = False,
     from .evaluate import error_of
 
     part = combo["pixels"] if pixels else combo
-    groups, front = pareto_groups(part["runs"], metric, film_scale(film))
+    fixed = fixed_render_ms(combo["runs"]) if film else 0.0
+    groups, front = pareto_groups(part["runs"], metric, film_scale(film), fixed)
     floor = part.get("floor") or {}
     fv = floor.get(metric)
     fv = error_of(metric, fv) if fv is not None else None

@@ -270,7 +270,8 @@ def build_dashboard(results: str | Path, out: str | Path) -> Path:
               "<h3>Speed against accuracy (one point per method and budget, labelled with the "
               "budget; circled: Pareto front; dotted: noise floor; times per frame at "
               f"{charts.REALISTIC_FILM[0]}x{charts.REALISTIC_FILM[1]}: the render time measured "
-              f"at {cfg['film'][0]}x{cfg['film'][1]} scaled by the pixel count)</h3>",
+              f"at {cfg['film'][0]}x{cfg['film'][1]} scaled by the pixel count past the fixed "
+              "cost of a render call)</h3>",
               '<div class="charts">']
         h += [svgs[f"{name}_pareto_{m}"] for m in ("rmse", "pu_ssim", "E")]
         if f"{name}_pareto_pixels_rmse" in svgs:
