@@ -112,6 +112,7 @@ def mean_and_anchor(rgb: np.ndarray, lab: np.ndarray, sa: np.ndarray, dirs: np.n
     """Per label ``0 .. n-1``: the mean direction weighted by ``max(rgb . lum_w, 0) sa``
     (by ``sa`` when those weights sum to 0), normalised (``+y`` when it vanishes), and the
     first pixel of highest ``dirs . mean`` (-1 for a label with no pixel), in two passes.
+    ``sa`` may carry a per-pixel factor (:func:`window_share`).
     See :func:`mi_tspenv.lights.subpixel_directions`."""
     wsum = np.zeros(n)
     mean = np.zeros((n, 3))
@@ -207,3 +208,28 @@ def mean_and_anchor_grid(rgb: np.ndarray, lab: np.ndarray, sa_rows: np.ndarray,
                 c += 1
             best_dot[lb], best[lb] = bd, bi
     return mean, best
+
+
+@njit(cache=True)
+def window_share(lab: np.ndarray, radius: int) -> np.ndarray:
+    """``(H, W)`` per pixel, the fraction of the ``(2 radius + 1)^2`` window around it (wrapping
+    in ``u``, rows clipped at the poles) whose label is the pixel's own. See
+    :func:`mi_tspenv.lights.subpixel_directions`."""
+    h, w = lab.shape
+    out = np.empty((h, w))
+    for r in range(h):
+        for c in range(w):
+            own = lab[r, c]
+            same = 0
+            total = 0
+            for dr in range(-radius, radius + 1):
+                rr = r + dr
+                if rr < 0 or rr >= h:
+                    continue
+                for dc in range(-radius, radius + 1):
+                    cc = (c + dc) % w
+                    total += 1
+                    if lab[rr, cc] == own:
+                        same += 1
+            out[r, c] = same / total
+    return out

@@ -99,7 +99,7 @@ class FrameLights:
 
 def lights_from_labels(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray,
                        directions: np.ndarray | None = None,
-                       subpixel: bool = False) -> LightSet:
+                       subpixel: bool = False, window: int = 0) -> LightSet:
     """One light per stratum of a labelling: exact power, solid angle, a direction inside it.
 
     Parameters
@@ -118,6 +118,8 @@ def lights_from_labels(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray,
         mean (the mean itself when that pixel holds it): still inside the stratum, but moving
         continuously when the stratum's content moves by a fraction of a pixel
         (:func:`subpixel_directions`).
+    window
+        With ``subpixel``: the ``window`` of :func:`subpixel_directions`.
 
     Returns
     -------
@@ -135,7 +137,7 @@ def lights_from_labels(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray,
     sa = flat_solid_angles(h)
     rgb, power, solid_angle = light_sums(lab, frame.reshape(-1, 3), sa, n)
     if directions is None and subpixel:
-        directions = subpixel_directions(frame, labels, n)
+        directions = subpixel_directions(frame, labels, n, window)
     elif directions is None:
         dirs = pixel_directions(h).reshape(-1, 3)
         directions = representative_directions(dirs, lab, np.maximum(rgb @ LUMINANCE, 0.0), sa,
@@ -143,7 +145,8 @@ def lights_from_labels(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray,
     return LightSet(ids, directions, power, solid_angle)
 
 
-def subpixel_directions(frame: np.ndarray, labels: np.ndarray, n: int) -> np.ndarray:
+def subpixel_directions(frame: np.ndarray, labels: np.ndarray, n: int,
+                        window: int = 0) -> np.ndarray:
     """A direction inside each stratum, as close as possible to its weighted mean direction.
 
     The stratum's pixel closest to its luminance-weighted mean direction (solid-angle-weighted
@@ -160,6 +163,12 @@ def subpixel_directions(frame: np.ndarray, labels: np.ndarray, n: int) -> np.nda
         ``(H, W)`` integer labels ``0 .. n-1``.
     n
         Number of labels.
+    window
+        0 (default): every pixel of a stratum weighs its power. ``r > 0``: a pixel weighs its
+        power times the share of the ``(2r + 1)^2`` pixels around it that are in its stratum
+        (:func:`~mi_tspenv._light_kernels.window_share`), so a boundary pixel counts less and
+        a pixel changing stratum moves the two lights' directions by a fraction of what it
+        would move them at full weight (powers are not affected).
 
     Returns
     -------
@@ -170,7 +179,16 @@ def subpixel_directions(frame: np.ndarray, labels: np.ndarray, n: int) -> np.nda
     from .sphere import direction_to_uv, uv_to_direction
 
     height = labels.shape[0]
-    mean, best = _mean_and_anchor(frame, labels, int(n))
+    if window > 0:
+        from ._light_kernels import mean_and_anchor, window_share
+
+        sa = flat_solid_angles(height) * window_share(np.ascontiguousarray(labels),
+                                                      int(window)).ravel()
+        mean, best = mean_and_anchor(np.ascontiguousarray(frame.reshape(-1, 3)),
+                                     labels.ravel().astype(np.int64), sa,
+                                     pixel_directions(height).reshape(-1, 3), LUMINANCE, int(n))
+    else:
+        mean, best = _mean_and_anchor(frame, labels, int(n))
     out = np.zeros((int(n), 3))
     ok = best >= 0
     if not ok.any():

@@ -320,3 +320,28 @@ def test_region_sums_mismatch_rows_and_u8():
     v = rng.random((50, 60)) * 3 - 0.5
     np.testing.assert_array_equal(fk.scale_to_u8(v, 91.3),
                                   np.clip(v * 91.3, 0, 255).astype(np.uint8))
+
+
+def ref_window_share(lab: np.ndarray, radius: int) -> np.ndarray:
+    h, w = lab.shape
+    same = np.zeros((h, w))
+    total = np.zeros((h, w))
+    rows = np.arange(h)
+    for dr in range(-radius, radius + 1):
+        rr = rows + dr
+        ok = (rr >= 0) & (rr < h)
+        shifted = np.full((h, w), -1, lab.dtype)
+        shifted[ok] = lab[rr[ok]]
+        for dc in range(-radius, radius + 1):
+            nb = np.roll(shifted, -dc, axis=1)
+            total[ok] += 1
+            same += (nb == lab) & ok[:, None]
+    return same / total
+
+
+@pytest.mark.parametrize("radius", [1, 2])
+def test_window_share_equals_the_numpy_code(radius):
+    lab = blobs(16, 12, 21)
+    got = lk.window_share(lab, radius)
+    np.testing.assert_array_equal(got, ref_window_share(lab, radius))
+    assert got.min() > 0 and got.max() == 1.0 and (got < 1).any()

@@ -306,3 +306,51 @@ def test_superpixels_are_connected_and_persist():
     for s in (a, b):
         assert connected_components(s.labels)[1] == s.ids.size
     assert np.isin(b.ids, a.ids).mean() > 0.95
+
+
+def strata_of_scaled_frames(scales, **params):
+    """Strata of one real map's superpixels, the map scaled by each of ``scales`` in turn."""
+    from mi_tspenv.sphere import flat_solid_angles
+    from mi_tspenv.tsp.strata import StrataState, build_strata
+
+    frame = real_map("museum.exr", (128, 64))
+    sp = TemporalSuperpixels().step(frame)
+    lum, sa = luminance(frame).ravel(), flat_solid_angles(frame.shape[0])
+    state, counter, out = StrataState(), iter(range(10**6)), []
+    for k in scales:
+        strata, state = build_strata(k * lum, sa, sp.labels, sp.ids, state,
+                                     StrataParams(**params), lambda: next(counter))
+        out.append(strata)
+    return out
+
+
+def test_a_global_change_of_brightness_changes_no_stratum():
+    # the same superpixels four frames, then the map 4x brighter or 4x dimmer (powers of two:
+    # every sum scales exactly): with steady_merge + relative_importance the strata are those
+    # an unchanged fifth frame gets, bit for bit; the paper's tests against the previous
+    # frame's own mean change them
+    steady = {"steady_merge": True, "relative_importance": True}
+    for params, same in ((steady, True), ({}, False)):
+        still = strata_of_scaled_frames([1.0] * 5, **params)[-1]
+        for k in (4.0, 0.25):
+            last = strata_of_scaled_frames([1.0] * 4 + [k], **params)[-1]
+            equal = (np.array_equal(last.labels, still.labels)
+                     and np.array_equal(last.ids, still.ids))
+            assert equal == same, (params, k)
+
+
+def test_steady_merge_holds_the_count_on_a_smooth_sky():
+    # the sky over a day at 128x64: with the paper's Eq. 3 base (the previous frame's final
+    # mean) every frame merges at a higher threshold than the last and the count ratchets down;
+    # the steady base (the default) and a floor of 3 % a frame hold it
+    seq = mi_tspenv.load_sequence("sunsky", (128, 64), n_frames=30)
+    frames = [seq[t] for t in range(16)]
+    counts = {}
+    for name, params in (("paper", {"steady_merge": False}), ("steady", {}),
+                         ("floor", {"steady_merge": False, "max_count_drop": 0.03})):
+        _, results = run(frames, **params)
+        counts[name] = np.array([len(r.lights) for r in results])
+    assert counts["paper"][-1] < 0.3 * counts["paper"].max()
+    assert counts["steady"][-1] >= 0.6 * counts["steady"].max()
+    assert counts["floor"][-1] >= 0.5 * counts["floor"].max()
+    assert counts["floor"][-1] > 1.5 * counts["paper"][-1]

@@ -265,7 +265,8 @@ BUILTIN_CASES = (Case("flame", "flame"), Case("room", "room"), Case("sunsky", "s
 RUNS: dict[str, tuple[str, dict, str]] = {
     "tsp": ("tsp", {}, "own"),
     "tsp-before": ("tsp", {"subpixel_directions": False, "track_hysteresis": None,
-                            "steady_generators": False, "subpixel_flow": False}, "own"),
+                            "steady_generators": False, "subpixel_flow": False,
+                            "steady_merge": False}, "own"),
     "tsp-paper": ("tsp", {"preset": "paper"}, "own"),
     "q2tree": ("q2tree", {}, "tsp"),
     "q2tree-const": ("q2tree", {}, "mean"),
@@ -440,11 +441,12 @@ def markdown(results: dict[str, dict[str, list[dict]]], command: str = "",
              "values: `flicker.csv`.", "",
              "Runs: `tsp` is the default sampler (every measured flicker remedy on), "
              "`tsp-before` the same with the remedies off (`subpixel_directions=False, "
-             "track_hysteresis=None, steady_generators=False`: bit for bit the sampler before "
-             "them), `tsp-paper` is `preset=\"paper\"`; `q2tree` and `sts` get tsp's light "
-             "count of each frame, `-const` its mean over the sequence (both budget modes of "
-             "the fair comparison). Cases: 128x64 environment, 30 frames (`sun`, `switch`: "
-             "16); `museum`/`hall`: the real maps turning 0.5 or 2 degrees a frame.", ""]
+             "track_hysteresis=None, steady_generators=False, steady_merge=False`: bit for bit "
+             "the sampler before them), `tsp-paper` is `preset=\"paper\"`; `q2tree` and `sts` "
+             "get tsp's light count of each frame, `-const` its mean over the sequence (both "
+             "budget modes of the fair comparison). Cases: 128x64 environment, 30 frames "
+             "(`sun`, `switch`: 16); `museum`/`hall`: the real maps turning 0.5 or 2 degrees a "
+             "frame.", ""]
     if validation is not None:
         lines += [f"Probe against rendered E(t) (`spheres.xml`, 48x48, one light per pixel, "
                   f"env 64x32): Pearson r = {validation['pearson']:.3f} over "

@@ -37,7 +37,7 @@ PRESETS: dict[str, dict] = {
     "default": {},
     "paper": {"track_splits": False, "steady_split": False, "weighted_split": False,
               "eq8_whole_set": True, "subpixel_directions": False, "track_hysteresis": None,
-              "steady_generators": False, "subpixel_flow": False},
+              "steady_generators": False, "subpixel_flow": False, "steady_merge": False},
 }
 
 
@@ -58,8 +58,9 @@ class TSPSampler:
         :class:`~mi_tspenv.tsp.strata.StrataParams` (``a``, ``b``, ``alpha``, ``beta``,
         ``intensity_eps``, ``epsilon``, ``max_iter``, ``map_merged``, ``track_splits``,
         ``weighted_split``, ``steady_split``, ``max_lights``, ``eq8_whole_set``,
-        ``subpixel_directions``, ``decision_hysteresis``, ``steady_generators``), with the
-        paper's values as defaults (``hysteresis``, ``birth_contrast``, ``track_splits``,
+        ``subpixel_directions``, ``decision_hysteresis``, ``steady_generators``,
+        ``steady_merge``, ``relative_importance``, ``max_count_drop``, ``direction_window``),
+        with the paper's values as defaults (``hysteresis``, ``birth_contrast``, ``track_splits``,
         ``weighted_split`` and ``steady_split`` go beyond the paper; each field's docstring
         says how), or of :class:`~mi_tspenv.tsp.resolution.ResolutionParams` (``work_rows``,
         ``refine_boundaries``): frames taller than ``work_rows`` are sampled at that working
@@ -68,10 +69,11 @@ class TSPSampler:
         :class:`~mi_tspenv.tsp.target.TargetParams` (``target_error``, ``error_normals``): the
         strata merged or split until the irradiance error is at or below ``target_error``
         (:mod:`~mi_tspenv.tsp.target`). The flicker remedies (``subpixel_directions``,
-        ``track_hysteresis`` with ``hysteresis_contrast``, ``steady_generators``) are on by
-        default and off in ``preset="paper"``; ``subpixel_flow``, ``reseed_local`` and
-        ``decision_hysteresis`` are off (measured mixed); ``results/FLICKER.md`` has what each
-        one measurably does.
+        ``track_hysteresis`` with ``hysteresis_contrast``, ``steady_generators``,
+        ``steady_merge``) are on by default and off in ``preset="paper"``; ``subpixel_flow``,
+        ``reseed_local``, ``decision_hysteresis``, ``relative_importance``, ``max_count_drop``
+        and ``direction_window`` are off (measured mixed or no better); ``results/FLICKER.md``
+        has what each one measurably does.
 
     Notes
     -----
@@ -152,15 +154,15 @@ class TSPSampler:
             strata, self.state = build_strata(lum, sa_pix, sp.labels, sp.ids, self.state,
                                               params, self._new_id)
             t2 = time.perf_counter()
-            sub = params.subpixel_directions
+            sub, win = params.subpixel_directions, params.direction_window
 
             def make(lab: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, LightSet]:
                 if work is frame:
-                    return lab, lights_from_labels(frame, lab, ids, subpixel=sub)
+                    return lab, lights_from_labels(frame, lab, ids, subpixel=sub, window=win)
                 full, ls = full_resolution_lights(lab, ids, work, frame,
                                                   self.res_params.refine_boundaries)
                 if sub:  # the sub-pixel directions of the strata at the input resolution
-                    ls.directions = subpixel_directions(frame, full, len(ls.ids))
+                    ls.directions = subpixel_directions(frame, full, len(ls.ids), win)
                 return full, ls
 
             target_stats = {}

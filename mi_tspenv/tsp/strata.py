@@ -11,9 +11,10 @@ Importance (Eq. 1) is ``Gamma(L, dw) = L^a dw^b`` with ``L`` the integrated lumi
    of split regions are tracked too: a region that is split again is cut around the previous
    parts' centres, moved with their superpixel, and those parts keep their ids.)
 2. **Merge** (Eqs. 2-5). With ``Gamma_a`` the mean importance, every region with
-   ``Gamma < alpha min(Gamma_a^{t-1}, Gamma_a^t)`` is merged, lowest first, into the neighbour
-   ``j*`` minimising ``Gamma(L_i + L_j, dw_i + dw_j)`` among those whose mean intensity differs
-   by less than ``intensity_eps`` (Eq. 5).
+   ``Gamma < alpha min(Gamma_a^{t-1}, Gamma_a^t)`` is merged (with ``steady_merge``, the
+   default, ``Gamma_a^{t-1}`` is the base the previous frame's merge used), lowest first, into
+   the neighbour ``j*`` minimising ``Gamma(L_i + L_j, dw_i + dw_j)`` among those whose mean
+   intensity differs by less than ``intensity_eps`` (Eq. 5).
 3. **Split** (Eqs. 6-7). With ``Gamma_a`` recomputed, every region with ``Gamma > beta Gamma_a``
    that was never merged is cut by Hochbaum-Shmoys k-center into
    ``N = min(floor(Gamma / Gamma_a), M)`` parts (``M`` its pixel count).
@@ -113,6 +114,28 @@ class StrataParams:
         superpixel), not around their centroids. Seeding with the centroids is one Lloyd step
         per frame: the parts keep drifting on a still scene, moving power and direction
         between neighbouring lights.
+    relative_importance
+        Flicker remedy: ``Gamma_a^{t-1}`` is scaled by ``(L^t / L^{t-1})^a`` (``L``: the
+        frame's integrated luminance) wherever this frame compares with it (Eqs. 3 and 8, the
+        tracked parts), so a change of brightness alone is not a change of importance
+        (:func:`previous_mean`).
+    max_count_drop
+        Flicker remedy ``d``: the merges of Eq. 3 stop once the frame has
+        ``ceil((1 - d) N^{t-1})`` regions (``N^{t-1}``: the previous frame's count), so the
+        count falls by at most about that fraction a frame (mapping and the tracked parts
+        still change it). None (default): no floor.
+    steady_merge
+        Flicker remedy: Eq. 3's base ``min(Gamma_a^{t-1}, Gamma_a^t)`` takes, for
+        ``Gamma_a^{t-1}``, the base the previous frame's last merge used (scaled as
+        ``Gamma_a^{t-1}`` is) instead of its final mean. The final mean is above it (merging
+        raises the mean: fewer regions, and ``Gamma`` grows faster than additively), so with
+        the paper's rule every frame merges at a higher threshold than the last and the count
+        ratchets down on a smooth sky (``sunsky``: 359 -> 18 lights over 30 frames).
+    direction_window
+        With ``subpixel_directions``: each pixel weighs the light's mean direction by the
+        share of its ``(2r + 1)^2`` window in its own stratum
+        (:func:`~mi_tspenv.lights.subpixel_directions`); 0 (default): off. Measured not to help
+        (``room`` E(t) 0.00536 -> 0.00530, ``museum`` 2 deg 0.00271 -> 0.00273).
     """
 
     a: float = 1.0
@@ -131,6 +154,10 @@ class StrataParams:
     subpixel_directions: bool = True
     decision_hysteresis: float = 0.0
     steady_generators: bool = True
+    relative_importance: bool = False
+    max_count_drop: float | None = None
+    steady_merge: bool = True
+    direction_window: int = 0
 
 
 @dataclass
@@ -149,13 +176,27 @@ class StrataState:
         Persistent superpixel label -> ``(ids, centroids)`` of the parts it was split into.
     centroids
         Persistent superpixel label -> mean direction of the superpixel.
+    total
+        The frame's integrated luminance (for ``relative_importance``).
     """
 
     gamma_a: float | None = None
+    total: float | None = None
+    n_strata: int | None = None
+    merge_base: float | None = None
     groups: dict[int, np.ndarray] = field(default_factory=dict)
     singles: dict[int, int] = field(default_factory=dict)
     parts: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     centroids: dict[int, np.ndarray] = field(default_factory=dict)
+
+
+def previous_mean(state: StrataState, total: float, params: StrataParams) -> float | None:
+    """``Gamma_a^{t-1}`` as this frame's tests use it: as stored, or (``relative_importance``)
+    scaled by ``(total^t / total^{t-1})^a``, what a global change of brightness alone does to
+    every importance, so that such a change merges or splits nothing."""
+    if state.gamma_a is None or not params.relative_importance or not state.total:
+        return state.gamma_a
+    return state.gamma_a * (total / state.total) ** params.a
 
 
 @dataclass
@@ -320,7 +361,7 @@ class _Regions:
         self.rl = root[self.rl]
 
 
-def merge_phase(reg: _Regions, threshold: float) -> int:
+def merge_phase(reg: _Regions, threshold: float, min_live: int = 0) -> int:
     """Merging operation (Eqs. 3-5): returns the number of merges.
 
     Regions below the threshold are merged, least important first; a merged region still below
@@ -331,13 +372,16 @@ def merge_phase(reg: _Regions, threshold: float) -> int:
     redirect = np.arange(reg.sp.size)
     n = 0
     slack = 1.0 + reg.p.decision_hysteresis
-    while True:
+    live = int(reg.alive.sum())
+    while live > min_live:
         g = reg.gammas()
         # a region that kept its id must fall further below the threshold to be merged
         thr = np.where((reg.pid >= 0) & ~reg.merged, threshold / slack, threshold)
         below = np.flatnonzero(reg.alive & ~reg.split & (g < thr))
         merged_now = 0
         for i in below[np.argsort(g[below], kind="stable")].tolist():
+            if live <= min_live:
+                break
             if not reg.alive[i] or not reg.gamma(reg.lum[i], reg.sa[i]) < thr[i]:
                 continue
             if adj is None:
@@ -347,6 +391,7 @@ def merge_phase(reg: _Regions, threshold: float) -> int:
                 continue
             reg.merge_into(i, j, adj, redirect)
             merged_now += 1
+            live -= 1
         n += merged_now
         if merged_now == 0:
             break
@@ -495,11 +540,14 @@ def build_strata(
     centroids /= np.maximum(np.linalg.norm(centroids, axis=1, keepdims=True), 1e-300)
     index_of = {int(s): i for i, s in enumerate(sp_ids.tolist())}
 
+    total = float(lum_pix.sum())
+    gamma_prev = previous_mean(state, total, params)
     reg = _Regions(spl.copy(), lum_pix, sa_pix, np.arange(k), params, mean_lum)
     for i, s in enumerate(sp_ids.tolist()):
         reg.pid[i] = state.singles.get(s, -1)
     t0 = time.perf_counter()
-    n_mapped = _map_groups(reg, state, index_of, sp_labels, params) if params.map_merged else 0
+    n_mapped = (_map_groups(reg, state, gamma_prev, index_of, params) if params.map_merged
+                else 0)
 
     def seeds_of(r: int):
         """Previous parts of region ``r``'s superpixel, moved with it: ids and centroids.
@@ -512,23 +560,29 @@ def build_strata(
         ids, centres = state.parts[sid]
         return ids, centres @ _rotation(state.centroids.get(sid, centroids[s]), centroids[s]).T
 
-    if params.track_splits and state.parts and state.gamma_a:
-        stats_parts = _map_parts(reg, state.gamma_a, h, seeds_of)
+    if params.track_splits and state.parts and gamma_prev:
+        stats_parts = _map_parts(reg, gamma_prev, h, seeds_of)
     else:
         stats_parts = 0
 
     mapped_labels = reg.rl.copy()
     t1 = time.perf_counter()
 
-    gamma_prev = state.gamma_a
     stats = {"merges": 0, "splits": 0, "iterations": 0, "mapped": n_mapped,
              "groups_prev": len(state.groups), "mapped_splits": stats_parts}
     merged_labels = None
     split_floor = 0.0
+    min_live = 0
+    if params.max_count_drop is not None and state.n_strata:
+        min_live = int(np.ceil((1.0 - params.max_count_drop) * state.n_strata))
+    base_prev = gamma_prev
+    if params.steady_merge and state.merge_base is not None:
+        base_prev = state.merge_base * (gamma_prev / state.gamma_a if state.gamma_a else 1.0)
+    base = None
     for it in range(params.max_iter):
         ga = reg.gamma_a()
-        ga_prev = ga if gamma_prev is None else gamma_prev
-        stats["merges"] += merge_phase(reg, params.alpha * min(ga_prev, ga))
+        base = min(ga if base_prev is None else base_prev, ga)
+        stats["merges"] += merge_phase(reg, params.alpha * base, min_live)
         if merged_labels is None:
             merged_labels = reg.rl.copy()
         ga_split = reg.gamma_a()
@@ -563,7 +617,9 @@ def build_strata(
         stats=stats,
         timings_ms={"mapping": (t1 - t0) * 1e3, "merge_split": (t2 - t1) * 1e3},
     )
-    return strata, _next_state(reg, live, ids, labels, sp_ids, centroids, stats["gamma_a"])
+    nxt = _next_state(reg, live, ids, labels, sp_ids, centroids, stats["gamma_a"])
+    nxt.total, nxt.n_strata, nxt.merge_base = total, int(live.size), base
+    return strata, nxt
 
 
 def _map_parts(reg: _Regions, gamma_prev: float, height: int, seeds_of) -> int:
@@ -613,14 +669,14 @@ def _unique_ids(pid: np.ndarray, sa: np.ndarray, new_id) -> np.ndarray:
     return ids
 
 
-def _map_groups(reg: _Regions, state: StrataState, index_of: dict[int, int],
-                sp_labels: np.ndarray, params: StrataParams) -> int:
+def _map_groups(reg: _Regions, state: StrataState, gamma_prev: float | None,
+                index_of: dict[int, int], params: StrataParams) -> int:
     """Merge again, on this frame, the superpixels merged together on the previous frame."""
     if not state.groups:
         return 0
     adj = reg.adjacency()
     redirect = np.arange(reg.sp.size)
-    gamma_prev = state.gamma_a if state.gamma_a is not None else np.inf
+    gamma_prev = gamma_prev if gamma_prev is not None else np.inf
     # Eq. 8, for every region at once: a region's importance only changes when it takes in
     # another, and then it is merged and no longer a candidate
     whole = params.eq8_whole_set
