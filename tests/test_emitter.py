@@ -513,3 +513,35 @@ def test_envmap_data_shows_the_frame(tmp_path, jit):
     ds.d = mi.Vector3f(d.T.astype(np.float32))
     assert np.allclose(np.array(env.pdf_direction(it, ds)), np.array(fresh.pdf_direction(it, ds)),
                        rtol=1e-4, atol=1e-6)
+
+
+def test_window_samples_the_mean_density_and_stays_unbiased(tmp_path, jit, monkeypatch):
+    """``window``: the density of frame 2 is the mean of the normalised densities of frames
+    0..2 (the bright spot of frame 0 keeps a share though frame 2 lacks it); chi^2 holds, E[weight]
+    is frame 2's integral, and ``hold`` with ``window`` is refused."""
+    monkeypatch.chdir(tmp_path)
+    seq = tmp_path / "seq"
+    seq.mkdir()
+    f0 = random_frame(16)
+    f1 = random_frame(16, seed=1)
+    f2 = random_frame(16, seed=2)
+    f0[4, 20] = 400.0
+    for i, f in enumerate((f0, f1, f2)):
+        write_exr(seq / f"f_{i:03d}.exr", f)
+    for warp in ("conditional", "nested"):
+        extra = env_dict(str(seq), mode="strata", warp=warp, window=3, frame=2)
+        ok, messages = _chi2(extra)
+        assert ok, messages
+    env = mi.load_dict(extra)
+    masses = [envtexture.patch_tables(f).mass for f in (f0, f1, f2)]
+    expect = sum(m / m.sum() for m in masses) / 3
+    assert np.allclose(env._cur.mass.reshape(expect.shape), expect, rtol=1e-6)
+    n = 1 << 18
+    sample = mi.Point2f(np.random.default_rng(6).random((2, n)).astype(np.float32))
+    ds, w = env.sample_direction(dr.zeros(mi.Interaction3f, n), sample)
+    assert np.allclose(np.array(w).mean(axis=1), envtexture.cell_power(f2).sum(axis=(0, 1)),
+                       rtol=0.03)
+    for bad, match in (({"window": 0}, "window: must be >= 1"),
+                       ({"window": 2, "hold": 0.1}, "hold and window")):
+        with pytest.raises(Exception, match=match):
+            mi.load_dict(env_dict(str(seq), mode="strata", **bad))

@@ -30,19 +30,27 @@
      - no
    * - ``warp``
      - string
-     - ``nested``
-     - ``strata``: ``patches`` or ``nested`` (:mod:`~mi_tspenv.render.stratawarp`).
+     - ``conditional``
+     - ``strata``: ``conditional``, ``hierarchical``, ``nested`` or ``patches``
+       (:mod:`~mi_tspenv.render.stratawarp`).
      - no
    * - ``order``
      - string
      - ``rows``
-     - ``strata``: ``rows``, ``id``, ``id-morton`` or ``morton`` (patch order of the CDF).
+     - ``strata``, ``nested`` and ``patches``: ``rows``, ``id``, ``id-morton`` or ``morton``
+       (patch order of the CDF).
      - no
    * - ``hold``
      - float
      - ``0``
      - ``strata``: keep an earlier frame's density while its variance factor is at most
        ``1 + hold`` (mixed with the current one's); ``0``: off.
+     - no
+   * - ``window``
+     - integer
+     - ``1``
+     - ``strata``: sample the mean of the normalised densities of the last ``window`` frames
+       (the current one included; fewer at the start); ``1``: the current frame's.
      - no
    * - ``scale``
      - float
@@ -112,10 +120,12 @@ Both modes show the frame as the background (``eval``) exactly as Mitsuba's ``en
     by its integral (:func:`~mi_tspenv.render.envtexture.patch_tables`). It is continuous on
     the sphere and positive wherever ``eval`` is (the pole rows included, which ``envmap``
     cannot sample), and ``pdf_direction`` is exactly what ``sample_direction`` draws from.
-    By default the first sample number picks a row of patches, the second a patch in it, their
-    remainders a point in it (``mi.warp.square_to_bilinear``): a warp that moves samples little
-    and locally when the frame changes (fixed seed: less flicker). Ordering the CDF by stratum
-    (``order=id``, the light's persistent id) is available and measured to flicker more
+    By default the first sample number gives ``cos theta`` through the density's marginal, the
+    second the longitude through its conditional at that ``cos theta`` (both exact): a warp
+    continuous in the sample and in the frame, so a small change of the frame moves every
+    sample a little (fixed seed: less flicker, E(t) 0.69-0.95 x ``envmap``'s). Ordering a CDF
+    by stratum (``warp=nested`` or ``patches`` with ``order=id``, the light's persistent id) is
+    available and measured to flicker more
     (:mod:`~mi_tspenv.studies.strata_study`). Stock integrators (``direct``, ``path``,
     ``volpath``, ``ptracer``) converge to the same image as with ``envmap``.
 
@@ -187,7 +197,8 @@ UNPLACED = ("tspenvmap: light tracing (sample_ray, e.g. ptracer) needs the scene
 
 
 #: The emitter's own properties; every other one is a parameter of the method.
-OWN_PROPERTIES = ("filename", "frame", "method", "mode", "warp", "order", "hold", "scale",
+OWN_PROPERTIES = ("filename", "frame", "method", "mode", "warp", "order", "hold", "window",
+                  "scale",
                   "to_world", "resolution", "n_frames", "n_lights", "params", "cache_dir")
 
 
@@ -314,8 +325,13 @@ class TspEnvmap:
         self.hold = float(props.get("hold", 0.0))
         if not self.hold >= 0:
             raise ValueError(f"hold: must be >= 0, got {self.hold}")
+        self.window = int(props.get("window", 1))
+        if self.window < 1:
+            raise ValueError(f"window: must be >= 1, got {self.window}")
+        if self.window > 1 and self.hold > 0:
+            raise ValueError("tspenvmap: hold and window exclude each other (give one)")
         self._holds: dict[int, int] = {}
-        self._masses: dict[int, np.ndarray] = {}
+        self._tables: dict[int, envtexture.PatchTables] = {}
         #: The frame whose density ``strata`` mode keeps (``hold``), or the current one.
         self.held_frame = -1
         self.resolution = parse_resolution(props.get("resolution", ""))
@@ -453,7 +469,9 @@ class TspEnvmap:
             np.ones(1, np.float32) if self._black else weights.astype(np.float32))
 
     def _build_strata(self) -> None:
-        self._cur = self._warp_of(self.frame_image, self.frame_lights)
+        t = self.frame_index
+        earlier = tuple(self._patch_tables(s) for s in range(t - 1, max(t - self.window, -1), -1))
+        self._cur = self._warp_of(self.frame_image, self.frame_lights, earlier)
         #: P(stratum) of ``strata`` sampling (of the current frame's density).
         self.stratum_probability = self._cur.stratum_probability
         self._black_strata = self._cur.black
@@ -465,13 +483,14 @@ class TspEnvmap:
             self._held = (self._cur if t == self.frame_index else
                           self._warp_of(clean_frame(self.sequence[t])[0], self.lights[t]))
 
-    def _warp_of(self, image: np.ndarray, fl) -> StrataWarp:
+    def _warp_of(self, image: np.ndarray, fl, earlier=()) -> StrataWarp:
         h = self.height
         labels = fl.labels
         if labels is None or labels.shape != (h, 2 * h):
             labels = (nearest_labels(fl.lights.directions, h) if len(fl.lights)
                       else np.zeros((h, 2 * h), np.int32))
-        return StrataWarp(image, stratum_ranks(labels, fl.lights.ids), self.warp, self.order)
+        return StrataWarp(image, stratum_ranks(labels, fl.lights.ids), self.warp, self.order,
+                          earlier)
 
     def _held_frame(self, t: int) -> int:
         """The frame whose density ``strata`` mode keeps at frame ``t`` (``hold``): scanning
@@ -491,11 +510,15 @@ class TspEnvmap:
         return self._holds[t]
 
     def _patch_masses(self, t: int) -> np.ndarray:
-        if t not in self._masses:
-            if len(self._masses) > 4:
-                self._masses.clear()
-            self._masses[t] = envtexture.patch_tables(clean_frame(self.sequence[t])[0]).mass
-        return self._masses[t].ravel()
+        return self._patch_tables(t).mass.ravel()
+
+    def _patch_tables(self, t: int) -> envtexture.PatchTables:
+        """The patch tables of the sequence's frame ``t`` (the last few cached)."""
+        if t not in self._tables:
+            if len(self._tables) > max(4, self.window):
+                self._tables.pop(max(self._tables, key=lambda k: abs(k - t)))
+            self._tables[t] = envtexture.patch_tables(clean_frame(self.sequence[t])[0])
+        return self._tables[t]
 
     # ------------------------------------------------------------------ helpers
 

@@ -189,3 +189,13 @@ def patch_tables(frame: np.ndarray) -> PatchTables:
     cols = (np.arange(w) + 1) % w
     pix = (np.broadcast_to(rows[:, None], (h - 1, w)), np.broadcast_to(cols[None, :], (h - 1, w)))
     return PatchTables(vertex, z, mass, pix)
+
+
+def blend_tables(tables: list[PatchTables]) -> PatchTables:
+    """The mean of the normalised densities of ``tables`` (frames of one size; black ones
+    left out): continuous and positive wherever one of them is."""
+    lit = [t for t in tables if t.mass.sum() > 0] or tables[:1]
+    scale = [1.0 / max(float(t.mass.sum()), 1e-300) / len(lit) for t in lit]
+    vertex = sum(t.vertex * k for t, k in zip(lit, scale, strict=True))
+    mass = sum(t.mass * k for t, k in zip(lit, scale, strict=True))
+    return PatchTables(vertex, lit[0].z, mass, lit[0].stratum_pixel)

@@ -47,10 +47,11 @@ WARPS = ("patches", "nested", "conditional", "hierarchical")
 #: the first number, the column from the second, a marginal-conditional warp). The last two
 #: ignore the light set's strata.
 ORDERS = ("id", "id-morton", "morton", "rows")
-#: The defaults: the marginal-conditional warp (``mi_tspenv.studies.strata_study``, 8 frames,
-#: 16 spp, ``direct``: E(t) 1.17 / 1.49 / 2.34 x ``envmap`` on flame / room / sunsky, against
-#: 2.6 / 6.6 / 7.1 x for the CDF in stratum-id order).
-DEFAULT_WARP, DEFAULT_ORDER = "nested", "rows"
+#: The defaults: the exact marginal-conditional warp (``mi_tspenv.studies.strata_study``, 8
+#: frames, 16 spp, ``direct``, fixed seed: E(t) 0.69-0.95 x ``envmap`` on the six study
+#: combinations, against 0.96-1.74 x for ``nested`` + ``rows`` and 1.47-8.97 x for the CDF in
+#: stratum-id order); the order is that of ``nested`` and ``patches``.
+DEFAULT_WARP, DEFAULT_ORDER = "conditional", "rows"
 
 
 def morton_index(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
@@ -113,10 +114,14 @@ class StrataWarp:
     """
 
     def __init__(self, frame: np.ndarray, strata: np.ndarray, warp: str = DEFAULT_WARP,
-                 order: str = DEFAULT_ORDER) -> None:
+                 order: str = DEFAULT_ORDER,
+                 earlier: tuple[envtexture.PatchTables, ...] = ()) -> None:
         h, w = frame.shape[:2]
         self.width, self.height, self.warp = w, h, warp
         t = envtexture.patch_tables(frame)
+        black = not t.mass.sum() > 0
+        if earlier and not black:
+            t = envtexture.blend_tables([t, *earlier])
         patch_lab = strata[t.stratum_pixel].ravel()
         if order == "morton":
             strata = np.zeros_like(strata)
@@ -126,7 +131,7 @@ class StrataWarp:
             strata = np.arange(h - 1)[:, None]
         self.mass = mass = t.mass.ravel()
         total = float(mass.sum())
-        self.black = not total > 0
+        self.black = black or not total > 0
         n_strata = int(strata.max()) + 1
         s_k = np.bincount(patch_lab, mass, minlength=n_strata)
         self.stratum_probability = s_k / total if total > 0 else np.zeros(n_strata)
