@@ -152,6 +152,7 @@ def test_tasks_are_runs_of_frames_longest_first():
     assert [len(r) for r in runs] == [6, 5, 4, 3, 2, 1, 1, 1, 1]
     assert [t for r in runs for t in r] == list(range(24))
     assert runs_of([5], 4) == [[5]] and runs_of([], 2) == []
+    assert [len(r) for r in runs_of(list(range(100)), 1)][:3] == [16, 16, 16]  # at most 16
 
 
 def test_the_farm_benchmark_runs_small(tmp_path):

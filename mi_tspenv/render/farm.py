@@ -87,7 +87,9 @@ class FarmConfig:
 
 
 #: Seconds between two looks at the output folder for frames finished inside running tasks.
-PROGRESS_POLL_S = 0.25
+PROGRESS_POLL_S = 0.5
+#: The most frames a task renders (:func:`runs_of`).
+LONGEST_RUN = 16
 
 
 class FrameNotStored(RuntimeError):
@@ -246,16 +248,18 @@ def render_farm_frames(cfg: RenderConfig, frames: list[int], threads: int | None
     return [render_farm_frame(cfg, t, threads) for t in frames]
 
 
-def runs_of(frames: list[int], workers: int) -> list[list[int]]:
+def runs_of(frames: list[int], workers: int, longest: int | None = None) -> list[list[int]]:
     """Split ``frames`` into the runs submitted as tasks, longest first ("guided" scheduling).
 
-    Each run takes ``ceil(left / (2 * workers))`` of the frames left, so the first tasks are long
-    (few scheduler round trips per frame) and the last ones single frames (so no worker waits
-    at the end for more than about one frame of another's).
+    Each run takes ``ceil(left / (2 * workers))`` of the frames left, at most ``longest``
+    (default :data:`LONGEST_RUN`: workers that join later, as dask-jobqueue's do, still find
+    work), so the first tasks are long (few scheduler round trips per frame) and the last ones
+    single frames (no worker waits at the end for more than about one frame of another's).
     """
+    longest = LONGEST_RUN if longest is None else max(1, int(longest))
     out, i, n = [], 0, len(frames)
     while i < n:
-        size = max(1, -(-(n - i) // (2 * max(1, int(workers)))))
+        size = min(longest, max(1, -(-(n - i) // (2 * max(1, int(workers))))))
         out.append(frames[i:i + size])
         i += size
     return out
@@ -408,11 +412,17 @@ class _Counter:
                 self.progress(self.done, self.total, info)
 
     def watch(self, out: Path, frames: list[int]) -> None:
-        """Count the frames whose marker appeared, every :data:`PROGRESS_POLL_S` seconds."""
+        """Count the frames whose marker appeared, every :data:`PROGRESS_POLL_S` seconds (one
+        listing of the folder each time)."""
         while not self.stop.wait(PROGRESS_POLL_S):
+            try:
+                names = {e.name for e in os.scandir(out)}
+            except OSError:
+                continue
             for t in frames:
-                if t not in self.seen:
-                    info = _marker_info(out / f"frame_{t:04d}.json")
+                name = f"frame_{t:04d}.json"
+                if t not in self.seen and name in names:
+                    info = _marker_info(out / name)
                     if info is not None:
                         self.count(t, info)
 
