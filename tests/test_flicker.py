@@ -301,6 +301,20 @@ def test_local_reseed_keeps_the_superpixels_a_switch_did_not_touch():
     assert min(kept[0.5]) > 0.0
 
 
+def test_local_reseed_is_the_default_and_a_lost_flow_still_reseeds_everywhere():
+    assert SuperpixelParams().reseed_local == 0.5
+    # pan_fast's sudden turn: below reseed_all, but its mismatch has both signs
+    seq = mi_tspenv.load_sequence("pan_fast", resolution=(64, 32), n_frames=6)
+    results = mi_tspenv.sample_sequence(seq, "tsp", reseed_all=1.1)
+    assert [t for t, r in enumerate(results) if r.stats["reseeded"]] == [3]
+    assert results[3].stats["flow_residual"] < 0.6
+    assert not np.isin(results[3].lights.ids, results[2].lights.ids).any()
+    # with the sign test off (0) it is re-seeded locally: some ids stay
+    results = mi_tspenv.sample_sequence(seq, "tsp", reseed_all=1.1, reseed_sign=0.0)
+    assert not any(r.stats["reseeded"] for r in results)
+    assert np.isin(results[3].lights.ids, results[2].lights.ids).any()
+
+
 def test_local_reseed_still_reseeds_a_cut_everywhere():
     seq = mi_tspenv.load_sequence("cut", resolution=(64, 32), n_frames=6)
     results = mi_tspenv.sample_sequence(seq, "tsp", reseed_local=0.5)

@@ -316,7 +316,9 @@ def test_region_sums_mismatch_rows_and_u8():
     warped = ref_warp(prev, flow)
     bad = np.abs(warped.astype(np.int16) - cur.astype(np.int16)) > 32
     np.testing.assert_array_equal(fk.mismatch_rows(prev, cur, flow, 32), bad.sum(axis=1))
-    np.testing.assert_array_equal(fk.mismatch_map(prev, cur, flow, 32), bad)
+    diff = fk.pulled_difference(prev, cur, flow)
+    np.testing.assert_array_equal(diff, cur.astype(np.int64) - warped)
+    np.testing.assert_array_equal(np.abs(diff) > 32, bad)
     v = rng.random((50, 60)) * 3 - 0.5
     np.testing.assert_array_equal(fk.scale_to_u8(v, 91.3),
                                   np.clip(v * 91.3, 0, 255).astype(np.uint8))

@@ -266,7 +266,7 @@ RUNS: dict[str, tuple[str, dict, str]] = {
     "tsp": ("tsp", {}, "own"),
     "tsp-before": ("tsp", {"subpixel_directions": False, "track_hysteresis": None,
                             "steady_generators": False, "subpixel_flow": False,
-                            "steady_merge": False}, "own"),
+                            "steady_merge": False, "reseed_local": None}, "own"),
     "tsp-paper": ("tsp", {"preset": "paper"}, "own"),
     "q2tree": ("q2tree", {}, "tsp"),
     "q2tree-const": ("q2tree", {}, "mean"),
@@ -441,7 +441,8 @@ def markdown(results: dict[str, dict[str, list[dict]]], command: str = "",
              "values: `flicker.csv`.", "",
              "Runs: `tsp` is the default sampler (every measured flicker remedy on), "
              "`tsp-before` the same with the remedies off (`subpixel_directions=False, "
-             "track_hysteresis=None, steady_generators=False, steady_merge=False`: bit for bit "
+             "track_hysteresis=None, steady_generators=False, steady_merge=False, "
+             "reseed_local=None`: bit for bit "
              "the sampler before them), `tsp-paper` is `preset=\"paper\"`; `q2tree` and `sts` "
              "get tsp's light count of each frame, `-const` its mean over the sequence (both "
              "budget modes of the fair comparison). Cases: 128x64 environment, 30 frames "

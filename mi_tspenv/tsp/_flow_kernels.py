@@ -66,14 +66,14 @@ def mismatch_rows(prev: np.ndarray, cur: np.ndarray, flow: np.ndarray,
 
 
 @njit(cache=True)
-def mismatch_map(prev: np.ndarray, cur: np.ndarray, flow: np.ndarray,
-                 levels: int) -> np.ndarray:
-    """The pixels :func:`mismatch_rows` counts, ``(H, W)`` bool."""
+def pulled_difference(prev: np.ndarray, cur: np.ndarray, flow: np.ndarray) -> np.ndarray:
+    """``cur`` minus ``prev`` pulled along the backward flow (as :func:`warp_nearest`),
+    ``(H, W)`` int64: the pixels :func:`mismatch_rows` counts are those where its magnitude
+    exceeds ``levels``."""
     h, w = cur.shape
     src = prev.ravel()
-    out = np.zeros((h, w), np.bool_)
+    out = np.empty((h, w), np.int64)
     for r in range(h):
         for c in range(w):
-            if abs(np.int64(src[_source(r, c, flow, h, w)]) - np.int64(cur[r, c])) > levels:
-                out[r, c] = True
+            out[r, c] = np.int64(cur[r, c]) - np.int64(src[_source(r, c, flow, h, w)])
     return out

@@ -128,17 +128,15 @@ def flow_residual(prev: np.ndarray, cur: np.ndarray, flow: np.ndarray,
     return float((bad * sa).sum() / (sa.sum() * gc.shape[1]))
 
 
-def mismatched_pixels(flow: np.ndarray, tone_mapped: tuple[np.ndarray, np.ndarray],
-                      levels: int = RESIDUAL_LEVELS) -> np.ndarray:
-    """``(H, W)`` bool: the pixels :func:`flow_residual` counts as not explained by the flow.
-
-    ``tone_mapped``: :func:`tone_map_pair` of the two frames.
-    """
-    from ._flow_kernels import mismatch_map
+def flow_difference(flow: np.ndarray, tone_mapped: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """``(H, W)`` int64: the current tone-mapped image minus the previous one pulled along the
+    backward flow; :func:`flow_residual` counts the pixels where it exceeds ``levels`` in
+    magnitude. ``tone_mapped``: :func:`tone_map_pair` of the two frames."""
+    from ._flow_kernels import pulled_difference
 
     gp, gc = tone_mapped
-    return mismatch_map(np.ascontiguousarray(gp), np.ascontiguousarray(gc),
-                        np.ascontiguousarray(flow), int(levels))
+    return pulled_difference(np.ascontiguousarray(gp), np.ascontiguousarray(gc),
+                             np.ascontiguousarray(flow))
 
 
 def warp_labels(labels: np.ndarray, flow: np.ndarray) -> np.ndarray:

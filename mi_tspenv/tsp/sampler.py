@@ -37,7 +37,8 @@ PRESETS: dict[str, dict] = {
     "default": {},
     "paper": {"track_splits": False, "steady_split": False, "weighted_split": False,
               "eq8_whole_set": True, "subpixel_directions": False, "track_hysteresis": None,
-              "steady_generators": False, "subpixel_flow": False, "steady_merge": False},
+              "steady_generators": False, "subpixel_flow": False, "steady_merge": False,
+              "reseed_local": None},
 }
 
 
@@ -54,7 +55,7 @@ class TSPSampler:
         ``compactness``, ``n_iter_first``, ``n_iter``, ``hysteresis``,
         ``track_hysteresis``, ``hysteresis_contrast``, ``subpixel_flow``, ``death_fraction``,
         ``birth_fraction``, ``birth_contrast``, ``flow_preset``, ``flow_rows``,
-        ``reseed_threshold``, ``reseed_local``, ``reseed_all``) or of
+        ``reseed_threshold``, ``reseed_local``, ``reseed_all``, ``reseed_sign``) or of
         :class:`~mi_tspenv.tsp.strata.StrataParams` (``a``, ``b``, ``alpha``, ``beta``,
         ``intensity_eps``, ``epsilon``, ``max_iter``, ``map_merged``, ``track_splits``,
         ``weighted_split``, ``steady_split``, ``max_lights``, ``eq8_whole_set``,
@@ -70,10 +71,10 @@ class TSPSampler:
         strata merged or split until the irradiance error is at or below ``target_error``
         (:mod:`~mi_tspenv.tsp.target`). The flicker remedies (``subpixel_directions``,
         ``track_hysteresis`` with ``hysteresis_contrast``, ``steady_generators``,
-        ``steady_merge``) are on by default and off in ``preset="paper"``; ``subpixel_flow``,
-        ``reseed_local``, ``decision_hysteresis``, ``relative_importance``, ``max_count_drop``
-        and ``direction_window`` are off (measured mixed or no better); ``results/FLICKER.md``
-        has what each one measurably does.
+        ``steady_merge``, ``reseed_local``) are on by default and off in ``preset="paper"``;
+        ``subpixel_flow``, ``decision_hysteresis``, ``relative_importance``,
+        ``max_count_drop`` and ``direction_window`` are off (measured mixed or no better);
+        ``results/FLICKER.md`` has what each one measurably does.
 
     Notes
     -----

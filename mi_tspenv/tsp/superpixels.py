@@ -43,9 +43,10 @@ from ..sphere import (
 )
 from .flow import (
     FLOW_ROWS,
+    RESIDUAL_LEVELS,
     backward_flow,
+    flow_difference,
     flow_residual,
-    mismatched_pixels,
     tone_map_pair,
     warp_labels,
 )
@@ -108,9 +109,18 @@ class SuperpixelParams:
         ``reseed_all``, only the superpixels more than this fraction of whose solid angle
         (where the flow carried them) the flow does not explain are seeded afresh, with new
         labels; the others keep theirs (a lamp switching on changes part of the sphere, not
-        all of it). None: every re-seed is of the whole sphere.
+        all of it). None: every re-seed is of the whole sphere. 0.5 by default (probe,
+        ``switch`` 128x64: E(t) 0.00743 -> 0.00517, RMSE 0.0085 -> 0.0062, global re-seeds 9
+        -> 4 of 15 frames; ``cut`` and ``pan_fast`` still re-seed everything, unchanged).
     reseed_all
         With ``reseed_local``: above this residual the whole sphere is re-seeded (a cut).
+    reseed_sign
+        With ``reseed_local``: the re-seed is local only when the mismatch of the superpixels
+        to re-seed is one-signed, ``sum_k |sum d| / sum_k sum |d| >= reseed_sign`` (``d``: the
+        current tone-mapped image minus the previous one along the flow, over each one's
+        mismatched pixels): light switched on or off brightens or darkens a region, where
+        content the flow lost (a sudden turn) leaves mismatches of both signs (measured:
+        ``switch`` 1.00 at 64x32 .. 256x128, ``pan_fast``'s jump 0.62-0.88).
     """
 
     n_superpixels: int = 300
@@ -127,8 +137,9 @@ class SuperpixelParams:
     flow_preset: str = "medium"
     flow_rows: int | None = FLOW_ROWS
     reseed_threshold: float = 0.2
-    reseed_local: float | None = None
+    reseed_local: float | None = 0.5
     reseed_all: float = 0.6
+    reseed_sign: float = 0.95
 
     def __post_init__(self) -> None:
         if int(self.n_superpixels) < 1:
@@ -279,7 +290,7 @@ class TemporalSuperpixels:
         if self._prev_frame is not None and self._prev_frame.shape != frame.shape:
             self.reset()
         self.reseeded, self.flow_residual = False, 0.0
-        mismatched = None
+        local = None  # pixels to seed afresh (reseed_local)
         n_local = 0
         if self._prev_frame is not None:
             images = tone_map_pair(self._prev_frame, frame, (self._prev_lum, lum))
@@ -290,8 +301,9 @@ class TemporalSuperpixels:
             if self.flow_residual > self.params.reseed_threshold:
                 if (self.params.reseed_local is not None
                         and self.flow_residual <= self.params.reseed_all):
-                    mismatched = mismatched_pixels(flow, images).ravel()
-                else:
+                    local = self._local_reseed(warp_labels(self._prev_ids_map, flow).ravel(),
+                                               flow_difference(flow, images).ravel(), h)
+                if local is None:
                     self.reset()  # a scene cut, or a motion the flow could not follow
                     self.reseeded = True
         hysteresis = self.params.hysteresis
@@ -306,10 +318,9 @@ class TemporalSuperpixels:
                 self._carry = flow - np.rint(flow)
             ids_map = warp_labels(self._prev_ids_map, flow).ravel()
             n_iter = self.params.n_iter
-            if mismatched is not None:
-                ids_map, n_local = self._reseed_part(ids_map, mismatched, h)
-                if n_local:
-                    n_iter = self.params.n_iter_first
+            if local is not None and local.size:
+                ids_map, n_local = self._seed_pixels(ids_map, local, h)
+                n_iter = self.params.n_iter_first
             if self.params.track_hysteresis is not None:
                 hysteresis = self.params.track_hysteresis
                 if self.params.hysteresis_contrast is not None:
@@ -351,22 +362,35 @@ class TemporalSuperpixels:
         self._next_id += k
         return ids
 
-    def _reseed_part(self, ids_map: np.ndarray, mismatched: np.ndarray,
-                     height: int) -> tuple[np.ndarray, int]:
-        """Seed afresh (new labels, nearest of the first frame's centres) the pixels of the
-        superpixels of ``ids_map`` (persistent labels, flat) mismatched on more than
-        ``reseed_local`` of their solid angle; returns the new map and how many new labels."""
-        from scipy.spatial import cKDTree
-
+    def _local_reseed(self, ids_map: np.ndarray, difference: np.ndarray,
+                      height: int) -> np.ndarray | None:
+        """The pixels to seed afresh: those of the superpixels of ``ids_map`` (persistent
+        labels, flat, carried by the flow) mismatched (:func:`~.flow.flow_difference` beyond
+        ``RESIDUAL_LEVELS``) on more than ``reseed_local`` of their solid angle; None (re-seed
+        everything) when their mismatch is not one-signed (``reseed_sign``): content the flow
+        lost, not light switched on or off."""
         from ._superpixel_kernels import region_sums
 
         sa = flat_solid_angles(height)
         ids, lab = unique_inverse(ids_map)
-        bad_sa, sp_sa, _ = region_sums(lab, mismatched * sa, sa, ids.size)
-        redo = bad_sa > self.params.reseed_local * sp_sa
+        bad_sa = sa * (np.abs(difference) > RESIDUAL_LEVELS)
+        signed = bad_sa * difference
+        bad, sp_sa, _ = region_sums(lab, bad_sa, sa, ids.size)
+        sums, size, _ = region_sums(lab, signed, np.abs(signed), ids.size)
+        redo = bad > self.params.reseed_local * sp_sa
         if not redo.any():
-            return ids_map, 0
-        pix = np.flatnonzero(redo[lab])
+            return np.empty(0, np.int64)
+        # per superpixel |sum d| / sum |d|, weighted by its mismatched solid angle
+        if np.abs(sums[redo]).sum() < self.params.reseed_sign * size[redo].sum():
+            return None
+        return np.flatnonzero(redo[lab])
+
+    def _seed_pixels(self, ids_map: np.ndarray, pix: np.ndarray,
+                     height: int) -> tuple[np.ndarray, int]:
+        """``ids_map`` with the pixels ``pix`` given new labels (nearest of the first frame's
+        centres, as :meth:`_seed`), and how many new labels."""
+        from scipy.spatial import cKDTree
+
         k = min(int(self.params.n_superpixels), 2 * height * height)
         _, nearest = cKDTree(fibonacci_directions(k)).query(
             pixel_directions(height).reshape(-1, 3)[pix])
