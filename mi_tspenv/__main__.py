@@ -45,8 +45,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"{PROG}: unknown command {name!r} (choose from {', '.join(COMMANDS)})",
               file=sys.stderr)
         return 2
+    from .cli.args import invoked_as
+
     module = importlib.import_module(f"mi_tspenv.cli.{COMMANDS[name][0]}")
-    return module.main(rest)
+    invoked_as(f"{PROG} {name}")  # its --help and its errors say "mi-tspenv COMMAND"
+    try:
+        return module.main(rest)
+    finally:
+        invoked_as(None)
 
 
 if __name__ == "__main__":

@@ -38,6 +38,29 @@ def declared_types(method: str) -> dict[str, str]:
             if p.annotation is not inspect.Parameter.empty}
 
 
+def parameter_names(method: str) -> list[str]:
+    """Every parameter a method accepts (``params`` / ``--params`` keys), sorted."""
+    from . import methods
+
+    methods._load_methods()
+    if method == "tsp":
+        from .tsp.resolution import ResolutionParams
+        from .tsp.strata import StrataParams
+        from .tsp.superpixels import SuperpixelParams
+        from .tsp.target import TargetParams
+
+        return sorted(["preset", *(f.name for cls in (SuperpixelParams, StrataParams,
+                                                       ResolutionParams, TargetParams)
+                                   for f in dataclasses.fields(cls))])
+    impl = methods.ONLINE.get(method) or methods.OFFLINE.get(method)
+    if impl is None:
+        return []
+    sig = inspect.signature(impl.__init__ if isinstance(impl, type) else impl)
+    skip = {"self", "frames", "n_lights"}
+    return sorted(n for n, p in sig.parameters.items() if n not in skip
+                  and p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY))
+
+
 def _check_value(name: str, value, kind: str) -> None:
     words = {w.strip() for w in kind.replace("|", " ").replace(",", " ").split()}
     if value is None:
@@ -68,12 +91,19 @@ def check_method_params(method: str, params: dict | None) -> None:
     Raises
     ------
     ValueError
-        One line naming the parameter (``params: NAME: ...``).
+        One line naming the parameter (``params: NAME: ...``); an unknown name is listed with
+        every valid one.
     """
     from . import methods
 
     methods._load_methods()
     params = dict(params or {})
+    names = parameter_names(method)
+    unknown = sorted(set(params) - set(names))
+    if unknown and (method in methods.ONLINE or method in methods.OFFLINE):
+        valid = ", ".join(names) or "none"
+        raise ValueError(f"params: {method}: unknown parameter(s) {', '.join(unknown)} "
+                         f"(valid: {valid})")
     types = declared_types(method)
     for name, value in params.items():
         if name in types:

@@ -4,11 +4,19 @@ Bad input ends a program with exit status 2 and *one* line on stderr that names 
 (``prog: error: ...``), never a traceback: :class:`Parser` raises :class:`UsageError` instead of
 printing argparse's usage block, and :func:`run_main` turns that (and ``ValueError`` /
 ``FileNotFoundError`` from the library) into the message and the status.
+
+Every :class:`Parser` has ``-v/--verbose`` and ``-q/--quiet`` and sets up Python ``logging``
+when it parses: messages of the ``mi_tspenv`` loggers go to stderr as ``prog: message``, at
+level INFO by default (progress and what a program is doing stay visible), DEBUG with ``-v``,
+WARNING with ``-q`` (which also hides the progress bars). Run through ``mi-tspenv COMMAND``
+(:func:`invoked_as`), a program calls itself ``mi-tspenv COMMAND`` in ``--help`` and errors.
 """
 
 from __future__ import annotations
 
 import argparse
+import logging
+import re
 import sys
 from collections.abc import Callable, Sequence
 
@@ -17,6 +25,9 @@ from ..render.options import parse_params, parse_resolution
 __all__ = [
     "Parser",
     "UsageError",
+    "configure_logging",
+    "info_lines",
+    "invoked_as",
     "non_negative_int",
     "parse_env_res",
     "parse_frames",
@@ -24,20 +35,115 @@ __all__ = [
     "parse_seed",
     "parse_wxh",
     "positive_int",
+    "program",
     "run_main",
+    "typed",
 ]
+
+#: The name ``mi-tspenv COMMAND`` gives the program it runs (see :func:`invoked_as`).
+_INVOKED_AS: str | None = None
 
 
 class UsageError(Exception):
     """Bad command-line input (exit status 2)."""
 
 
+def invoked_as(name: str | None) -> None:
+    """Make every program call itself ``name`` (``mi-tspenv render``) from now on; None: their
+    own names again."""
+    global _INVOKED_AS
+    _INVOKED_AS = name
+
+
+def program(default: str) -> str:
+    """The program's name: :func:`invoked_as`'s, else ``default``."""
+    return _INVOKED_AS or default
+
+
+def configure_logging(prog: str, verbosity: int = 0) -> None:
+    """Send the ``mi_tspenv`` loggers' messages to stderr as ``prog: message``.
+
+    Parameters
+    ----------
+    prog
+        The program's name.
+    verbosity
+        ``-1`` (``-q``): warnings and errors only; ``0``: also INFO (the default); ``1`` or
+        more (``-v``): also DEBUG.
+    """
+    logger = logging.getLogger("mi_tspenv")
+    for h in [h for h in logger.handlers if getattr(h, "_mi_tspenv_cli", False)]:
+        logger.removeHandler(h)
+    handler = logging.StreamHandler(sys.stderr)
+    handler._mi_tspenv_cli = True  # type: ignore[attr-defined]
+    handler.setFormatter(logging.Formatter(f"{prog}: %(message)s"))
+    logger.addHandler(handler)
+    logger.setLevel(logging.WARNING if verbosity < 0 else
+                    logging.INFO if verbosity == 0 else logging.DEBUG)
+    logger.propagate = False
+
+
 class Parser(argparse.ArgumentParser):
-    """An ``ArgumentParser`` whose errors are one line (raised as :class:`UsageError`)."""
+    """An ``ArgumentParser`` whose errors are one line (raised as :class:`UsageError`), with
+    ``-v/--verbose`` and ``-q/--quiet``, which configure :func:`configure_logging` when the
+    arguments are parsed (``args.quiet``, ``args.verbose``)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        if "prog" in kwargs:
+            kwargs["prog"] = program(kwargs["prog"])
+        kwargs.setdefault("conflict_handler", "resolve")
+        super().__init__(*args, **kwargs)
+        g = self.add_argument_group("output")
+        g.add_argument("-v", "--verbose", action="count", default=0,
+                       help="more messages (-v: debug)")
+        g.add_argument("-q", "--quiet", action="store_true",
+                       help="warnings and errors only, no progress bar")
+
+    def parse_known_args(self, args=None, namespace=None):  # noqa: D102 - argparse API
+        ns, rest = super().parse_known_args(args, namespace)
+        configure_logging(self.prog, -1 if getattr(ns, "quiet", False)
+                          else int(getattr(ns, "verbose", 0) or 0))
+        return ns, rest
 
     def error(self, message: str):  # noqa: D401 - argparse API
-        """Raise :class:`UsageError` instead of printing the usage and exiting."""
-        raise UsageError(message)
+        """Raise :class:`UsageError` (``--flag: what was wrong``) instead of printing the
+        usage and exiting."""
+        raise UsageError(_one_line(message))
+
+
+def _one_line(message: str) -> str:
+    """argparse's ``argument --x: ...`` as ``--x: ...``; an invalid choice as ``--x: unknown
+    'v' (choose from a, b)``."""
+    m = re.match(r"argument ([^:]+): (.*)$", message, re.S)
+    if not m:
+        return message
+    flag, rest = m.group(1).split("/")[-1], m.group(2)
+    c = re.match(r"invalid choice: (.*) \(choose from (.*)\)$", rest, re.S)
+    if c:
+        names = ", ".join(x.strip().strip("'") for x in c.group(2).split(","))
+        rest = f"unknown {c.group(1)} (choose from {names})"
+    return rest if rest.startswith(f"{flag}:") else f"{flag}: {rest}"
+
+
+def info_lines(name: str) -> Callable[[str], None]:
+    """A ``progress(line)`` callback of a study that logs each line at INFO on the logger
+    ``mi_tspenv.cli.<name>`` (shown by default, hidden by ``-q``)."""
+    logger = logging.getLogger(f"mi_tspenv.cli.{name}")
+    return lambda line: logger.info("%s", line)
+
+
+def typed(fn: Callable[..., object], *extra) -> Callable[[str], object]:
+    """``fn(text, *extra)`` as an argparse ``type``: its :class:`UsageError` becomes argparse's
+    error, so the message is the one ``fn`` wrote."""
+
+    def convert(text: str):
+        try:
+            return fn(text, *extra)
+        except UsageError as e:
+            raise argparse.ArgumentTypeError(str(e)) from None
+
+    convert.__name__ = getattr(fn, "__name__", "value")
+    return convert
 
 
 def parse_wxh(text: str, name: str = "--res") -> tuple[int, int]:
@@ -73,22 +179,36 @@ def name_list(text: str | None, allowed: Sequence[str], flag: str) -> list[str]:
     return names
 
 
-def parse_frames(text: str) -> tuple[int, int | None]:
-    """``"A:B"`` (half-open), ``"A:"`` (to the end), ``":B"`` or ``"N"`` (one frame)."""
+def parse_frames(text: str, name: str = "--frames") -> tuple[int, int | None, int]:
+    """A frame range ``start:stop:step`` as Python slices write it, half-open: ``"A:B"``,
+    ``"A:B:S"`` (every ``S``-th frame), ``"A:"`` or ``"A::S"`` (to the end), ``":B"``, or
+    ``"N"`` (one frame). Returns ``(start, stop or None, step)``.
+
+    Raises
+    ------
+    UsageError
+        Naming ``name``, for anything else, a negative start, an empty range or a step < 1.
+    """
     t = text.strip()
+    parts = t.split(":")
     try:
-        if ":" in t:
-            a, b = t.split(":", 1)
-            start = int(a) if a.strip() else 0
-            stop = int(b) if b.strip() else None
-        else:
+        if len(parts) == 1:
             start = int(t)
-            stop = start + 1
+            stop, step = start + 1, 1
+        elif len(parts) in (2, 3):
+            start = int(parts[0]) if parts[0].strip() else 0
+            stop = int(parts[1]) if parts[1].strip() else None
+            step = int(parts[2]) if len(parts) == 3 and parts[2].strip() else 1
+        else:
+            raise ValueError
     except ValueError:
-        raise UsageError(f"--frames: expected A:B (half-open), got {text!r}") from None
+        raise UsageError(f"{name}: expected A:B or A:B:S (half-open, every S-th frame), got "
+                         f"{text!r}") from None
     if start < 0 or (stop is not None and stop <= start):
-        raise UsageError(f"--frames: {text!r} is empty or negative (expected 0 <= A < B)")
-    return start, stop
+        raise UsageError(f"{name}: {text!r} is empty or negative (expected 0 <= A < B)")
+    if step < 1:
+        raise UsageError(f"{name}: the step of {text!r} must be >= 1")
+    return start, stop, step
 
 
 def parse_seed(text: str) -> int | str:
@@ -134,6 +254,7 @@ def run_main(prog: str, fn: Callable[[list[str]], int], argv: Sequence[str] | No
     ``KeyboardInterrupt`` gives status 130.
     """
     argv = list(sys.argv[1:] if argv is None else argv)
+    prog = program(prog)
     try:
         return int(fn(argv) or 0)
     except (UsageError, ValueError, FileNotFoundError) as e:

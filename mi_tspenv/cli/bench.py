@@ -25,7 +25,7 @@ from pathlib import Path
 from ..fileio import atomic_write_bytes, write_json
 from ..resources import scenes_dir
 from ..studies import bench
-from .args import Parser, UsageError, parse_wxh, positive_int, run_main
+from .args import Parser, UsageError, info_lines, parse_wxh, positive_int, run_main
 
 PROG = "bench"
 SCENE = scenes_dir() / "spheres.xml"
@@ -40,7 +40,8 @@ def _parser() -> Parser:
     p.add_argument("--resolutions", help="comma-separated WxH list")
     p.add_argument("--sequences", help="comma-separated built-in sequence names")
     p.add_argument("--frames", help="frames per sequence (default 30; --quick 4)")
-    p.add_argument("--methods", help="comma-separated methods (tsp and any baselines)")
+    p.add_argument("--methods", help="comma-separated methods, tsp and any of "
+                   f"{','.join(bench.ONLINE + bench.OFFLINE)} (default: all)")
     p.add_argument("--memory", choices=("all", "tsp", "none"),
                    help="peak memory of every method, of tsp only, or none (default all; "
                         "--quick tsp)")
@@ -66,8 +67,7 @@ def _manylights(args) -> int:
     film = parse_wxh(args.film, "--film") if args.film else (256, 256)
     out = Path(args.out) if args.out else Path("results") / "bench_manylights.json"
     out.parent.mkdir(parents=True, exist_ok=True)
-    result = bench.manylights_speed(film=film, progress=lambda line: print(
-        f"{PROG}: {line}", file=sys.stderr, flush=True))
+    result = bench.manylights_speed(film=film, progress=info_lines(PROG))
     write_json(out, bench.to_plain(result))
     print(bench.format_manylights(result))
     print(f"\nwrote {out}")
@@ -85,8 +85,7 @@ def _main(argv: list[str]) -> int:
         return farm_bench.run_cli(quick, args.out,
                                   positive_int(args.frames, "--frames") if args.frames else None,
                                   positive_int(args.repeats, "--repeats"),
-                                  lambda line: print(f"{PROG}: {line}", file=sys.stderr,
-                                                     flush=True))
+                                  info_lines(PROG))
     resolutions = (tuple(parse_wxh(r.strip(), "--resolutions")
                          for r in args.resolutions.split(",")) if args.resolutions
                    else bench.QUICK_RESOLUTIONS if quick else bench.RESOLUTIONS)
@@ -119,8 +118,7 @@ def _main(argv: list[str]) -> int:
         out = Path("results") / "bench.json"
     out.parent.mkdir(parents=True, exist_ok=True)
 
-    def progress(line: str) -> None:
-        print(f"{PROG}: {line}", file=sys.stderr, flush=True)
+    progress = info_lines(PROG)
 
     result = bench.run_bench(resolutions, sequences, n_frames, methods, memory, render,
                              flow_rows, progress)

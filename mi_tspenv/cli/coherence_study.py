@@ -16,7 +16,16 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from .args import Parser, UsageError, name_list, parse_env_res, parse_wxh, positive_int, run_main
+from .args import (
+    Parser,
+    UsageError,
+    info_lines,
+    name_list,
+    parse_env_res,
+    parse_wxh,
+    positive_int,
+    run_main,
+)
 
 PROG = "coherence_study"
 
@@ -46,7 +55,6 @@ def main_impl(argv: list[str]) -> int:
     p.add_argument("--sts-sweep", action="store_true",
                    help="also run the STS settings of the tuning sweep")
     p.add_argument("--out", default="results", help="output folder (default results)")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
     args = p.parse_args(argv)
     n = positive_int(args.frames, "--frames")
     if n < 2:
@@ -60,7 +68,7 @@ def main_impl(argv: list[str]) -> int:
                           env_res=env_res, ref_spp=positive_int(args.ref_spp, "--ref-spp"),
                           sts_variants=dict(STS_SWEEP if args.sts_sweep else STS_BEFORE))
     command = ("python scripts/coherence_study.py " + " ".join(argv)).strip()
-    log = (lambda s: None) if args.quiet else (lambda s: print(s, file=sys.stderr, flush=True))
+    log = info_lines(PROG)
     summary, frame_rows = study(cfg, log=log, command=command)
     md = write(summary, frame_rows, Path(args.out))
     print(f"{PROG}: wrote {md}", file=sys.stderr)

@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
-from .args import Parser, run_main
+from .args import Parser, UsageError, program, run_main
 
 PROG = "dashboard"
 
@@ -27,16 +28,24 @@ def build_parser() -> Parser:
                "results folder or of evaluate's output.")
     p.add_argument("--results", required=True, metavar="DIR", help="results folder (experiment) "
                    "or output folder (evaluate)")
-    p.add_argument("--out", required=True, metavar="FILE", help="HTML file to write")
+    p.add_argument("--out", required=True, metavar="FILE", help="HTML file to write (its "
+                   "videos go to FILE's stem + _videos/ beside it)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing page (and its "
+                   "videos); without it an existing --out is never touched")
     return p
 
 
 def _main(argv: list[str]) -> int:
-    from ..report.dashboard import build_dashboard
+    from ..report.dashboard import build_dashboard, check_results, video_dir
 
     args = build_parser().parse_args(argv)
+    check_results(args.results)
+    for old in (Path(args.out), video_dir(args.out)):
+        if old.exists() and not args.overwrite:
+            raise UsageError(f"--out: {old} exists; use another --out or --overwrite to "
+                             "replace it")
     out = build_dashboard(args.results, args.out)
-    print(f"{PROG}: {out} ({out.stat().st_size / 1e6:.2f} MB)")
+    print(f"{program(PROG)}: {out} ({out.stat().st_size / 1e6:.2f} MB)")
     return 0
 
 

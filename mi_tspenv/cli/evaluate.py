@@ -14,8 +14,9 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
-from .args import Parser, run_main
+from .args import Parser, UsageError, program, run_main
 
 PROG = "evaluate"
 
@@ -29,13 +30,24 @@ def build_parser() -> Parser:
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--reference2", metavar="DIR", help="a second reference (another seed): "
                    "its difference to the first is reported as the noise floor")
+    p.add_argument("--overwrite", action="store_true", help="replace an earlier evaluation in "
+                   "--out (without it, it is never touched)")
     return p
+
+
+#: What evaluate writes into ``--out`` (an earlier evaluation is replaced only with
+#: ``--overwrite``).
+OUTPUTS = ("summary.json", "frames.csv", "runs")
 
 
 def _main(argv: list[str]) -> int:
     from ..report.evaluate import evaluate_runs
 
     args = build_parser().parse_args(argv)
+    earlier = [n for n in OUTPUTS if (Path(args.out) / n).exists()]
+    if earlier and not args.overwrite:
+        raise UsageError(f"--out: {args.out} holds an earlier evaluation ({', '.join(earlier)}); "
+                         "use another folder or --overwrite to replace it")
     res = evaluate_runs(args.runs, args.reference, args.reference2, args.out)
     for e in res["runs"]:
         print(f"{e['run']}: {e['frames']} frames, RMSE {e['rmse']:.5g}, SSIM {e['ssim']:.4f}, "
@@ -45,7 +57,8 @@ def _main(argv: list[str]) -> int:
         f = res["floor"]
         print(f"noise floor (reference2): RMSE {f['rmse']:.5g}, SSIM {f['ssim']:.4f}, "
               f"PU-SSIM {f['pu_ssim']:.4f}")
-    print(f"{PROG}: {len(res['runs'])} runs -> {args.out}/summary.json, {args.out}/frames.csv")
+    print(f"{program(PROG)}: {len(res['runs'])} runs -> {args.out}/summary.json, "
+          f"{args.out}/frames.csv")
     return 0
 
 

@@ -18,7 +18,15 @@ import sys
 from collections.abc import Sequence
 from dataclasses import replace
 
-from .args import Parser, UsageError, parse_env_res, parse_wxh, positive_int, run_main
+from .args import (
+    Parser,
+    UsageError,
+    info_lines,
+    parse_env_res,
+    parse_wxh,
+    positive_int,
+    run_main,
+)
 
 PROG = "experiment"
 
@@ -92,7 +100,7 @@ def _main(argv: list[str]) -> int:
     cfg = config_from_args(args)
     out = args.out or f"out/study-{cfg.name}"
     command = "python scripts/experiment.py " + " ".join(shlex.quote(a) for a in argv)
-    summary = run_study(cfg, out, args.results, command=command.strip())
+    summary = run_study(cfg, out, args.results, command=command.strip(), log=info_lines(PROG))
     results = args.results or f"{out}/results"
     print(f"{PROG}: {len(summary['combos'])} scenes in {summary['wall_s']:.0f} s -> {results} "
           f"(dashboard: {results}/dashboard.html)")

@@ -15,7 +15,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from .args import Parser, UsageError, parse_wxh, positive_int, run_main
+from .args import Parser, UsageError, info_lines, parse_wxh, positive_int, run_main
 
 PROG = "resolution_study"
 
@@ -39,7 +39,7 @@ def main_impl(argv: list[str]) -> int:
     if (512, 256) not in res:
         raise UsageError("--res: must include 512x256, the reference resolution")
     seqs = [s.strip() for s in args.sequences.split(",") if s.strip()]
-    result = study(seqs, [h for _, h in res], n, progress=lambda s: print(s, file=sys.stderr))
+    result = study(seqs, [h for _, h in res], n, progress=info_lines(PROG))
     command = "python scripts/resolution_study.py " + " ".join(argv)
     write(result, Path(args.out), command.strip())
     print(f"{PROG}: wrote {Path(args.out) / 'RESOLUTION.md'}", file=sys.stderr)

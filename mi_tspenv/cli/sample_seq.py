@@ -3,7 +3,7 @@
 ::
 
     python scripts/sample_seq.py --sequence SPEC [--method M] [--cache-dir DIR] \\
-        [--frames A:B] [--env-res WxH] [--n-frames N] [--n-lights N] [--params k=v,...] \\
+        [--frames A:B[:S]] [--env-res WxH] [--n-frames N] [--n-lights N] [--params k=v,...] \\
         [--checkpoint-every K] [--out DIR [--figures K]]
 
 Runs the online sampler once, in frame order, over frames ``0 .. B - 1`` and stores every
@@ -12,11 +12,12 @@ they key it; after it, render shards need no sampling (see :mod:`mi_tspenv.sampl
 pass is resumable: the sampler's state is checkpointed every ``K`` frames and at exit, and a
 rerun goes on from there; frames already stored are not recomputed.
 
-With ``--out DIR`` it also writes, for frames ``A .. B - 1``, ``DIR/frame_%04d.json`` (counts,
-ids kept, timings), every ``K`` frames pictures like the paper's Figures 1-3 in
-``DIR/figures/`` (superpixels in persistent colours, strata after the merge and after
-merge-and-split, strata mapped from the previous frame, and an overview) for the frames this
-pass computes, ``DIR/summary.json`` and ``DIR/run.json``. Nothing is ever half-written.
+With ``--out DIR`` it also writes, for frames ``A .. B - 1`` (every ``S``-th),
+``DIR/frame_%04d.json`` (counts, ids kept, timings), every ``K`` frames pictures like the
+paper's Figures 1-3 in ``DIR/figures/`` (superpixels in persistent colours, strata after the
+merge and after merge-and-split, strata mapped from the previous frame, and an overview) for
+the frames this pass computes, ``DIR/summary.json`` and ``DIR/run.json``. Nothing is ever
+half-written, and an earlier run's reports in ``DIR`` are replaced only with ``--overwrite``.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import numpy as np
 from ..fileio import write_json
 from ..lights import FrameLights
 from ..render.outputs import write_png
+from ..runfolder import RunMismatch
 from .args import (
     Parser,
     UsageError,
@@ -38,7 +40,9 @@ from .args import (
     parse_frames,
     parse_params,
     positive_int,
+    program,
     run_main,
+    typed,
 )
 from .progress import Progress
 
@@ -52,11 +56,15 @@ def build_parser() -> Parser:
                "pictures of the strata.")
     p.add_argument("--sequence", required=True, help="a built-in name, a printf pattern, a "
                    "folder of frames or one file")
-    p.add_argument("--method", default="tsp", help="sampling method (default tsp)")
+    from ..methods import names
+
+    p.add_argument("--method", default="tsp", choices=names(("online", "offline")),
+                   help="sampling method (default tsp)")
     p.add_argument("--cache-dir", help="the light-set store (default: $MI_TSPENV_CACHE or "
                    "~/.cache/mi_tspenv; render_seq's --cache-dir)")
-    p.add_argument("--frames", help="half-open frame range A:B to fill (default: all); "
-                   "frames before A are sampled too (the sampler is online)")
+    p.add_argument("--frames", type=typed(parse_frames), metavar="A:B[:S]",
+                   help="frames start:stop:step to report, half-open (default: all); every "
+                   "frame before B is sampled (the sampler is online)")
     p.add_argument("--env-res", help="resample the frames to WxH (W = 2H)")
     p.add_argument("--n-frames", help="frame count of a built-in sequence")
     p.add_argument("--n-lights", help="light budget per frame (tsp: a cap)")
@@ -66,7 +74,8 @@ def build_parser() -> Parser:
     p.add_argument("--out", help="folder for per-frame reports, pictures and a summary")
     p.add_argument("--figures", default="10", help="with --out: pictures every K frames (0: "
                    "none; default 10)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--overwrite", action="store_true", help="replace an earlier run's reports "
+                   "in --out (without it they are never touched)")
     return p
 
 
@@ -112,7 +121,7 @@ def config_from_args(argv: Sequence[str]):
 
     args = build_parser().parse_args(list(argv))
     env_res = parse_env_res(args.env_res) if args.env_res else None
-    start, stop = parse_frames(args.frames or "0:")
+    start, stop, step = args.frames or (0, None, 1)
     cfg = SampleConfig(
         sequence=args.sequence,
         method=args.method,
@@ -126,20 +135,20 @@ def config_from_args(argv: Sequence[str]):
     )
     if args.cache_dir is not None and args.cache_dir.lower() == "none":
         raise UsageError("--cache-dir: the sample pass fills a store on disk; 'none' has none")
-    return cfg, start, args
+    return cfg, (start, step), args
 
 
 def main_impl(argv: list[str]) -> int:
     """Parse ``argv``, run the sample pass and write the reports."""
     from ..sample_pass import sample_pass
 
-    cfg, start, args = config_from_args(argv)
+    cfg, (start, step), args = config_from_args(argv)
     out = Path(args.out) if args.out else None
     every = non_negative_int(args.figures, "--figures") if out is not None else 0
-    folder = _report_folder(out, cfg, start) if out is not None else None
+    folder = _report_folder(out, cfg, start, args.overwrite) if out is not None else None
 
     def on_frame(t: int, frame, res: FrameLights, sampler, ms: float) -> None:
-        if every > 0 and t >= start and t % every == 0:
+        if every > 0 and t >= start and (t - start) % step == 0 and t % every == 0:
             write_figures(out, t, frame, res, sampler)
 
     try:
@@ -148,11 +157,11 @@ def main_impl(argv: list[str]) -> int:
         msg = str(e)
         raise UsageError(f"--{msg}" if msg.split(":")[0] in ("method", "params", "frames")
                          else msg) from None
-    print(f"{PROG}: {res.written} frames sampled into the store, "
+    print(f"{program(PROG)}: {res.written} frames sampled into the store, "
           f"{res.frames - res.written} already there ({res.computed} sampler steps from frame "
           f"{res.resumed_from}) in {res.wall_s:.1f} s -> {res.store}", file=sys.stderr)
     if folder is not None:
-        _reports(folder, cfg, start, res)
+        _reports(folder, cfg, start, step, res)
     return 0
 
 
@@ -160,9 +169,10 @@ def main_impl(argv: list[str]) -> int:
 RUN_KEY = ("sequence", "method", "params", "n_lights", "env_resolution", "n_frames")
 
 
-def _report_folder(out: Path, cfg, start: int):
+def _report_folder(out: Path, cfg, start: int, overwrite: bool = False):
     """The ``--out`` folder, checked before the pass (which may take hours): not a folder of the
-    input frames, writable, not holding reports of another run or of other input."""
+    input frames, writable, not holding reports of another run or of other input (with
+    ``overwrite`` an earlier run's reports are removed instead: :func:`clear_reports`)."""
     from dataclasses import asdict
 
     from ..runfolder import RunFolder
@@ -171,32 +181,57 @@ def _report_folder(out: Path, cfg, start: int):
     seq = load_config_sequence(cfg)
     folder = RunFolder(out, asdict(cfg), RUN_KEY)
     folder.check_place(seq.files)
-    folder.check_record()
+    if overwrite:
+        clear_reports(out)
+    try:
+        folder.check_record()
+    except RunMismatch as e:
+        raise UsageError(f"{e} (or --overwrite to replace it)") from None
     stop = len(seq) if cfg.stop is None else min(int(cfg.stop), len(seq))
     done = [t for t in range(start, stop) if folder.marker(t).is_file()]
     if done:
         store = open_store(cfg, seq)
-        for t in done:
-            folder.done(t, store.provider.key(t))  # RunMismatch: made from other input
+        try:
+            for t in done:
+                folder.done(t, store.provider.key(t))  # RunMismatch: made from other input
+        except RunMismatch as e:
+            raise UsageError(f"{e} (or --overwrite to replace it)") from None
     return folder
 
 
-def _reports(folder, cfg, start: int, res) -> None:
+def clear_reports(out: Path) -> int:
+    """Remove an earlier run's reports from ``out`` (``--overwrite``): ``run.json``,
+    ``summary.json``, ``frame_NNNN.json`` and the pictures of ``figures/``; any other file
+    stays. Their count."""
+    import re
+
+    ours = re.compile(r"(run|summary)\.json|frame_\d{4,}\.json")
+    pictures = re.compile(r"(superpixels|overview|merge_split|mapped|strata)_\d{4,}\.png")
+    removed = 0
+    for folder, pattern in ((out, ours), (out / "figures", pictures)):
+        if folder.is_dir():
+            for f in sorted(folder.iterdir()):
+                if f.is_file() and pattern.fullmatch(f.name):
+                    f.unlink()
+                    removed += 1
+    return removed
+
+
+def _reports(folder, cfg, start: int, step: int, res) -> None:
     from dataclasses import asdict
 
     from ..sample_pass import open_store
 
     store = open_store(cfg)
-    folder.record = {**asdict(cfg), "frames": [start, res.frames], "store": res.store}
+    folder.record = {**asdict(cfg), "frames": [start, res.frames, step], "store": res.store}
     folder.open()
-    prev = store.load(start - 1).lights.ids if start > 0 else None
     infos = []
-    for t in range(start, res.frames):
+    for t in range(start, res.frames, step):
         fl = store.load(t)
+        prev = store.load(t - 1).lights.ids if t > 0 else None
         info = {**_frame_info(t, fl, prev), "key": store.provider.key(t)}
         write_json(folder.marker(t), info)
         infos.append(info)
-        prev = fl.lights.ids
     _summary(folder.path, infos)
 
 
@@ -213,8 +248,8 @@ def _summary(out: Path, infos: list[dict]) -> None:
         "sample_ms_median": float(np.median(ms)) if ms else None,
     }
     write_json(out / "summary.json", summary)
-    print(f"{PROG}: {len(infos)} frames, {summary['lights_median']:.0f} lights (median), "
-          f"ids kept {summary['ids_kept_mean'] or 0:.3f} -> {out}", file=sys.stderr)
+    print(f"{program(PROG)}: {len(infos)} frames, {summary['lights_median']:.0f} lights "
+          f"(median), ids kept {summary['ids_kept_mean'] or 0:.3f} -> {out}", file=sys.stderr)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

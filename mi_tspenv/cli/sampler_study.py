@@ -15,7 +15,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from .args import Parser, parse_wxh, positive_int, run_main
+from .args import Parser, info_lines, parse_wxh, positive_int, run_main
 
 PROG = "sampler_study"
 
@@ -34,7 +34,7 @@ def main_impl(argv: list[str]) -> int:
     args = p.parse_args(argv)
     n = positive_int(args.frames, "--frames")
     resolutions = [parse_wxh(r, "--res") for r in args.res.split(",") if r.strip()]
-    result = study(n, resolutions, progress=lambda s: print(s, file=sys.stderr),
+    result = study(n, resolutions, progress=info_lines(PROG),
                    data=Path(args.data))
     command = "python scripts/sampler_study.py " + " ".join(argv)
     write(result, Path(args.out), command.strip())

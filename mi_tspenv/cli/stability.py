@@ -15,7 +15,16 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from .args import Parser, UsageError, name_list, parse_env_res, parse_wxh, positive_int, run_main
+from .args import (
+    Parser,
+    UsageError,
+    info_lines,
+    name_list,
+    parse_env_res,
+    parse_wxh,
+    positive_int,
+    run_main,
+)
 
 PROG = "stability"
 
@@ -35,7 +44,6 @@ def main_impl(argv: list[str]) -> int:
     p.add_argument("--methods", help=f"comma-separated subset of {','.join(METHODS)}")
     p.add_argument("--no-render", action="store_true", help="light-set checks only")
     p.add_argument("--out", default="results", help="output folder (default results)")
-    p.add_argument("--quiet", action="store_true", help="no progress lines")
     args = p.parse_args(argv)
     n = positive_int(args.frames, "--frames")
     if n < 2:
@@ -45,7 +53,7 @@ def main_impl(argv: list[str]) -> int:
                  positive_int(args.envmap_spp, "--envmap-spp"),
                  name_list(args.sequences, SEQUENCES, "--sequences"),
                  name_list(args.methods, METHODS, "--methods"), render=not args.no_render,
-                 progress=None if args.quiet else (lambda s: print(s, file=sys.stderr)))
+                 progress=info_lines(PROG))
     command = ("python scripts/stability.py " + " ".join(argv)).strip()
     _, md = write(rows, Path(args.out), command)
     print(f"{PROG}: wrote {md}", file=sys.stderr)

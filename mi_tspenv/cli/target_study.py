@@ -14,7 +14,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from .args import Parser, UsageError, parse_wxh, positive_int, run_main
+from .args import Parser, UsageError, info_lines, parse_wxh, positive_int, run_main
 
 PROG = "target_study"
 
@@ -43,7 +43,7 @@ def main_impl(argv: list[str]) -> int:
     if not targets or min(targets) <= 0:
         raise UsageError("--targets: every target must be > 0")
     seqs = [s.strip() for s in args.sequences.split(",") if s.strip()]
-    result = study(seqs, (w, h), n, targets, progress=lambda s: print(s, file=sys.stderr))
+    result = study(seqs, (w, h), n, targets, progress=info_lines(PROG))
     command = "python scripts/target_study.py " + " ".join(argv)
     write(result, Path(args.out), command.strip())
     print(f"{PROG}: wrote {Path(args.out) / 'TARGET.md'}", file=sys.stderr)

@@ -68,7 +68,8 @@ class RenderConfig:
         ``manylights`` and the mode is ``strata`` or the method ``envmap`` (which it cannot
         render).
     frames
-        Half-open ``(start, stop)``; ``stop`` None: to the end of the sequence.
+        Half-open ``(start, stop)`` or ``(start, stop, step)`` (every ``step``-th frame);
+        ``stop`` None: to the end of the sequence.
     resolution, spp
         Film ``(width, height)`` and samples per pixel.
     env_resolution
@@ -85,6 +86,10 @@ class RenderConfig:
         Also write ``sequence.mp4`` of the frames rendered or found.
     variant
         Mitsuba variant in use (recorded).
+    overwrite
+        Replace the outputs of an earlier run in ``out`` (:func:`clear_outputs`) instead of
+        refusing a run with other parameters or input; without it earlier outputs are never
+        touched.
     """
 
     scene: str
@@ -108,6 +113,7 @@ class RenderConfig:
     mp4: bool = False
     fps: float = 24.0
     variant: str | None = None
+    overwrite: bool = False
 
 
 def _emitter_overrides(cfg: RenderConfig) -> dict:
@@ -224,12 +230,15 @@ def plan(cfg: RenderConfig) -> dict:
         seq = _load_env_sequence(props)
     except (FileNotFoundError, ValueError) as e:
         raise type(e)(f"sequence: {e}") from None
-    start, stop = cfg.frames
+    start, stop, *rest = cfg.frames
+    step = int(rest[0]) if rest else 1
     n = len(seq)
     stop = n if stop is None else stop
     if not (0 <= start < stop <= n):
         raise ValueError(f"frames: {start}:{stop} is outside the sequence {props['filename']!r} "
                          f"(frames 0:{n})")
+    if step < 1:
+        raise ValueError(f"frames: the step must be >= 1, got {step}")
     first = seq[start]  # read now: a bad first frame fails before anything is written
     if first.shape[0] < 2:
         raise ValueError(f"sequence: frames of {first.shape[1]}x{first.shape[0]} pixels are too "
@@ -237,7 +246,7 @@ def plan(cfg: RenderConfig) -> dict:
     return {"props": props, "method": method, "mode": mode, "integrator": integrator,
             "integrator_override": override, "integrator_props": integrator_props,
             "sequence": seq,
-            "frames": list(range(start, stop))}
+            "frames": list(range(start, stop, step))}
 
 
 def _run_record(cfg: RenderConfig, p: dict, scene, env) -> dict:
@@ -457,6 +466,8 @@ def render_sequence(cfg: RenderConfig,
         :class:`~mi_tspenv.runfolder.RunMismatch`; nothing is written then.
     """
     wall0 = time.perf_counter()
+    if cfg.overwrite:
+        clear_outputs(cfg)
     session = open_session(cfg)
     folder, frames = session.folder, session.plan["frames"]
     try:
@@ -480,6 +491,91 @@ def render_sequence(cfg: RenderConfig,
     return {"out": str(folder.path), "rendered": rendered, "skipped": len(done),
             "frames": len(frames), "wall_s": time.perf_counter() - wall0,
             "mp4": write_sequence_mp4(cfg, frames)}
+
+
+def config(scene: str | os.PathLike, out: str | os.PathLike, **options) -> RenderConfig:
+    """A :class:`RenderConfig` from keyword options, as :func:`mi_tspenv.render_sequence`
+    takes them.
+
+    ``frames`` may be ``"A:B:S"`` (as ``--frames``), a ``range``, or a tuple
+    ``(start, stop[, step])``; ``resolution`` and ``env_resolution`` a ``(W, H)`` pair or
+    ``"WxH"``; ``params`` a dict.
+
+    Raises
+    ------
+    ValueError
+        For an option that is not a field of :class:`RenderConfig` (naming the valid ones) or
+        a frame range or resolution that cannot be read.
+    """
+    from dataclasses import fields
+
+    valid = [f.name for f in fields(RenderConfig) if f.name not in ("scene", "out")]
+    unknown = sorted(set(options) - set(valid))
+    if unknown:
+        raise ValueError(f"render_sequence: unknown option(s) {', '.join(unknown)} "
+                         f"(valid: {', '.join(valid)})")
+    frames = options.get("frames")
+    if isinstance(frames, str):
+        options["frames"] = _frame_range(frames)
+    elif isinstance(frames, range):
+        options["frames"] = (frames.start, frames.stop, frames.step)
+    elif frames is not None:
+        options["frames"] = tuple(frames)
+    for key in ("resolution", "env_resolution"):
+        if isinstance(options.get(key), str):
+            options[key] = parse_resolution(options[key], key)
+        elif options.get(key) is not None:
+            options[key] = tuple(int(v) for v in options[key])
+    return RenderConfig(scene=str(scene), out=str(out), **options)
+
+
+def _frame_range(text: str) -> tuple[int, int | None, int]:
+    """``"A:B:S"`` (``"A:B"``, ``"A:"``, ``"N"``) -> ``(start, stop, step)``."""
+    parts = text.strip().split(":")
+    try:
+        if len(parts) == 1:
+            return int(parts[0]), int(parts[0]) + 1, 1
+        if len(parts) > 3:
+            raise ValueError
+        start = int(parts[0]) if parts[0].strip() else 0
+        stop = int(parts[1]) if parts[1].strip() else None
+        step = int(parts[2]) if len(parts) == 3 and parts[2].strip() else 1
+    except ValueError:
+        raise ValueError(f"frames: expected A:B or A:B:S, got {text!r}") from None
+    return start, stop, step
+
+
+def clear_outputs(cfg: RenderConfig, p: dict | None = None) -> int:
+    """Remove an earlier run's outputs from ``cfg.out`` (``--overwrite``); their count.
+
+    Only what a render writes goes: ``run.json``, ``sequence.mp4`` and ``frame_NNNN.exr``,
+    ``.png`` and ``.json``; any other file stays. The options and the folder are checked
+    first (:func:`check_options`, :func:`plan`, a folder that holds the inputs is refused),
+    so bad input removes nothing.
+
+    Raises
+    ------
+    FileNotFoundError, ValueError
+        On bad input, before anything is removed.
+    """
+    import re
+
+    from ..runfolder import RunFolder
+
+    check_options(cfg)
+    p = plan(cfg) if p is None else p
+    folder = RunFolder(cfg.out, {}, RUN_KEY, flag="out")
+    folder.check_place([*p["sequence"].files, cfg.scene])
+    out = Path(cfg.out)
+    if not out.is_dir():
+        return 0
+    ours = re.compile(r"(run\.json|sequence\.mp4|frame_\d{4,}\.(exr|png|json))")
+    removed = 0
+    for f in sorted(out.iterdir()):
+        if f.is_file() and ours.fullmatch(f.name):
+            f.unlink()
+            removed += 1
+    return removed
 
 
 def write_sequence_mp4(cfg: RenderConfig, frames: list[int]) -> str | None:

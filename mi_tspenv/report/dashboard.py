@@ -176,6 +176,22 @@ def _videos(entries: Sequence[tuple[str, str, str | None]], ref_dir: str | None,
     return h
 
 
+def check_results(results: str | Path) -> Path:
+    """``results`` as a folder with the two files a page is made of.
+
+    Raises
+    ------
+    FileNotFoundError
+        When ``summary.json`` or ``frames.csv`` is missing.
+    """
+    results = Path(results)
+    for name in ("summary.json", "frames.csv"):
+        if not (results / name).is_file():
+            raise FileNotFoundError(f"--results: {results / name}: no such file (run "
+                                    "scripts/experiment.py or scripts/evaluate.py first)")
+    return results
+
+
 def build_dashboard(results: str | Path, out: str | Path) -> Path:
     """Write the dashboard of a results folder.
 
@@ -200,11 +216,7 @@ def build_dashboard(results: str | Path, out: str | Path) -> Path:
     ValueError
         When ``summary.json`` is neither kind of summary.
     """
-    results = Path(results)
-    for name in ("summary.json", "frames.csv"):
-        if not (results / name).is_file():
-            raise FileNotFoundError(f"--results: {results / name}: no such file (run "
-                                    "scripts/experiment.py or scripts/evaluate.py first)")
+    results = check_results(results)
     try:
         summary = json.loads((results / "summary.json").read_text())
     except ValueError as e:
