@@ -29,6 +29,7 @@ __all__ = [
     "load_sequence",
     "method_names",
     "metrics",
+    "render_sequence",
     "sample_sequence",
     "set_variant",
 ]
@@ -41,6 +42,59 @@ def set_variant(name: str | None = None) -> str:
     from .render.variant import set_variant as select
 
     return select(name)
+
+
+def render_sequence(scene: str, out: str, *, progress=None, **options) -> dict:
+    """Render an environment sequence on a scene, one image per frame: the loop behind
+    ``mi-tspenv render`` (imports Mitsuba; :mod:`mi_tspenv.render.loop`).
+
+    The scene is loaded once and its ``tspenvmap`` emitter moved from frame to frame. Each
+    frame is written to ``out`` as ``frame_%04d.exr`` (linear), ``.png`` (tone-mapped) and
+    ``.json`` (written last: timings, light count, its key), with ``run.json`` holding every
+    parameter. A rerun into the same folder skips the frames already complete; one with other
+    parameters or after the input changed is refused (``ValueError``) unless
+    ``overwrite=True``. Every option is checked before anything is written.
+
+    Parameters
+    ----------
+    scene
+        Scene XML with a ``tspenvmap`` emitter.
+    out
+        Output folder.
+    progress
+        Called as ``progress(done, total, info)`` after each frame (``info`` None for a frame
+        already complete) and once as ``progress(0, total, None)``; the command line's text
+        progress bar is ``mi_tspenv.cli.progress.Progress()``.
+    **options
+        Anything the scene should not decide, as :class:`~mi_tspenv.render.loop.RenderConfig`
+        names it: ``sequence``, ``method`` (or ``"envmap"``), ``mode``, ``integrator``,
+        ``frames`` (``"A:B:S"``, a ``range`` or ``(start, stop[, step])``), ``resolution``,
+        ``spp``, ``env_resolution`` (``(W, H)`` or ``"WxH"``), ``seed`` (an int or
+        ``"frame"``), ``n_lights``, ``params`` (a dict), ``n_frames``, ``cache_dir``,
+        ``max_depth``, ``exposure``, ``tonemap``, ``mp4``, ``fps``, ``overwrite``.
+
+    Returns
+    -------
+    dict
+        ``out``, ``rendered``, ``skipped``, ``frames`` (counts), ``wall_s`` and ``mp4`` (the
+        video's path or None).
+
+    Raises
+    ------
+    ValueError, FileNotFoundError
+        On bad input (an unknown option names the valid ones), before anything is written.
+
+    Examples
+    --------
+    >>> import mi_tspenv
+    >>> res = mi_tspenv.render_sequence("scenes/spheres.xml", "out/room", sequence="room",
+    ...                                 frames="0:30:2", resolution=(320, 240), spp=4)
+    >>> res["rendered"]
+    15
+    """
+    from .render import loop
+
+    return loop.render_sequence(loop.config(scene, out, **options), progress=progress)
 
 
 def _activate_mitsuba() -> None:
