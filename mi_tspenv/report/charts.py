@@ -376,8 +376,7 @@ def time_title(film: Sequence[int] | None) -> str:
     if not film:
         return "time per frame, sampling + render (ms, log)"
     w, h = REALISTIC_FILM
-    return (f"ms per frame at {w}x{h}, log (sampling + render; render measured at "
-            f"{film[0]}x{film[1]}, scaled by pixels past its fixed cost)")
+    return f"ms per frame at {w}x{h}, log (renders scaled from {film[0]}x{film[1]})"
 
 
 def pareto_chart(combo: dict, metric: str, pixels: bool = False,
