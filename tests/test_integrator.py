@@ -210,6 +210,50 @@ def test_light_set_only_is_the_direct_light_set(tmp_path, jit):
     assert np.array_equal(plain, mis)
 
 
+def test_glossy_mis_is_no_noisier_than_the_light_set(jit):
+    from mi_tspenv.studies.pathcheck import glossy_noise
+
+    res = glossy_noise(frames=6)
+    # tsp's large dim strata hold the small bright fire: with p_L = 1 / W_k (before) BSDF
+    # sampling got the fire and its fireflies: 6x the light set's error and its flicker
+    mis, only = res["default"], res["light_set_only"]
+    assert mis["rmse"] < 1.2 * only["rmse"] and mis["et"] < 1.2 * only["et"], res
+
+
+def test_pathcheck_cli_glossy(capsys):
+    from mi_tspenv.cli.pathcheck import main
+
+    assert main(["--glossy", "--film", "8x8", "--frames", "2"]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("spheres.xml 8x8, flame at 64x32, tsp, 2 frames, 1 spp")
+    assert [line.split(":")[0] for line in out[1:]] == ["default", "light_set_only"]
+
+
+def test_light_set_density_follows_the_radiance(tmp_path, jit):
+    from mi_tspenv.render.integrator import find_lightset_emitter, stratum_densities
+    from mi_tspenv.sphere import pixel_solid_angles
+
+    frame = np.full((16, 32, 3), 0.1, np.float32)
+    frame[5, 7] = 500.0  # a small bright source
+    path = tmp_path / "spot.exr"
+    write_exr(path, frame)
+    scene = mi.load_dict(plane_scene(env(str(path), method="mediancut", n_lights=4)))
+    e = find_lightset_emitter(scene)
+    per_light, inverse_power = stratum_densities(e)
+    labels = e.frame_lights.labels.ravel()
+    dw = pixel_solid_angles(16).ravel()
+    per_pixel = frame.reshape(-1, 3).astype(np.float64) @ [0.2126, 0.7152, 0.0722] * inverse_power
+    # a density in each stratum: it integrates to 1 there
+    assert np.allclose(np.bincount(labels, per_pixel * dw), 1.0, rtol=1e-9)
+    k = labels[5 * 32 + 7]
+    uniform = 1.0 / e.frame_lights.lights.solid_angle[k]
+    # the source's pixel holds most of its stratum's light: far above a uniform draw, and so
+    # is the light's own (radiance-weighted) density; the rest of the stratum far below
+    assert per_pixel[5 * 32 + 7] > 20 * uniform and per_light[k] > 10 * uniform
+    rest = (labels == k) & (np.arange(labels.size) != 5 * 32 + 7)
+    assert np.all(per_pixel[rest] < 0.1 * uniform)
+
+
 def lamp_scene(env_file: str, integrator: dict, spp: int, lamp: bool = True) -> dict:
     """A diffuse floor and a box under a dim sky, lit by an area lamp and a point light."""
     scene = shadow_scene(env(env_file), integrator, spp=spp, res=16)

@@ -25,28 +25,38 @@ of the lights) where it is narrow.
 the frame's radiance (``eval``, the same texel lookup as Mitsuba's ``envmap``).
 
 *What MIS means for a delta light set.* The light set is read as a stratified sampler that
-places one sample in each stratum, so its sample density at a direction ``w`` is
-``p_L(w) = 1 / W_k(w)``, the inverse solid angle of the stratum that holds ``w``; the BSDF
-sampler has its density ``p_B(w)``. Per BSDF (its flags at the shading point):
+places one sample in each stratum, drawn in proportion to the stratum's radiance (what a
+light's power and direction summarise), so its sample density at a direction ``w`` is
+``p_L(w) = Y(w) / Phi_k``: the luminance the environment shows there (``eval``, what the
+BSDF-sampled ray sees) over the luminous power of the stratum ``k`` that holds ``w``
+(:func:`stratum_densities`). A light's own weight uses its stratum's mean density under that
+distribution, ``sum Y^2 dw / Phi_k^2`` (``1 / W_k``, the inverse solid angle, for a uniform
+stratum). The BSDF sampler has its density ``p_B(w)``. Where the environment is bright the
+light set takes it, where it is dim BSDF sampling may: an escaping sample carries at most
+``f Phi_k / 2`` (the maximum over ``Y`` of ``Y w_B``), so no fireflies. (An earlier version took
+``p_L = 1 / W_k``, the density of a *uniform* draw in the stratum: in a large stratum that
+holds a small bright source it handed the source to BSDF sampling, whose rare hits on it are
+fireflies. ``python -m mi_tspenv.cli.pathcheck --glossy``: ``flame`` on ``scenes/spheres.xml``
+at 1 spp, RMSE 0.151 and E(t) 0.0109 against the light set alone's 0.028 and 0.0025.) Per
+BSDF (its flags at the shading point):
 
 - *no glossy component* (diffuse): the light set alone (weight 1). Diffuse pixels stay
   deterministic and free of noise, as the paper's protocol wants, and flicker only with the
   light sets.
 - *a glossy component* (rough conductor, rough plastic, ...): the power heuristic,
   ``w_B = p_B^2 / (p_B^2 + p_L^2)`` and ``w_L = 1 - w_B``, over the whole BSDF value ``f``
-  (its diffuse part too: away from the glossy peak ``p_B`` is small against ``p_L`` and
-  ``w_L`` is 1 within 1e-3 or so). The light set adds ``w_L(d_k) f(d_k) E_k V(d_k)`` per
-  light, the escaping BSDF sample ``w_B(w) f(w) L(w) / p_B(w)``. Narrow lobes (``p_B``
-  large) are left to BSDF sampling, wide ones to the light set. One BSDF call per light, as
-  without MIS.
+  (its diffuse part too: away from the glossy peak ``p_B`` is small against ``p_L``, except
+  in the dim parts of a stratum, where BSDF sampling takes a share of little light). The light
+  set adds ``w_L f(d_k) E_k V(d_k)`` per light (``w_L`` from the light's own density), the
+  escaping BSDF sample ``w_B(w) f(w) L(w) / p_B(w)``. Narrow lobes (``p_B`` large) are left
+  to BSDF sampling, wide ones to the light set. One BSDF call per light, as without MIS.
 - *delta* components (mirror, glass): BSDF sampling alone (the light set has no measure there).
 
-Because ``w_L + w_B = 1`` at every direction and both weights are smooth inside a stratum, the
-sum is *consistent*: the BSDF-sampling part is an unbiased estimate of its share of the
-integral, and the light-set part is a Riemann sum of its share that converges as the strata
-shrink (``w_L -> 1`` then, for any finite ``p_B``); the only bias left is the light set's own
-quadrature error, the same as the paper's ``direct`` lighting. The diffuse split adds no noise
-where the old integrator had none.
+Because ``w_L + w_B = 1`` at every direction, the sum is *consistent*: the BSDF-sampling part
+is an unbiased estimate of its share of the integral, and the light-set part is a Riemann sum
+of its share that converges as the strata shrink (``w_L -> 1`` then, for any finite ``p_B``);
+the only bias left is the light set's own quadrature error, the same as the paper's ``direct``
+lighting. The diffuse split adds no noise where the old integrator had none.
 
 Beyond the first vertex (``max_depth > 2``), the path continues by sampling the whole BSDF
 (indirect light), with the same light-set NEE at every vertex, so a diffuse surface seen in a
@@ -100,27 +110,58 @@ def mis_weight(pdf_a, pdf_b):
     return dr.select(dr.isfinite(w), w, 0.0)
 
 
+#: Rec. 709 luminance of linear RGB (what the MIS densities of the light set weigh).
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+
+
 def stratum_densities(env) -> tuple[np.ndarray, np.ndarray]:
-    """The light set's sample densities ``1 / W_k``: per light, and per environment pixel.
+    """The light set's sample densities: per light, and the per-pixel factor of a direction's.
+
+    The light set is read as one sample per stratum drawn in proportion to the stratum's
+    radiance (what a light's power and direction summarise), so its density at a direction
+    ``w`` of stratum ``k`` is ``p_L(w) = Y(w) / Phi_k``: the luminance the environment shows
+    there over the stratum's luminous power ``Phi_k = sum Y dw`` (pixels). A light's own density
+    is its stratum's mean density under that same distribution, ``sum Y^2 dw / Phi_k^2``
+    (``1 / W_k`` for a uniform stratum; ``1 / W_k`` for a stratum without light).
 
     Returns
     -------
     per_light
-        ``(N,)`` float64, the inverse solid angle of each light's stratum.
-    per_pixel
-        ``(H * W,)`` float64, that of the stratum each environment pixel belongs to (strata from
-        the light set's labels, or each pixel's nearest light where it has none).
+        ``(N,)`` float64, each light's density.
+    inverse_power
+        ``(H * W,)`` float64, ``1 / Phi_k`` of the stratum of each environment pixel (strata
+        from the light set's labels, or each pixel's nearest light where it has none); a huge
+        value for a stratum without light (what shows there is left to the light set, which
+        has nothing: BSDF sampling gets no weight there).
     """
+    from ..sphere import pixel_solid_angles
     from .emitter import nearest_labels
 
     ls, h = env.frame_lights.lights, env.height
     if env.n == 0:
         return np.zeros(1), np.zeros(h * 2 * h)
-    per_light = 1.0 / np.maximum(ls.solid_angle, 1e-12)
     labels = env.frame_lights.labels
     if labels is None or labels.shape != (h, 2 * h) or labels.min() < 0 or labels.max() >= env.n:
         labels = nearest_labels(ls.directions, h)
-    return per_light, per_light[np.asarray(labels).ravel()]
+    labels = np.asarray(labels).ravel()
+    uniform = 1.0 / np.maximum(ls.solid_angle, 1e-12)
+    image = np.asarray(env.frame_image)
+    if image.shape[:2] == (h, 2 * h):
+        lum = np.maximum(image.reshape(-1, 3).astype(np.float64) @ LUMINANCE, 0.0)
+        dw = pixel_solid_angles(h).ravel()
+        phi = np.bincount(labels, lum * dw, minlength=env.n)
+        phi2 = np.bincount(labels, lum * lum * dw, minlength=env.n)
+    else:  # a frame handed over at another resolution: the lights' powers, uniform strata
+        phi = np.maximum(ls.power @ LUMINANCE, 0.0)
+        phi2 = phi * phi * uniform
+    lit = phi > 0.0
+    safe = np.where(lit, phi, 1.0)
+    per_light = np.where(lit, phi2 / (safe * safe), uniform)
+    return per_light, np.where(lit, 1.0 / safe, UNLIT)[labels]
+
+
+#: ``1 / Phi`` of a stratum without light (:func:`stratum_densities`).
+UNLIT = 1e30
 
 
 class _Tables:
@@ -128,9 +169,9 @@ class _Tables:
 
     def __init__(self, env, scene) -> None:
         self.key = env.light_tables()[0]
-        per_light, per_pixel = stratum_densities(env)
+        per_light, inverse_power = stratum_densities(env)
         self.light_density = float_table(per_light)
-        self.pixel_density = float_table(per_pixel)
+        self.inverse_power = float_table(inverse_power)
         rot = matrix4(env.m_to_world)[:3, :3]
         self.to_local = float_table(np.linalg.inv(rot))
         self.width, self.height = env.width, env.height
@@ -142,8 +183,9 @@ class _Tables:
         else:
             self.others = others
 
-    def direction_density(self, d, active):
-        """``p_L`` at world direction ``d``: the inverse solid angle of its stratum."""
+    def direction_density(self, d, lum, active):
+        """``p_L`` at world direction ``d`` where the environment shows luminance ``lum``
+        (without ``scale``): ``lum / Phi_k`` (:func:`stratum_densities`)."""
         m = [gather1(self.to_local, mi.UInt32(i) if is_jit() else i, active) for i in range(9)]
         x = m[0] * d.x + m[1] * d.y + m[2] * d.z
         y = m[3] * d.x + m[4] * d.y + m[5] * d.z
@@ -154,7 +196,13 @@ class _Tables:
         v = dr.safe_acos(y / dr.maximum(dr.sqrt(x * x + y * y + z * z), 1e-30)) * dr.inv_pi
         c = dr.minimum(mi.UInt32(u * w), w - 1)
         r = dr.minimum(mi.UInt32(v * h), h - 1)
-        return gather1(self.pixel_density, r * w + c, active)
+        return lum * gather1(self.inverse_power, r * w + c, active)
+
+
+def luminance(c):
+    """Rec. 709 luminance of an RGB colour."""
+    r, g, b = (float(x) for x in LUMINANCE)
+    return r * c[0] + g * c[1] + b * c[2]
 
 
 #: Class name of Mitsuba's ``diffuse`` BSDF, whose value the light loop computes itself.
@@ -269,22 +317,22 @@ class ManyLights:
         return mi.Spectrum(state[1]), active, []
 
     _STATE = ("active", "result", "ray", "throughput", "env_weight", "eta", "depth", "prev_si",
-              "prev_pdf", "prev_delta")
+              "prev_pdf", "prev_delta", "env_mis")
 
     def _initial_state(self, ray, active):
         if is_jit():
             return (mi.Bool(active), mi.Color3f(0.0), mi.Ray3f(ray), mi.Color3f(1.0),
                     mi.Color3f(0.0 if self.hide_background else 1.0), mi.Float(1.0),
                     mi.UInt32(0), dr.zeros(mi.SurfaceInteraction3f), mi.Float(1.0),
-                    mi.Bool(True))
+                    mi.Bool(True), mi.Bool(False))
         return (bool(active), mi.Color3f(0.0), mi.Ray3f(ray), mi.Color3f(1.0),
                 mi.Color3f(0.0 if self.hide_background else 1.0), 1.0, 0,
-                mi.SurfaceInteraction3f(), 1.0, True)
+                mi.SurfaceInteraction3f(), 1.0, True, False)
 
     def _vertex(self, scene, sampler, env, tab, state):
         """One path vertex: emission arriving at it, NEE, BSDF sampling, Russian roulette."""
         (active, result, ray, throughput, env_weight, eta, depth, prev_si, prev_pdf,
-         prev_delta) = state
+         prev_delta, env_mis) = state
         jit = is_jit()
         si = scene.ray_intersect(ray, mi.RayFlags.All, coherent=(depth == 0) if jit else True,
                                  active=active)
@@ -293,7 +341,7 @@ class ManyLights:
 
         # --- emission: the light set's environment through the BSDF-sampled share, others MIS
         if jit or miss:
-            result += env_weight * env.eval(si, miss)
+            result += env_weight * self._escape(env, tab, si, ray, prev_pdf, env_mis, miss)
         seen = active if not self.hide_background else active & (depth > 0)
         result += throughput * self._emission(scene, env, tab, si, prev_si, prev_pdf,
                                               prev_delta, seen)
@@ -301,7 +349,7 @@ class ManyLights:
         active_next = valid & ((depth + 1 < self.max_depth) if self.max_depth >= 0 else True)
         if not jit and not active_next:
             return (False, result, ray, throughput, env_weight, eta, depth, prev_si, prev_pdf,
-                    prev_delta)
+                    prev_delta, env_mis)
         bsdf = si.bsdf(ray)
         ctx = mi.BSDFContext()
         smooth = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
@@ -317,9 +365,9 @@ class ManyLights:
                                  sampler.next_2d(active_next), active_next)
         delta = mi.has_flag(bs.sampled_type, mi.BSDFFlags.Delta)
         wo_world = si.to_world(bs.wo)
-        share = self._bsdf_share(tab, bs, weight, wo_world, active_next & glossy & lnot(delta))
-        env_weight = dr.select(active_next, throughput * dr.select(delta, weight, share), 0.0)
+        env_mis = active_next & glossy & lnot(delta)
         throughput = dr.select(active_next, throughput * weight, 0.0)
+        env_weight = dr.select(delta | env_mis, throughput, 0.0)
         eta = eta * dr.select(active_next, bs.eta, 1.0)
         ray = si.spawn_ray(wo_world)
         prev_si = si
@@ -337,7 +385,7 @@ class ManyLights:
         go_on = lnot(rr_active) | (sampler.next_1d(active_next) < rr_prob)
         active = active_next & go_on & (tmax != 0.0)
         return (active, result, ray, throughput, env_weight, eta, depth, prev_si, prev_pdf,
-                prev_delta)
+                prev_delta, env_mis)
 
     def _emission(self, scene, env, tab, si, prev_si, prev_pdf, prev_delta, active):
         """Emission of a hit area emitter or another infinite emitter, MIS-weighted."""
@@ -381,12 +429,16 @@ class ManyLights:
         mis = dr.select(ds.delta, 1.0, mis_weight(ds.pdf / n, pdf))
         return dr.select(ok, mi.Color3f(f) * mi.Color3f(w) * (n * mis), 0.0)
 
-    def _bsdf_share(self, tab, bs, weight, wo_world, active):
-        """``w_B f / p_B`` at the BSDF-sampled direction (what an escape carries)."""
-        if not is_jit() and not active:
-            return mi.Color3f(0.0)
-        wb = mis_weight(bs.pdf, tab.direction_density(wo_world, active))
-        return dr.select(active, mi.Color3f(weight) * wb, 0.0)
+    def _escape(self, env, tab, si, ray, bsdf_pdf, mis, active):
+        """The environment seen by an escaping ray, times ``w_B`` where ``mis`` is set."""
+        radiance = mi.Color3f(env.eval(si, active))
+        if not is_jit() and not (active and mis):
+            return radiance
+        scale = env.m_scale if is_jit() else env.scale
+        y = luminance(radiance) / dr.select(scale > 0.0, scale, 1.0)
+        mis = active & mis
+        wb = mis_weight(bsdf_pdf, tab.direction_density(ray.d, y, mis))
+        return radiance * dr.select(mis, wb, 1.0)
 
     def light_set(self, scene, si, bsdf, env, tab, active, glossy):
         """Sum over every light of ``env`` of ``w_L f x power x visibility``."""

@@ -8,6 +8,12 @@ difference of the image means, and of the means over each sphere's pixels (found
 ``aov`` position render: pixels whose first hit lies on the sphere).
 
 Run it with ``python -m mi_tspenv.cli.pathcheck`` (``--help`` for the sizes).
+
+:func:`glossy_noise` (``python -m mi_tspenv.cli.pathcheck --glossy``) is the low-spp check of
+glossy lobes: the default ``manylights`` (MIS of the light set with BSDF sampling) against the
+light set alone, on ``scenes/spheres.xml`` (a rough-gold and a rough-plastic sphere) at 1 spp,
+both against one light per environment pixel rendered the same way: RMSE and E(t) over a few
+frames of ``flame``, the stability study's protocol.
 """
 
 from __future__ import annotations
@@ -19,6 +25,8 @@ import numpy as np
 
 #: The scene of the check.
 SPHERES_SCENE = Path(__file__).resolve().parents[2] / "scenes" / "reading_room_spheres.xml"
+#: The scene of the low-spp glossy check.
+GLOSSY_SCENE = SPHERES_SCENE.parent / "spheres.xml"
 #: Centres and radii of the mirror and the glass sphere of ``reading_room_spheres.xml``.
 BALLS = {"mirror": ((-1.15, 0.32, -0.25), 0.32), "glass": ((0.6, 0.3, -1.0), 0.3)}
 
@@ -74,3 +82,57 @@ def compare_with_path(scene: Path = SPHERES_SCENE, film: tuple[int, int] = (160,
             "reference_spp": reference_spp, "max_depth": max_depth, "env_res": env_res,
             "lights": int(ml.emitters()[0].n), "mean": float(img.mean() / ref.mean() - 1),
             "balls": balls, "image": img, "reference": ref}
+
+
+def render_frames(scene: Path, integrator_props: dict, method: str, frames: int,
+                  film: tuple[int, int], spp: int, env_res: str, sequence: str,
+                  n_lights: int | None = None, seed: int = 0) -> list[np.ndarray]:
+    """The first ``frames`` frames of ``sequence`` rendered by ``manylights``, one seed for all."""
+    import mitsuba as mi
+
+    from ..render.scene import SceneOverrides, load_scene
+
+    emitter = {"filename": sequence, "method": method, "resolution": env_res,
+               "n_frames": frames, "cache_dir": "none"}
+    if n_lights is not None:
+        emitter["n_lights"] = n_lights
+    scene, env_id = load_scene(scene, SceneOverrides(
+        emitter=emitter, integrator="manylights", integrator_props=integrator_props),
+        spp=str(spp), width=str(film[0]), height=str(film[1]))
+    params = mi.traverse(scene)
+    images = []
+    for t in range(frames):
+        params[f"{env_id}.frame"] = t
+        params.update()
+        images.append(np.array(mi.render(scene, seed=seed)))
+    return images
+
+
+def glossy_noise(scene: Path = GLOSSY_SCENE, sequence: str = "flame", method: str = "tsp",
+                 film: tuple[int, int] = (48, 48), env_res: str = "64x32", frames: int = 10,
+                 spp: int = 1) -> dict:
+    """``manylights``' default against ``light_set_only`` at low spp (see the module docs).
+
+    The reference is ``mediancut`` with one light per environment pixel, rendered by the
+    default ``manylights`` with the same seed (so the pixel positions' noise cancels).
+
+    Returns
+    -------
+    dict
+        Per integrator setting (``default``, ``light_set_only``): ``rmse`` and ``et`` (mean
+        RMSE and E(t) over the frames), and the sizes.
+    """
+    from ..metrics import rmse, temporal_inconsistency
+
+    w, h = (int(x) for x in env_res.split("x"))
+    common = {"frames": frames, "film": film, "spp": spp, "env_res": env_res,
+              "sequence": sequence}
+    ref = render_frames(scene, {}, "mediancut", n_lights=w * h, **common)
+    out = {"scene": Path(scene).name, "sequence": sequence, "method": method,
+           "film": list(film), "env_res": env_res, "frames": frames, "spp": spp}
+    for name, props in (("default", {}), ("light_set_only", {"light_set_only": True})):
+        images = render_frames(scene, props, method, **common)
+        out[name] = {"rmse": float(np.mean([rmse(a, b) for a, b in zip(images, ref,
+                                                                          strict=True)])),
+                     "et": float(np.mean(temporal_inconsistency(images, ref)))}
+    return out
