@@ -54,3 +54,14 @@ def test_cli_bad_input_one_line_exit_2(tmp_path, capsys, argv, message):
     out = capsys.readouterr().out.strip()
     assert message in out and "\n" not in out
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.usefixtures("jit")
+def test_cli_timing_only_prints_and_writes_nothing(tmp_path, capsys, monkeypatch):
+    import mi_tspenv.studies.strata_study as study
+
+    monkeypatch.setattr(study, "QUICK", TINY)
+    monkeypatch.setattr(study, "render_times", lambda cfg: {"envmap": 10.0, "conditional": 12.0})
+    assert study.main(["--quick", "--timing-only", "--out", str(tmp_path / "o")]) == 0
+    assert "conditional: 12.0 ms (1.20 x envmap)" in capsys.readouterr().out
+    assert not (tmp_path / "o").exists()

@@ -17,8 +17,8 @@ their ratios to ``envmap`` with the same sampler and with ``independent`` (the s
 the render time of each setting against ``envmap``'s (:func:`render_times`).
 
 ``python -m mi_tspenv.studies.strata_study --out results`` writes ``results/strata_study.md``
-and ``.json`` (the default configuration: about 13 minutes on the shared 2-core machine under
-load).
+and ``.json`` (the default configuration: 4.6 minutes on the shared 2-core machine at load 11,
+13 at load 25-30); ``--timing-only`` prints the render times alone (about a minute).
 """
 
 from __future__ import annotations
@@ -294,7 +294,7 @@ def markdown(rows: Sequence[dict], cfg: StrataStudyConfig,
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m mi_tspenv.studies.strata_study [--quick] [--frames N] [--spp N] [--seeds N]
-    [--warps A,B] [--no-timing] [--out DIR]``."""
+    [--warps A,B] [--no-timing | --timing-only] [--out DIR]``."""
     import argparse
     from dataclasses import replace
 
@@ -305,6 +305,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--seeds", type=int, help="fixed seeds per setting (means over them)")
     ap.add_argument("--warps", help="comma-separated settings warp[:order][:hold][:wN]")
     ap.add_argument("--no-timing", action="store_true", help="skip the render-time table")
+    ap.add_argument("--timing-only", action="store_true",
+                    help="only the render times (printed; nothing written)")
     ap.add_argument("--out", default="out/strata_study", help="folder for the json and md")
     args = ap.parse_args(argv)
     cfg = QUICK if args.quick else StrataStudyConfig()
@@ -323,6 +325,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as e:
         print(e)
         return 2
+    if args.timing_only:
+        times = render_times(cfg)
+        print("\n".join(f"{k}: {v:.1f} ms ({v / times['envmap']:.2f} x envmap)"
+                        for k, v in times.items()))
+        return 0
     rows = run_strata_study(cfg, args.out, timing=not args.no_timing)
     print(markdown(rows, cfg))
     return 0
