@@ -66,6 +66,7 @@ import io
 import json
 import os
 import platform
+import re
 import shutil
 import warnings
 import weakref
@@ -78,7 +79,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .fileio import atomic_write_bytes
+from .fileio import atomic_write_bytes, stale_temps
 from .lights import FrameLights, LightSet
 from .sequence import FrameIndexError, frame_digest
 
@@ -95,6 +96,8 @@ FORMAT = 2
 #: Light-set budget meaning "as ``sample_sequence`` chooses": self-sized methods pick their own
 #: count, the others follow ``tsp``'s count frame by frame.
 AUTO = 0
+#: The names of the store's own files (entries, checkpoints, manifests: 32 hex digits).
+STORE_FILES = re.compile(r"[0-9a-f]{32}\.(?:npz|json)")
 #: Key manifest format; bump when its content changes.
 MANIFEST_FORMAT = 1
 #: Sampler steps between two checkpoints.
@@ -492,9 +495,32 @@ class LightStore:
                 pass
         return total
 
+    def clean_litter(self) -> int:
+        """Remove the temporary files that writers killed mid-write left among the store's
+        entries, checkpoints and manifests (:func:`~mi_tspenv.fileio.stale_temps`: their
+        process is gone, or another host's file is an hour old); returns how many. Writes in
+        flight and files not named as the store names its own are left alone."""
+        removed = 0
+        for sub in ("lights", "states", "manifests"):
+            top = self.root / sub
+            if not top.is_dir():
+                continue
+            folders = [top, *(p for p in top.iterdir() if p.is_dir())] if sub == "lights" \
+                else [top]
+            for folder in folders:
+                for p in stale_temps(folder, STORE_FILES):
+                    try:
+                        p.unlink()
+                    except FileNotFoundError:
+                        continue
+                    removed += 1
+        return removed
+
     def prune(self, max_bytes: int | None = None) -> int:
-        """Remove the oldest files (by modification time) until the store holds at most
-        ``max_bytes`` (default: :attr:`max_bytes`); returns the number removed."""
+        """Remove the litter of killed writers (:meth:`clean_litter`), then the oldest files
+        (by modification time) until the store holds at most ``max_bytes`` (default:
+        :attr:`max_bytes`); returns the number of entries and checkpoints removed."""
+        self.clean_litter()
         limit = self.max_bytes if max_bytes is None else int(max_bytes)
         files = []
         for p in self._files():

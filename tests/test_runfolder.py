@@ -1,5 +1,6 @@
-"""Litter of writers killed mid-write (:meth:`mi_tspenv.runfolder.RunFolder.clean_litter`): the
-next run into the folder removes the temporary files of gone writers, and nothing else."""
+"""Litter of writers killed mid-write (:meth:`mi_tspenv.runfolder.RunFolder.clean_litter`,
+:meth:`mi_tspenv.store.LightStore.clean_litter`): the next run into the folder, or the store's
+next prune, removes the temporary files of gone writers, and nothing else."""
 
 from __future__ import annotations
 
@@ -62,3 +63,24 @@ def test_the_next_run_removes_what_killed_writers_left_and_nothing_else(tmp_path
         alive.wait()
     assert render_sequence(cfg)["skipped"] == 3  # the next run: the second writer is gone too
     assert not alive_tmp.exists() and foreign_new.exists()
+
+
+def test_the_store_prune_removes_what_killed_writers_left(tmp_path):
+    from mi_tspenv.store import LightStore
+
+    store = LightStore(tmp_path / "store")
+    key = "0123456789abcdef0123456789abcdef"
+    killed, killed_tmp = _writer(store.entry_path(key), ".tmp")
+    alive, alive_tmp = _writer(store.checkpoint_path(key), ".tmp")
+    killed.send_signal(signal.SIGKILL)
+    killed.wait()
+    host = writer_tag().split("-")[0]
+    user = store.root / "lights" / "01" / f".notes.npz.{host}-{killed.pid}.abcd1234.tmp"
+    user.write_bytes(b"x")  # the dead writer's tag, but not a name the store writes
+    try:
+        assert killed_tmp.exists() and store.prune() == 0
+        assert not killed_tmp.exists() and alive_tmp.exists() and user.exists()
+    finally:
+        alive.send_signal(signal.SIGKILL)
+        alive.wait()
+    assert store.clean_litter() == 1 and not alive_tmp.exists() and user.exists()
