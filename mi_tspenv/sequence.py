@@ -60,6 +60,19 @@ def frame_digest(frame: np.ndarray) -> str:
     return h.hexdigest()
 
 
+def spec_name(spec: str) -> str:
+    """A sequence spec as one file-name component (for output folders and figure names).
+
+    A built-in name (``flame``) is kept; a path or pattern (``/data/f_%04d.exr``) becomes its
+    file name's letters and digits and a digest of the whole spec, so two specs never share a
+    name and the name never leaves the folder it is joined to.
+    """
+    if re.fullmatch(r"[A-Za-z0-9_.-]+", spec) and spec not in (".", ".."):
+        return spec
+    stem = re.sub(r"[^A-Za-z0-9_]+", "_", Path(spec).stem).strip("_") or "sequence"
+    return f"{stem}_{hashlib.blake2b(spec.encode(), digest_size=4).hexdigest()}"
+
+
 class FrameIndexError(IndexError, ValueError):
     """A frame index outside a sequence: a ``ValueError`` for callers, and an ``IndexError``
     so that iterating over a sequence stops at its end."""

@@ -6,9 +6,12 @@
     python scripts/experiment.py --full --results results  # the study of results/ (~20 min)
     python scripts/experiment.py --full --frames 12 --combos flame:grace_flame.xml ...
 
-Renders go to ``--out`` (default ``out/study-<name>``; resumable: a rerun skips the frames
-already rendered with the same parameters), the results (CSV, JSON, charts, figures, README,
-dashboard) to ``--results`` (default ``<out>/results``).
+Renders go to ``--out`` (default ``out/study-<name>``), all of them, whatever the sequences'
+paths; resumable: a rerun skips the frames already rendered from the same light sets and
+frames with the same parameters, and refuses (exit 2) a folder that holds a run of other
+parameters or a frame made from other input: nothing rendered before is deleted. The results
+(CSV, JSON, charts, figures, README, dashboard) go to ``--results`` (default
+``<out>/results``).
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ import os
 import platform
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -45,7 +45,7 @@ INTEGRATORS = ("manylights", "direct", "path", "volpath")
 #: What a rerun into the same folder must share with the run that made it.
 RUN_KEY = ("scene", "scene_digest", "sequence", "n_frames", "method", "mode", "integrator",
            "resolution", "spp", "env_resolution", "seed", "n_lights", "params", "max_depth",
-           "exposure", "tonemap", "variant", "scale")
+           "exposure", "tonemap", "variant", "scale", "integrator_props")
 #: Largest film side and environment height accepted (memory, not taste).
 MAX_FILM_SIDE = 16384
 MAX_ENV_HEIGHT = 8192
@@ -60,7 +60,8 @@ class RenderConfig:
     scene
         Scene XML with a ``tspenvmap`` emitter.
     out
-        Output folder.
+        Output folder; None: the frames are rendered in memory only (:func:`render_frames`,
+        :func:`render_frame`), nothing is written.
     sequence, method, mode
         Override the emitter's ``filename``, ``method`` and ``mode``.
     integrator
@@ -80,6 +81,8 @@ class RenderConfig:
         The emitter's light budget, method parameters, built-in frame count and cache folder.
     max_depth
         ``max_depth`` of ``path``/``volpath``/``manylights``.
+    integrator_props
+        Further properties of the integrator (e.g. ``manylights``' ``light_set_only``).
     exposure, tonemap
         PNG tone mapping (see :func:`~mi_tspenv.render.outputs.tonemap`).
     mp4, fps
@@ -93,7 +96,7 @@ class RenderConfig:
     """
 
     scene: str
-    out: str
+    out: str | None
     sequence: str | None = None
     method: str | None = None
     mode: str | None = None
@@ -108,6 +111,7 @@ class RenderConfig:
     n_frames: int | None = None
     cache_dir: str | None = None
     max_depth: int | None = None
+    integrator_props: dict = field(default_factory=dict)
     exposure: float = 0.0
     tonemap: str = "reinhard"
     mp4: bool = False
@@ -221,9 +225,10 @@ def plan(cfg: RenderConfig) -> dict:
     override = integrator  # None: keep the scene's integrator element as it is
     if integrator is None:
         integrator = integrator_type(scene) or "path"
-    integrator_props: dict = {}
+    integrator_props: dict = dict(cfg.integrator_props)
     if cfg.max_depth is not None and integrator in ("path", "volpath", "manylights"):
         integrator_props["max_depth"] = int(cfg.max_depth)
+    if integrator_props:
         override = integrator
     mi.file_resolver().prepend(str(scene.resolve().parent))
     try:
@@ -253,6 +258,8 @@ def _run_record(cfg: RenderConfig, p: dict, scene, env) -> dict:
     sensor = scene.sensors()[0]
     size = sensor.film().crop_size()
     props = p["props"]
+    # only when set: the key of a run without them is what it was before they existed
+    extra = {"integrator_props": cfg.integrator_props} if cfg.integrator_props else {}
     return {
         "scene": str(Path(cfg.scene).resolve()),
         "scene_digest": scene_digest(cfg.scene, {props.get("filename", "")}),
@@ -272,6 +279,7 @@ def _run_record(cfg: RenderConfig, p: dict, scene, env) -> dict:
         "tonemap": cfg.tonemap,
         "variant": mi.variant(),
         "scale": float(props.get("scale", "1") or 1),
+        **extra,
         "frames": [p["frames"][0], p["frames"][-1] + 1],
         "cache_dir": str(env.cache_dir) if getattr(env, "cache_dir", None) else None,
         "emitter": props,
@@ -323,7 +331,7 @@ def _frame_keys(record: dict, env, seq):
     from ..sequence import frame_digest
     from ..store import chain_key
 
-    run = chain_key(json.dumps({k: record.get(k) for k in RUN_KEY}, sort_keys=True,
+    run = chain_key(json.dumps({k: record[k] for k in RUN_KEY if k in record}, sort_keys=True,
                                default=str))
     if env is not None:
         return lambda t: chain_key(run, env.lights.key(t))
@@ -344,7 +352,8 @@ class RenderSession:
     record
         What ``run.json`` holds (:data:`RUN_KEY` and the rest).
     folder
-        The output folder (:class:`~mi_tspenv.runfolder.RunFolder`; checked, not yet opened).
+        The output folder (:class:`~mi_tspenv.runfolder.RunFolder`; checked, not yet opened);
+        None for a render in memory (``cfg.out`` None).
     key
         ``t -> key`` of frame ``t``'s files (recorded in its JSON).
     """
@@ -368,7 +377,7 @@ class RenderSession:
             When a complete frame was made from other input.
         """
         frames = self.plan["frames"]
-        if not any(self.folder.marker(t).is_file() for t in frames):
+        if self.folder is None or not any(self.folder.marker(t).is_file() for t in frames):
             return set()
         return {t for t in frames if self.folder.done(t, self.key(t))}
 
@@ -400,14 +409,17 @@ def open_session(cfg: RenderConfig, p: dict | None = None) -> RenderSession:
 
     check_options(cfg)
     p = plan(cfg) if p is None else p
-    folder = RunFolder(cfg.out, {}, RUN_KEY, flag="out")
-    folder.check_place([*p["sequence"].files, cfg.scene])
+    folder = None
+    if cfg.out is not None:
+        folder = RunFolder(cfg.out, {}, RUN_KEY, flag="out")
+        folder.check_place([*p["sequence"].files, cfg.scene])
     scene, env_id, env, load_ms = _load(cfg, p)
     try:
         record = _run_record(cfg, p, scene, env)
         record["load_ms"] = load_ms
-        folder.record = record
-        folder.check_record()
+        if folder is not None:
+            folder.record = record
+            folder.check_record()
         key = _frame_keys(record, env, p["sequence"])
     except BaseException:
         if env is not None:
@@ -416,7 +428,10 @@ def open_session(cfg: RenderConfig, p: dict | None = None) -> RenderSession:
     return RenderSession(cfg, p, scene, mi.traverse(scene), env, env_id, record, folder, key)
 
 
-def render_frame(session: RenderSession, t: int, lights=None) -> tuple[np.ndarray, dict]:
+def render_frame(session: RenderSession, t: int, lights=None, *, image: np.ndarray | None = None,
+                 seed: int | None = None,
+                 render: Callable[[object, int], np.ndarray] | None = None
+                 ) -> tuple[np.ndarray, dict]:
     """Render frame ``t`` of a session in memory: the one frame renderer of every driver.
 
     Parameters
@@ -428,6 +443,15 @@ def render_frame(session: RenderSession, t: int, lights=None) -> tuple[np.ndarra
     lights
         Frame ``t``'s :class:`~mi_tspenv.lights.FrameLights` to render with (handed to the
         emitter through ``set_frame_lights``); None: the emitter reads or computes them.
+    image
+        Frame ``t``'s pixels, if the caller holds them (shown by the emitter, or set as the
+        ``envmap``'s data); None: read from the sequence.
+    seed
+        The render seed; None: the configuration's.
+    render
+        ``render(scene, seed) -> (H, W, 3) image`` in place of ``mi.render`` (e.g.
+        :func:`~mi_tspenv.report.pixelcentres.render_centres` at a sample count of the
+        caller's); timed as the render.
 
     Returns
     -------
@@ -437,9 +461,29 @@ def render_frame(session: RenderSession, t: int, lights=None) -> tuple[np.ndarra
         What the frame's JSON holds (frame, key, lights, timings, seed, ...).
     """
     s = session
-    info = _render_frame(s.scene, s.params, s.env, s.env_id, s.plan, s.cfg, t, s.record, lights)
+    info = _render_frame(s.scene, s.params, s.env, s.env_id, s.plan, s.cfg, t, s.record, lights,
+                         image, seed, render)
     info["key"] = s.key(t)
     return info.pop("_image"), info
+
+
+def render_frames(cfg: RenderConfig) -> Iterator[tuple[int, np.ndarray, dict]]:
+    """Render the frames of ``cfg`` in order, in memory: ``(t, image, info)`` per frame, as
+    :func:`render_frame` gives them. Nothing is written (``cfg.out`` may be None; a folder
+    given is only checked).
+
+    Raises
+    ------
+    FileNotFoundError, ValueError
+        On bad input, before the first frame (see :func:`open_session`).
+    """
+    session = open_session(cfg)
+    try:
+        for t in session.plan["frames"]:
+            image, info = render_frame(session, t)
+            yield t, image, info
+    finally:
+        session.close()
 
 
 def render_sequence(cfg: RenderConfig,
@@ -466,6 +510,9 @@ def render_sequence(cfg: RenderConfig,
         :class:`~mi_tspenv.runfolder.RunMismatch`; nothing is written then.
     """
     wall0 = time.perf_counter()
+    if cfg.out is None:
+        raise ValueError("out: render_sequence writes the frames into a folder; render_frames "
+                         "renders them in memory")
     if cfg.overwrite:
         clear_outputs(cfg)
     session = open_session(cfg)
@@ -627,11 +674,11 @@ def _is_tspenvmap(e) -> bool:
 
 
 def _render_frame(scene, params, env, env_id: str, p: dict, cfg: RenderConfig, t: int,
-                  record: dict, lights=None) -> dict:
+                  record: dict, lights=None, image=None, seed=None, render=None) -> dict:
     """Move the environment to frame ``t``, render, and describe the result."""
     if env is not None:
         if lights is not None:
-            env.set_frame_lights(t, lights)
+            env.set_frame_lights(t, lights, image)
         elif env.frame_index != t:
             params[f"{env_id}.frame"] = t
             params.update()
@@ -642,15 +689,16 @@ def _render_frame(scene, params, env, env_id: str, p: dict, cfg: RenderConfig, t
                  "total_power": [float(x) for x in env.total_power()]}
     else:
         t0 = time.perf_counter()
-        frame = clean_frame(p["sequence"][t])[0]
+        frame = clean_frame(p["sequence"][t] if image is None else image)[0]
         params[f"{env_id}.data"] = envmap_data(frame)
         params.update()
         dr.eval()
         sample_ms = (time.perf_counter() - t0) * 1e3
         extra = {"lights": 0}
-    seed = t if cfg.seed == "frame" else int(cfg.seed)
+    if seed is None:
+        seed = t if cfg.seed == "frame" else int(cfg.seed)
     t1 = time.perf_counter()
-    img = mi.render(scene, seed=seed)
+    img = mi.render(scene, seed=seed) if render is None else render(scene, seed)
     image = np.array(img, dtype=np.float32)
     render_ms = (time.perf_counter() - t1) * 1e3
     return {"frame": t, "sample_ms": sample_ms, "render_ms": render_ms, "seed": seed,

@@ -236,7 +236,9 @@ def combo_figures(entry: dict, root: Path, frames: Sequence[np.ndarray], sampled
     depend on the scene): ``<sequence>_strata.jpg`` and ``<sequence>_method_strata.jpg``.
     """
     shown = [t for t in cfg.figure_frames if 0 <= t < len(frames)] or [len(frames) // 2]
-    combo, seq = entry["combo"], entry["sequence"]
+    from ..sequence import spec_name
+
+    combo, seq = entry["combo"], spec_name(entry["sequence"])
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     figs = {

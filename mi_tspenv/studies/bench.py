@@ -515,20 +515,18 @@ def render_times(sequence: str, env_resolution: tuple[int, int], film: tuple[int
     one BSDF sample each), so both trace about ``N`` rays per pixel besides the camera's.
     Medians over the frames after the first (the first compiles the kernels).
     """
-    from ..render.loop import RenderConfig, render_sequence
+    from ..render.loop import RenderConfig, render_frames
 
-    def run(out: Path, **kw) -> list[dict]:
-        render_sequence(RenderConfig(scene=str(scene), out=str(out), sequence=sequence,
-                                     frames=(0, n_frames), resolution=film,
-                                     env_resolution=env_resolution, n_frames=120, **kw))
-        return [json.loads((out / f"frame_{t:04d}.json").read_text()) for t in range(n_frames)]
+    def run(**kw) -> list[dict]:
+        """Each frame's info, rendered in memory."""
+        return [info for _, _, info in render_frames(RenderConfig(
+            scene=str(scene), out=None, sequence=sequence, frames=(0, n_frames),
+            resolution=film, env_resolution=env_resolution, n_frames=120, **kw))]
 
-    with tempfile.TemporaryDirectory(prefix="mi_tspenv_bench_") as tmp:
-        ml = run(Path(tmp) / "manylights", method="tsp", mode="lights",
-                 integrator="manylights", spp=1, cache_dir="none")
-        n = int(np.median([f["lights"] for f in ml]))
-        spp = max(1, math.ceil(n / 2))
-        em = run(Path(tmp) / "envmap", method="envmap", integrator="direct", spp=spp)
+    ml = run(method="tsp", mode="lights", integrator="manylights", spp=1, cache_dir="none")
+    n = int(np.median([f["lights"] for f in ml]))
+    spp = max(1, math.ceil(n / 2))
+    em = run(method="envmap", integrator="direct", spp=spp)
 
     def med(rows: list[dict]) -> float:
         rows = rows[1:] if len(rows) > 1 else rows

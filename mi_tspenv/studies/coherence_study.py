@@ -23,7 +23,6 @@ Images stay in memory (nothing is written but the results), so the study is smal
 from __future__ import annotations
 
 import math
-import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -219,16 +218,7 @@ def render_case(case: Case, frames: Sequence[np.ndarray], runs: dict[str, dict],
                 cfg: CoherenceConfig, log: Callable[[str], None] = _log
                 ) -> tuple[dict[str, list[np.ndarray]], dict[str, list[np.ndarray]]]:
     """The renders of every run and the two references: ``(images, references)``."""
-    from ..report.pixelcentres import render_centres
-    from .experiment import (
-        PrecomputedLights,
-        StudyConfig,
-        _Scenes,
-        _show_envmap,
-        _show_lights,
-        pixel_lights,
-        scene_path,
-    )
+    from .experiment import StudyConfig, StudyScenes, pixel_lights, scene_path
 
     n = len(frames)
     # the emitter is loaded with a built-in sequence and then handed the case's frames
@@ -236,33 +226,21 @@ def render_case(case: Case, frames: Sequence[np.ndarray], runs: dict[str, dict],
                        env_res=tuple(cfg.env_res))
     images: dict[str, list[np.ndarray]] = {}
     refs: dict[str, list[np.ndarray]] = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        scenes = _Scenes(scene_path(case.scene), "flame", scfg, frames[0], Path(tmp))
-        scene_l, params_l, env_l, eid_l = scenes.get("lights")
+    scenes = StudyScenes(scene_path(case.scene), "flame", scfg)
+    try:
         for name, run in runs.items():
             t0 = time.perf_counter()
-            lights = PrecomputedLights(run["results"])
-            out = []
-            for t in range(n):
-                _show_lights(params_l, env_l, eid_l, lights, frames, t)
-                out.append(render_centres(scene_l, 1, 0))
-            images[name] = out
+            images[name] = [scenes.render("lights", t, frames[t], run["results"][t])[0]
+                            for t in range(n)]
             log(f"{case.name}: {name} ({time.perf_counter() - t0:.1f} s)")
-        out = []
-        for t in range(n):
-            px = PrecomputedLights([pixel_lights(frames[t]) if i == t else None
-                                    for i in range(n)])
-            _show_lights(params_l, env_l, eid_l, px, frames, t)
-            out.append(render_centres(scene_l, 1, 0))
-        refs["pixels"] = out
+        refs["pixels"] = [scenes.render("lights", t, frames[t], pixel_lights(frames[t]))[0]
+                          for t in range(n)]
         t0 = time.perf_counter()
-        scene_e, params_e, _, eid_e = scenes.get("envmap")
-        out = []
-        for t in range(n):
-            _show_envmap(params_e, eid_e, frames[t])
-            out.append(render_centres(scene_e, cfg.ref_spp, 1001, sampler="multijitter"))
-        refs["envmap"] = out
+        refs["envmap"] = [scenes.render("envmap", t, frames[t], None, cfg.ref_spp, 1001,
+                                        "multijitter")[0] for t in range(n)]
         log(f"{case.name}: references ({time.perf_counter() - t0:.1f} s)")
+    finally:
+        scenes.close()
     return images, refs
 
 

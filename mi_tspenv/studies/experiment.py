@@ -38,7 +38,6 @@ import json
 import math
 import os
 import sys
-import tempfile
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -195,8 +194,15 @@ def scene_path(scene: str) -> Path:
 
 
 def combo_name(sequence: str, scene: str) -> str:
-    """``("flame", "grace_flame.xml") -> "flame-grace_flame"``."""
-    return f"{sequence}-{Path(scene).stem}"
+    """A folder name for a (sequence, scene) pair: ``("flame", "grace_flame.xml") ->
+    "flame-grace_flame"``.
+
+    A sequence given as a path or pattern is named by :func:`~mi_tspenv.sequence.spec_name`
+    (one path component: the renders stay under ``--out``).
+    """
+    from ..sequence import spec_name
+
+    return f"{spec_name(sequence)}-{Path(scene).stem}"
 
 
 # --------------------------------------------------------------------------------------------
@@ -333,135 +339,129 @@ def pixel_lights(frame: np.ndarray, block: int = 1) -> FrameLights:
     return FrameLights(lights_from_labels(frame, labels, np.arange(n)), labels)
 
 
-class PrecomputedLights:
-    """Light sets handed to a ``tspenvmap`` emitter in place of its own sampler's.
-
-    The emitter reads ``lights[t]`` when it moves to frame ``t`` and ``lights.computed`` to
-    report how many sampler steps that took (here none: the study timed the sampling itself).
-    """
-
-    def __init__(self, results: Sequence[FrameLights]) -> None:
-        self.results = list(results)
-        self.computed = 0
-
-    def __len__(self) -> int:
-        return len(self.results)
-
-    def __getitem__(self, t: int) -> FrameLights:
-        return self.results[int(t)]
-
-
 # --------------------------------------------------------------------------------------------
 # Rendering
 # --------------------------------------------------------------------------------------------
 
+#: The three scenes of a (sequence, scene) pair: ``kind -> (method, mode, integrator, its
+#: properties)``. Light sets alone (``light_set_only``: every light, one shadow ray each, no
+#: BSDF sampling mixed in on glossy lobes), deterministic, as the paper's protocol compares
+#: them; ``tsp`` in ``strata`` mode and Mitsuba's ``envmap`` with ``direct``.
+KINDS = {"lights": ("tsp", "lights", "manylights", {"light_set_only": True}),
+         "strata": ("tsp", "strata", "direct", {}),
+         "envmap": ("envmap", None, "direct", {})}
+#: Samples per pixel of the untimed first render of each kind (the JIT compiles there).
+WARM_SPP = {"lights": 1, "strata": 4, "envmap": 4}
 
-class _Scenes:
-    """The scenes of one (sequence, scene) pair, loaded once each: light sets, strata, envmap."""
 
-    def __init__(self, xml: Path, sequence: str, cfg: StudyConfig, first: np.ndarray,
-                 tmp: Path) -> None:
-        self.xml, self.sequence, self.cfg, self.first, self.tmp = xml, sequence, cfg, first, tmp
-        self._loaded: dict[str, tuple] = {}
-        self._warm: set = set()
+class StudyScenes:
+    """The render sessions (:func:`~mi_tspenv.render.loop.open_session`) of one (sequence,
+    scene) pair, opened once each and rendered in memory with
+    :func:`~mi_tspenv.render.loop.render_frame`: the light sets are handed to the emitter, the
+    frames to the emitter or the ``envmap``, every image rendered through pixel centres
+    (:func:`~mi_tspenv.report.pixelcentres.render_centres`).
+
+    Parameters
+    ----------
+    xml
+        The scene.
+    sequence
+        The sequence the emitter is loaded with (its frames are the study's, handed in).
+    cfg
+        The study (film, environment resolution, frame count).
+    """
+
+    def __init__(self, xml: Path, sequence: str, cfg: StudyConfig) -> None:
+        self.xml, self.sequence, self.cfg = xml, sequence, cfg
+        self._open: dict[str, object] = {}
 
     def get(self, kind: str):
-        """``(scene, params, emitter, emitter_id)`` of ``lights``, ``strata`` or ``envmap``."""
-        import mitsuba as mi
+        """The session of ``lights``, ``strata`` or ``envmap`` (opened and warmed once)."""
+        from ..render.loop import RenderConfig, open_session
+        from ..report.pixelcentres import render_centres
 
-        from ..frameio import write_exr
-        from ..render.scene import SceneOverrides, load_scene
+        if kind not in self._open:
+            method, mode, integrator, props = KINDS[kind]
+            cfg = RenderConfig(scene=str(self.xml), out=None, sequence=self.sequence,
+                               method=method, mode=mode, integrator=integrator,
+                               integrator_props=props, resolution=tuple(self.cfg.film), spp=1,
+                               env_resolution=tuple(self.cfg.env_res),
+                               n_frames=self.cfg.n_frames, cache_dir="none")
+            session = open_session(cfg)
+            render_centres(session.scene, WARM_SPP[kind], 0)
+            self._open[kind] = session
+        return self._open[kind]
 
-        if kind in self._loaded:
-            return self._loaded[kind]
-        w, h = self.cfg.env_res
-        emitter = {"filename": self.sequence, "resolution": f"{w}x{h}",
-                   "n_frames": self.cfg.n_frames, "method": "tsp", "cache_dir": "none",
-                   "frame": 0, "mode": "strata" if kind == "strata" else "lights"}
-        envmap = None
-        if kind == "envmap":
-            envmap = str(self.tmp / "envmap_first.exr")
-            write_exr(envmap, self.first)
-        # light sets: the light set alone (``light_set_only``), deterministic, as the paper's
-        # protocol compares them (no BSDF sampling mixed in on glossy lobes)
-        ov = SceneOverrides(emitter=emitter,
-                            integrator="manylights" if kind == "lights" else "direct",
-                            integrator_props={"light_set_only": True} if kind == "lights"
-                            else {},
-                            resolution=tuple(self.cfg.film), spp=1, envmap=envmap)
-        scene, eid = load_scene(self.xml, ov)
-        params = mi.traverse(scene)
-        env = None
-        if kind != "envmap":
-            from ..render.emitter import is_tspenvmap
+    def render(self, kind: str, t: int, image: np.ndarray, lights: FrameLights | None = None,
+               spp: int = 1, seed: int = 0, sampler: str = "independent"
+               ) -> tuple[np.ndarray, dict]:
+        """Frame ``t`` (pixels ``image``, light set ``lights``) rendered by the session of
+        ``kind`` at ``spp`` samples per pixel: ``(image, info)`` as
+        :func:`~mi_tspenv.render.loop.render_frame` gives them."""
+        from ..render.loop import render_frame
+        from ..report.pixelcentres import render_centres
 
-            env = next(e for e in scene.emitters() if is_tspenvmap(e))
-        self._loaded[kind] = (scene, params, env, eid)
-        return self._loaded[kind]
+        def centres(scene, s: int) -> np.ndarray:
+            return render_centres(scene, spp, s, sampler=sampler)
 
-    def warm(self, key, fn: Callable[[], object]) -> None:
-        """Run ``fn`` once per ``key`` untimed (the JIT compiles its kernels there)."""
-        if key not in self._warm:
-            fn()
-            self._warm.add(key)
+        return render_frame(self.get(kind), t, lights, image=image, seed=seed, render=centres)
+
+    def close(self) -> None:
+        """Close every session opened."""
+        for session in self._open.values():
+            session.close()
+        self._open.clear()
 
 
-def _show_lights(params, env, eid: str, lights: PrecomputedLights, frames: Sequence[np.ndarray],
-                 t: int) -> float:
-    """Put frame ``t`` of ``lights`` into the emitter; the emitter's milliseconds.
+def _lights_digest(fl: FrameLights) -> str:
+    """Content digest of a light set (ids, directions, powers, solid angles)."""
+    import hashlib
 
-    The emitter is handed the study's frames too, so that its time is that of building its
-    tables, not of generating the frame again.
+    ls = fl.lights
+    h = hashlib.blake2b(digest_size=16)
+    for a in (ls.ids, ls.directions, ls.power, ls.solid_angle):
+        a = np.ascontiguousarray(a)
+        h.update(f"{a.dtype}{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+class StudyRun:
+    """One run's folder of the study: a :class:`~mi_tspenv.runfolder.RunFolder` whose key is
+    the run's description ``info``, and whose frame ``t`` is complete when its JSON records the
+    key of what it was rendered from (the light set or frame, samples and seed).
+
+    A rerun skips the frames complete with the same key; a folder holding a run of other
+    parameters, or a frame made from other input (a changed light set or frame), is refused
+    (:class:`~mi_tspenv.runfolder.RunMismatch`): nothing a user rendered before is deleted.
     """
-    env.lights = lights
-    env.sequence = frames
-    env.frame_index = -1
-    params[f"{eid}.frame"] = t
-    params.update()
-    if env.frame_index != t:
-        env.parameters_changed(["frame"])
-    return float(env.last_load_ms)
 
+    def __init__(self, path: Path, info: dict) -> None:
+        from ..runfolder import RunFolder
+        from ..store import chain_key
 
-def _show_envmap(params, eid: str, frame: np.ndarray) -> float:
-    import drjit as dr
+        self.folder = RunFolder(path, info, tuple(sorted(info)), flag="--out")
+        self.folder.check_place()
+        self.folder.check_record()
+        self.folder.open()
+        self._run = chain_key(json.dumps(info, sort_keys=True, default=str))
+        self.path = Path(path)
 
-    from ..render.scene import envmap_data
+    def key(self, t: int, content: str, spp: int, seed: int) -> str:
+        """Frame ``t``'s key: the run, what was rendered (a digest), samples and seed."""
+        from ..store import chain_key
 
-    t0 = time.perf_counter()
-    params[f"{eid}.data"] = envmap_data(frame)
-    params.update()
-    dr.eval()
-    return (time.perf_counter() - t0) * 1e3
+        return chain_key(self._run, str(t), content, str(spp), str(seed))
 
+    def done(self, t: int, key: str) -> bool:
+        """Whether frame ``t`` is complete with ``key`` (RunMismatch: from other input)."""
+        return self.folder.done(t, key)
 
-def _run_key(info: dict) -> str:
-    return json.dumps({k: v for k, v in info.items() if k not in ("started",)}, sort_keys=True,
-                      default=str)
+    def write(self, t: int, image: np.ndarray, info: dict, key: str) -> None:
+        """Write frame ``t`` (EXR, PNG, then the JSON with its key)."""
+        from ..render.outputs import write_frame
 
-
-def _prepare_run(path: Path, info: dict) -> set[int]:
-    """Create the run folder; the frames already complete for the same parameters."""
-    from ..render.outputs import write_json
-
-    path.mkdir(parents=True, exist_ok=True)
-    old = path / "run.json"
-    if old.is_file():
-        try:
-            same = _run_key(json.loads(old.read_text())) == _run_key(info)
-        except ValueError:
-            same = False
-        if not same:
-            for f in path.glob("frame_*"):
-                f.unlink()
-    write_json(old, info)
-    return {int(p.stem.split("_")[1]) for p in path.glob("frame_*.json")}
-
-
-def _write(path: Path, t: int, image: np.ndarray, info: dict) -> None:
-    from ..render.outputs import write_frame
-
-    write_frame(path, t, image, info)
+        write_frame(self.path, t, image, {**info, "key": key})
 
 
 def render_combo(sequence: str, scene: str, frames: Sequence[np.ndarray],
@@ -469,46 +469,52 @@ def render_combo(sequence: str, scene: str, frames: Sequence[np.ndarray],
                  log: Callable[[str], None] = _log) -> list[Path]:
     """Render every run of one (sequence, scene) pair into ``root``; the run folders.
 
-    ``root/reference`` and ``root/reference2`` hold the two references.
+    ``root/reference`` and ``root/reference2`` hold the two references. Each run folder is a
+    :class:`StudyRun` (resumable, never cleared); the renders go through the render loop
+    (:class:`StudyScenes`).
     """
-    from ..report.pixelcentres import render_centres
+    from ..sequence import frame_digest
 
     xml = scene_path(scene)
-    root.mkdir(parents=True, exist_ok=True)
     n = len(frames)
     common = {"sequence": sequence, "scene": str(xml.name), "film": list(cfg.film),
               "env_res": list(cfg.env_res), "n_frames": n, "renderer": "pixel-centres",
               "study": cfg.name}
     runs: list[Path] = []
-    with tempfile.TemporaryDirectory(dir=root) as tmp:
-        scenes = _Scenes(xml, sequence, cfg, frames[0], Path(tmp))
+    combo = combo_name(sequence, scene)
+    scenes = StudyScenes(xml, sequence, cfg)
+    try:
+        def render_run(path: Path, info: dict, kind: str, count: int, frame) -> None:
+            """Frames ``0..count-1`` of one run; ``frame(t) -> (lights, spp, seed, extra)``."""
+            run = StudyRun(path, info)
+            t_start = time.perf_counter()
+            sampler = info.get("sampler", "independent")
+            for t in range(count):
+                lights, spp, seed, extra, content = frame(t)
+                key = run.key(t, content, spp, seed)
+                if run.done(t, key):
+                    continue
+                img, r = scenes.render(kind, t, frames[t], lights, spp, seed, sampler)
+                sampler_ms = extra.pop("sampler_ms", None)
+                row = {"frame": t, "lights": extra.pop("lights"),
+                       "sample_ms": (sampler_ms or 0.0) + r["sample_ms"]}
+                if sampler_ms is not None:
+                    row["sampler_ms"] = sampler_ms
+                row.update({"render_ms": r["render_ms"], "spp": spp, "seed": seed, **extra})
+                run.write(t, img, row, key)
+            log(f"{combo}: {path.name} ({time.perf_counter() - t_start:.1f} s)")
 
         # light sets: manylights, deterministic
-        scene_l, params_l, env_l, eid_l = scenes.get("lights")
         for s in sampled.values():
             path = root / s.run_name
             info = {**common, "run": path.name, "kind": "lights", "method": s.method,
                     "mode": "lights", "budget": s.budget, "budget_mode": s.mode, "seed": 0,
-                    "spp": 1,
-                    "integrator": "manylights", "params": s.params}
-            done = _prepare_run(path, info)
-            lights = PrecomputedLights(s.results)
-            t_start = time.perf_counter()
-            for t in range(n):
-                if t in done:
-                    continue
-                emitter_ms = _show_lights(params_l, env_l, eid_l, lights, frames, t)
-                scenes.warm("lights", lambda: render_centres(scene_l, 1, 0))  # noqa: B023
-                t1 = time.perf_counter()
-                img = render_centres(scene_l, 1, 0)
-                render_ms = (time.perf_counter() - t1) * 1e3
-                _write(path, t, img, {"frame": t, "lights": len(s.results[t].lights),
-                                      "sample_ms": s.sample_ms[t] + emitter_ms,
-                                      "sampler_ms": s.sample_ms[t], "render_ms": render_ms,
-                                      "spp": 1, "seed": 0, "budget": s.budget})
+                    "spp": 1, "integrator": "manylights", "params": s.params}
+            render_run(path, info, "lights", n, lambda t, s=s: (
+                s.results[t], 1, 0, {"lights": len(s.results[t].lights),
+                                     "sampler_ms": s.sample_ms[t], "budget": s.budget},
+                _lights_digest(s.results[t])))
             runs.append(path)
-            log(f"{combo_name(sequence, scene)}: {path.name} "
-                f"({time.perf_counter() - t_start:.1f} s)")
 
         # one light per pixel (and per 2 x 2 pixels): the discrete reference of the light sets
         for which, block in (("pixels", 1), ("pixels2", 2)):
@@ -516,57 +522,35 @@ def render_combo(sequence: str, scene: str, frames: Sequence[np.ndarray],
             info = {**common, "run": which, "kind": "pixels", "method": "pixels",
                     "mode": "lights", "block": block, "seed": 0, "spp": 1,
                     "integrator": "manylights"}
-            done = _prepare_run(path, info)
-            t_start = time.perf_counter()
-            for t in range(n):
-                if t in done:
-                    continue
+
+            def pixels(t: int, block=block):
                 t0 = time.perf_counter()
                 fl = pixel_lights(frames[t], block)
-                sampler_ms = (time.perf_counter() - t0) * 1e3
-                lights = PrecomputedLights([fl if i == t else None for i in range(n)])
-                emitter_ms = _show_lights(params_l, env_l, eid_l, lights, frames, t)
-                t1 = time.perf_counter()
-                img = render_centres(scene_l, 1, 0)
-                render_ms = (time.perf_counter() - t1) * 1e3
-                _write(path, t, img, {"frame": t, "lights": len(fl.lights),
-                                      "sample_ms": sampler_ms + emitter_ms,
-                                      "sampler_ms": sampler_ms, "render_ms": render_ms,
-                                      "spp": 1, "seed": 0})
+                ms = (time.perf_counter() - t0) * 1e3
+                return fl, 1, 0, {"lights": len(fl.lights), "sampler_ms": ms}, \
+                    frame_digest(frames[t])
+
+            render_run(path, info, "lights", n, pixels)
             if which == "pixels":
                 runs.append(path)
-            log(f"{combo_name(sequence, scene)}: {which} ({time.perf_counter() - t_start:.1f} s)")
 
         # tsp in strata mode: direct, as many samples per pixel as tsp has lights
         if cfg.strata and "tsp" in cfg.methods:
-            scene_s, params_s, env_s, eid_s = scenes.get("strata")
             for k in cfg.budgets:
                 s = sampled[f"tsp-{budget_label(k)}"]
                 path = root / f"tsp-strata-{budget_label(k)}"
                 info = {**common, "run": path.name, "kind": "strata", "method": "tsp",
                         "mode": "strata", "budget": k, "seed": 0, "integrator": "direct",
                         "spp": "lights", "params": s.params}
-                done = _prepare_run(path, info)
-                lights = PrecomputedLights(s.results)
-                t_start = time.perf_counter()
-                for t in range(n):
-                    if t in done:
-                        continue
-                    spp = max(1, len(s.results[t].lights))
-                    emitter_ms = _show_lights(params_s, env_s, eid_s, lights, frames, t)
-                    scenes.warm("strata", lambda: render_centres(scene_s, 4, 0))  # noqa: B023
-                    t1 = time.perf_counter()
-                    img = render_centres(scene_s, spp, 0)
-                    render_ms = (time.perf_counter() - t1) * 1e3
-                    _write(path, t, img, {"frame": t, "lights": spp,
-                                          "sample_ms": s.sample_ms[t] + emitter_ms,
-                                          "sampler_ms": s.sample_ms[t], "render_ms": render_ms,
-                                          "spp": spp, "seed": 0, "budget": k})
-                runs.append(path)
-                log(f"{combo_name(sequence, scene)}: {path.name} "
-                    f"({time.perf_counter() - t_start:.1f} s)")
 
-        scene_e, params_e, _, eid_e = scenes.get("envmap")
+                def strata(t: int, s=s, k=k):
+                    spp = max(1, len(s.results[t].lights))
+                    return s.results[t], spp, 0, {"lights": spp, "sampler_ms": s.sample_ms[t],
+                                                  "budget": k}, _lights_digest(s.results[t])
+
+                render_run(path, info, "strata", n, strata)
+                runs.append(path)
+
         counts = [max(1, len(r.lights)) for r in sampled["tsp-x1"].results] \
             if "tsp-x1" in sampled else [1] * n
         if cfg.envmap:
@@ -577,45 +561,26 @@ def render_combo(sequence: str, scene: str, frames: Sequence[np.ndarray],
                             "mode": None, "budget": k, "integrator": "direct",
                             "seed": 0 if seed_mode == "fixed" else "frame",
                             "spp": "round(k * tsp lights)"}
-                    done = _prepare_run(path, info)
-                    t_start = time.perf_counter()
-                    for t in range(n):
-                        if t in done:
-                            continue
+
+                    def envmap(t: int, k=k, seed_mode=seed_mode):
                         spp = max(1, int(round(k * counts[t])))
-                        seed = 0 if seed_mode == "fixed" else t
-                        sample_ms = _show_envmap(params_e, eid_e, frames[t])
-                        scenes.warm("envmap", lambda: render_centres(scene_e, 4, 0))  # noqa: B023
-                        t1 = time.perf_counter()
-                        img = render_centres(scene_e, spp, seed)
-                        render_ms = (time.perf_counter() - t1) * 1e3
-                        _write(path, t, img, {"frame": t, "lights": spp, "sample_ms": sample_ms,
-                                              "render_ms": render_ms, "spp": spp, "seed": seed,
-                                              "budget": k})
+                        return None, spp, 0 if seed_mode == "fixed" else t, \
+                            {"lights": spp, "budget": k}, frame_digest(frames[t])
+
+                    render_run(path, info, "envmap", n, envmap)
                     runs.append(path)
-                    log(f"{combo_name(sequence, scene)}: {path.name} "
-                        f"({time.perf_counter() - t_start:.1f} s)")
 
         # the references
         floor_n = n if cfg.floor_frames <= 0 else min(n, cfg.floor_frames)
         for which, seed, count in (("reference", REFERENCE_SEEDS[0], n),
                                    ("reference2", REFERENCE_SEEDS[1], floor_n)):
-            path = root / which
             info = {**common, "run": which, "kind": "reference", "method": "envmap",
                     "mode": None, "integrator": "direct", "spp": cfg.ref_spp,
                     "sampler": cfg.ref_sampler, "seed": seed}
-            done = _prepare_run(path, info)
-            t_start = time.perf_counter()
-            for t in range(count):
-                if t in done:
-                    continue
-                sample_ms = _show_envmap(params_e, eid_e, frames[t])
-                t1 = time.perf_counter()
-                img = render_centres(scene_e, cfg.ref_spp, seed, sampler=cfg.ref_sampler)
-                render_ms = (time.perf_counter() - t1) * 1e3
-                _write(path, t, img, {"frame": t, "lights": cfg.ref_spp, "sample_ms": sample_ms,
-                                      "render_ms": render_ms, "spp": cfg.ref_spp, "seed": seed})
-            log(f"{combo_name(sequence, scene)}: {which} ({time.perf_counter() - t_start:.1f} s)")
+            render_run(root / which, info, "envmap", count, lambda t, seed=seed: (
+                None, cfg.ref_spp, seed, {"lights": cfg.ref_spp}, frame_digest(frames[t])))
+    finally:
+        scenes.close()
     return runs
 
 

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import csv
 import math
-import tempfile
 import time
 import traceback
 from collections.abc import Callable, Sequence
@@ -136,24 +135,25 @@ def light_checks(frames: list[np.ndarray], method: str) -> dict:
 
 def render_frames(sequence: str, method: str, n_frames: int, env_res: tuple[int, int],
                   film: tuple[int, int], spp: int, n_lights: int | None = None,
-                  scene: Path | None = None, work: Path | None = None) -> list[np.ndarray]:
-    """Render every frame of a built-in sequence with one method (``render_sequence``).
+                  scene: Path | None = None) -> list[np.ndarray]:
+    """Render every frame of a built-in sequence with one method, in memory
+    (:func:`~mi_tspenv.render.loop.render_frames`).
 
     ``method="envmap"`` renders Mitsuba's own ``envmap`` with ``direct``; the others use
-    ``manylights``. Returns the linear images, frame by frame.
+    ``manylights`` with ``light_set_only`` (every light, one shadow ray each, no BSDF sampling:
+    the light set alone, as the study of ``results/`` compares them). Returns the linear
+    images, frame by frame.
     """
-    from ..render.loop import RenderConfig, render_sequence
-    from ..sequence import read_frame
+    from ..render import loop
 
-    with tempfile.TemporaryDirectory(dir=work) as tmp:
-        cfg = RenderConfig(
-            scene=str(scene or SCENES / "spheres.xml"), out=tmp, sequence=sequence,
-            method=method, mode="lights",
-            integrator="direct" if method == "envmap" else "manylights",
-            frames=(0, n_frames), resolution=film, spp=spp, env_resolution=env_res, seed=0,
-            n_lights=n_lights, n_frames=n_frames, cache_dir="none")
-        render_sequence(cfg)
-        return [read_frame(Path(tmp) / f"frame_{t:04d}.exr") for t in range(n_frames)]
+    envmap = method == "envmap"
+    cfg = loop.RenderConfig(
+        scene=str(scene or SCENES / "spheres.xml"), out=None, sequence=sequence,
+        method=method, mode="lights", integrator="direct" if envmap else "manylights",
+        integrator_props={} if envmap else {"light_set_only": True},
+        frames=(0, n_frames), resolution=film, spp=spp, env_resolution=env_res, seed=0,
+        n_lights=n_lights, n_frames=n_frames, cache_dir="none")
+    return [image for _, image, _ in loop.render_frames(cfg)]
 
 
 def render_checks(images: list[np.ndarray], reference: list[np.ndarray],
