@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .lights import FrameLights
-from .sequence import clean_frame
+from .sequence import EnvSequence, clean_frame
 from .sphere import check_frame
 
 #: A method that sees one frame at a time and remembers what it needs of earlier ones.
@@ -253,8 +253,8 @@ def sample_sequence(
     if method in OFFLINE:
         cleaned = [clean_frame(check_frame(seq[i])) for i in range(n)]
         out = OFFLINE[method]([c[0] for c in cleaned], n_lights=budgets, **params)
-        for res, (_, n_bad) in zip(out, cleaned, strict=True):
-            res.stats["bad_pixels"] = n_bad
+        for i, (res, (_, n_bad)) in enumerate(zip(out, cleaned, strict=True)):
+            res.stats["bad_pixels"] = _bad_pixels(seq, i, n_bad)
             res.stats["n_lights"] = len(res.lights)
         if progress is not None:
             progress(n, n)
@@ -262,10 +262,18 @@ def sample_sequence(
     sampler = OnlineSampler(method, **params)
     out = []
     for i in range(n):
-        out.append(sampler.step(seq[i], n_lights=None if budgets is None else budgets[i]))
+        res = sampler.step(seq[i], n_lights=None if budgets is None else budgets[i])
+        res.stats["bad_pixels"] = _bad_pixels(seq, i, res.stats["bad_pixels"])
+        out.append(res)
         if progress is not None:
             progress(i + 1, n)
     return out
+
+
+def _bad_pixels(seq, i: int, cleaned_here: int) -> int:
+    """Frame ``i``'s cleaned pixels: an :class:`~mi_tspenv.sequence.EnvSequence` cleans its
+    frames itself (and counts them); frames of a list are cleaned by the sampler."""
+    return seq.bad_pixels(i) if isinstance(seq, EnvSequence) else cleaned_here
 
 
 def _budgets(seq, method: str, n_lights, n: int) -> list[int] | None:

@@ -81,6 +81,10 @@ class FrameIndexError(IndexError, ValueError):
 class EnvSequence(Sequence):
     """A sequence of lat-long HDR frames, read or generated on demand.
 
+    ``seq[i]`` is frame ``i`` cleaned (:func:`clean_frame`: NaN, infinite and negative
+    radiance set to 0), the one place where frames of a sequence are cleaned;
+    :meth:`bad_pixels` says how many pixels that changed, :meth:`raw` gives the frame as read.
+
     Parameters
     ----------
     name
@@ -112,6 +116,7 @@ class EnvSequence(Sequence):
         self.resolution = resolution
         self._shape: tuple[int, int] | None = None
         self._cache: tuple[int, np.ndarray] | None = None
+        self._bad: dict[int, int] = {}
 
     def __len__(self) -> int:
         return self._n
@@ -121,17 +126,38 @@ class EnvSequence(Sequence):
         """The files the frames are read from (empty for a generated sequence)."""
         return list(self._frame_names or [])
 
-    def __getitem__(self, i):  # type: ignore[override]
-        if isinstance(i, slice):
-            return [self[j] for j in range(*i.indices(self._n))]
+    def _index(self, i) -> int:
         i = int(i)
         if i < 0:
             i += self._n
         if not 0 <= i < self._n:
             raise FrameIndexError(
                 f"frame {i} is outside the sequence {self.name!r} (0..{self._n - 1})")
+        return i
+
+    def __getitem__(self, i):  # type: ignore[override]
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(self._n))]
+        i = self._index(i)
         if self._cache is not None and self._cache[0] == i:
             return self._cache[1]
+        frame, self._bad[i] = clean_frame(self.raw(i))
+        frame.setflags(write=False)
+        self._cache = (i, frame)
+        return frame
+
+    def bad_pixels(self, i: int) -> int:
+        """How many pixels of frame ``i`` had a NaN, infinite or negative channel (set to 0 in
+        ``seq[i]``)."""
+        i = self._index(i)
+        if i not in self._bad:
+            self[i]
+        return self._bad[i]
+
+    def raw(self, i: int) -> np.ndarray:
+        """Frame ``i`` as read (resampled and checked), before cleaning: NaN, infinite and
+        negative values kept (for studies of what samplers do with them)."""
+        i = self._index(i)
         frame = self._get(i)
         if self.resolution is not None:
             frame = resample(np.asarray(frame, dtype=np.float32), self.resolution)
@@ -146,7 +172,6 @@ class EnvSequence(Sequence):
                 f"from the sequence's {self._shape[1]}x{self._shape[0]} (pass resolution=)"
             )
         frame.setflags(write=False)
-        self._cache = (i, frame)
         return frame
 
     def __repr__(self) -> str:
@@ -222,7 +247,7 @@ def load_sequence(spec, resolution: tuple[int, int] | None = None, **params) -> 
     from .generators import GENERATORS
 
     if isinstance(spec, EnvSequence):
-        return spec if resolution is None else EnvSequence(spec.name, len(spec), spec.__getitem__,
+        return spec if resolution is None else EnvSequence(spec.name, len(spec), spec.raw,
                                                            resolution)
     if not isinstance(spec, (str, os.PathLike)):
         raise ValueError(f"sequence: expected a name, pattern or path, got {type(spec).__name__}")

@@ -51,7 +51,7 @@ def test_tiny_is_always_8x4():
 
 def test_broken_frames_hold_nan_inf_and_negatives(sequences):
     seq = sequences["broken"]
-    frames = [seq[i] for i in range(N)]
+    frames = [seq.raw(i) for i in range(N)]
     assert all(np.isnan(f).all() == is_nan_frame(i) for i, f in enumerate(frames))
     f0 = frames[0]
     assert np.isnan(f0).any() and np.isposinf(f0).any() and np.isneginf(f0).any()
@@ -66,7 +66,7 @@ def test_method_survives_stress(sequences, tsp_results, name, method):
                else mi_tspenv.sample_sequence(seq, method, n_lights=_budgets(tsp_results[name])))
     assert len(results) == N
     for i, res in enumerate(results):
-        raw = seq[i]
+        raw = seq.raw(i)
         frame, n_bad = clean_frame(raw)
         ls = res.lights
         for a in (ls.directions, ls.power, ls.solid_angle):
@@ -111,7 +111,7 @@ def test_bad_pixels_are_counted(sequences):
     seq = sequences["broken"]
     sampler = mi_tspenv.OnlineSampler("tsp")
     for i in range(N):
-        raw = seq[i]
+        raw = seq.raw(i)
         expected = int((~np.isfinite(raw) | (raw < 0)).any(axis=-1).sum())
         res = sampler.step(raw)
         assert res.stats["bad_pixels"] == expected > 0
@@ -188,3 +188,21 @@ def test_stability_study_writes_its_tables(tmp_path):
     md = (tmp_path / "stability.md").read_text()
     assert "| tsp |" in md and "## Failures" in md
     assert main(["--sequences", "nope", "--out", str(tmp_path)]) == 2
+
+
+def test_the_sequence_cleans_its_frames_once(sequences):
+    """``seq[i]`` is the cleaned frame (every consumer gets the same, none cleans again);
+    ``raw(i)`` keeps NaN, infinities and negatives; the count is the sequence's and reaches
+    the samplers' stats."""
+    seq = sequences["broken"]
+    tsp = mi_tspenv.sample_sequence(seq, "tsp")
+    sts = mi_tspenv.sample_sequence(seq, "sts", n_lights=4)
+    for i in range(N):
+        frame, n_bad = clean_frame(seq.raw(i))
+        assert np.array_equal(seq[i], frame) and np.isfinite(seq[i]).all()
+        assert (seq[i] >= 0).all() and not seq[i].flags.writeable
+        assert seq.bad_pixels(i) == n_bad > 0
+        assert tsp[i].stats["bad_pixels"] == sts[i].stats["bad_pixels"] == n_bad
+    clean = sequences["sun"]
+    assert clean[0] is clean[0] and clean.bad_pixels(0) == 0
+    assert np.array_equal(clean[0], clean.raw(0))

@@ -441,7 +441,7 @@ class TspEnvmap:
             raise ValueError(f"frame: {t} is outside the sequence {self.spec!r} (0..{n - 1})")
         start, computed = time.perf_counter(), self.lights.computed
         self.frame_lights = self.lights[t] if frame_lights is None else frame_lights
-        self.frame_image = clean_frame(self.sequence[t] if image is None else image)[0]
+        self.frame_image = self.sequence[t] if image is None else clean_frame(image)[0]
         self.frame_index = t
         self._texture = float_table(envtexture.padded(self.frame_image))
         self._build_lights()
@@ -481,7 +481,7 @@ class TspEnvmap:
             t = self.held_frame  # the current frame's own density when it is the held one,
             # so that the warp keeps its form (the mixture) from frame to frame
             self._held = (self._cur if t == self.frame_index else
-                          self._warp_of(clean_frame(self.sequence[t])[0], self.lights[t]))
+                          self._warp_of(self.sequence[t], self.lights[t]))
 
     def _warp_of(self, image: np.ndarray, fl, earlier=()) -> StrataWarp:
         h = self.height
@@ -517,7 +517,7 @@ class TspEnvmap:
         if t not in self._tables:
             if len(self._tables) > max(4, self.window):
                 self._tables.pop(max(self._tables, key=lambda k: abs(k - t)))
-            self._tables[t] = envtexture.patch_tables(clean_frame(self.sequence[t])[0])
+            self._tables[t] = envtexture.patch_tables(self.sequence[t])
         return self._tables[t]
 
     # ------------------------------------------------------------------ helpers

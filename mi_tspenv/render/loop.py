@@ -646,7 +646,7 @@ def _load(cfg: RenderConfig, p: dict):
         envmap_file = None
         if p["method"] == "envmap":
             envmap_file = os.path.join(tmp, "first_frame.exr")
-            write_exr(envmap_file, clean_frame(p["sequence"][p["frames"][0]])[0])
+            write_exr(envmap_file, p["sequence"][p["frames"][0]])
         ov = SceneOverrides(emitter=_emitter_overrides(cfg), integrator=p["integrator_override"],
                             integrator_props=p["integrator_props"], resolution=cfg.resolution,
                             spp=cfg.spp, envmap=envmap_file)
@@ -689,7 +689,7 @@ def _render_frame(scene, params, env, env_id: str, p: dict, cfg: RenderConfig, t
                  "total_power": [float(x) for x in env.total_power()]}
     else:
         t0 = time.perf_counter()
-        frame = clean_frame(p["sequence"][t] if image is None else image)[0]
+        frame = p["sequence"][t] if image is None else clean_frame(image)[0]
         params[f"{env_id}.data"] = envmap_data(frame)
         params.update()
         dr.eval()

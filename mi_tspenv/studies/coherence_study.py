@@ -164,12 +164,12 @@ def paper_params() -> dict:
 def load_case_frames(case: Case, n_frames: int, env_res: tuple[int, int]) -> list[np.ndarray]:
     """The cleaned frames of a case."""
     from ..generators import GENERATORS
-    from ..sequence import clean_frame, load_sequence
+    from ..sequence import load_sequence
 
     extra = {"n_frames": n_frames, **case.params} if case.spec in GENERATORS else {}
     seq = load_sequence(case.spec, tuple(env_res), **extra)
     n = min(len(seq), n_frames)
-    return [np.array(clean_frame(seq[t])[0]) for t in range(n)]
+    return [np.array(seq[t]) for t in range(n)]
 
 
 def sample_case(frames: Sequence[np.ndarray], baselines: Sequence[str] = BASELINES,

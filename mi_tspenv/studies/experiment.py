@@ -592,12 +592,12 @@ def render_combo(sequence: str, scene: str, frames: Sequence[np.ndarray],
 def load_frames(sequence: str, cfg: StudyConfig) -> list[np.ndarray]:
     """The cleaned frames of a built-in sequence (or any spec) at the study's resolution."""
     from ..generators import GENERATORS
-    from ..sequence import clean_frame, load_sequence
+    from ..sequence import load_sequence
 
     extra = {"n_frames": cfg.n_frames} if sequence in GENERATORS else {}
     seq = load_sequence(sequence, tuple(cfg.env_res), **extra)
     n = min(len(seq), cfg.n_frames)
-    return [np.array(clean_frame(seq[t])[0]) for t in range(n)]
+    return [np.array(seq[t]) for t in range(n)]
 
 
 def run_study(cfg: StudyConfig, out: str | Path, results: str | Path | None = None,

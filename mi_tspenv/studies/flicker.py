@@ -247,13 +247,11 @@ class Case:
         """The cleaned frames."""
         import mi_tspenv
 
-        from ..sequence import clean_frame
-
         kw = {"n_frames": self.frames}
         if self.source is not None:
             kw.update(source=self.source, degrees_per_frame=self.degrees)
         seq = mi_tspenv.load_sequence(self.spec, resolution=self.res, **kw)
-        return [clean_frame(np.asarray(seq[t], dtype=np.float32))[0] for t in range(len(seq))]
+        return [np.asarray(seq[t], dtype=np.float32) for t in range(len(seq))]
 
 
 #: Built-in cases (the real maps are added by :func:`default_cases` when present).

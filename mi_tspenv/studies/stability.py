@@ -207,7 +207,6 @@ def study(n_frames: int = 8, env_res: tuple[int, int] = (64, 32),
     """
     import mi_tspenv
 
-    from ..sequence import clean_frame
 
     if n_frames < 2:
         raise ValueError(f"n_frames: the study needs at least 2 frames, got {n_frames}")
@@ -220,8 +219,8 @@ def study(n_frames: int = 8, env_res: tuple[int, int] = (64, 32),
     rows = []
     for name in sequences:
         seq = mi_tspenv.load_sequence(name, resolution=env_res, n_frames=n_frames)
-        frames = [np.array(seq[t]) for t in range(n_frames)]
-        black = [not float(clean_frame(f)[0].max()) > 0 for f in frames]
+        frames = [np.array(seq.raw(t)) for t in range(n_frames)]  # the samplers clean them
+        black = [not float(seq[t].max()) > 0 for t in range(n_frames)]
         reference = None
         ref_error = ""
         if render:
