@@ -54,3 +54,27 @@ def test_better_modes_per_metric():
 def test_win_counts_count_each_mode():
     md = win_counts(summary())
     assert "| q2-tree, constant budget |" in md and "| q2-tree |" in md
+
+
+def test_readme_is_its_templates_filled_from_the_summary(tmp_path):
+    """results/README.md: the prose comes from the templates beside the code, every field is
+    filled, the tables follow."""
+    import json
+    from pathlib import Path
+
+    from mi_tspenv.report import tables
+
+    summary = json.loads((Path(__file__).resolve().parents[1] / "results" / "summary.json")
+                         .read_text())
+    tables.write_readme(summary, tmp_path / "README.md")
+    text = (tmp_path / "README.md").read_text()
+    assert "$" not in text and text.endswith(tables.README_FILES)
+    fixed = [ln for ln in tables.README_HEAD.template.replace("\\\n", "").splitlines()
+             if "$" not in ln]
+    lines = text.splitlines()
+    assert all(ln in lines for ln in fixed)
+    assert f"# Study results ({summary['config']['name']})" in lines
+    assert lines.count(tables.MATRIX_LEGEND) == 2
+    n_floor = sum(1 for ln in lines if ln.startswith("| ") and ln.split(" | ")[0][2:] in
+                  {c["combo"] for c in summary["combos"]})
+    assert n_floor >= len(summary["combos"])
