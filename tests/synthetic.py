@@ -3,11 +3,11 @@
 Fake data, by design: the tests need lights at exact places (on the seam, at a pole) and exact
 motions, which no captured map provides. Where a test wants a captured map (``museum.exr``,
 ``hall.hdr``), :func:`real_map` and :func:`captured_map_file` give it when the folder of maps
-is there (``$MI_TSPENV_TEST_DATA``, else ``../shared/data`` beside the checkout; a clone has
-neither) and otherwise a generated map of the same character at the same size and in the same
-format: a frame of the built-in ``room`` (HDR, sunlit windows, lamps, a dim interior; about 3 %
-of its pixels ten times the median, as in both maps). ``MI_TSPENV_TEST_DATA=none`` hides the
-folder, so the suite is checked as a clone runs it.
+is named by ``$MI_TSPENV_TEST_DATA`` (a developer's opt-in; nothing outside the checkout is
+read otherwise) and otherwise a generated map of the same character at the same size and in
+the same format: a frame of the built-in ``room`` (HDR, sunlit windows, lamps, a dim interior;
+about 3 % of its pixels ten times the median, as in both maps). Unset, empty or ``none``: the
+stand-ins, as every clone and CI run the suite.
 """
 
 from __future__ import annotations
@@ -19,17 +19,13 @@ import numpy as np
 
 from mi_tspenv.sphere import pixel_directions, uv_to_direction
 
-#: Where the captured maps are looked for unless ``$MI_TSPENV_TEST_DATA`` says otherwise.
-DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 #: Captured map -> ((W, H), frame of ``room``): its generated stand-in.
 STAND_INS = {"museum.exr": ((512, 256), 60), "hall.hdr": ((1024, 512), 90)}
 
 
 def data_dir() -> Path | None:
-    """The folder of captured maps to use, or None (``MI_TSPENV_TEST_DATA=none``)."""
-    value = os.environ.get("MI_TSPENV_TEST_DATA")
-    if value is None:
-        return DATA
+    """The folder of captured maps named by ``$MI_TSPENV_TEST_DATA``, or None (the stand-ins)."""
+    value = os.environ.get("MI_TSPENV_TEST_DATA", "")
     return None if value.strip().lower() in ("", "none") else Path(value)
 
 

@@ -1,5 +1,6 @@
 """The coherence study (issue 10): budget modes, the targets' logic, the report, the CLI and a
-tiny run end to end. No ../shared data: the turntable cases are left out when it is absent."""
+tiny run end to end, on built-in sequences only (the turntable cases need the captured maps,
+which the suite never reads)."""
 
 from __future__ import annotations
 

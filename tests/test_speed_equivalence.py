@@ -16,8 +16,6 @@ def test_tsp_results_equal_the_reference(name):
     if ref.get("_machine", machine_key()) != machine_key():
         pytest.skip("digests made with another numpy or CPU (SIMD math differs in the last bit)")
     cur = digests([name])
-    if name not in cur:
-        pytest.skip(f"{name}: data not present")
     assert len(cur[name]) == len(ref[name])
     for t, (a, b) in enumerate(zip(cur[name], ref[name], strict=True)):
         assert a == b, f"{name} frame {t}: {sorted(k for k in a if a[k] != b[k])} differ"

@@ -45,31 +45,21 @@ CASES = {
     "flame_512": ("flame", (512, 256), 4, {"flow_rows": None, "work_rows": None}),
     "flame_512_rows64": ("flame", (512, 256), 4, {"work_rows": None}),
     "flame_512_work128": ("flame", (512, 256), 4, {}),
-    "museum_256": ("museum.exr", (256, 128), 8, {}),
-    # the same turn of a generated map of the same character (the museum's stand-in of
-    # tests/synthetic.py), so a clone without the captured maps checks that path too
+    # a captured map's path (read, resampled, turned 1.3 pixels a frame) on a generated map of
+    # the same character (the museum's stand-in of tests/synthetic.py), so every clone checks it
     "stand_in_256": ("stand-in:museum.exr", (256, 128), 8, {}),
 }
 
 
-def frames_of(name: str) -> list[np.ndarray] | None:
-    """The frames of a fixed sequence, or None when its data file is absent."""
+def frames_of(name: str) -> list[np.ndarray]:
+    """The frames of a fixed sequence."""
     spec, res, n, _ = CASES[name]
-    if spec.endswith(".exr"):
-        from mi_tspenv.sequence import read_frame, resample
+    if spec.startswith("stand-in:"):
+        from synthetic import stand_in
 
-        if spec.startswith("stand-in:"):
-            from synthetic import stand_in
+        from mi_tspenv.sequence import resample
 
-            base = resample(stand_in(spec.split(":", 1)[1]), res)
-        else:
-            from synthetic import data_dir  # $MI_TSPENV_TEST_DATA, else ../shared/data
-
-            folder = data_dir()
-            path = folder / spec if folder is not None else None
-            if path is None or not path.is_file():
-                return None
-            base = resample(read_frame(path), res)
+        base = resample(stand_in(spec.split(":", 1)[1]), res)
         # turned about the vertical axis by 1.3 pixels a frame (linear interpolation)
         out = []
         for t in range(n):
@@ -116,13 +106,10 @@ def frame_digest(sampler: mi_tspenv.OnlineSampler, frame: np.ndarray) -> dict:
 
 
 def digests(names=None) -> dict[str, list[dict]]:
-    """Digests of every frame of the named fixed sequences (all by default; absent data is
-    left out)."""
+    """Digests of every frame of the named fixed sequences (all by default)."""
     out = {}
     for name in names or CASES:
         frames = frames_of(name)
-        if frames is None:
-            continue
         sampler = mi_tspenv.OnlineSampler("tsp", **CASES[name][3])
         out[name] = [frame_digest(sampler, f) for f in frames]
     return out
@@ -134,13 +121,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     cur = digests()
     if args.write:
-        # a case whose data is absent here keeps its stored digests (not dropped)
-        old = json.loads(DIGESTS.read_text()) if DIGESTS.is_file() else {}
-        kept = {k: v for k, v in old.items() if k in CASES and k not in cur}
-        if kept:
-            print(f"kept the stored digests of {', '.join(kept)} (data absent here)")
         DIGESTS.parent.mkdir(parents=True, exist_ok=True)
-        DIGESTS.write_text(json.dumps({"_machine": machine_key(), **{**kept, **cur}}, indent=1)
+        DIGESTS.write_text(json.dumps({"_machine": machine_key(), **cur}, indent=1)
                            + "\n")
         print(f"wrote {DIGESTS}")
         return 0
