@@ -241,6 +241,19 @@ class Strata:
         return _compact(self.merged_regions)
 
 
+def contract_edges(adj: list[set[int]], i: int, j: int) -> None:
+    """Merge node ``i`` of the symmetric adjacency ``adj`` into ``j``: ``i``'s neighbours become
+    ``j``'s, ``i`` is left without edges and ``j`` without a loop."""
+    for n in adj[i]:
+        adj[n].discard(i)
+        if n != j:
+            adj[n].add(j)
+            adj[j].add(n)
+    adj[j].discard(i)
+    adj[j].discard(j)
+    adj[i] = set()
+
+
 def _compact(regions: np.ndarray) -> np.ndarray:
     """Region indices renumbered ``0 ..`` in increasing order, int32."""
     return unique_inverse(regions)[1].reshape(regions.shape).astype(np.int32)
@@ -328,14 +341,7 @@ class _Regions:
         self.merged[j] = True
         self.alive[i] = False
         redirect[i] = j
-        for n in adj[i]:
-            adj[n].discard(i)
-            if n != j:
-                adj[n].add(j)
-                adj[j].add(n)
-        adj[j].discard(i)
-        adj[j].discard(j)
-        adj[i] = set()
+        contract_edges(adj, i, j)
 
     def best_partner(self, i: int, adj: list[set[int]], check_intensity: bool) -> int:
         """Neighbour ``j*`` of Eq. 4 (subject to Eq. 5 when asked), or -1 when there is none."""

@@ -50,6 +50,7 @@ from ..sphere import (
     pixel_directions,
     row_solid_angles,
 )
+from .strata import contract_edges
 from .superpixels import fibonacci_directions
 
 #: Rows of the frame the reference irradiance is computed from (against every pixel of a
@@ -277,13 +278,7 @@ def merge_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
         lobes[j] = lobe
         parent[i] = j
         version[j] += 1
-        for n in adj[i]:
-            adj[n].discard(i)
-            if n != j:
-                adj[n].add(j)
-                adj[j].add(n)
-        adj[j].discard(j)
-        adj[i] = set()
+        contract_edges(adj, i, j)
         for n in adj[j]:
             heapq.heappush(heap, entry(min(j, n), max(j, n)))
         merges += 1
