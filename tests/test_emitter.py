@@ -384,32 +384,47 @@ def test_light_tracing_unplaced_fails_in_one_line(tmp_path, jit):
     assert any(UNPLACED in m for m in chain), chain
 
 
-@pytest.mark.parametrize("key, value", [("scale", 2.5), ("to_world", "rotation")])
-@pytest.mark.parametrize("mode", ["lights", "strata"])
-def test_scale_and_to_world_never_recompile(tmp_path, jit, mode, key, value):
-    path = exr(tmp_path, "f.exr", random_frame(8))
-    scene = mi.load_dict(_small_scene(env_dict(path, mode=mode), {"type": "direct"}, 1, res=8))
-    params = mi.traverse(scene)
-    # a first change (it may compile the kernels that update a transform, once), then another
-    params[f"env.{key}"] = (mi.ScalarTransform4f().rotate([1, 0, 0], 20)
-                            if value == "rotation" else 0.5 * value)
-    params.update()
-    before = np.array(mi.render(scene, seed=0))
+def _kernel_hashes(change) -> set[str]:
+    """The hashes of the JIT kernels that ``change()`` launches (compiled or from the cache)."""
     dr.set_flag(dr.JitFlag.KernelHistory, True)
     try:
         dr.kernel_history()  # clears it
-        params[f"env.{key}"] = (mi.ScalarTransform4f().rotate([0, 1, 0], 40)
-                                if value == "rotation" else value)
-        params.update()
-        after = np.array(mi.render(scene, seed=0))
-        compiled = [k for k in dr.kernel_history()
-                    if k.get("type") == dr.KernelType.JIT and not k.get("cache_hit")]
+        change()
+        return {k["hash"] for k in dr.kernel_history() if k.get("type") == dr.KernelType.JIT}
     finally:
         dr.set_flag(dr.JitFlag.KernelHistory, False)
+
+
+@pytest.mark.parametrize("key, value", [("scale", 2.5), ("to_world", "rotation")])
+@pytest.mark.parametrize("mode", ["lights", "strata"])
+def test_scale_and_to_world_never_recompile(tmp_path, jit, mode, key, value):
+    """A second value runs only kernels the first one ran: none holds the value as a constant.
+
+    Judged by kernel hashes, not by Dr.Jit's cache hits: a kernel with the value baked in is a
+    cache hit on a machine that rendered the same value before, and compiles on a fresh one.
+    """
+    path = exr(tmp_path, "f.exr", random_frame(8))
+    scene = mi.load_dict(_small_scene(env_dict(path, mode=mode), {"type": "direct"}, 1, res=8))
+    params = mi.traverse(scene)
+    images = []
+
+    def change(v):
+        params[f"env.{key}"] = v
+        params.update()
+        images.append(np.array(mi.render(scene, seed=0)))
+
+    if value == "rotation":
+        first, second = (mi.ScalarTransform4f().rotate([1, 0, 0], 20),
+                         mi.ScalarTransform4f().rotate([0, 1, 0], 40))
+    else:
+        first, second = 0.5 * value, value
+    ran_first = _kernel_hashes(lambda: change(first))
+    ran_second = _kernel_hashes(lambda: change(second))
+    before, after = images
     assert not np.allclose(after, before)  # the change took effect
     if key == "scale":
         assert np.allclose(after, 2.0 * before, rtol=1e-4, atol=1e-6)
-    assert compiled == []
+    assert ran_second <= ran_first, ran_second - ran_first
 
 
 @pytest.mark.parametrize("variant", ["scalar_spectral", "llvm_ad_spectral", "llvm_ad_mono"])

@@ -165,6 +165,8 @@ from .jit import (
     matrix4,
     no_wavelengths,
     opaque,
+    opaque_array,
+    opaque_transform,
     opaque_uint,
     param_float,
     param_uint,
@@ -399,7 +401,7 @@ class TspEnvmap:
     def _place(self, center: np.ndarray, radius: float) -> None:
         """Set the bounding sphere (as opaque values: moving it never recompiles)."""
         self._center, self._radius = center, radius
-        self._center_p = opaque(mi.Point3f(*(float(x) for x in center)))
+        self._center_p = opaque_array(mi.Point3f, center)
         self._radius_f = opaque(mi.Float(radius))
 
     def _s(self):
@@ -416,8 +418,11 @@ class TspEnvmap:
     def _update_transform(self) -> None:
         m = matrix4(self.m_to_world)
         self._rot = m[:3, :3]
-        self.m_to_world = opaque(self.m_to_world)
-        self._to_local = opaque(mi.Transform4f(np.linalg.inv(m).astype(np.float32)))
+        # in place: mi.traverse keeps this object, so a new one would not see later changes
+        world = opaque_transform(m)
+        self.m_to_world.matrix = world.matrix
+        self.m_to_world.inverse_transpose = world.inverse_transpose
+        self._to_local = opaque_transform(np.linalg.inv(m))
 
     def set_frame_lights(self, t: int, frame_lights, image: np.ndarray | None = None) -> None:
         """Show frame ``t`` lit by a given light set: the public way to hand the emitter one.

@@ -55,6 +55,33 @@ def opaque(value):
     return value
 
 
+def opaque_array(cls, values: np.ndarray):
+    """A Dr.Jit ``cls`` (``mi.Point3f``, ``mi.Matrix4f``, ...) of ``values`` (row-major) that JIT
+    kernels read from memory.
+
+    The values are uploaded as one buffer and gathered, so no kernel holds them as constants:
+    ``dr.make_opaque`` of an array built from Python numbers evaluates it with a kernel whose
+    code contains the numbers, one new kernel compiled for every new value. Scalar variants get
+    ``cls(*values)``.
+    """
+    flat = np.ascontiguousarray(np.asarray(values, dtype=np.float32).reshape(-1))
+    if not is_jit():
+        return cls(*flat.tolist())
+    arr = dr.gather(cls, mi.Float(flat), mi.UInt32(0))
+    dr.make_opaque(arr)
+    return arr
+
+
+def opaque_transform(matrix: np.ndarray):
+    """A ``mi.Transform4f`` of a 4x4 ``matrix`` that JIT kernels read from memory (a new matrix
+    never compiles a kernel, see :func:`opaque_array`)."""
+    if not is_jit():
+        return mi.Transform4f(np.asarray(matrix, dtype=np.float32))
+    t = mi.Transform4f(opaque_array(mi.Matrix4f, matrix))
+    dr.make_opaque(t)
+    return t
+
+
 def no_wavelengths():
     """The empty wavelength sample of RGB variants (``Ray3f.wavelengths``' type, ``Color0f``)."""
     cls = type(mi.Ray3f().wavelengths)
@@ -110,8 +137,16 @@ def zeros_like_struct(cls):
 
 
 def matrix4(transform) -> np.ndarray:
-    """The 4x4 matrix of a (scalar or JIT) ``AffineTransform4f`` as float64 numpy."""
-    return np.array(transform.matrix, dtype=np.float64).reshape(4, 4)
+    """The 4x4 matrix of a (scalar or JIT) ``AffineTransform4f`` as float64 numpy.
+
+    JIT entries are read one by one: converting the whole matrix evaluates entries that are
+    still constants (a transform just set through :func:`mitsuba.traverse`) with a kernel whose
+    code holds them, one new kernel for every new transform; a single entry is read directly.
+    """
+    if not is_jit():
+        return np.array(transform.matrix, dtype=np.float64).reshape(4, 4)
+    m = transform.matrix
+    return np.array([[m[i][j][0] for j in range(4)] for i in range(4)], dtype=np.float64)
 
 
 def lnot(mask):
