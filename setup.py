@@ -4,8 +4,9 @@
   express: ``build_py`` copies it there, into ``build_lib`` for a wheel and into the editable
   wheel's root (the ``install`` command's ``install_lib``) for ``pip install -e``. See
   ``_mi_tspenv_startup.py`` for what it does.
-- The scenes (``scenes/*.xml``) go into a wheel as ``mi_tspenv/scenes/`` (package data, found
-  by :func:`mi_tspenv.resources.scenes_dir`); an editable install reads the checkout's.
+- The scenes (``scenes/*.xml`` and the meshes they use, ``scenes/*.ply``) go into a wheel as
+  ``mi_tspenv/scenes/`` (package data, found by :func:`mi_tspenv.resources.scenes_dir`); an
+  editable install reads the checkout's.
 """
 
 from pathlib import Path
@@ -29,8 +30,8 @@ class BuildPyWithPthAndScenes(build_py):
             root = self.build_lib
             scenes = Path(self.build_lib, "mi_tspenv", "scenes")
             self.mkpath(str(scenes))
-            for xml in sorted((ROOT / "scenes").glob("*.xml")):
-                self.copy_file(str(xml), str(scenes / xml.name), preserve_mode=0)
+            for file in sorted([*ROOT.glob("scenes/*.xml"), *ROOT.glob("scenes/*.ply")]):
+                self.copy_file(str(file), str(scenes / file.name), preserve_mode=0)
         self.copy_file(str(ROOT / PTH), str(Path(root, PTH)), preserve_mode=0)
 
 

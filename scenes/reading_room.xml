@@ -1,7 +1,9 @@
 <!-- reading_room: a table and three chairs on a floor, diffuse and glossy materials, lit by
-     the "room" sequence (the paper's reading_room scene). Boxes are scaled cubes, legs are
-     cylinders. Every $name has a <default> that mi.load_file(path, name=value) or
-     scripts/render_seq.py can override. -->
+     the "room" sequence (the paper's reading_room scene). Boxes are scaled cubes; the legs, the
+     vase and the bowl are triangle meshes (cylinder.ply, sphere.ply: mi_tspenv/render/meshes.py),
+     not Mitsuba's analytic cylinder and sphere, whose Embree user geometry makes every ray of
+     the scene about twice as slow in the LLVM variants (results/BENCH.md). Every $name has a
+     <default> that mi.load_file(path, name=value) or scripts/render_seq.py can override. -->
 <scene version="3.0.0">
     <default name="sequence" value="room"/>
     <default name="method" value="tsp"/>
@@ -78,21 +80,21 @@
         </transform>
         <ref id="tabletop"/>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="-0.72" y="0" z="-0.37"/> <point name="p1" x="-0.72" y="0.725" z="-0.37"/>
-        <float name="radius" value="0.035"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.035" y="0.035" z="0.725"/><rotate x="1" angle="-90"/><translate x="-0.72" y="0" z="-0.37"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="-0.72" y="0" z="0.37"/> <point name="p1" x="-0.72" y="0.725" z="0.37"/>
-        <float name="radius" value="0.035"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.035" y="0.035" z="0.725"/><rotate x="1" angle="-90"/><translate x="-0.72" y="0" z="0.37"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="0.72" y="0" z="-0.37"/> <point name="p1" x="0.72" y="0.725" z="-0.37"/>
-        <float name="radius" value="0.035"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.035" y="0.035" z="0.725"/><rotate x="1" angle="-90"/><translate x="0.72" y="0" z="-0.37"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="0.72" y="0" z="0.37"/> <point name="p1" x="0.72" y="0.725" z="0.37"/>
-        <float name="radius" value="0.035"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.035" y="0.035" z="0.725"/><rotate x="1" angle="-90"/><translate x="0.72" y="0" z="0.37"/></transform>
     </shape>
     <!-- chair at (-0.45, -0.85) -->
     <shape type="cube">
@@ -109,21 +111,21 @@
         </transform>
         <ref id="chair"/>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="-0.65" y="0" z="-1.05"/> <point name="p1" x="-0.65" y="0.43" z="-1.05"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="-0.65" y="0" z="-1.05"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="-0.65" y="0" z="-0.65"/> <point name="p1" x="-0.65" y="0.43" z="-0.65"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="-0.65" y="0" z="-0.65"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="-0.25" y="0" z="-1.05"/> <point name="p1" x="-0.25" y="0.43" z="-1.05"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="-0.25" y="0" z="-1.05"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="-0.25" y="0" z="-0.65"/> <point name="p1" x="-0.25" y="0.43" z="-0.65"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="-0.25" y="0" z="-0.65"/></transform>
     </shape>
     <!-- chair at (0.45, 0.85) -->
     <shape type="cube">
@@ -142,21 +144,21 @@
         </transform>
         <ref id="chair"/>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="0.65" y="0" z="1.05"/> <point name="p1" x="0.65" y="0.43" z="1.05"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="0.65" y="0" z="1.05"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="0.65" y="0" z="0.65"/> <point name="p1" x="0.65" y="0.43" z="0.65"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="0.65" y="0" z="0.65"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="0.25" y="0" z="1.05"/> <point name="p1" x="0.25" y="0.43" z="1.05"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="0.25" y="0" z="1.05"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="0.25" y="0" z="0.65"/> <point name="p1" x="0.25" y="0.43" z="0.65"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="0.25" y="0" z="0.65"/></transform>
     </shape>
     <!-- chair at (1.2, 0.1) -->
     <shape type="cube">
@@ -175,29 +177,29 @@
         </transform>
         <ref id="chair"/>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="1.4" y="0" z="-0.1"/> <point name="p1" x="1.4" y="0.43" z="-0.1"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="1.4" y="0" z="-0.1"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="1" y="0" z="-0.1"/> <point name="p1" x="1" y="0.43" z="-0.1"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="1" y="0" z="-0.1"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="1.4" y="0" z="0.3"/> <point name="p1" x="1.4" y="0.43" z="0.3"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="1.4" y="0" z="0.3"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="1" y="0" z="0.3"/> <point name="p1" x="1" y="0.43" z="0.3"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="1" y="0" z="0.3"/></transform>
     </shape>
     <!-- a glossy vase and a bowl on the table -->
-    <shape type="sphere">
-        <point name="center" x="-0.3" y="0.9" z="0.1"/> <float name="radius" value="0.1"/>
-        <ref id="vase"/>
+    <shape type="ply">
+        <string name="filename" value="sphere.ply"/> <ref id="vase"/>
+        <transform name="to_world"><scale value="0.1"/><translate x="-0.3" y="0.9" z="0.1"/></transform>
     </shape>
-    <shape type="sphere">
-        <point name="center" x="0.35" y="0.83" z="-0.1"/> <float name="radius" value="0.06"/>
-        <ref id="metal"/>
+    <shape type="ply">
+        <string name="filename" value="sphere.ply"/> <ref id="metal"/>
+        <transform name="to_world"><scale value="0.06"/><translate x="0.35" y="0.83" z="-0.1"/></transform>
     </shape>
 </scene>

@@ -1,7 +1,9 @@
 <!-- reading_room_spheres: scenes/reading_room.xml with a mirror sphere and a glass sphere on the
      floor, and a path-tracing depth, to check that manylights renders what path + envmap renders
-     (tests/test_integrator.py). Every $name has a <default> that mi.load_file(path, name=value)
-     or scripts/render_seq.py can override; "integrator" must take max_depth (manylights, path). -->
+     (tests/test_integrator.py). The legs, vase and bowl are meshes as in reading_room.xml; the
+     mirror and the glass sphere stay analytic (exact normals). Every $name has a <default> that
+     mi.load_file(path, name=value) or scripts/render_seq.py can override; "integrator" must
+     take max_depth (manylights, path). -->
 <scene version="3.0.0">
     <default name="sequence" value="room"/>
     <default name="method" value="tsp"/>
@@ -81,21 +83,21 @@
         </transform>
         <ref id="tabletop"/>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="-0.72" y="0" z="-0.37"/> <point name="p1" x="-0.72" y="0.725" z="-0.37"/>
-        <float name="radius" value="0.035"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.035" y="0.035" z="0.725"/><rotate x="1" angle="-90"/><translate x="-0.72" y="0" z="-0.37"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="-0.72" y="0" z="0.37"/> <point name="p1" x="-0.72" y="0.725" z="0.37"/>
-        <float name="radius" value="0.035"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.035" y="0.035" z="0.725"/><rotate x="1" angle="-90"/><translate x="-0.72" y="0" z="0.37"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="0.72" y="0" z="-0.37"/> <point name="p1" x="0.72" y="0.725" z="-0.37"/>
-        <float name="radius" value="0.035"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.035" y="0.035" z="0.725"/><rotate x="1" angle="-90"/><translate x="0.72" y="0" z="-0.37"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="0.72" y="0" z="0.37"/> <point name="p1" x="0.72" y="0.725" z="0.37"/>
-        <float name="radius" value="0.035"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.035" y="0.035" z="0.725"/><rotate x="1" angle="-90"/><translate x="0.72" y="0" z="0.37"/></transform>
     </shape>
     <!-- chair at (-0.45, -0.85) -->
     <shape type="cube">
@@ -112,21 +114,21 @@
         </transform>
         <ref id="chair"/>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="-0.65" y="0" z="-1.05"/> <point name="p1" x="-0.65" y="0.43" z="-1.05"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="-0.65" y="0" z="-1.05"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="-0.65" y="0" z="-0.65"/> <point name="p1" x="-0.65" y="0.43" z="-0.65"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="-0.65" y="0" z="-0.65"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="-0.25" y="0" z="-1.05"/> <point name="p1" x="-0.25" y="0.43" z="-1.05"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="-0.25" y="0" z="-1.05"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="-0.25" y="0" z="-0.65"/> <point name="p1" x="-0.25" y="0.43" z="-0.65"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="-0.25" y="0" z="-0.65"/></transform>
     </shape>
     <!-- chair at (0.45, 0.85) -->
     <shape type="cube">
@@ -145,21 +147,21 @@
         </transform>
         <ref id="chair"/>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="0.65" y="0" z="1.05"/> <point name="p1" x="0.65" y="0.43" z="1.05"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="0.65" y="0" z="1.05"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="0.65" y="0" z="0.65"/> <point name="p1" x="0.65" y="0.43" z="0.65"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="0.65" y="0" z="0.65"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="0.25" y="0" z="1.05"/> <point name="p1" x="0.25" y="0.43" z="1.05"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="0.25" y="0" z="1.05"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="0.25" y="0" z="0.65"/> <point name="p1" x="0.25" y="0.43" z="0.65"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="0.25" y="0" z="0.65"/></transform>
     </shape>
     <!-- chair at (1.2, 0.1) -->
     <shape type="cube">
@@ -178,30 +180,30 @@
         </transform>
         <ref id="chair"/>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="1.4" y="0" z="-0.1"/> <point name="p1" x="1.4" y="0.43" z="-0.1"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="1.4" y="0" z="-0.1"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="1" y="0" z="-0.1"/> <point name="p1" x="1" y="0.43" z="-0.1"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="1" y="0" z="-0.1"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="1.4" y="0" z="0.3"/> <point name="p1" x="1.4" y="0.43" z="0.3"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="1.4" y="0" z="0.3"/></transform>
     </shape>
-    <shape type="cylinder">
-        <point name="p0" x="1" y="0" z="0.3"/> <point name="p1" x="1" y="0.43" z="0.3"/>
-        <float name="radius" value="0.022"/> <ref id="wood"/>
+    <shape type="ply">
+        <string name="filename" value="cylinder.ply"/> <ref id="wood"/>
+        <transform name="to_world"><scale x="0.022" y="0.022" z="0.43"/><rotate x="1" angle="-90"/><translate x="1" y="0" z="0.3"/></transform>
     </shape>
     <!-- a glossy vase and a bowl on the table -->
-    <shape type="sphere">
-        <point name="center" x="-0.3" y="0.9" z="0.1"/> <float name="radius" value="0.1"/>
-        <ref id="vase"/>
+    <shape type="ply">
+        <string name="filename" value="sphere.ply"/> <ref id="vase"/>
+        <transform name="to_world"><scale value="0.1"/><translate x="-0.3" y="0.9" z="0.1"/></transform>
     </shape>
-    <shape type="sphere">
-        <point name="center" x="0.35" y="0.83" z="-0.1"/> <float name="radius" value="0.06"/>
-        <ref id="metal"/>
+    <shape type="ply">
+        <string name="filename" value="sphere.ply"/> <ref id="metal"/>
+        <transform name="to_world"><scale value="0.06"/><translate x="0.35" y="0.83" z="-0.1"/></transform>
     </shape>
     <!-- a mirror and a glass sphere on the floor -->
     <shape type="sphere">

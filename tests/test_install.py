@@ -73,7 +73,9 @@ def wheel(tmp_path_factory) -> Path:
 def test_wheel_contents(wheel):
     names = set(zipfile.ZipFile(wheel).namelist())
     assert {"mi_tspenv_startup.pth", "_mi_tspenv_startup.py", "mi_tspenv/__main__.py",
-            "mi_tspenv/scenes/grace_flame.xml", "mi_tspenv/scenes/spheres.xml"} <= names
+            "mi_tspenv/scenes/grace_flame.xml", "mi_tspenv/scenes/spheres.xml",
+            "mi_tspenv/scenes/reading_room.xml", "mi_tspenv/scenes/cylinder.ply",
+            "mi_tspenv/scenes/sphere.ply"} <= names
     dist = next(n.split("/")[0] for n in names if n.endswith(".dist-info/METADATA"))
     assert any(n.startswith(f"{dist}/") and n.endswith("LICENSE") for n in names)
     entry_points = zipfile.ZipFile(wheel).read(f"{dist}/entry_points.txt").decode()
