@@ -308,8 +308,9 @@ def test_superpixels_are_connected_and_persist():
     assert np.isin(b.ids, a.ids).mean() > 0.95
 
 
-def strata_of_scaled_frames(scales, **params):
-    """Strata of one real map's superpixels, the map scaled by each of ``scales`` in turn."""
+def strata_of_scaled_frames(scales, relit=(), **params):
+    """Strata of one real map's superpixels, the map scaled by each of ``scales`` in turn
+    (the frames whose indices are in ``relit`` passed to ``build_strata`` as relit)."""
     from mi_tspenv.sphere import flat_solid_angles
     from mi_tspenv.tsp.strata import StrataState, build_strata
 
@@ -317,9 +318,10 @@ def strata_of_scaled_frames(scales, **params):
     sp = TemporalSuperpixels().step(frame)
     lum, sa = luminance(frame).ravel(), flat_solid_angles(frame.shape[0])
     state, counter, out = StrataState(), iter(range(10**6)), []
-    for k in scales:
+    for t, k in enumerate(scales):
         strata, state = build_strata(k * lum, sa, sp.labels, sp.ids, state,
-                                     StrataParams(**params), lambda: next(counter))
+                                     StrataParams(**params), lambda: next(counter),
+                                     relit=t in relit)
         out.append(strata)
     return out
 
@@ -337,6 +339,44 @@ def test_a_global_change_of_brightness_changes_no_stratum():
             equal = (np.array_equal(last.labels, still.labels)
                      and np.array_equal(last.ids, still.ids))
             assert equal == same, (params, k)
+
+
+def test_a_frame_relit_abruptly_merges_at_its_own_brightness():
+    # the map, the map at 1/16 or 1/64 (the lamps off), then the map again relit abruptly (its
+    # superpixels re-seeded in part): the steady base of Eq. 3 is a running minimum, so without
+    # relit_merge_base the third frame keeps the dark frame's level, merges nothing and has far
+    # more strata than an unchanged third frame; scaled by the change of brightness it merges
+    still = strata_of_scaled_frames([1.0] * 3)[-1].stats["n_strata"]
+    for k in (1 / 16, 1 / 64):
+        on = strata_of_scaled_frames([1.0, k, 1.0], relit=(2,))[-1].stats
+        off = strata_of_scaled_frames([1.0, k, 1.0], relit=(2,), relit_merge_base=False)[-1]
+        assert off.stats["merges"] == 0 and off.stats["n_strata"] > 1.4 * still, k
+        assert on["merges"] > 50 and abs(on["n_strata"] - still) < 0.1 * still, k
+    # a frame not relit is untouched by it
+    a = strata_of_scaled_frames([1.0, 1 / 16, 1.0])[-1]
+    b = strata_of_scaled_frames([1.0, 1 / 16, 1.0], relit_merge_base=False)[-1]
+    assert np.array_equal(a.labels, b.labels) and np.array_equal(a.ids, b.ids)
+
+
+def test_switch_count_swings_less_with_relit_merge_base():
+    # lights switched on and off (64x32): frames re-seeded in part merge at their own level,
+    # which halves the swing of the count; energy exact on every frame, ids never reused
+    seq = mi_tspenv.load_sequence("switch", resolution=(64, 32), n_frames=12)
+    frames = [np.asarray(seq[t], dtype=np.float32) for t in range(12)]
+    swing = {}
+    for on in (True, False):
+        results = mi_tspenv.sample_sequence(frames, "tsp", relit_merge_base=on)
+        seen: set[int] = set()
+        prev: set[int] = set()
+        for frame, res in zip(frames, results, strict=True):
+            total = frame_power(frame)
+            assert np.all(np.abs(res.lights.total_power() - total) <= 1e-4 * total)
+            ids = set(res.lights.ids.tolist())
+            assert len(ids) == len(res.lights) and not (ids - prev) & seen
+            seen |= ids
+            prev = ids
+        swing[on] = np.abs(np.diff([len(r.lights) for r in results])).mean()
+    assert swing[True] < 0.6 * swing[False], swing
 
 
 def test_steady_merge_holds_the_count_on_a_smooth_sky():

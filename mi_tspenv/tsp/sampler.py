@@ -38,7 +38,7 @@ PRESETS: dict[str, dict] = {
     "paper": {"track_splits": False, "steady_split": False, "weighted_split": False,
               "eq8_whole_set": True, "subpixel_directions": False, "track_hysteresis": None,
               "steady_generators": False, "subpixel_flow": False, "steady_merge": False,
-              "reseed_local": None},
+              "reseed_local": None, "relit_merge_base": False},
 }
 
 
@@ -60,7 +60,8 @@ class TSPSampler:
         ``intensity_eps``, ``epsilon``, ``max_iter``, ``map_merged``, ``track_splits``,
         ``weighted_split``, ``steady_split``, ``max_lights``, ``eq8_whole_set``,
         ``subpixel_directions``, ``decision_hysteresis``, ``steady_generators``,
-        ``steady_merge``, ``relative_importance``, ``max_count_drop``, ``direction_window``),
+        ``steady_merge``, ``relit_merge_base``, ``relative_importance``, ``max_count_drop``,
+        ``direction_window``),
         with the paper's values as defaults (``hysteresis``, ``birth_contrast``, ``track_splits``,
         ``weighted_split`` and ``steady_split`` go beyond the paper; each field's docstring
         says how), or of :class:`~mi_tspenv.tsp.resolution.ResolutionParams` (``work_rows``,
@@ -71,7 +72,8 @@ class TSPSampler:
         strata merged or split until the irradiance error is at or below ``target_error``
         (:mod:`~mi_tspenv.tsp.target`). The flicker remedies (``subpixel_directions``,
         ``track_hysteresis`` with ``hysteresis_contrast``, ``steady_generators``,
-        ``steady_merge``, ``reseed_local``) are on by default and off in ``preset="paper"``;
+        ``steady_merge``, ``reseed_local``, ``relit_merge_base``) are on by default and off in
+        ``preset="paper"``;
         ``subpixel_flow``, ``decision_hysteresis``, ``relative_importance``,
         ``max_count_drop`` and ``direction_window`` are off (measured mixed or no better);
         ``results/FLICKER.md`` has what each one measurably does.
@@ -153,7 +155,7 @@ class TSPSampler:
                               timings)
         else:
             strata, self.state = build_strata(lum, sa_pix, sp.labels, sp.ids, self.state,
-                                              params, self._new_id)
+                                              params, self._new_id, sp.reseeded > 0)
             t2 = time.perf_counter()
             sub, win = params.subpixel_directions, params.direction_window
 

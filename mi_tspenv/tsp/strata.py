@@ -12,7 +12,8 @@ Importance (Eq. 1) is ``Gamma(L, dw) = L^a dw^b`` with ``L`` the integrated lumi
    parts' centres, moved with their superpixel, and those parts keep their ids.)
 2. **Merge** (Eqs. 2-5). With ``Gamma_a`` the mean importance, every region with
    ``Gamma < alpha min(Gamma_a^{t-1}, Gamma_a^t)`` is merged (with ``steady_merge``, the
-   default, ``Gamma_a^{t-1}`` is the base the previous frame's merge used), lowest first, into
+   default, ``Gamma_a^{t-1}`` is the base the previous frame's merge used, scaled by the change
+   of brightness on a frame relit abruptly: ``relit_merge_base``), lowest first, into
    the neighbour ``j*`` minimising ``Gamma(L_i + L_j, dw_i + dw_j)`` among those whose mean
    intensity differs by less than ``intensity_eps`` (Eq. 5).
 3. **Split** (Eqs. 6-7). With ``Gamma_a`` recomputed, every region with ``Gamma > beta Gamma_a``
@@ -131,6 +132,18 @@ class StrataParams:
         raises the mean: fewer regions, and ``Gamma`` grows faster than additively), so with
         the paper's rule every frame merges at a higher threshold than the last and the count
         ratchets down on a smooth sky (``sunsky``: 359 -> 18 lights over 30 frames).
+    relit_merge_base
+        Flicker remedy (with ``steady_merge``): on a frame relit abruptly -- one whose
+        superpixels were re-seeded in part (``reseed_local``: a lamp switched on or off) --
+        the steady base of Eq. 3 is scaled by the frame's change of integrated luminance,
+        ``(L^t / L^{t-1})^a``. The steady base is a running minimum since the last full
+        re-seed (each frame's is ``min`` of the last one's and its own mean), so after a dark
+        frame the lit frames that follow kept its level and merged nothing: on ``switch``
+        (128x64) the count ran 222 -> 404 -> 600 until the next full re-seed reset it to 148
+        (mean ``|dn|`` 164.9 lights a frame). Frames that change smoothly are untouched (on a
+        brightening sky the running minimum holds the dawn frame's level; scaling it there as
+        well, measured, cuts ``sunsky``'s count from about 300 to 114 and loses its E(t) to
+        STS's at the same count: ``results/FLICKER.md``).
     direction_window
         With ``subpixel_directions``: each pixel weighs the light's mean direction by the
         share of its ``(2r + 1)^2`` window in its own stratum
@@ -158,6 +171,7 @@ class StrataParams:
     max_count_drop: float | None = None
     steady_merge: bool = True
     direction_window: int = 0
+    relit_merge_base: bool = True
 
 
 @dataclass
@@ -508,6 +522,7 @@ def build_strata(
     state: StrataState,
     params: StrataParams,
     new_id,
+    relit: bool = False,
 ) -> tuple[Strata, StrataState]:
     """Strata of one frame from its superpixels and the previous frame's state.
 
@@ -527,6 +542,9 @@ def build_strata(
         :class:`StrataParams`.
     new_id
         ``new_id() -> int``: a stratum id never used before.
+    relit
+        The frame was relit abruptly (its superpixels were re-seeded in part): see
+        ``StrataParams.relit_merge_base``.
 
     Returns
     -------
@@ -584,6 +602,8 @@ def build_strata(
     base_prev = gamma_prev
     if params.steady_merge and state.merge_base is not None:
         base_prev = state.merge_base * (gamma_prev / state.gamma_a if state.gamma_a else 1.0)
+        if relit and params.relit_merge_base and not params.relative_importance and state.total:
+            base_prev *= (total / state.total) ** params.a
     base = None
     for it in range(params.max_iter):
         ga = reg.gamma_a()
