@@ -96,6 +96,34 @@ def test_markdown_counts_the_targets():
     assert "| c | pixels | 0.002 / 0.001 (STS, frame): missed" in md
 
 
+def test_hot_share_tells_a_highlight_from_spread_flicker():
+    rng = np.random.default_rng(3)
+    refs = [np.full((10, 10, 3), 0.5) for _ in range(4)]
+    # every pixel flickers alike: the 2 % (2 pixels) hold 2 % of E(t)
+    spread = [r + 0.1 * (t % 2) for t, r in enumerate(refs)]
+    assert cs.hot_share(spread, refs) == pytest.approx(0.02)
+    # one pixel flickers much more than the rest: it holds nearly all of it
+    spot = [r + 0.001 * rng.random((10, 10, 1)) for r in refs]
+    for t, img in enumerate(spot):
+        img[4, 7] += 5.0 * (t % 2)
+    assert cs.hot_share(spot, refs) > 0.95
+    assert cs.hot_share(refs, refs) is None and cs.hot_share(refs[:1], refs[:1]) is None
+
+
+def test_tsp_variants_run_with_their_own_counts_outside_the_targets():
+    frames = moving_discs()
+    runs = cs.sample_case(frames, baselines=("q2tree",), paper=False,
+                          tsp_variants={"tsp-x": {"hysteresis_contrast": None}})
+    assert set(runs) == {"tsp", "tsp-x", "q2tree-frame", "q2tree-constant"}
+    assert runs["tsp-x"]["variant"] and runs["tsp-x"]["mode"] == "own"
+    assert cs.CoherenceConfig(cases=()).tsp_variants == cs.TSP_VARIANTS
+    rows = [row("tsp", "tsp", "own", 0.010, 0.0020),
+            row("tsp-x", "tsp-x", "own", 0.001, 0.0001, variant=True),
+            row("q2tree-frame", "q2tree", "frame", 0.012, 0.0030)]
+    assert all(t["met"] for t in cs.check_targets(rows))
+    assert all(t["rival"] == "q2tree" for t in cs.check_targets(rows))
+
+
 def test_cli_bad_input(capsys):
     assert main(["--frames", "1"]) == 2
     assert main(["--env-res", "100x64"]) == 2
@@ -113,13 +141,14 @@ def test_tiny_study_end_to_end(tmp_path, jit):
                  "--quiet"]) == 0
     summary = json.loads((out / "coherence.json").read_text())
     runs = {r["run"] for r in summary["rows"]}
-    assert {"tsp", "tsp-paper", "q2tree-frame", "q2tree-constant", "sts-constant",
-            "sts-energy-0.05-frame"} <= runs
+    assert {"tsp", "tsp-paper", "tsp-no-contrast", "q2tree-frame", "q2tree-constant",
+            "sts-constant", "sts-energy-0.05-frame"} <= runs
     assert len(summary["targets"]) == 2 * 3  # two references x three targets
     for r in summary["rows"]:
         assert r["rmse"] is not None and math.isfinite(r["rmse"]) and r["E"] is not None
+        assert r["E_hot"] is None or 0.02 <= r["E_hot"] <= 1.0
     md = (out / "COHERENCE.md").read_text()
-    assert "## Targets" in md and "flame-grace_flame" in md
+    assert "## Targets" in md and "flame-grace_flame" in md and "E(t) in 2 % of pixels" in md
     for ref in ("envmap", "pixels"):
         svg = (out / "charts" / f"coherence_flame-grace_flame_{ref}.svg").read_text()
         assert svg.startswith("<svg") and "tsp (paper)" in svg and "q2-tree" in svg

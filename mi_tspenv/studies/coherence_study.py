@@ -5,14 +5,17 @@ maps of ``../shared/data`` turning 0.5 and 2 degrees a frame when present, and t
 sequences ``sun`` and ``switch``) it
 
 1. samples the frames with ``tsp`` (its own count ``N_t``), with the paper's variant
-   (``tsp-paper``, :func:`paper_params`) and with every baseline in both budget modes
+   (``tsp-paper``, :func:`paper_params`), with the ``tsp`` variants of :data:`TSP_VARIANTS`
+   (reported outside the targets) and with every baseline in both budget modes
    (:func:`mi_tspenv.studies.experiment.mode_budgets`): ``frame``, ``tsp``'s count of each frame
    (the paper's protocol), and ``constant``, its mean over the sequence;
-2. renders every light set with ``manylights`` through pixel centres, and the two references:
+2. renders every light set with ``manylights`` (``light_set_only``: every light, one shadow ray
+   each, no BSDF sampling) through pixel centres, and the two references:
    Mitsuba's ``envmap`` with ``direct`` at ``ref_spp`` samples per pixel (one seed for every
    frame) and one light per environment pixel;
 3. reports, per case, reference and run, the mean RMSE, E(t) (Eq. 9) and E(t) normalised by the
-   reference's mean luminance, and checks the targets (:func:`check_targets`): ``tsp``'s E(t) at
+   reference's mean luminance, with the share of E(t) held by its 2 % most flickering pixels
+   (:func:`hot_share`), and checks the targets (:func:`check_targets`): ``tsp``'s E(t) at
    most the lower of q2-tree's and STS's, each in its better budget mode, and ``tsp``'s RMSE at
    most every baseline's in either mode.
 
@@ -49,12 +52,18 @@ E_METRICS = ("E", "E_norm")
 #: STS settings reported beside the default, outside the targets: the setting before it was
 #: tuned (:mod:`mi_tspenv.baselines.sts`).
 STS_BEFORE = {"sts-energy-0.05": {"change": "energy", "temporal_threshold": 0.05}}
+#: ``tsp`` variants reported beside the default, outside the targets: name -> parameters.
+#: ``tsp-no-contrast``: without ``hysteresis_contrast``, the remedy behind the rise of the
+#: rendered ``room`` E(t) (see :data:`ROOM_NOTE`).
+TSP_VARIANTS = {"tsp-no-contrast": {"hysteresis_contrast": None}}
+#: Fraction of the pixels whose share of E(t) :func:`hot_share` reports.
+HOT_FRACTION = 0.02
 #: The sweep behind the tuning (``--sts-sweep``).
 STS_SWEEP = {**STS_BEFORE, **{f"sts-shape-{tau:g}": {"change": "shape", "temporal_threshold": tau}
                               for tau in (0.05, 0.2, 0.4)}}
 #: Columns of ``coherence.csv`` and ``coherence_frames.csv``.
 COLUMNS = ("case", "reference", "run", "method", "mode", "variant", "frames", "lights", "rmse",
-           "E", "E_norm", "sts_cell_frames")
+           "E", "E_norm", "E_hot", "sts_cell_frames")
 FRAME_COLUMNS = ("case", "reference", "run", "frame", "lights", "rmse", "E", "E_norm")
 
 
@@ -118,6 +127,9 @@ class CoherenceConfig:
     sts_variants
         Other STS settings, name -> parameters, run in both budget modes and reported outside
         the targets.
+    tsp_variants
+        Other ``tsp`` settings, name -> parameters, run with their own counts and reported
+        outside the targets.
     """
 
     cases: tuple[Case, ...]
@@ -128,6 +140,7 @@ class CoherenceConfig:
     baselines: tuple[str, ...] = BASELINES
     paper: bool = True
     sts_variants: dict = field(default_factory=lambda: dict(STS_BEFORE))
+    tsp_variants: dict = field(default_factory=lambda: dict(TSP_VARIANTS))
 
 
 def _log(msg: str) -> None:
@@ -173,14 +186,17 @@ def load_case_frames(case: Case, n_frames: int, env_res: tuple[int, int]) -> lis
 
 
 def sample_case(frames: Sequence[np.ndarray], baselines: Sequence[str] = BASELINES,
-                paper: bool = True, sts_variants: dict | None = None) -> dict[str, dict]:
+                paper: bool = True, sts_variants: dict | None = None,
+                tsp_variants: dict | None = None) -> dict[str, dict]:
     """Every light-set run of one case: run name -> ``{"method", "mode", "variant",
     "results"}``.
 
-    ``tsp`` and ``tsp-paper`` choose their own counts (mode ``own``); each baseline is run as
-    ``<method>-frame`` and ``<method>-constant`` (:func:`~.experiment.mode_budgets` at ``k = 1``
-    of ``tsp``'s counts), and each of ``sts_variants`` (name -> STS parameters) as
-    ``<name>-frame`` and ``<name>-constant`` with ``variant`` True.
+    ``tsp`` and ``tsp-paper`` choose their own counts (mode ``own``), and so does each of
+    ``tsp_variants`` (name -> ``tsp`` parameters, run ``<name>`` with ``variant`` True); each
+    baseline is run as ``<method>-frame`` and ``<method>-constant``
+    (:func:`~.experiment.mode_budgets` at ``k = 1`` of ``tsp``'s counts), and each of
+    ``sts_variants`` (name -> STS parameters) as ``<name>-frame`` and ``<name>-constant`` with
+    ``variant`` True.
     """
     from ..methods import sample_sequence
     from .experiment import BUDGET_MODES, mode_budgets
@@ -191,6 +207,9 @@ def sample_case(frames: Sequence[np.ndarray], baselines: Sequence[str] = BASELIN
     if paper:
         runs["tsp-paper"] = {"method": "tsp-paper", "mode": "own", "variant": False,
                              "results": sample_sequence(frames, "tsp", **paper_params())}
+    for name, params in (tsp_variants or {}).items():
+        runs[name] = {"method": name, "mode": "own", "variant": True,
+                      "results": sample_sequence(frames, "tsp", **params)}
     counts = [max(1, len(r.lights)) for r in base]
     todo = [(m, m, {}, False) for m in baselines]
     todo += [(name, "sts", p, True) for name, p in (sts_variants or {}).items()]
@@ -256,6 +275,27 @@ def frame_metrics(images: Sequence[np.ndarray], refs: Sequence[np.ndarray]) -> d
             "E": np.concatenate([nan, e]), "E_norm": np.concatenate([nan, en])}
 
 
+def hot_share(images: Sequence[np.ndarray], refs: Sequence[np.ndarray],
+              fraction: float = HOT_FRACTION) -> float | None:
+    """The share of a run's E(t) (Eq. 9 summed over frames ``1 .. T-1``) held by the
+    ``fraction`` of its pixels with the most: near ``fraction`` when the flicker is spread
+    evenly, near 1 when a few pixels (a highlight) hold it. None for fewer than two frames or
+    no flicker at all."""
+    from ..sphere import luminance
+
+    if len(images) < 2:
+        return None
+    x = np.stack([luminance(np.asarray(a, dtype=np.float64)) for a in images])
+    xr = np.stack([luminance(np.asarray(b, dtype=np.float64)) for b in refs])
+    e = ((np.abs(x[1:] - xr[1:]) + 1.0) * np.abs(np.diff(x, axis=0) - np.diff(xr, axis=0)))
+    per_pixel = np.sort(e.sum(axis=0).ravel())[::-1]
+    total = float(per_pixel.sum())
+    if not total > 0:
+        return None
+    k = max(1, math.ceil(fraction * per_pixel.size))
+    return float(per_pixel[:k].sum() / total)
+
+
 def _mean(v) -> float | None:
     a = np.asarray(v, dtype=np.float64)
     a = a[np.isfinite(a)]
@@ -275,6 +315,7 @@ def case_rows(case: Case, runs: dict[str, dict], images: dict[str, list[np.ndarr
                          "variant": bool(run.get("variant")), "frames": len(counts),
                          "lights": float(np.mean(counts)),
                          **{m: _mean(fm[m]) for m in METRICS},
+                         "E_hot": hot_share(images[name], refs[ref]),
                          "sts_cell_frames": cell_frames(run["results"])})
             for t, c in enumerate(counts):
                 frame_rows.append({"case": case.name, "reference": ref, "run": name,
@@ -388,15 +429,41 @@ def case_table(rows: Sequence[dict]) -> list[str]:
     runs = list(dict.fromkeys(r["run"] for r in rows))
     by = {(r["run"], r["reference"]): r for r in rows}
     lines = ["| method | budget | lights | RMSE (envmap) | E(t) | E(t) / mean | RMSE (1 light/"
-             "pixel) | E(t) | E(t) / mean | STS cell frames |", "|" + "---|" * 10]
+             "pixel) | E(t) | E(t) / mean | E(t) in 2 % of pixels | STS cell frames |",
+             "|" + "---|" * 11]
     for name in runs:
         a, b = by.get((name, "envmap"), {}), by.get((name, "pixels"), {})
         r = a or b
         lines.append(f"| {LABELS.get(r['method'], r['method'])} | {r['mode']} | "
                      f"{_f(r['lights'], 4)} | " + " | ".join(
                          _f(x.get(m)) for x in (a, b) for m in METRICS)
-                     + f" | {_f(r.get('sts_cell_frames'), 3)} |")
+                     + f" | {_f(b.get('E_hot'), 2)} | {_f(r.get('sts_cell_frames'), 3)} |")
     return lines
+
+
+#: What the rendered ``room`` E(t) of ``tsp`` is made of, measured once (not regenerated).
+ROOM_NOTE = (
+    "## Why rendered `room` flickers more than the probe says",
+    "",
+    "Measured once (22 Dec 2026, main e17c2b9, `room-reading_room` against `pixels`, this "
+    "study's settings; the `tsp-no-contrast` rows of the tables below repeat the first "
+    "comparison in every run of the study): tsp's rendered E(t) rose from 0.0115 to 0.0147 with "
+    "the flicker remedies while the diffuse probe's fell (`FLICKER.md`). The whole rise is "
+    "`hysteresis_contrast`: without it the per-frame E(t) are those of the run before the "
+    "remedies bit for bit (0.01145), and `steady_merge` does not change `room` at all. It all "
+    "comes after the floor lamp switches on at frame 12 (frames 13-23: 0.0188 -> 0.0250; frames "
+    "1-11: 0.0031 -> 0.0033), and 70 % of tsp's E(t) after the switch sits in 2 % of the "
+    "pixels, the lamp's highlight on the glossy table top (`roughplastic`, alpha 0.06). A "
+    "highlight is a copy of the few lights of the lamp and shows every move of them, which the "
+    "diffuse probe averages away: near the brightest source tsp's kept lights move 1.24 degrees "
+    "a frame (power-weighted; 1.53 without `hysteresis_contrast`) while the room turns 0.75 "
+    "degree a frame, and STS's lights do not move (its cells stay put). No "
+    "`hysteresis_contrast` closes the gap (0.5, 1, 2, 4, off: frames 13-23 at 0.0250, 0.0250, "
+    "0.0226, 0.0210, 0.0188, STS 0.0059): it is the lights' direction on compact bright "
+    "sources, not that remedy's threshold. The renders are deterministic (`light_set_only`): "
+    "noise is not a cause.",
+    "",
+)
 
 
 def markdown(summary: dict) -> str:
@@ -418,7 +485,8 @@ def markdown(summary: dict) -> str:
         "",
         f"- {cfg['n_frames']} frames per case, film {cfg['film'][0]}x{cfg['film'][1]}, "
         f"environment {cfg['env_res'][0]}x{cfg['env_res'][1]}; light sets rendered with "
-        "`manylights` through pixel centres.",
+        "`manylights` with `light_set_only` (every light, one shadow ray each, no BSDF "
+        "sampling: deterministic) through pixel centres.",
         "- Budgets: `tsp` and `tsp (paper)` choose their own counts; every baseline runs with "
         "tsp's count of each frame (`frame`, the paper's protocol) and with a constant count, "
         "tsp's mean over the sequence (`constant`). A baseline's better mode is taken per "
@@ -447,8 +515,13 @@ def markdown(summary: dict) -> str:
         "",
         "`STS cell frames`: the mean over frames of the mean number of frames the frame's STS "
         "cells span (their lights keep their place and id that long). `sts-energy-0.05`: STS as "
-        "it was before it was tuned (`mi_tspenv/baselines/sts.py`), outside the targets.",
+        "it was before it was tuned (`mi_tspenv/baselines/sts.py`), outside the targets. "
+        f"`{', '.join(cfg.get('tsp_variants') or ()) or '-'}`: `tsp` variants, outside the "
+        "targets. `E(t) in 2 % of pixels`: the share of the run's E(t) against `pixels` held by "
+        "the 2 % of pixels with the most (0.02 when the flicker is spread evenly, near 1 when a "
+        "highlight holds it).",
         "",
+        *ROOM_NOTE,
     ]
     for case in dict.fromkeys(r["case"] for r in rows):
         out += [f"### {case}", "", *case_table([r for r in rows if r["case"] == case]), "",
@@ -524,7 +597,8 @@ def study(cfg: CoherenceConfig, log: Callable[[str], None] = _log,
     for case in cfg.cases:
         t0 = time.perf_counter()
         frames = load_case_frames(case, cfg.n_frames, cfg.env_res)
-        runs = sample_case(frames, cfg.baselines, cfg.paper, cfg.sts_variants)
+        runs = sample_case(frames, cfg.baselines, cfg.paper, cfg.sts_variants,
+                           cfg.tsp_variants)
         log(f"{case.name}: sampled {len(runs)} runs ({time.perf_counter() - t0:.1f} s)")
         images, refs = render_case(case, frames, runs, cfg, log)
         r, fr = case_rows(case, runs, images, refs)
