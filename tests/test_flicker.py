@@ -322,3 +322,67 @@ def test_local_reseed_still_reseeds_a_cut_everywhere():
     assert not np.isin(results[3].lights.ids, results[2].lights.ids).any()
     with pytest.raises(ValueError, match="reseed_local"):
         SuperpixelParams(reseed_local=2.0)
+
+
+def test_bilinear_light_model_is_the_point_light_at_pixel_centres_and_blends_between_them():
+    h, w = 16, 32
+    probe = flicker.default_probe()
+    centres = pixel_directions(h).reshape(-1, 3)[::7]
+    np.testing.assert_allclose(flicker.bilinear_transport(centres, h), probe.transport(centres),
+                               rtol=0, atol=1e-12)
+    pix = probe.transport(pixel_directions(h).reshape(-1, 3))
+    # a quarter of the way from column 5 to column 6 of row 9; across the seam; at a pole
+    d = uv_to_direction(np.array([5.75 / w, 0.25 / w, 0.3 / w]),
+                        np.array([9.5 / h, 3.5 / h, 0.1 / h]))
+    got = flicker.bilinear_transport(d, h)
+    np.testing.assert_allclose(got[:, 0], 0.75 * pix[:, 9 * w + 5] + 0.25 * pix[:, 9 * w + 6],
+                               atol=1e-12)
+    np.testing.assert_allclose(got[:, 1], 0.25 * pix[:, 3 * w + w - 1] + 0.75 * pix[:, 3 * w],
+                               atol=1e-12)
+    # above the first row's centres the rows are clamped: columns 31 and 0 of row 0
+    np.testing.assert_allclose(got[:, 2], 0.2 * pix[:, w - 1] + 0.8 * pix[:, 0], atol=1e-12)
+    with pytest.raises(ValueError, match="light_model"):
+        flicker.decompose(moving_frames(2), mi_tspenv.sample_sequence(moving_frames(2), "tsp"),
+                          light_model="disc")
+
+
+def test_bilinear_light_model_changes_only_lights_between_pixel_centres():
+    frames = moving_frames(4)
+    ref = flicker.reference_values(frames)
+    for method, params, same in (("q2tree", {}, True), ("tsp", {"subpixel_directions": False},
+                                                        True), ("tsp", {}, False)):
+        res = mi_tspenv.sample_sequence(frames, method, **params)
+        point = flicker.decompose(frames, res, ref)
+        blend = flicker.decompose(frames, res, ref, "bilinear")
+        for r in blend:
+            assert sum(r[f"share_{s}"] for s in flicker.SOURCES) == pytest.approx(r["E"],
+                                                                                 rel=1e-9)
+        e_point, e_blend = [r["E"] for r in point], [r["E"] for r in blend]
+        if same:  # pixel-centre lights: the point light exactly
+            np.testing.assert_allclose(e_blend, e_point, rtol=1e-9)
+        else:
+            assert not np.allclose(e_blend, e_point, rtol=1e-3)
+
+
+def test_run_case_with_the_bilinear_light_model_reports_it_against_the_same_model(tmp_path):
+    case = flicker.Case("tiny-flame", "flame", res=(32, 16), frames=3)
+    runs = {k: flicker.RUNS[k] for k in ("tsp", "q2tree")}
+    out = flicker.run_case(case, runs, light_models=("point", "bilinear"))
+    assert set(out) == {"tsp", "q2tree", "tsp@bilinear", "q2tree@bilinear"}
+    tg = flicker.targets({case.name: out})
+    assert [(t["model"], t["by_E"]) for t in tg] == [("point", "q2tree"),
+                                                     ("bilinear", "q2tree@bilinear")]
+    _, md_path = flicker.write({case.name: out}, tmp_path, "cmd")
+    md = md_path.read_text()
+    assert "| tiny-flame (bilinear) |" in md and flicker.BILINEAR_NOTE in md
+    assert "(light model `bilinear`)." in md
+    with pytest.raises(ValueError, match="light_models"):
+        flicker.run_case(case, runs, light_models=("disc",))
+
+
+def test_cli_rejects_an_unknown_light_model(capsys):
+    from mi_tspenv.cli.flicker import main
+
+    assert main(["--light-models", "point,disc", "--out", "/nonexistent"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--light-models" in err[0] and "disc" in err[0]

@@ -3,7 +3,7 @@
 ::
 
     python scripts/flicker.py [--cases flame,room,...] [--runs tsp,q2tree,...]
-        [--data ../shared/data] [--validate] [--out results]
+        [--data ../shared/data] [--light-models point,bilinear] [--validate] [--out results]
 
 Writes ``OUT/flicker.csv`` and ``OUT/FLICKER.md`` (see :mod:`mi_tspenv.studies.flicker`).
 """
@@ -21,12 +21,22 @@ PROG = "flicker"
 
 def main_impl(argv: list[str]) -> int:
     """Parse ``argv``, sample and decompose every case, write the report."""
-    from ..studies.flicker import RUNS, default_cases, run_case, validate, write
+    from ..studies.flicker import (
+        LIGHT_MODELS,
+        RUNS,
+        default_cases,
+        run_case,
+        validate,
+        write,
+    )
 
     p = Parser(prog=PROG, description="Flicker study: E(t) of tsp and the coherent baselines "
                "on a closed-form diffuse probe, and tsp's E(t) by source.")
     p.add_argument("--cases", help="comma-separated case names (default: all)")
     p.add_argument("--runs", help=f"comma-separated subset of {','.join(RUNS)}")
+    p.add_argument("--light-models", default="point",
+                   help=f"comma-separated subset of {','.join(LIGHT_MODELS)}: how a light shades "
+                   "the probe (default point; bilinear: a diagnostic, see the study's docstring)")
     p.add_argument("--data", help="folder with museum.exr / hall.hdr (default ../shared/data)")
     p.add_argument("--validate", action="store_true",
                    help="also compare the probe's E(t) with rendered E(t) (needs Mitsuba)")
@@ -41,8 +51,10 @@ def main_impl(argv: list[str]) -> int:
     cases = {c.name: c for c in default_cases(data)}
     picked = name_list(args.cases, list(cases), "--cases")
     runs = {k: RUNS[k] for k in name_list(args.runs, list(RUNS), "--runs")}
+    models = name_list(args.light_models, list(LIGHT_MODELS), "--light-models")
     say = None if args.quiet else (lambda s: print(s, file=sys.stderr))
-    results = {name: run_case(cases[name], runs, progress=say) for name in picked}
+    results = {name: run_case(cases[name], runs, progress=say, light_models=models)
+               for name in picked}
     check = validate() if args.validate else None
     command = ("python scripts/flicker.py " + " ".join(argv)).strip()
     _, md = write(results, Path(args.out), command, check)

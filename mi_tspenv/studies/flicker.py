@@ -11,6 +11,18 @@ The probe
     (:func:`mi_tspenv.metrics.temporal_inconsistency`'s formula), the RMSE the usual one.
     :func:`validate` compares it with the rendered E(t) of the stability study's scene.
 
+Light models
+    ``point`` (default): a light shades the probe from its one direction, as ``manylights``
+    renders a light set. ``bilinear`` (:func:`bilinear_transport`, a diagnostic): a light of
+    direction ``d`` shades it as the bilinear blend of the four pixel-centre directions of the
+    map around ``d`` (a light with the one-pixel extent of an interpolated texel), so a light
+    moving by a fraction of a pixel cross-fades between pixel-centre shadows, as the
+    one-light-per-pixel reference does when the content under it moves, instead of sweeping
+    one hard shadow. A light at a pixel centre (every baseline's, ``tsp`` with
+    ``subpixel_directions=False``) shades exactly as the point light, so the model changes
+    only the lights placed between pixel centres. The renderer has no such light (it would be
+    a light whose direction is drawn among four taps): the model measures what it would give.
+
 The decomposition
     Rendering is linear in the lights. Between frames ``t-1`` and ``t``, with ``K`` the lights
     whose id is on both frames, ``S_i`` a light's stratum and ``p'_i`` the power of this frame's
@@ -115,6 +127,57 @@ def _pixel_transport(height: int) -> np.ndarray:
     return t
 
 
+#: Light models of the probe (see the module docstring).
+LIGHT_MODELS = ("point", "bilinear")
+
+
+def bilinear_transport(dirs: np.ndarray, height: int) -> np.ndarray:
+    """``(N, L)`` the probe's transport of lights under the ``bilinear`` light model.
+
+    Each direction's column is the bilinear blend (in the map's ``u, v``) of the transports of
+    the four pixel centres of an ``height x 2 height`` map around it (columns wrap at the
+    seam, rows are clamped at the poles), so a direction at a pixel centre gets that pixel's
+    transport and one between centres a blend whose weights change linearly with it.
+
+    Parameters
+    ----------
+    dirs
+        ``(L, 3)`` unit directions.
+    height
+        Rows of the map whose pixel centres the lights blend between.
+    """
+    from ..sphere import direction_to_uv
+
+    dirs = np.asarray(dirs, dtype=np.float64).reshape(-1, 3)
+    table = _pixel_transport(int(height))
+    width = 2 * int(height)
+    u, v = direction_to_uv(dirs)
+    x = u * width - 0.5
+    y = np.clip(v * height - 0.5, 0.0, height - 1.0)
+    x0 = np.floor(x)
+    y0 = np.minimum(np.floor(y), max(height - 2, 0))
+    fx, fy = x - x0, y - y0
+    c0 = x0.astype(np.int64) % width
+    c1 = (c0 + 1) % width
+    r0 = y0.astype(np.int64)
+    r1 = np.minimum(r0 + 1, height - 1)
+    out = np.zeros((table.shape[0], dirs.shape[0]))
+    for r, c, wt in ((r0, c0, (1 - fx) * (1 - fy)), (r0, c1, fx * (1 - fy)),
+                     (r1, c0, (1 - fx) * fy), (r1, c1, fx * fy)):
+        out += table[:, r * width + c] * wt
+    return out
+
+
+def _transport(probe: Probe, dirs: np.ndarray, light_model: str, height: int) -> np.ndarray:
+    """The probe's ``(N, L)`` transport of lights of directions ``dirs`` under a light model."""
+    if light_model == "point":
+        return probe.transport(dirs)
+    if light_model == "bilinear":
+        return bilinear_transport(dirs, height)
+    raise ValueError(f"light_model: unknown {light_model!r} (choose from "
+                     f"{', '.join(LIGHT_MODELS)})")
+
+
 def pixel_power(frame: np.ndarray) -> np.ndarray:
     """``(P,)`` luminance times solid angle of every pixel of a frame."""
     h = frame.shape[0]
@@ -127,13 +190,17 @@ def reference_values(frames: Sequence[np.ndarray]) -> list[np.ndarray]:
     return [t @ pixel_power(f) for f in frames]
 
 
-def light_values(res: FrameLights, probe: Probe | None = None) -> np.ndarray:
-    """The probe's values lit by a light set."""
+def light_values(res: FrameLights, probe: Probe | None = None, light_model: str = "point",
+                 height: int | None = None) -> np.ndarray:
+    """The probe's values lit by a light set (``height``: the map's rows, needed by the
+    ``bilinear`` light model)."""
     probe = probe or default_probe()
     ls = res.lights
     if not len(ls):
         return np.zeros(probe.points.shape[0])
-    return probe.transport(ls.directions) @ (ls.power @ LUMINANCE)
+    if light_model == "bilinear" and height is None:
+        raise ValueError("light_values: the bilinear light model needs the map's height")
+    return _transport(probe, ls.directions, light_model, height or 0) @ (ls.power @ LUMINANCE)
 
 
 def inconsistency(x: Sequence[np.ndarray], xr: Sequence[np.ndarray]) -> np.ndarray:
@@ -144,7 +211,8 @@ def inconsistency(x: Sequence[np.ndarray], xr: Sequence[np.ndarray]) -> np.ndarr
 
 
 def decompose(frames: Sequence[np.ndarray], results: Sequence[FrameLights],
-              reference: Sequence[np.ndarray] | None = None) -> list[dict]:
+              reference: Sequence[np.ndarray] | None = None,
+              light_model: str = "point") -> list[dict]:
     """Per-frame E(t) of a light-set sequence on the probe, and its sources.
 
     Parameters
@@ -155,6 +223,8 @@ def decompose(frames: Sequence[np.ndarray], results: Sequence[FrameLights],
         One :class:`~mi_tspenv.lights.FrameLights` per frame.
     reference
         :func:`reference_values` of the frames, when already computed.
+    light_model
+        How a light shades the probe: ``"point"`` or ``"bilinear"`` (:data:`LIGHT_MODELS`).
 
     Returns
     -------
@@ -164,13 +234,17 @@ def decompose(frames: Sequence[np.ndarray], results: Sequence[FrameLights],
         module docstring; the shares add up to ``E``), ``n`` (lights), ``born``, ``retired``,
         ``kept`` (fraction of this frame's lights kept) and ``dn`` (change of the count).
     """
+    if light_model not in LIGHT_MODELS:
+        raise ValueError(f"light_model: unknown {light_model!r} (choose from "
+                         f"{', '.join(LIGHT_MODELS)})")
     probe = default_probe()
     ref = list(reference) if reference is not None else reference_values(frames)
     rows = []
     prev = None
     for t, (frame, res) in enumerate(zip(frames, results, strict=True)):
         ls = res.lights
-        tr = probe.transport(ls.directions) if len(ls) else np.zeros((probe.points.shape[0], 0))
+        tr = (_transport(probe, ls.directions, light_model, frame.shape[0]) if len(ls)
+              else np.zeros((probe.points.shape[0], 0)))
         p = ls.power @ LUMINANCE
         x = tr @ p
         cur = {"ids": ls.ids, "tr": tr, "p": p, "x": x, "labels": res.labels,
@@ -287,11 +361,20 @@ def default_cases(data: Path | None = None) -> list[Case]:
 
 
 def run_case(case: Case, runs: dict[str, tuple[str, dict, str]] | None = None,
-             progress: Callable[[str], None] | None = None) -> dict[str, list[dict]]:
+             progress: Callable[[str], None] | None = None,
+             light_models: Sequence[str] = ("point",)) -> dict[str, list[dict]]:
     """Sample one case with every run and decompose it: run name -> per-frame rows (each row
-    also holds ``ms``, the run's mean sampling time per frame)."""
+    also holds ``ms``, the run's mean sampling time per frame).
+
+    Every run is decomposed under each of ``light_models`` (:data:`LIGHT_MODELS`): the
+    ``point`` rows under the run's name, the others as ``<run>@<model>`` (the same light
+    sets, shaded otherwise)."""
     import mi_tspenv
 
+    for m in light_models:
+        if m not in LIGHT_MODELS:
+            raise ValueError(f"light_models: unknown {m!r} (choose from "
+                             f"{', '.join(LIGHT_MODELS)})")
     runs = runs or RUNS
     frames = case.load()
     ref = reference_values(frames)
@@ -306,14 +389,16 @@ def run_case(case: Case, runs: dict[str, tuple[str, dict, str]] | None = None,
         t0 = time.perf_counter()
         results = mi_tspenv.sample_sequence(frames, method, n_lights=n_lights, **params)
         ms = (time.perf_counter() - t0) * 1e3 / len(frames)
-        rows = decompose(frames, results, ref)
-        for r in rows:
-            r["ms"] = ms
-        out[name] = rows
-        if progress is not None:
-            s = summarise(rows)
-            progress(f"{case.name:14s} {name:14s} E={s['E']:.4g} rmse={s['rmse']:.4g} "
-                     f"n={s['n']:.0f} kept={s['kept']:.3f} ({ms:.1f} ms/frame)")
+        for model in light_models:
+            key = name if model == "point" else f"{name}@{model}"
+            rows = decompose(frames, results, ref, model)
+            for r in rows:
+                r["ms"] = ms
+            out[key] = rows
+            if progress is not None:
+                s = summarise(rows)
+                progress(f"{case.name:14s} {key:14s} E={s['E']:.4g} rmse={s['rmse']:.4g} "
+                         f"n={s['n']:.0f} kept={s['kept']:.3f} ({ms:.1f} ms/frame)")
     return out
 
 
@@ -389,6 +474,7 @@ def write(results: dict[str, dict[str, list[dict]]], out: Path, command: str = "
 
 #: Runs drawn in the per-frame charts, and their colours.
 CHART_RUNS = {"tsp": "#1f77b4", "tsp-before": "#9ecae1", "tsp-paper": "#ff7f0e",
+              "tsp@bilinear": "#9467bd",
               "q2tree": "#2ca02c", "q2tree-const": "#98df8a", "sts": "#d62728",
               "sts-const": "#ff9896"}
 
@@ -400,28 +486,75 @@ def frame_chart(case: str, runs: dict[str, list[dict]]) -> str:
     series = [{"name": name, "colour": CHART_RUNS.get(name, "#7f7f7f"),
                "xs": [r["t"] for r in rows], "ys": [r["E"] for r in rows],
                "dashed": name.endswith("-const") or name == "tsp-before"}
-              for name, rows in runs.items() if rows]
+              for name, rows in runs.items()
+              if rows and (_model(name) == "point" or name == "tsp@bilinear")]
     return line_chart(series, f"{case}: E(t) per frame (probe)", "frame", "E(t)")
 
 
+def _model(run: str) -> str:
+    """The light model of a result key (``<run>@<model>``; ``point`` without a suffix)."""
+    return run.split("@", 1)[1] if "@" in run else "point"
+
+
 def targets(results: dict[str, dict[str, list[dict]]]) -> list[dict]:
-    """Per case: tsp's mean E(t) and RMSE against the lowest of the other runs that are not
-    tsp (each baseline in each budget mode), and whether tsp is at or below it."""
+    """Per case and light model: tsp's mean E(t) and RMSE against the lowest of the other runs
+    that are not tsp (each baseline in each budget mode, shaded with the same light model),
+    and whether tsp is at or below it."""
     out = []
     for case, runs in results.items():
-        if "tsp" not in runs:
-            continue
         s = {k: summarise(v) for k, v in runs.items() if v}
-        others = {k: v for k, v in s.items() if not k.startswith("tsp")}
-        if not others:
-            continue
-        be = min(others, key=lambda k: others[k]["E"])
-        br = min(others, key=lambda k: others[k]["rmse"])
-        out.append({"case": case, "E": s["tsp"]["E"], "best_E": others[be]["E"], "by_E": be,
-                    "rmse": s["tsp"]["rmse"], "best_rmse": others[br]["rmse"], "by_rmse": br,
-                    "E_met": s["tsp"]["E"] <= others[be]["E"],
-                    "rmse_met": s["tsp"]["rmse"] <= others[br]["rmse"]})
+        for model in dict.fromkeys(_model(k) for k in s):
+            sfx = "" if model == "point" else f"@{model}"
+            if "tsp" + sfx not in s:
+                continue
+            others = {k: v for k, v in s.items()
+                      if not k.startswith("tsp") and _model(k) == model}
+            if not others:
+                continue
+            be = min(others, key=lambda k: others[k]["E"])
+            br = min(others, key=lambda k: others[k]["rmse"])
+            mine = s["tsp" + sfx]
+            out.append({"case": case, "model": model, "E": mine["E"],
+                        "best_E": others[be]["E"], "by_E": be, "rmse": mine["rmse"],
+                        "best_rmse": others[br]["rmse"], "by_rmse": br,
+                        "E_met": mine["E"] <= others[be]["E"],
+                        "rmse_met": mine["rmse"] <= others[br]["rmse"]})
     return out
+
+
+def _case_label(t: dict) -> str:
+    return t["case"] if t["model"] == "point" else f"{t['case']} ({t['model']})"
+
+
+#: What the ``bilinear`` rows of the report mean (see the module docstring).
+BILINEAR_NOTE = (
+    "Rows marked `(bilinear)` (and runs `<run>@bilinear`) shade the same light sets with the "
+    "`bilinear` light model: a light blends the four pixel-centre directions around its "
+    "direction (a one-pixel extent, as an interpolated texel). Every baseline's lights sit at "
+    "pixel centres, where the model is the point light, so only tsp's sub-pixel directions "
+    "shade differently; the count of lights is the same. The renderer has no such light "
+    "(`manylights` renders point lights): these rows measure what a light with that extent "
+    "would give, not what is rendered.")
+
+#: The direction term of tsp's E(t): what was measured (issue 10), part of the report.
+DIRECTION_NOTE = (
+    "Where tsp's `direction` term comes from (issue 10; tsp's own strata, labels and powers "
+    "kept, only the rule placing each kept light changed, 128x64, 30 frames): on `room` 66 % "
+    "of it (0.00177 of 0.00267) is carried by tracked split parts (55 % of the power), and "
+    "50 % by 0.6 % of the (light, frame) pairs, 1-4 pixel window parts whose pixels jump "
+    "2-6 pixels under one id when the part is cut again (`tsp/strata.py`'s re-cut of tracked "
+    "parts); on `museum` 2 deg split parts 0.00104, merged regions 0.00094, whole "
+    "superpixels 0.00026 of 0.00225, lights moving 0.5-1 px a frame carrying most of it. "
+    "Holding a kept light's direction while it moves less than 0.5 / 1 / 2 pixels (and stays "
+    "in its stratum): `room` E(t) 0.00502 -> 0.00517 / 0.00603 / 0.00637, `museum` 2 deg "
+    "0.00292 -> 0.00296 / 0.00328 / 0.00354; smoothing it over time (EMA 0.5) 0.0105 and "
+    "0.0037; the unclamped mean 0.00495 and 0.00289. A held light's share moves from "
+    "`direction` to `representation`: the light must follow its content, and a point light "
+    "that does sweeps one hard shadow where the one-light-per-pixel reference cross-fades "
+    "pixel-centre shadows. The same light sets with the `bilinear` light model: `room` "
+    "0.00306, `museum` 2 deg 0.00201 (sts-const 0.00313, 0.00201). On `museum` 0.5 deg, "
+    "`tsp-paper`'s E(t) (0.00181 at 444 lights) comes from its count: capped to tsp's count "
+    "(211) it is 0.00331.")
 
 
 def _cell(v) -> str:
@@ -478,11 +611,18 @@ def markdown(results: dict[str, dict[str, list[dict]]], command: str = "",
         lines += ["", "## Targets on the probe (tsp against the lowest baseline run)", "",
                   "| case | tsp E(t) | lowest baseline E(t) | met | tsp RMSE | lowest baseline "
                   "RMSE | met |", "|---|---|---|---|---|---|---|"]
-        lines += [f"| {t['case']} | {t['E']:.4g} | {t['best_E']:.4g} ({t['by_E']}) | "
+        lines += [f"| {_case_label(t)} | {t['E']:.4g} | {t['best_E']:.4g} ({t['by_E']}) | "
                   f"{'yes' if t['E_met'] else 'no'} | {t['rmse']:.4g} | {t['best_rmse']:.4g} "
                   f"({t['by_rmse']}) | {'yes' if t['rmse_met'] else 'no'} |" for t in tg]
-        lines += ["", f"E(t) met on {sum(t['E_met'] for t in tg)} of {len(tg)} cases, RMSE on "
-                  f"{sum(t['rmse_met'] for t in tg)} of {len(tg)}."]
+        lines.append("")
+        for model in dict.fromkeys(t["model"] for t in tg):
+            sel = [t for t in tg if t["model"] == model]
+            lines.append(f"E(t) met on {sum(t['E_met'] for t in sel)} of {len(sel)} cases, "
+                         f"RMSE on {sum(t['rmse_met'] for t in sel)} of {len(sel)}"
+                         + ("." if model == "point" else f" (light model `{model}`)."))
+        if any(t["model"] == "bilinear" for t in tg):
+            lines += ["", BILINEAR_NOTE]
+    lines += ["", DIRECTION_NOTE]
     lines += ["", "Per-frame charts: " + ", ".join(
         f"[{c}](charts/flicker_{c}.svg)" for c in results) + "."]
     lines += ["", "## Sources of E(t), per run of tsp", "",
