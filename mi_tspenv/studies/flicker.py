@@ -551,10 +551,17 @@ DIRECTION_NOTE = (
     "0.0037; the unclamped mean 0.00495 and 0.00289. A held light's share moves from "
     "`direction` to `representation`: the light must follow its content, and a point light "
     "that does sweeps one hard shadow where the one-light-per-pixel reference cross-fades "
-    "pixel-centre shadows. The same light sets with the `bilinear` light model: `room` "
-    "0.00306, `museum` 2 deg 0.00201 (sts-const 0.00313, 0.00201). On `museum` 0.5 deg, "
-    "`tsp-paper`'s E(t) (0.00181 at 444 lights) comes from its count: capped to tsp's count "
-    "(211) it is 0.00331.")
+    "pixel-centre shadows. The same light sets with the `bilinear` light model "
+    "(`--light-models point,bilinear`, main e17c2b9): E(t) met on 5 of 9 cases (`room` "
+    "0.00306 against sts-const's 0.00313, `switch` 0.00347 against 0.00484), tied on "
+    "`museum` 2 deg (0.00201 / 0.00201), still missed on `museum` 0.5 deg (0.00122 / "
+    "0.00096) and `hall.hdr` (0.00114 / 0.00090, 0.00256 / 0.00219); RMSE lower on all 9. "
+    "Rendered (`room`, env 64x32, 10 frames, `spheres.xml` 48x48, `manylights` "
+    "light_set_only, one-light-per-pixel reference), tsp's lights each replaced by its four "
+    "weighted pixel-centre lights: E(t) 0.00650 -> 0.00495 (q2tree-const 0.00500, sts-const "
+    "0.00444), RMSE 0.072 -> 0.054, at four times the point lights (a light drawing one of its "
+    "four taps per sample would cost one shadow ray). On `museum` 0.5 deg, `tsp-paper`'s E(t) "
+    "(0.00181 at 444 lights) comes from its count: capped to tsp's count (211) it is 0.00331.")
 
 
 def _cell(v) -> str:
