@@ -538,8 +538,9 @@ BILINEAR_NOTE = (
 
 #: The direction term of tsp's E(t): what was measured (issue 10), part of the report.
 DIRECTION_NOTE = (
-    "Where tsp's `direction` term comes from (issue 10; tsp's own strata, labels and powers "
-    "kept, only the rule placing each kept light changed, 128x64, 30 frames): on `room` 66 % "
+    "Where tsp's `direction` term comes from (issue 10; measured on main e17c2b9, 128x64, 30 "
+    "frames, with tsp's own strata, labels and powers kept and only the rule placing each kept "
+    "light changed): on `room` 66 % "
     "of it (0.00177 of 0.00267) is carried by tracked split parts (55 % of the power), and "
     "50 % by 0.6 % of the (light, frame) pairs, 1-4 pixel window parts whose pixels jump "
     "2-6 pixels under one id when the part is cut again (`tsp/strata.py`'s re-cut of tracked "
@@ -552,7 +553,7 @@ DIRECTION_NOTE = (
     "`direction` to `representation`: the light must follow its content, and a point light "
     "that does sweeps one hard shadow where the one-light-per-pixel reference cross-fades "
     "pixel-centre shadows. The same light sets with the `bilinear` light model "
-    "(`--light-models point,bilinear`, main e17c2b9): E(t) met on 5 of 9 cases (`room` "
+    "(`--light-models point,bilinear`): E(t) met on 5 of 9 cases (`room` "
     "0.00306 against sts-const's 0.00313, `switch` 0.00347 against 0.00484), tied on "
     "`museum` 2 deg (0.00201 / 0.00201), still missed on `museum` 0.5 deg (0.00122 / "
     "0.00096) and `hall.hdr` (0.00114 / 0.00090, 0.00256 / 0.00219); RMSE lower on all 9. "
