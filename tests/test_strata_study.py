@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from mi_tspenv.studies.strata_study import StrataStudyConfig, _warp, render_times, run_strata_study
@@ -65,3 +66,63 @@ def test_cli_timing_only_prints_and_writes_nothing(tmp_path, capsys, monkeypatch
     assert study.main(["--quick", "--timing-only", "--out", str(tmp_path / "o")]) == 0
     assert "conditional: 12.0 ms (1.20 x envmap)" in capsys.readouterr().out
     assert not (tmp_path / "o").exists()
+
+
+def test_moved_share_zero_for_a_still_map_and_the_turn_for_a_turning_one():
+    from mi_tspenv.generators import GENERATORS
+    from mi_tspenv.studies.strata_study import moved_share
+
+    still = [GENERATORS["flame"](0, 8, 16)] * 3
+    assert np.all(moved_share(still) == 0)
+    turning = [GENERATORS["room"](i, 8, 16, clouds=0.0, switch_frame=-1) for i in range(3)]
+    shares = moved_share(turning)
+    assert shares.shape == (2,) and np.all((shares > 0.005) & (shares < 0.5))
+
+
+@pytest.mark.usefixtures("jit")
+def test_turned_frame_zero_shows_the_later_frame_of_room():
+    """The rigid bound's ``to_world`` turns frame 0 the way ``room`` turns (not the other way)."""
+    from mi_tspenv.generators import GENERATORS
+    from mi_tspenv.render.envtexture import lookup
+    from mi_tspenv.sphere import pixel_directions
+    from mi_tspenv.studies.strata_study import turn_per_frame, turned
+
+    turn = turn_per_frame("room")
+    assert turn == 0.75 and turn_per_frame("flame") is None
+    frames = [GENERATORS["room"](i, 30, 64, clouds=0.0, switch_frame=-1) for i in (0, 8)]
+    d = pixel_directions(64).reshape(-1, 3)
+    err = {}
+    for sign in (1, -1):
+        rot = np.array(turned(sign * turn * 8).matrix, dtype=np.float64).reshape(4, 4)[:3, :3]
+        shown = lookup(frames[0], d @ rot)  # frame 0 seen through to_world = rot
+        err[sign] = np.abs(shown - lookup(frames[1], d)).mean()
+    assert err[1] < 0.3 * err[-1]
+
+
+@pytest.mark.usefixtures("jit")
+def test_bounds_rows_on_a_turning_sequence(tmp_path):
+    from mi_tspenv.studies.strata_study import run_bounds
+
+    cfg = StrataStudyConfig(combos=(("room", "spheres.xml"),), n_frames=8, frames=3, film=(8, 8),
+                            env_res=(16, 8), spp=2, ref_spp=16, seeds=1)
+    rows = run_bounds(cfg, tmp_path, log=lambda _: None)
+    assert [r["method"] for r in rows] == ["envmap", "strata-conditional"]
+    for r in rows:
+        assert r["reference_floor"] > 0 and 0 < r["moved_share"] < 1
+        assert r["e_t"] > 0 and r["e_t_per_frame_seed"] > 0 and r["e_t_rigid"] > 0
+        assert r["e_t_rigid_vs_envmap"] == pytest.approx(r["e_t_rigid"] / rows[0]["e_t"])
+    assert rows[0]["e_t_vs_envmap"] == 1.0
+    saved = json.loads((tmp_path / "strata_bounds.json").read_text())
+    assert saved["rows"] == rows
+    assert "| room | spheres.xml |" in (tmp_path / "strata_bounds.md").read_text()
+
+
+@pytest.mark.usefixtures("jit")
+def test_bounds_rows_without_a_turn():
+    from mi_tspenv.studies.strata_study import run_bounds
+
+    cfg = StrataStudyConfig(combos=(("flame", "spheres.xml"),), n_frames=8, frames=2, film=(8, 8),
+                            env_res=(16, 8), spp=2, ref_spp=16, seeds=1)
+    rows = run_bounds(cfg, log=lambda _: None)
+    assert all(r["e_t_rigid"] is None and r["e_t_rigid_vs_envmap"] is None for r in rows)
+    assert all(r["e_t_per_frame_seed"] > 0 for r in rows)

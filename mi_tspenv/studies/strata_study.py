@@ -19,6 +19,15 @@ the render time of each setting against ``envmap``'s (:func:`render_times`).
 ``python -m mi_tspenv.studies.strata_study --out results`` writes ``results/strata_study.md``
 and ``.json`` (the default configuration: 4.6 minutes on the shared 2-core machine at load 11,
 13 at load 25-30); ``--timing-only`` prints the render times alone (about a minute).
+
+``--bounds`` writes ``strata_bounds.md`` and ``.json`` instead (:func:`run_bounds`, 4.2 minutes
+at load 22): what limits the flicker of any warp on each combination. Per combination, the
+reference's own floor (a second reference, another seed, against the first), the share of the
+light that has to move from frame to frame whatever the warp (:func:`moved_share`), and, for
+``envmap`` and the default warp, ``E(t)`` with a new seed every frame (errors renewed each
+frame) and, on a sequence that turns rigidly (:func:`turn_per_frame`), with frame 0 turned by
+``to_world`` instead: the samples then turn exactly with the light, the ideal of a warp that
+follows it.
 """
 
 from __future__ import annotations
@@ -26,10 +35,14 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .experiment import FULL
+
+if TYPE_CHECKING:
+    import mitsuba as mi
 
 #: Seeds of the renders under test and of the reference.
 SEED, REFERENCE_SEED = 0, 104729
@@ -72,6 +85,37 @@ class StrataStudyConfig:
     warps: tuple[str, ...] = ("conditional", "hierarchical", "nested:rows", "patches:id",
                               "conditional:w2")
     seeds: int = 2
+
+
+#: Built-in sequences that turn rigidly about the vertical axis by their generator's
+#: ``turn_deg`` a frame (``room``: its daylight drifts by a few per cent besides).
+TURNING = ("room",)
+#: Seed of the second reference of :func:`run_bounds` (the reference's own floor).
+SECOND_REFERENCE_SEED = 7919
+
+
+def turn_per_frame(sequence: str) -> float | None:
+    """Degrees a frame by which a built-in sequence of :data:`TURNING` turns (content towards
+    larger ``u``), None for any other sequence."""
+    import inspect
+
+    from ..generators import GENERATORS
+
+    if sequence not in TURNING:
+        return None
+    return float(inspect.signature(GENERATORS[sequence]).parameters["turn_deg"].default)
+
+
+def moved_share(frames: Sequence[np.ndarray]) -> np.ndarray:
+    """Per pair of consecutive frames, the total-variation distance ``0.5 sum |p_t - p_{t-1}|``
+    between their normalised ``strata`` densities (patch masses): the least share of the
+    samples that any warp must move to a different place."""
+    from ..render.envtexture import patch_tables
+
+    masses = [patch_tables(np.asarray(f)).mass.ravel() for f in frames]
+    masses = [m / m.sum() if m.sum() > 0 else m for m in masses]
+    pairs = zip(masses[:-1], masses[1:], strict=True)
+    return np.array([0.5 * np.abs(b - a).sum() for a, b in pairs])
 
 
 #: A small configuration for a check (about a minute).
@@ -177,6 +221,150 @@ def study_combo(sequence: str, scene: str, cfg: StrataStudyConfig, tmp: Path,
         row["target_met"] = bool(row["e_t_vs_envmap_independent"] <= 0.5
                                  and row["rmse_vs_envmap_independent"] <= 1.0)
     return rows
+
+
+def turned(degrees: float) -> mi.Transform4f:
+    """The local rotation (``mi.Transform4f``) that turns a frame's content by ``degrees``
+    towards larger ``u``, as :data:`TURNING` sequences turn."""
+    import mitsuba as mi
+
+    return mi.Transform4f().rotate([0, 1, 0], -degrees)
+
+
+def per_frame_seed(seed: int, t: int) -> int:
+    """The seed of frame ``t`` of run ``seed`` when every frame has its own (never one of the
+    fixed seeds ``SEED + k`` of a run of fewer than 1000 seeds)."""
+    return SEED + seed + 1000 * (t + 1)
+
+
+def bounds_combo(sequence: str, scene: str, cfg: StrataStudyConfig, tmp: Path,
+                 warp: str = "conditional", log: Callable[[str], None] = print) -> list[dict]:
+    """The rows of :func:`run_bounds` for one (sequence, scene): ``envmap`` and ``warp``."""
+    import mitsuba as mi
+
+    from ..frameio import write_exr
+    from ..metrics import rmse, temporal_inconsistency
+    from ..report.pixelcentres import render_centres
+    from .experiment import StudyConfig, load_frames, scene_path
+
+    study = StudyConfig(name="strata", combos=((sequence, scene),), n_frames=cfg.n_frames,
+                        film=cfg.film, env_res=cfg.env_res)
+    frames = load_frames(sequence, study)[: cfg.frames]
+    first = str(tmp / f"{sequence}_first.exr")
+    write_exr(first, frames[0])
+    xml = scene_path(scene)
+    loaded = {k: _load(xml, sequence, cfg, k, first) for k in ("envmap", warp)}
+    turn = turn_per_frame(sequence)
+    r: dict[tuple, list[np.ndarray]] = {}
+
+    def add(key: tuple, scene_, spp: int, seed: int, sampler: str = "independent") -> None:
+        r.setdefault(key, []).append(render_centres(scene_, spp, seed, sampler=sampler))
+
+    for t, frame in enumerate(frames):
+        for kind, (sc, params, eid) in loaded.items():
+            _show(params, eid, kind, t, frame)
+            if kind == "envmap":
+                add(("reference",), sc, cfg.ref_spp, REFERENCE_SEED, "multijitter")
+                add(("second reference",), sc, cfg.ref_spp, SECOND_REFERENCE_SEED, "multijitter")
+            for seed in range(cfg.seeds):
+                add((kind, "fixed", seed), sc, cfg.spp, SEED + seed)
+                add((kind, "per frame", seed), sc, cfg.spp, per_frame_seed(seed, t))
+            if turn is not None:  # frame 0, turned as frame t is
+                _show(params, eid, kind, 0, frames[0])
+                key = f"{eid}.to_world"
+                base = mi.Transform4f(params[key])
+                params[key] = base @ turned(turn * t)
+                params.update()
+                if kind == "envmap":
+                    add(("rigid reference",), sc, cfg.ref_spp, REFERENCE_SEED, "multijitter")
+                for seed in range(cfg.seeds):
+                    add((kind, "rigid", seed), sc, cfg.spp, SEED + seed)
+                params[key] = base
+                params.update()
+        log(f"  bounds {sequence}/{scene}: frame {t + 1}/{len(frames)}")
+
+    def e_t(imgs: list[np.ndarray], ref: list[np.ndarray]) -> float:
+        return float(np.mean(temporal_inconsistency(imgs, ref)))
+
+    ref = r["reference",]
+    common = {"sequence": sequence, "scene": scene,
+              "moved_share": float(np.mean(moved_share(frames))),
+              "reference_floor": e_t(r["second reference",], ref)}
+    rows = []
+    for kind in loaded:
+        row = {**common, "method": "envmap" if kind == "envmap" else f"strata-{kind}"}
+        for run, key in (("fixed", "e_t"), ("per frame", "e_t_per_frame_seed"),
+                         ("rigid", "e_t_rigid")):
+            if (kind, run, 0) not in r:
+                row[key] = None
+                continue
+            refs = r["rigid reference",] if run == "rigid" else ref
+            row[key] = float(np.mean([e_t(r[kind, run, s], refs) for s in range(cfg.seeds)]))
+        row["rmse"] = float(np.mean([np.mean([rmse(a, b) for a, b in zip(
+            r[kind, "fixed", s], ref, strict=True)]) for s in range(cfg.seeds)]))
+        rows.append(row)
+    base = rows[0]["e_t"]
+    for row in rows:
+        for key in ("e_t", "e_t_per_frame_seed", "e_t_rigid"):
+            row[f"{key}_vs_envmap"] = None if row[key] is None else row[key] / base
+    return rows
+
+
+def run_bounds(cfg: StrataStudyConfig = StrataStudyConfig(), out: str | Path | None = None,
+               warp: str = "conditional", log: Callable[[str], None] = print) -> list[dict]:
+    """What limits the flicker of ``strata`` mode on every combination of ``cfg`` (see the
+    module documentation); with ``out``, also ``strata_bounds.json`` and ``.md`` there.
+
+    Returns
+    -------
+    list of dict
+        Per (sequence, scene, method): ``moved_share``, ``reference_floor``, ``e_t`` (fixed
+        seed), ``e_t_per_frame_seed``, ``e_t_rigid`` (None but on :data:`TURNING`), ``rmse``,
+        and each ``E(t)`` over ``envmap``'s fixed-seed one (``*_vs_envmap``).
+    """
+    import tempfile
+
+    _warp(warp)
+    rows: list[dict] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for sequence, scene in cfg.combos:
+            rows += bounds_combo(sequence, scene, cfg, Path(tmp), warp, log)
+    if out is not None:
+        from ..fileio import atomic_write_bytes, write_json
+
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        write_json(out / "strata_bounds.json", {"config": asdict(cfg), "rows": rows})
+        atomic_write_bytes(out / "strata_bounds.md", bounds_markdown(rows, cfg).encode())
+    return rows
+
+
+def bounds_markdown(rows: Sequence[dict], cfg: StrataStudyConfig) -> str:
+    """The rows of :func:`run_bounds` as Markdown."""
+
+    def cell(row, key):
+        v = row[key]
+        return "" if v is None else f"{v:.5f} ({row[key + '_vs_envmap']:.2f})"
+
+    head = (f"What limits the flicker of strata mode: `direct`, {cfg.spp} spp, means over "
+            f"{cfg.seeds} seeds, {cfg.frames} frames of {cfg.n_frames}, film "
+            f"{cfg.film[0]}x{cfg.film[1]}, environment {cfg.env_res[0]}x{cfg.env_res[1]}, "
+            f"reference envmap {cfg.ref_spp} spp multijitter "
+            "(`python -m mi_tspenv.studies.strata_study --bounds`).\n\n"
+            "- moved: the mean total-variation distance between consecutive frames' normalised "
+            "densities, the least share of the samples any warp must move elsewhere;\n"
+            "- floor: E(t) of a second reference (another seed) against the reference;\n"
+            "- E(t) with one fixed seed (the study's), with a new seed every frame (errors "
+            "renewed each frame), and, on a sequence that turns rigidly, of frame 0 turned by "
+            "`to_world` as the sequence turns (the samples turn exactly with the light: the "
+            "ideal of a warp that follows it); in brackets, over envmap's fixed-seed E(t).\n\n"
+            "| sequence | scene | moved | floor | method | E(t) fixed seed | E(t) seed per "
+            "frame | E(t) turned frame 0 | RMSE |\n|---|---|---|---|---|---|---|---|---|\n")
+    lines = [f"| {r['sequence']} | {r['scene']} | {r['moved_share']:.3f} | "
+             f"{r['reference_floor']:.5f} | {r['method']} | {cell(r, 'e_t')} | "
+             f"{cell(r, 'e_t_per_frame_seed')} | {cell(r, 'e_t_rigid')} | {r['rmse']:.5f} |"
+             for r in rows]
+    return head + "\n".join(lines) + "\n"
 
 
 def run_strata_study(cfg: StrataStudyConfig = StrataStudyConfig(), out: str | Path | None = None,
@@ -294,7 +482,7 @@ def markdown(rows: Sequence[dict], cfg: StrataStudyConfig,
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m mi_tspenv.studies.strata_study [--quick] [--frames N] [--spp N] [--seeds N]
-    [--warps A,B] [--no-timing | --timing-only] [--out DIR]``."""
+    [--warps A,B] [--no-timing | --timing-only | --bounds] [--out DIR]``."""
     import argparse
     from dataclasses import replace
 
@@ -307,6 +495,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--no-timing", action="store_true", help="skip the render-time table")
     ap.add_argument("--timing-only", action="store_true",
                     help="only the render times (printed; nothing written)")
+    ap.add_argument("--bounds", action="store_true",
+                    help="what limits the flicker (strata_bounds.md/.json) instead of the study")
     ap.add_argument("--out", default="out/strata_study", help="folder for the json and md")
     args = ap.parse_args(argv)
     cfg = QUICK if args.quick else StrataStudyConfig()
@@ -325,6 +515,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as e:
         print(e)
         return 2
+    if args.bounds:
+        print(bounds_markdown(run_bounds(cfg, args.out), cfg))
+        return 0
     if args.timing_only:
         times = render_times(cfg)
         print("\n".join(f"{k}: {v:.1f} ms ({v / times['envmap']:.2f} x envmap)"
