@@ -385,7 +385,13 @@ def test_light_tracing_unplaced_fails_in_one_line(tmp_path, jit):
 
 
 def _kernel_hashes(change) -> set[str]:
-    """The hashes of the JIT kernels that ``change()`` launches (compiled or from the cache)."""
+    """The hashes of the JIT kernels that ``change()`` launches (compiled or from the cache).
+
+    Work left scheduled by earlier code is evaluated first: Dr.Jit fuses whatever is scheduled
+    into one kernel, so leftovers would change the kernels ``change()`` is seen to launch.
+    """
+    dr.eval()
+    dr.sync_thread()
     dr.set_flag(dr.JitFlag.KernelHistory, True)
     try:
         dr.kernel_history()  # clears it
@@ -398,7 +404,7 @@ def _kernel_hashes(change) -> set[str]:
 @pytest.mark.parametrize("key, value", [("scale", 2.5), ("to_world", "rotation")])
 @pytest.mark.parametrize("mode", ["lights", "strata"])
 def test_scale_and_to_world_never_recompile(tmp_path, jit, mode, key, value):
-    """A second value runs only kernels the first one ran: none holds the value as a constant.
+    """A second value runs only kernels the first value ran: none holds the value as a constant.
 
     Judged by kernel hashes, not by Dr.Jit's cache hits: a kernel with the value baked in is a
     cache hit on a machine that rendered the same value before, and compiles on a fresh one.
@@ -420,10 +426,14 @@ def test_scale_and_to_world_never_recompile(tmp_path, jit, mode, key, value):
         first, second = 0.5 * value, value
     ran_first = _kernel_hashes(lambda: change(first))
     ran_second = _kernel_hashes(lambda: change(second))
-    before, after = images
+    ran_first |= _kernel_hashes(lambda: change(first))
+    before, after, again = images
     assert not np.allclose(after, before)  # the change took effect
+    assert np.array_equal(again, before)
     if key == "scale":
         assert np.allclose(after, 2.0 * before, rtol=1e-4, atol=1e-6)
+    # a kernel holding the second value as a constant runs only when that value is set; which
+    # value-free kernels Dr.Jit launches apart or fuses can vary, hence the first value twice
     assert ran_second <= ran_first, ran_second - ran_first
 
 
