@@ -7,11 +7,16 @@ everything downstream -- the emitter, the integrator, the metrics -- treats all 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from functools import lru_cache
 
 import numpy as np
 
-from .sphere import LUMINANCE, flat_solid_angles, pixel_directions, row_solid_angles
+from .sphere import (
+    LUMINANCE,
+    direction_factors,
+    flat_solid_angles,
+    pixel_directions,
+    row_solid_angles,
+)
 
 
 @dataclass
@@ -209,35 +214,20 @@ def subpixel_directions(frame: np.ndarray, labels: np.ndarray, n: int,
 def _mean_and_anchor(frame: np.ndarray, labels: np.ndarray, n: int
                      ) -> tuple[np.ndarray, np.ndarray]:
     """The luminance-weighted mean direction and the closest pixel of every label
-    (:func:`~mi_tspenv._light_kernels.mean_and_anchor`); on the pixel grid's direction factors
-    (:func:`_direction_factors`) where they give the cached directions bit for bit."""
+    (:func:`~mi_tspenv._light_kernels.mean_and_anchor`); on a full lat-long map from the
+    rows' and columns' direction factors (:func:`~mi_tspenv.sphere.direction_factors`, of
+    which :func:`~mi_tspenv.sphere.pixel_directions` is made: the same directions bit for bit,
+    without reading, or computing, the map of directions)."""
     from ._light_kernels import mean_and_anchor, mean_and_anchor_grid
 
     height = labels.shape[0]
-    factors = _direction_factors(height) if labels.shape == (height, 2 * height) else None
-    if factors is not None:
+    if labels.shape == (height, 2 * height):
         return mean_and_anchor_grid(np.ascontiguousarray(frame), np.ascontiguousarray(labels),
-                                    row_solid_angles(height), *factors, LUMINANCE, n)
+                                    row_solid_angles(height), *direction_factors(height),
+                                    LUMINANCE, n)
     return mean_and_anchor(np.ascontiguousarray(frame.reshape(-1, 3)),
                            labels.ravel().astype(np.int64), flat_solid_angles(height),
                            pixel_directions(height).reshape(-1, 3), LUMINANCE, n)
-
-
-@lru_cache(maxsize=8)
-def _direction_factors(height: int) -> tuple[np.ndarray, ...] | None:
-    """``(sin theta, cos theta, sin phi, cos phi)`` of the rows and columns of an
-    ``height x 2 height`` map, when their products are :func:`~mi_tspenv.sphere.pixel_directions`
-    bit for bit (``(st sphi, ct, -st cphi)``); None where they are not (a SIMD routine may
-    round a value of the whole map differently from the same value in a short array)."""
-    width = 2 * height
-    phi = 2.0 * np.pi * ((np.arange(width) + 0.5) / width)
-    theta = np.pi * ((np.arange(height) + 0.5) / height)
-    st, ct, sphi, cphi = np.sin(theta), np.cos(theta), np.sin(phi), np.cos(phi)
-    dirs = pixel_directions(height)
-    same = (np.array_equal(dirs[..., 0], st[:, None] * sphi[None, :])
-            and np.array_equal(dirs[..., 1], np.broadcast_to(ct[:, None], (height, width)))
-            and np.array_equal(dirs[..., 2], -st[:, None] * cphi[None, :]))
-    return (st, ct, sphi, cphi) if same else None
 
 
 def representative_directions(

@@ -49,29 +49,49 @@ def direction_to_pixel(d: np.ndarray, height: int) -> tuple[np.ndarray, np.ndarr
 
 
 @lru_cache(maxsize=16)
-def _grid(height: int) -> tuple[np.ndarray, np.ndarray]:
+def direction_factors(height: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``(sin theta, cos theta, sin phi, cos phi)`` of the rows (``(H,)``) and columns
+    (``(2H,)``) of an ``height x 2 height`` map: the pixel centre of row ``r``, column ``c``
+    has the direction ``(st[r] sphi[c], ct[r], -st[r] cphi[c])`` (:func:`pixel_directions` is
+    made of these products). Cached, read-only."""
     width = 2 * height
-    u = (np.arange(width) + 0.5) / width
-    v = (np.arange(height) + 0.5) / height
-    dirs = uv_to_direction(u[None, :], v[:, None])
+    phi = 2.0 * np.pi * ((np.arange(width) + 0.5) / width)
+    theta = np.pi * ((np.arange(height) + 0.5) / height)
+    out = (np.sin(theta), np.cos(theta), np.sin(phi), np.cos(phi))
+    for a in out:
+        a.setflags(write=False)
+    return out
+
+
+@lru_cache(maxsize=16)
+def _directions(height: int) -> np.ndarray:
+    st, ct, sphi, cphi = direction_factors(height)
+    dirs = np.empty((height, 2 * height, 3))
+    np.multiply(st[:, None], sphi[None, :], out=dirs[..., 0])
+    dirs[..., 1] = ct[:, None]
+    np.multiply(-st[:, None], cphi[None, :], out=dirs[..., 2])
     dirs.setflags(write=False)
-    theta_edges = np.pi * np.arange(height + 1) / height
-    row_sa = (2.0 * np.pi / width) * (np.cos(theta_edges[:-1]) - np.cos(theta_edges[1:]))
-    row_sa.setflags(write=False)
-    return dirs, row_sa
+    return dirs
 
 
 def pixel_directions(height: int) -> np.ndarray:
-    """Directions of the pixel centres of an ``height x 2 height`` map, ``(H, W, 3)`` float64.
+    """Directions of the pixel centres of an ``height x 2 height`` map, ``(H, W, 3)`` float64:
+    :func:`uv_to_direction` of the centres, computed as products of the rows' and columns'
+    sines and cosines (:func:`direction_factors`).
 
     The array is cached and read-only.
     """
-    return _grid(height)[0]
+    return _directions(height)
 
 
+@lru_cache(maxsize=16)
 def row_solid_angles(height: int) -> np.ndarray:
-    """Solid angle of one pixel in each row, ``(H,)``: ``(2 pi / W)(cos t_top - cos t_bottom)``."""
-    return _grid(height)[1]
+    """Solid angle of one pixel in each row, ``(H,)``: ``(2 pi / W)(cos t_top - cos t_bottom)``
+    (cached, read-only)."""
+    theta_edges = np.pi * np.arange(height + 1) / height
+    row_sa = (2.0 * np.pi / (2 * height)) * (np.cos(theta_edges[:-1]) - np.cos(theta_edges[1:]))
+    row_sa.setflags(write=False)
+    return row_sa
 
 
 def pixel_solid_angles(height: int) -> np.ndarray:

@@ -257,11 +257,10 @@ def test_representative_pixels_equal_the_numpy_code():
 def test_mean_and_anchor_on_the_grid_equals_the_per_pixel_kernel(h):
     """The grid kernel (row and column direction factors, 2-D int32 labels) gives the per-pixel
     kernel's means and anchors bit for bit, black strata and empty labels included."""
-    from mi_tspenv.lights import _direction_factors, _mean_and_anchor
-    from mi_tspenv.sphere import LUMINANCE
+    from mi_tspenv.lights import _mean_and_anchor
+    from mi_tspenv.sphere import LUMINANCE, direction_factors
 
-    factors = _direction_factors(h)
-    assert factors is not None  # else the grid kernel is never used on this machine
+    factors = direction_factors(h)
     lab = blobs(h, 30, h).astype(np.int32)
     lab[lab == 7] = 8  # label 7: no pixel
     rng = np.random.default_rng(h)
@@ -276,6 +275,23 @@ def test_mean_and_anchor_on_the_grid_equals_the_per_pixel_kernel(h):
     assert got[1][7] == -1 and got[1][30] == -1
     for a, b in zip(_mean_and_anchor(frame, lab, 31), expect, strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("h", [1, 7, 16, 64, 100, 128, 256, 512])
+def test_cached_grid_equals_the_direct_formula(h):
+    """The cached directions (products of the rows' and columns' factors) and row solid angles
+    are, bit for bit, :func:`uv_to_direction` of the pixel centres and the closed form the
+    map of directions was made of before (a whole-map SIMD routine must round as the short
+    arrays' one, else every kernel on the factors would differ from the per-pixel ones)."""
+    from mi_tspenv.sphere import uv_to_direction
+
+    w = 2 * h
+    u, v = (np.arange(w) + 0.5) / w, (np.arange(h) + 0.5) / h
+    np.testing.assert_array_equal(pixel_directions(h), uv_to_direction(u[None, :], v[:, None]))
+    edges = np.pi * np.arange(h + 1) / h
+    np.testing.assert_array_equal(row_solid_angles(h),
+                                  (2.0 * np.pi / w) * (np.cos(edges[:-1]) - np.cos(edges[1:])))
+    assert not pixel_directions(h).flags.writeable and not row_solid_angles(h).flags.writeable
 
 
 def test_stray_pieces_over_some_pixels_equal_the_whole_map():
