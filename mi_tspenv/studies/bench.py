@@ -482,16 +482,21 @@ def time_methods(frames: np.ndarray, methods: list[str]) -> dict[str, MethodTime
 
 
 def _warm_up(methods: list[str]) -> None:
-    """Run every method on two tiny frames: imports done, compiled kernels loaded (for ``tsp``
-    also those of its working resolution, which frames above ``work_rows`` take: without,
-    the first such frame paid their loading, 0.1-1.5 s)."""
+    """Run every method on three small frames of a built-in sequence: imports done, compiled
+    kernels loaded, so no method's first timed frame pays numba's loading of them from the
+    cache (20-40 ms a kernel). For ``tsp`` also at a working resolution below the frames'
+    (the path frames above ``work_rows`` take: without it the first such frame paid their
+    loading, 0.1-1.5 s), on frames with content the flow follows (constant frames re-seed and
+    never warp the labels nor fill holes: those kernels loaded on the first timed frames)."""
     from ..methods import sample_sequence
+    from ..sequence import load_sequence
 
-    tiny = [np.full((8, 16, 3), v, np.float32) for v in (1.0, 2.0)]
+    seq = load_sequence("flame", resolution=(64, 32), n_frames=3)
+    small = [np.array(seq[i]) for i in range(3)]
     for m in methods:
-        sample_sequence(tiny, m, n_lights=None if m == "tsp" else 4)
+        sample_sequence(small, m, n_lights=None if m == "tsp" else 8)
         if m == "tsp":
-            sample_sequence(tiny, m, work_rows=4)
+            sample_sequence(small, m, work_rows=16)
 
 
 def peak_memory(frames: np.ndarray, method: str, n_lights: int | None) -> PeakMemory:
