@@ -67,28 +67,10 @@ def kcenter_partition(
         raise ValueError(f"kcenter_partition: k must be >= 1, got {k}")
     k = min(int(k), n_pts)
     w = None if weights is None else np.maximum(np.asarray(weights, dtype=np.float64), 0.0)
-    best = np.full(n_pts, -np.inf)
-    assign = np.zeros(n_pts, dtype=np.int64)
-    centers: list[int] = []
-    is_center = np.zeros(n_pts, dtype=bool)
-
-    def add(idx: int) -> None:
-        dot = pts @ pts[idx]
-        upd = dot > best
-        upd[idx] = True
-        best[upd] = dot[upd]
-        assign[upd] = len(centers)
-        centers.append(idx)
-        is_center[idx] = True
-
-    if seeds is not None:
-        for s in np.asarray(seeds, dtype=np.float64).reshape(-1, 3):
-            if len(centers) >= k:
-                break
-            idx = int(np.argmax(pts @ s))
-            if not is_center[idx] and best[idx] < 1.0:
-                add(idx)
-    if not centers:
+    seeds = (np.empty((0, 3)) if seeds is None
+             else np.ascontiguousarray(np.asarray(seeds, dtype=np.float64).reshape(-1, 3)))
+    first = -1  # the first centre, when no seed gives one (any seed does, as k >= 1)
+    if seeds.shape[0] == 0:
         mean = (pts if w is None else pts * w[:, None]).sum(axis=0)
         if w is not None and not np.any(w > 0):
             mean = pts.sum(axis=0)
@@ -96,18 +78,8 @@ def kcenter_partition(
         score = pts @ (mean / norm) if norm > 1e-12 else np.zeros(n_pts)
         if w is not None and np.any(w > 0):
             score = np.where(w > 0, score, -np.inf)
-        add(int(np.argmax(score)))
-    while len(centers) < k:
-        gap = np.where(is_center, -np.inf, -best)
-        if w is not None:
-            dist = np.sqrt(np.maximum(2.0 - 2.0 * best, 0.0))
-            score = np.where(is_center, -np.inf, w * dist)
-            idx = int(np.argmax(score))
-            if not score[idx] > 0.0:
-                idx = int(np.argmax(gap))
-        else:
-            idx = int(np.argmax(gap))
-        if not best[idx] < 1.0:  # only duplicates of centers remain
-            break
-        add(idx)
-    return assign, np.asarray(centers, dtype=np.int64)
+        first = int(np.argmax(score))
+    from ._kcenter_kernels import greedy_kcenter
+
+    return greedy_kcenter(pts, np.empty(0) if w is None else np.ascontiguousarray(w),
+                          w is not None, k, seeds, first)

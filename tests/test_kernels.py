@@ -277,6 +277,83 @@ def test_mean_and_anchor_on_the_grid_equals_the_per_pixel_kernel(h):
         np.testing.assert_array_equal(a, b)
 
 
+def ref_kcenter(pts, w, k, seeds=None):
+    """The numpy greedy farthest-point loop :func:`mi_tspenv.kcenter.kcenter_partition` had."""
+    pts = np.ascontiguousarray(pts, dtype=np.float64)
+    n_pts = pts.shape[0]
+    k = min(int(k), n_pts)
+    w = None if w is None else np.maximum(np.asarray(w, dtype=np.float64), 0.0)
+    best = np.full(n_pts, -np.inf)
+    assign = np.zeros(n_pts, dtype=np.int64)
+    centers: list[int] = []
+    is_center = np.zeros(n_pts, dtype=bool)
+
+    def add(idx: int) -> None:
+        dot = pts @ pts[idx]
+        upd = dot > best
+        upd[idx] = True
+        best[upd] = dot[upd]
+        assign[upd] = len(centers)
+        centers.append(idx)
+        is_center[idx] = True
+
+    if seeds is not None:
+        for s in np.asarray(seeds, dtype=np.float64).reshape(-1, 3):
+            if len(centers) >= k:
+                break
+            idx = int(np.argmax(pts @ s))
+            if not is_center[idx] and best[idx] < 1.0:
+                add(idx)
+    if not centers:
+        mean = (pts if w is None else pts * w[:, None]).sum(axis=0)
+        if w is not None and not np.any(w > 0):
+            mean = pts.sum(axis=0)
+        norm = np.linalg.norm(mean)
+        score = pts @ (mean / norm) if norm > 1e-12 else np.zeros(n_pts)
+        if w is not None and np.any(w > 0):
+            score = np.where(w > 0, score, -np.inf)
+        add(int(np.argmax(score)))
+    while len(centers) < k:
+        gap = np.where(is_center, -np.inf, -best)
+        if w is not None:
+            dist = np.sqrt(np.maximum(2.0 - 2.0 * best, 0.0))
+            score = np.where(is_center, -np.inf, w * dist)
+            idx = int(np.argmax(score))
+            if not score[idx] > 0.0:
+                idx = int(np.argmax(gap))
+        else:
+            idx = int(np.argmax(gap))
+        if not best[idx] < 1.0:
+            break
+        add(idx)
+    return assign, np.asarray(centers, dtype=np.int64)
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 109, 400, 20000])
+def test_kcenter_equals_the_numpy_code(n):
+    """The compiled greedy loop (BLAS dot products as numpy's) gives the numpy loop's
+    assignment and centres exactly: plain, weighted (some weights 0, all 0), seeded (a repeated
+    seed, more seeds than k), with duplicate points and k above the distinct points."""
+    from mi_tspenv.kcenter import kcenter_partition
+
+    rng = np.random.default_rng(n)
+    pts = rng.normal(size=(n, 3))
+    pts /= np.linalg.norm(pts, axis=1, keepdims=True)
+    if n > 4:
+        pts[3] = pts[1]  # a duplicate point
+    w = rng.random(n) ** 4 * (rng.random(n) > 0.3)
+    seeds = rng.normal(size=(6, 3))
+    seeds[2] = seeds[0]
+    cases = [(None, k, None) for k in (1, 3, 17)] + [(w, 9, None), (np.zeros(n), 4, None),
+                                                     (None, 5, seeds), (w, 3, seeds),
+                                                     (None, n + 3, None)]
+    for weights, k, sd in cases:
+        got = kcenter_partition(pts, weights, k, sd)
+        expect = ref_kcenter(pts, weights, k, sd)
+        for a, b in zip(got, expect, strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
 @pytest.mark.parametrize("h", [1, 7, 16, 64, 100, 128, 256, 512])
 def test_cached_grid_equals_the_direct_formula(h):
     """The cached directions (products of the rows' and columns' factors) and row solid angles
