@@ -750,11 +750,13 @@ def _largest_connected(nodes: list[int], adj: list[set[int]]) -> list[int]:
 
 def _rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The rotation matrix taking unit vector ``a`` to unit vector ``b`` (Rodrigues)."""
-    v = np.cross(a, b)
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    v0, v1, v2 = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0  # numpy.cross(a, b)
     c = float(np.dot(a, b))
     if c < -1.0 + 1e-9:
         return -np.eye(3)
-    vx = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
+    vx = np.array([[0.0, -v2, v1], [v2, 0.0, -v0], [-v1, v0, 0.0]])
     return np.eye(3) + vx + vx @ vx / (1.0 + c)
 
 

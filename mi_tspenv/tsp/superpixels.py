@@ -428,11 +428,12 @@ class TemporalSuperpixels:
             return lab, ids, 0
         q_mean = wq_sum / np.maximum(sa, 1e-300)
         pairs = label_adjacency(lab.reshape(height, 2 * height))
-        around = np.zeros(ids.size)
-        weight = np.zeros(ids.size)
-        for a in (pairs, pairs[:, ::-1]):
-            np.add.at(around, a[:, 0], q_mean[a[:, 1]] * sa[a[:, 1]])
-            np.add.at(weight, a[:, 0], sa[a[:, 1]])
+        # both directions of every pair, summed in this order (as numpy.add.at over the
+        # pairs and then the reversed pairs)
+        to, frm = np.concatenate([pairs[:, 0], pairs[:, 1]]), np.concatenate([pairs[:, 1],
+                                                                             pairs[:, 0]])
+        around = np.bincount(to, q_mean[frm] * sa[frm], minlength=ids.size)
+        weight = np.bincount(to, sa[frm], minlength=ids.size)
         contrast = np.abs(q_mean - around / np.maximum(weight, 1e-300))
         dead = small[contrast[small] < 0.5 * self.params.birth_contrast]
         if dead.size == 0:
