@@ -127,3 +127,68 @@ def test_fresh_result_reads_back_and_writes_the_same_json(result):
     assert set(res["runs"][0]["methods"]["sts"]) == set(saved["runs"][0]["methods"]["sts"])
     assert set(res["render"]["envmap"]) == set(saved["render"]["envmap"])
     assert set(res["render"]["manylights"]) == set(saved["render"]["manylights"])
+
+
+def _kernel_signatures() -> dict[str, int]:
+    """Compiled signatures of every numba kernel of the package loaded so far."""
+    import importlib
+    import sys
+
+    out = {}
+    for name in [m for m in sys.modules if m.startswith("mi_tspenv.") and "_kernels" in m]:
+        mod = importlib.import_module(name)
+        for attr in dir(mod):
+            f = getattr(mod, attr)
+            if hasattr(f, "signatures"):
+                out[f"{name}.{attr}"] = len(f.signatures)
+    return out
+
+
+def test_warm_up_loads_every_kernel_the_timed_frames_use():
+    """After the benchmark's warm-up, sampling frames of another sequence (at the working
+    resolution and above it, frames as the workers read them: writeable float32) compiles or
+    loads no further kernel, so no method's first timed frame pays numba."""
+    import numpy as np
+
+    from mi_tspenv import load_sequence
+    from mi_tspenv.methods import OnlineSampler
+
+    methods = ["tsp", "q2tree"]
+    bench._warm_up(methods)
+    before = _kernel_signatures()
+    for res, work in (((64, 32), None), ((128, 64), 16)):
+        seq = load_sequence("room", resolution=res, n_frames=3)
+        frames = np.stack([seq[i] for i in range(3)])  # writeable, as np.load gives
+        for m in methods:
+            s = OnlineSampler(m) if work is None or m != "tsp" else OnlineSampler(m, work_rows=work)
+            for f in frames:
+                s.step(f, n_lights=None if m == "tsp" else 8)
+    after = _kernel_signatures()
+    assert {k: v for k, v in after.items() if v != before.get(k, 0)} == {}
+
+
+def test_first_frame_above_the_working_resolution_builds_no_input_sized_direction_map(
+        monkeypatch):
+    """A frame above ``work_rows`` is sampled at the working resolution and lit at its own:
+    nothing on the way needs the map of pixel directions at the input resolution (at 2048x1024
+    it is 48 MiB and took 0.5 s of the first frame)."""
+    import numpy as np
+
+    from mi_tspenv import load_sequence, sphere
+    from mi_tspenv.methods import OnlineSampler
+
+    heights = []
+    inner = sphere._directions
+
+    def spy(height):
+        heights.append(height)
+        return inner(height)
+
+    monkeypatch.setattr(sphere, "_directions", spy)
+    seq = load_sequence("flame", resolution=(256, 128), n_frames=2)
+    frames = [np.array(seq[i]) for i in range(2)]
+    heights.clear()
+    s = OnlineSampler("tsp", work_rows=32)
+    for f in frames:
+        assert len(s.step(f).lights) > 0
+    assert heights and set(heights) == {32}
