@@ -125,5 +125,65 @@ def test_target_study_reports_both_directions(tmp_path):
     assert rows[0.05]["met"] == 1.0
     target_study.write(res, tmp_path, "cmd")
     md = (tmp_path / "TARGET.md").read_text()
-    assert md.count("| flame |") == 3 and "| met | splits |" in md
+    assert md.count("| flame |") == 3 and "| met | floor | splits |" in md
     assert len((tmp_path / "target_study.csv").read_text().splitlines()) == 4
+
+
+def test_the_reference_irradiance_follows_a_small_sun_within_its_cells():
+    """A small bright sun off the cell centres of a 512-row frame: the reference from cells at
+    128 rows (each cell's power at its mean direction) matches the irradiance of every pixel;
+    cells at their centres (the frame's area average) miss it by the sun's offset."""
+    import cv2
+    from synthetic import disc_frame
+
+    from mi_tspenv.tsp.target import reference_irradiance
+
+    frame = disc_frame(512, [(0.3071, 0.2113, 0.004, 5e4)])
+    normals = fibonacci_directions(256)  # the reference's normals, computed from every pixel
+    y = (frame.reshape(-1, 3) @ LUMINANCE) * pixel_solid_angles(512).ravel()
+    exact = np.maximum(normals @ pixel_directions(512).reshape(-1, 3).T, 0.0) @ y
+
+    def rel(e):
+        return np.linalg.norm(e - exact) / np.linalg.norm(exact)
+
+    assert rel(reference_irradiance(frame, 256, rows=128)) < 5e-5
+    small = cv2.resize(frame, (256, 128), interpolation=cv2.INTER_AREA)
+    centres = (np.maximum(normals @ pixel_directions(128).reshape(-1, 3).T, 0.0)
+               @ ((small.reshape(-1, 3) @ LUMINANCE) * pixel_solid_angles(128).ravel()))
+    assert rel(centres) > 2e-3
+
+
+def test_a_target_below_the_floor_stops_splitting_there_and_says_so(frames, runs, caplog,
+                                                                   monkeypatch):
+    """Far below what splitting reaches, the splits stop where the error stops falling: about
+    the error of splitting to the limit, with fewer lights; stats and one warning say so."""
+    import logging
+
+    import mi_tspenv.tsp.target as target
+
+    with caplog.at_level(logging.WARNING, logger="mi_tspenv.tsp.target"):
+        res = run(frames[:3], target_error=1e-7)
+    assert [r.levelname for r in caplog.records] == ["WARNING"]
+    assert "below the error's floor" in caplog.records[0].getMessage()
+    monkeypatch.setattr(target, "FLOOR_GAIN", -np.inf)  # no floor: split to the limit
+    limit = run(frames[:3], target_error=1e-7)
+    for r, lim, plain in zip(res, limit, runs[None][:3], strict=True):
+        assert r.stats["target_floor"] and not lim.stats["target_floor"]
+        assert len(plain.lights) < len(r.lights) < 0.8 * len(lim.lights)
+        assert r.stats["irradiance_error"] <= 1.05 * lim.stats["irradiance_error"]
+        assert r.stats["irradiance_error"] < 0.5 * r.stats["irradiance_error_before"]
+    for r in runs[0.003] + runs[0.01]:
+        assert not r.stats["target_floor"]
+
+
+def test_a_small_target_on_a_sunny_sky_is_met_with_few_lights():
+    """sunsky at 512x256 (above the working resolution): 0.2 % is met with fewer lights than
+    the merge-and-split's own (measured from every pixel); the reference at the working
+    resolution put its floor at 0.4-0.6 % before each cell's power was placed at its mean
+    direction, and such a target split to the limit."""
+    seq = mi_tspenv.load_sequence("sunsky", resolution=(512, 256), n_frames=120)
+    frame = seq[40]
+    plain, res = (run([frame], target_error=t)[0] for t in (None, 0.002))
+    assert res.stats["target_merges"] > 0 and not res.stats["target_floor"]
+    assert len(res.lights) < len(plain.lights)
+    assert irradiance_error(frame, res.lights) <= 1.25 * 0.002

@@ -176,7 +176,7 @@ class TSPSampler:
                            else anchor_directions(work.shape[0], h))
                 labels, lights, target_stats, self._target_state = apply_target(
                     work, strata.labels, strata.ids, self.target_params, self._target_state,
-                    make, centres, self._new_id, params.max_lights)
+                    make, centres, self._new_id, params.max_lights, source=frame)
                 timings["target"] = (time.perf_counter() - t2) * 1e3
             if work is not frame:
                 timings["reduce"] = t_reduce * 1e3

@@ -7,9 +7,11 @@ error of a light set is the relative error of the **irradiance over the sphere o
 
 over ``N`` near-uniform normals (a Fibonacci sphere), ``E_lights(n) = sum_i P_i max(0, n . d_i)``
 with ``P_i`` the luminous power of light ``i`` and ``d_i`` its direction: how well the lights
-light a diffuse surface facing any way (no shadows). ``E`` is computed from the frame area
-averaged to :data:`REFERENCE_ROWS` rows (the cosine is smooth: that changes it by 2e-4 at most
-on the built-in sequences).
+light a diffuse surface facing any way (no shadows). ``E`` is computed from the input frame's
+pixels gathered into the pixels of the working frame (the strata's), each such cell's power at
+its power's mean direction (:func:`irradiance_cells`): 1e-5 to 1e-4 from the irradiance of every
+pixel of a 1024x512 frame. (At the cells' centres -- the frame's area average -- a small bright
+sun was off by up to 0.5 %, which made that the floor of the error on ``sunsky``.)
 
 After the merge-and-split of a frame, neighbouring strata are merged pairwise, the pair that
 changes the irradiance least first, as long as the error stays at or below the target (a greedy
@@ -28,14 +30,18 @@ When those strata are already above the target, they are **split** instead
 (:func:`split_to_target`): the stratum whose light is furthest from its own irradiance is cut
 in two by a luminance-weighted 2-means of its pixel directions, and so on until the target is
 met (at most :data:`SPLIT_LIMIT` times the strata, or ``max_lights``); the larger part keeps
-the stratum's id and the other takes the id the same split gave on the previous frame. So the
-target is reached from either side: ``stats["target_merges"]`` or ``stats["target_splits"]``
-says which way, and ``stats["irradiance_error"]`` how close the lights made are.
+the stratum's id and the other takes the id the same split gave on the previous frame. The
+splits stop early where the error stops falling (its floor: :data:`FLOOR_WINDOW`,
+:data:`FLOOR_GAIN`); ``stats["target_floor"]`` says so and the first such frame is logged. So
+the target is reached from either side: ``stats["target_merges"]`` or
+``stats["target_splits"]`` says which way, and ``stats["irradiance_error"]`` how close the
+lights made are.
 """
 
 from __future__ import annotations
 
 import heapq
+import logging
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
 
@@ -48,13 +54,15 @@ from ..sphere import (
     flat_solid_angles,
     label_adjacency,
     pixel_directions,
-    row_solid_angles,
 )
 from .strata import contract_edges
 from .superpixels import fibonacci_directions
 
-#: Rows of the frame the reference irradiance is computed from (against every pixel of a
-#: 512x256 frame, the irradiance at 128 rows differs by 0.3e-4 to 2e-4, at 64 rows by up to 6e-4).
+log = logging.getLogger(__name__)
+
+#: Rows of the cells :func:`reference_irradiance` and :func:`light_set_error` compute the
+#: irradiance from (against every pixel of a 1024x512 frame it differs by 1e-5 to 1e-4 at 128
+#: rows, by up to 4e-4 at 64 rows).
 REFERENCE_ROWS = 128
 #: A merge that was not made on the previous frame must keep the error at or below this
 #: fraction of the target (one that was: at or below the target), so that a group is not
@@ -62,6 +70,12 @@ REFERENCE_ROWS = 128
 NEW_MERGE_MARGIN = 0.9
 #: A split makes at most this many times the merge-and-split's strata (unless ``max_lights``).
 SPLIT_LIMIT = 4
+#: The splits stop at the error's floor: once there are ``n >= FLOOR_WINDOW k`` strata
+#: (``k`` the merge-and-split's), when the splits from ``n / FLOOR_WINDOW`` to ``n`` strata
+#: lowered the error by less than :data:`FLOOR_GAIN` of it (an error falling more slowly than
+#: about ``n^-0.1``; a shorter window stops on the plateaus the curve has on its way down).
+FLOOR_WINDOW = 1.5
+FLOOR_GAIN = 0.04
 #: Times the merges are made again against a lower target when the lights made from them are
 #: above the target (see :func:`apply_target`).
 ATTEMPTS = 3
@@ -104,37 +118,93 @@ class TargetState:
     children
         Stratum id -> the ids its split parts took, in the order of the splits (the next
         frame's splits of that stratum take them again).
+    floor
+        The splits stopped at the error's floor (the target was below it).
     """
 
     group_of: dict[int, int] = field(default_factory=dict)
     goal: float | None = None
     children: dict[int, list[int]] = field(default_factory=dict)
+    floor: bool = False
 
 
 @lru_cache(maxsize=4)
 def _cosines(n_normals: int, height: int) -> np.ndarray:
-    """``(N, P)`` float32 ``max(0, n . w) dOmega`` of every normal and pixel of a ``height``
+    """``(N, P)`` float32 ``max(0, n . w)`` of every normal and pixel centre of a ``height``
     map (cached, read-only)."""
     normals = fibonacci_directions(n_normals)
     cos = normals @ pixel_directions(height).reshape(-1, 3).T
-    cos = np.maximum(cos, 0.0, out=cos) * np.repeat(row_solid_angles(height), 2 * height)
-    cos = cos.astype(np.float32)
+    cos = np.maximum(cos, 0.0, out=cos).astype(np.float32)
     cos.setflags(write=False)
     return cos
+
+
+@dataclass
+class IrradianceCells:
+    """The frame's luminous power gathered into the pixels (cells) of a coarser map, each at
+    its power's mean direction: what the irradiance is computed from.
+
+    Attributes
+    ----------
+    power
+        ``(P,)`` ``sum(Y dOmega)`` of the frame's pixels whose centres lie in each cell.
+    moments
+        ``(P, 3)`` ``sum(Y dOmega w)`` over the same pixels.
+    directions
+        ``(P, 3)`` unit ``moments`` (the cell's centre where it is black).
+    cosines
+        ``(N, P)`` float32 ``max(0, n . d)`` of every normal and cell direction.
+    """
+
+    power: np.ndarray
+    moments: np.ndarray
+    directions: np.ndarray
+    cosines: np.ndarray
+
+    def irradiance(self) -> np.ndarray:
+        """``(N,)`` the frame's irradiance at each normal."""
+        return (self.cosines @ self.power.astype(np.float32)).astype(np.float64)
+
+
+def irradiance_cells(frame: np.ndarray, height: int, n_normals: int) -> IrradianceCells:
+    """:class:`IrradianceCells` of a ``height x 2 height`` map for ``frame`` ``(H, 2H, 3)``,
+    ``H >= height``.
+
+    Each pixel of the frame falls in the cell holding its centre. A cell's power is placed at
+    its power's mean direction, not at the cell's centre: a point of power moved by ``d``
+    radians changes the irradiance by about ``d`` relatively, so cell centres 1.4 degrees apart
+    (128 rows) cost up to 0.5 % on a small bright sun (``sunsky``), the mean direction 1e-5
+    (against every pixel of a 1024x512 frame; ``flame`` 1e-4). At ``H == height`` the cells
+    are the pixels.
+    """
+    from ._strata_kernels import weighted_label_sums
+
+    big = frame.shape[0]
+    y = (frame.reshape(-1, 3).astype(np.float64) @ LUMINANCE) * flat_solid_angles(big)
+    dirs = pixel_directions(big).reshape(-1, 3)
+    if big == height:
+        return IrradianceCells(y, y[:, None] * dirs, dirs, _cosines(int(n_normals), height))
+    rows = np.minimum(((np.arange(big) + 0.5) * height / big).astype(np.int64), height - 1)
+    cols = np.minimum(((np.arange(2 * big) + 0.5) * height / big).astype(np.int64),
+                      2 * height - 1)
+    cell = (rows[:, None] * (2 * height) + cols[None, :]).ravel()
+    n_cells = 2 * height * height
+    power = np.bincount(cell, y, minlength=n_cells)
+    order = np.argsort(cell, kind="stable")
+    moments = weighted_label_sums(cell[order], y[order], dirs[order], n_cells)
+    norm = np.linalg.norm(moments, axis=1, keepdims=True)
+    directions = np.where(norm > 0, moments / np.maximum(norm, 1e-300),
+                          pixel_directions(height).reshape(-1, 3))
+    normals = fibonacci_directions(int(n_normals)).astype(np.float32)
+    cos = normals @ directions.T.astype(np.float32)
+    return IrradianceCells(power, moments, directions, np.maximum(cos, 0.0, out=cos))
 
 
 def reference_irradiance(frame: np.ndarray, n_normals: int,
                          rows: int = REFERENCE_ROWS) -> np.ndarray:
     """``(N,)`` irradiance of the frame's luminance at each of ``n_normals`` Fibonacci
-    normals (from the frame's area average at ``rows`` rows at most)."""
-    import cv2
-
-    h = frame.shape[0]
-    if h > rows:
-        frame = cv2.resize(frame, (2 * rows, rows), interpolation=cv2.INTER_AREA)
-        h = rows
-    y = (frame.reshape(-1, 3).astype(np.float64) @ LUMINANCE).astype(np.float32)
-    return (_cosines(int(n_normals), h) @ y).astype(np.float64)
+    normals (from its :class:`IrradianceCells` at ``rows`` rows at most)."""
+    return irradiance_cells(frame, min(int(rows), frame.shape[0]), n_normals).irradiance()
 
 
 def relative_error(e: np.ndarray, ref: np.ndarray) -> float:
@@ -302,7 +372,8 @@ def merge_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
     new_ids = ids[best]
     new_state = TargetState({int(ids[s]): int(new_ids[group[s]]) for s in range(k)})
     stats = {"irradiance_error": err, "irradiance_error_before": before,
-             "target_merges": merges, "target_splits": 0, "n_strata_before_target": k,
+             "target_merges": merges, "target_splits": 0, "target_floor": False,
+             "n_strata_before_target": k,
              "n_strata": int(roots.size)}
     return group[labels].astype(np.int32), new_ids, stats, new_state
 
@@ -325,24 +396,27 @@ def _split_in_two(d: np.ndarray, wts: np.ndarray) -> np.ndarray | None:
 
 
 def split_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs: np.ndarray,
-                    y: np.ndarray, centres: np.ndarray | None, ref: np.ndarray,
+                    cells: IrradianceCells, centres: np.ndarray | None, ref: np.ndarray,
                     params: TargetParams, state: TargetState, new_id, max_strata: int
                     ) -> tuple[np.ndarray, np.ndarray, dict, TargetState]:
-    """Split strata until the irradiance error is at or below the target.
+    """Split strata until the irradiance error is at or below the target, or no longer falls.
 
     The stratum whose own light is furthest from its own irradiance (the norm over the normals
     of ``E_s - E_light``) is cut in two (a luminance-weighted 2-means of its pixel directions,
     :func:`_split_in_two`), each part lit by one light at its mean direction (placed as
     :func:`merge_to_target` places a merged one), and so on while the error is above the
     target, the split lowers it and there are fewer than ``max_strata`` strata. A split that
-    does not lower the error is undone and that stratum left whole.
+    does not lower the error is undone and that stratum left whole. The splits stop early
+    when the error has reached its floor: when the last third of the strata
+    (:data:`FLOOR_WINDOW`) lowered it by less than :data:`FLOOR_GAIN` of itself, more lights
+    would not light much better (``stats["target_floor"]``; the splits made are kept).
 
     Parameters
     ----------
     labels, ids, power, dirs, centres, ref, params, state
         As for :func:`merge_to_target` (``power`` and ``dirs`` of the lights made).
-    y
-        ``(P,)`` ``Y dOmega`` of every pixel of ``labels``.
+    cells
+        :class:`IrradianceCells` of the pixels of ``labels`` (``ref`` their irradiance).
     new_id
         ``new_id() -> int``: a fresh persistent id (for a part that had none on the last frame).
     max_strata
@@ -351,7 +425,8 @@ def split_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
     Returns
     -------
     labels, ids, stats, state
-        As for :func:`merge_to_target`; ``stats["target_splits"]`` counts the splits. The part
+        As for :func:`merge_to_target`; ``stats["target_splits"]`` counts the splits and
+        ``stats["target_floor"]`` says whether they stopped at the error's floor. The part
         with more power keeps its stratum's id, the other takes the id the same split gave on
         the last frame (``state.children``), else a new one.
     """
@@ -359,9 +434,8 @@ def split_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
     h, w = labels.shape
     k = ids.size
     flat = labels.ravel()
-    pix_dirs = pixel_directions(h).reshape(-1, 3)
+    pix_dirs, y, cos = cells.directions, cells.power, cells.cosines
     sa = flat_solid_angles(h)
-    cos = _cosines(int(params.error_normals), h)
     order = np.argsort(flat, kind="stable")
     starts = np.searchsorted(flat[order], np.arange(k + 1))
     members = [order[starts[i]:starts[i + 1]] for i in range(k)]
@@ -394,6 +468,8 @@ def split_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
     count = {s: 0 for s in new_ids}
     children: dict[int, list[int]] = {}
     splits = 0
+    history = [err]  # the error after each split
+    floor = False
     while heap and err > target and len(members) < max_strata:
         _, i = heapq.heappop(heap)
         idx = members[i]
@@ -431,18 +507,24 @@ def split_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
             if part.size > 1:
                 heapq.heappush(heap, (-own_error(part, lobes[j]), j))
         splits += 1
+        history.append(err)
+        then = int(np.ceil((k + splits) / FLOOR_WINDOW)) - k
+        if then >= 0 and err > (1.0 - FLOOR_GAIN) * history[then]:
+            floor = True
+            break
     out = np.empty(h * w, np.int32)
     for j, idx in enumerate(members):
         out[idx] = j
     stats = {"irradiance_error": err, "irradiance_error_before": before, "target_merges": 0,
-             "target_splits": splits, "n_strata_before_target": k, "n_strata": len(members)}
+             "target_splits": splits, "target_floor": floor, "n_strata_before_target": k,
+             "n_strata": len(members)}
     return (out.reshape(h, w), np.array(new_ids, dtype=ids.dtype), stats,
             TargetState({s: s for s in new_ids}, children=children))
 
 
 def apply_target(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray, params: TargetParams,
                  state: TargetState, make, centres: np.ndarray | None, new_id=None,
-                 max_lights: int | None = None
+                 max_lights: int | None = None, source: np.ndarray | None = None
                  ) -> tuple[np.ndarray, LightSet, dict, TargetState]:
     """:func:`merge_to_target` or :func:`split_to_target` of a frame's strata, checked with the
     lights they make.
@@ -466,6 +548,10 @@ def apply_target(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray, params:
         split, only merged).
     max_lights
         Most lights a split may make (None: :data:`SPLIT_LIMIT` times the strata).
+    source
+        The input frame the lights are made from (``(H, 2H, 3)``, ``H >= h``; None:
+        ``frame``): the irradiance is computed from its pixels gathered into those of
+        ``frame`` (:func:`irradiance_cells`).
 
     Returns
     -------
@@ -483,18 +569,21 @@ def apply_target(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray, params:
     not made, and the last splits are kept: the most lights the limit allows). The goal
     carries over to the next frame (and rises back towards the target by 5 % a frame while
     the lights made stay below 90 % of it), so the count does not jump between frames that
-    need a lower goal and frames that do not.
+    need a lower goal and frames that do not. When the splits stop at the error's floor
+    (:func:`split_to_target`), the target is below what the lights can reach: those lights
+    are kept, the goal is not lowered, and the first such frame of a run is logged (a
+    warning of the ``mi_tspenv.tsp.target`` logger; ``stats["target_floor"]`` on every one).
     """
     from ._strata_kernels import weighted_label_sums
 
     target = float(params.target_error)
     n_normals = int(params.error_normals)
     normals = fibonacci_directions(n_normals)
-    ref = reference_irradiance(frame, n_normals)
+    h = frame.shape[0]
+    cells = irradiance_cells(frame if source is None else source, h, n_normals)
+    ref = cells.irradiance()
     full, lights = make(labels, ids)
     power = lights.power @ LUMINANCE
-    h = frame.shape[0]
-    y = (frame.reshape(-1, 3) @ LUMINANCE) * flat_solid_angles(h)
 
     def error(ls: LightSet) -> float:
         return relative_error(_lobes(ls.power @ LUMINANCE, ls.directions, normals).sum(0), ref)
@@ -515,20 +604,27 @@ def apply_target(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray, params:
         for attempt in range(ATTEMPTS):
             taken[0] = 0
             split, new_ids, stats, new_state = split_to_target(
-                labels, ids, power, lights.directions, y, centres, ref,
+                labels, ids, power, lights.directions, cells, centres, ref,
                 replace(params, target_error=goal), state, new_id_once, limit)
             if stats["target_splits"] == 0:
                 break
             out, made = make(split, new_ids)
             err = error(made)
+            if stats["target_floor"] and err > target:
+                stats["irradiance_error"] = err
+                new_state.goal, new_state.floor = goal, True
+                if not state.floor:
+                    log.warning("target_error %g is below the error's floor: the splits "
+                                "stopped at %d lights, error %.5f", target, len(made), err)
+                return out, made, stats, new_state
             if err <= target or attempt == ATTEMPTS - 1:
                 stats["irradiance_error"] = err
                 new_state.goal = goal if err > 0.9 * target else min(target, 1.05 * goal)
                 return out, made, stats, new_state
             goal *= 0.9 * target / err
     elif start <= target:
-        moments = weighted_label_sums(labels.ravel().astype(np.int64), y,
-                                      pixel_directions(h).reshape(-1, 3), ids.size)
+        moments = weighted_label_sums(labels.ravel().astype(np.int64),
+                                      np.ones(labels.size), cells.moments, ids.size)
         for _ in range(ATTEMPTS):
             merged, new_ids, stats, new_state = merge_to_target(
                 labels, ids, power, lights.directions, moments, centres, ref,
@@ -543,6 +639,6 @@ def apply_target(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray, params:
                 return out, made, stats, new_state
             goal *= 0.9 * target / err
     stats = {"irradiance_error": start, "irradiance_error_before": start,
-             "target_merges": 0, "target_splits": 0, "n_strata_before_target": int(ids.size),
-             "n_strata": int(ids.size)}
+             "target_merges": 0, "target_splits": 0, "target_floor": False,
+             "n_strata_before_target": int(ids.size), "n_strata": int(ids.size)}
     return full, lights, stats, TargetState({int(s): int(s) for s in ids.tolist()}, goal)
