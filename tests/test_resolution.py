@@ -135,3 +135,27 @@ def test_strata_agreement_of_resampled_label_maps():
 def test_bad_working_resolution_is_refused():
     with pytest.raises(ValueError, match="work_rows"):
         mi_tspenv.OnlineSampler("tsp", work_rows=0)
+
+
+def test_resolution_study_reports_where_strata_differ_and_how_well_they_light(tmp_path):
+    from mi_tspenv.studies import resolution_study
+
+    res = resolution_study.study(("flame",), (32, 64), n_frames=2,
+                                 variants={"work128": {}, "work16": {"work_rows": 16}},
+                                 progress=lambda *_: None)
+    assert res["ref_height"] == 64 and len(res["rows"]) == 2 * 2 * 2
+    for r in res["rows"]:
+        ref = r["resolution"][1] == 64
+        for key in ("agreement", "sp_agreement"):
+            assert len(r[key]) == 2 and all(0.0 < a <= 1.0 + 1e-12 for a in r[key])
+            assert not ref or r[key] == pytest.approx([1.0, 1.0])
+        assert all(0.0 < e < 0.1 for e in r["irradiance_error"])
+    rows = {(r["mode"], r["variant"], r["resolution"][1]): r for r in res["rows"]}
+    for mode in ("generated", "stored"):  # 7 lights light worse than 50
+        fine, coarse = rows[(mode, "work128", 64)], rows[(mode, "work16", 64)]
+        assert max(coarse["counts"]) < min(fine["counts"])
+        assert min(coarse["irradiance_error"]) > max(fine["irradiance_error"])
+    resolution_study.write(res, tmp_path, "cmd")
+    md = (tmp_path / "RESOLUTION.md").read_text()
+    assert "| strata agree | superpixels agree | irradiance | power |" in md
+    assert md.count("| flame |") == 8

@@ -13,8 +13,12 @@ nearest-pixel labels instead of the boundary decision (``refine_boundaries=False
 working resolution of 256 rows, and at the frames' own resolution (``work_rows=None``, the
 behaviour before the working resolution). Reported per frame and resolution: the light count,
 the agreement of the strata with those at 512x256 (the fraction of the sphere on which they
-coincide, :func:`~mi_tspenv.tsp.resolution.strata_agreement`) and the largest relative error of
-the lights' total power against the frame's integral.
+coincide, :func:`~mi_tspenv.tsp.resolution.strata_agreement`), the same for the temporal
+superpixels the strata are made of (where a disagreement of the strata comes from: the
+superpixels, or the merge-and-split's decisions on them), the relative irradiance error of the
+lights against their own frame (:func:`~mi_tspenv.tsp.target.light_set_error`: whether the
+strata, where they differ, light as well) and the largest relative error of the lights' total
+power against the frame's integral.
 
 Run it with ``python scripts/resolution_study.py`` (writes ``results/RESOLUTION.md`` and
 ``results/resolution_study.json``).
@@ -60,26 +64,31 @@ def _frames(name: str, heights, n_frames: int) -> dict[str, dict[int, list[np.nd
 def _run(frames: list[np.ndarray], params: dict) -> dict:
     from ..methods import OnlineSampler
     from ..sphere import frame_power
+    from ..tsp.target import light_set_error
 
     sampler = OnlineSampler("tsp", **params)
-    labels, counts, ms, err = [], [], [], 0.0
+    labels, sp_labels, counts, ms, irr, err = [], [], [], [], [], 0.0
     for f in frames:
         t0 = time.perf_counter()
         res = sampler.step(f)
         ms.append((time.perf_counter() - t0) * 1e3)
         labels.append(res.labels)
+        sp_labels.append(sampler._impl.last_superpixels.labels)
         counts.append(len(res.lights))
+        irr.append(light_set_error(f, res.lights))
         total = frame_power(f)
         err = max(err, float(np.max(np.abs(res.lights.total_power() - total)
                                     / np.maximum(total, 1e-300))))
-    return {"labels": labels, "counts": counts, "ms": ms, "power_error": err}
+    return {"labels": labels, "sp_labels": sp_labels, "counts": counts, "ms": ms,
+            "irradiance_error": irr, "power_error": err}
 
 
 def study(sequences=SEQUENCES, heights=HEIGHTS, n_frames: int = 10, variants=None,
           progress=print) -> dict:
     """Run the study; returns rows of ``sequence, mode, variant, height`` with ``counts``,
-    ``agreement`` (per frame, with the strata at :data:`REF_HEIGHT` of the same mode and
-    variant), ``power_error`` and ``ms_median``."""
+    ``agreement`` and ``sp_agreement`` (per frame, of the strata and of the superpixels with
+    those at :data:`REF_HEIGHT` of the same mode and variant), ``irradiance_error`` (per
+    frame), ``power_error`` and ``ms_median``."""
     from ..tsp.resolution import strata_agreement
 
     variants = variants or VARIANTS
@@ -92,11 +101,14 @@ def study(sequences=SEQUENCES, heights=HEIGHTS, n_frames: int = 10, variants=Non
             for var, params in variants.items():
                 runs = {h: _run(per_height[h], params) for h in heights}
                 for h in heights:
-                    agree = [strata_agreement(a, b) for a, b in
-                             zip(runs[h]["labels"], runs[ref_h]["labels"], strict=True)]
+                    agree, sp_agree = ([strata_agreement(a, b) for a, b in
+                                        zip(runs[h][key], runs[ref_h][key], strict=True)]
+                                       for key in ("labels", "sp_labels"))
                     rows.append({"sequence": name, "mode": mode, "variant": var,
                                  "params": params, "resolution": [2 * h, h],
                                  "counts": runs[h]["counts"], "agreement": agree,
+                                 "sp_agreement": sp_agree,
+                                 "irradiance_error": runs[h]["irradiance_error"],
                                  "power_error": runs[h]["power_error"],
                                  "ms_median": float(np.median(runs[h]["ms"][1:] or
                                                               runs[h]["ms"]))})
@@ -120,13 +132,18 @@ def markdown(result: dict, command: str) -> str:
         f"resolution). `count`: median (min-max) over the frames; `vs {2 * ref}x{ref}`: the "
         "median over the frames of the count's relative difference from the count at "
         f"{2 * ref}x{ref}, and the mean agreement of the strata with those at {2 * ref}x{ref} "
-        "(fraction of the sphere where they coincide); `power`: the largest relative error "
-        "of the lights' total power; `ms/frame`: wall clock of this run (median over the "
-        "frames after the first; on a shared machine: `results/BENCH.md` measures speed).",
+        "(fraction of the sphere where they coincide); `superpixels agree`: the same for the "
+        "temporal superpixels the strata are made of (the strata agreeing less than their "
+        "superpixels is the merge-and-split deciding differently on them); `irradiance`: the "
+        "median over the frames of the lights' relative irradiance error against their own "
+        "frame (256 normals; `mi_tspenv.tsp.target.light_set_error`); `power`: the largest "
+        "relative error of the lights' total power; `ms/frame`: wall clock of this run "
+        "(median over the frames after the first; on a shared machine: `results/BENCH.md` "
+        "measures speed).",
         "",
         f"| sequence | mode | variant | resolution | count | count vs {2 * ref}x{ref} | "
-        f"strata agree | power | ms/frame |",
-        "|---|---|---|---|---|---|---|---|---|",
+        f"strata agree | superpixels agree | irradiance | power | ms/frame |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     refs = {(r["sequence"], r["mode"], r["variant"]): r for r in result["rows"]
             if r["resolution"][1] == ref}
@@ -139,6 +156,7 @@ def markdown(result: dict, command: str) -> str:
             f"| {r['sequence']} | {r['mode']} | {r['variant']} | "
             f"{r['resolution'][0]}x{r['resolution'][1]} | {np.median(c):.0f} "
             f"({min(c)}-{max(c)}) | {100 * diff:.1f} % | {np.mean(r['agreement']):.3f} | "
+            f"{np.mean(r['sp_agreement']):.3f} | {np.median(r['irradiance_error']):.5f} | "
             f"{r['power_error']:.1e} | {r['ms_median']:.0f} |")
     return "\n".join(lines) + "\n"
 
