@@ -32,7 +32,8 @@ in two by a luminance-weighted 2-means of its pixel directions, and so on until 
 met (at most :data:`SPLIT_LIMIT` times the strata, or ``max_lights``); the larger part keeps
 the stratum's id and the other takes the id the same split gave on the previous frame. The
 splits stop early where the error stops falling (its floor: :data:`FLOOR_WINDOW`,
-:data:`FLOOR_GAIN`); ``stats["target_floor"]`` says so and the first such frame is logged. So
+:data:`FLOOR_GAIN`); ``stats["target_floor"]`` says so, and a warning when a frame first gets
+there. So
 the target is reached from either side: ``stats["target_merges"]`` or
 ``stats["target_splits"]`` says which way, and ``stats["irradiance_error"]`` how close the
 lights made are.
@@ -571,8 +572,9 @@ def apply_target(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray, params:
     the lights made stay below 90 % of it), so the count does not jump between frames that
     need a lower goal and frames that do not. When the splits stop at the error's floor
     (:func:`split_to_target`), the target is below what the lights can reach: those lights
-    are kept, the goal is not lowered, and the first such frame of a run is logged (a
-    warning of the ``mi_tspenv.tsp.target`` logger; ``stats["target_floor"]`` on every one).
+    are kept, the goal is not lowered, and a frame at the floor after one that was not is
+    logged (a warning of the ``mi_tspenv.tsp.target`` logger; ``stats["target_floor"]`` on
+    every such frame).
     """
     from ._strata_kernels import weighted_label_sums
 
