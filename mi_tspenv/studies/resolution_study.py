@@ -35,6 +35,9 @@ import numpy as np
 SEQUENCES = ("flame", "room", "sunsky")
 HEIGHTS = (128, 256, 512, 1024)
 REF_HEIGHT = 256
+#: Rows of the cells the lights' irradiance error is measured against (1e-5 to 1e-4 from every
+#: pixel; :func:`~mi_tspenv.tsp.target.irradiance_cells`).
+IRRADIANCE_ROWS = 128
 #: name -> tsp parameters of each variant.
 VARIANTS = {
     "work128": {},
@@ -75,7 +78,7 @@ def _run(frames: list[np.ndarray], params: dict) -> dict:
         labels.append(res.labels)
         sp_labels.append(sampler._impl.last_superpixels.labels)
         counts.append(len(res.lights))
-        irr.append(light_set_error(f, res.lights))
+        irr.append(light_set_error(f, res.lights, rows=IRRADIANCE_ROWS))
         total = frame_power(f)
         err = max(err, float(np.max(np.abs(res.lights.total_power() - total)
                                     / np.maximum(total, 1e-300))))
@@ -136,7 +139,8 @@ def markdown(result: dict, command: str) -> str:
         "temporal superpixels the strata are made of (the strata agreeing less than their "
         "superpixels is the merge-and-split deciding differently on them); `irradiance`: the "
         "median over the frames of the lights' relative irradiance error against their own "
-        "frame (256 normals; `mi_tspenv.tsp.target.light_set_error`); `power`: the largest "
+        f"frame (256 normals, the frame gathered into cells of {IRRADIANCE_ROWS} rows; "
+        "`mi_tspenv.tsp.target.light_set_error`); `power`: the largest "
         "relative error of the lights' total power; `ms/frame`: wall clock of this run "
         "(median over the frames after the first; on a shared machine: `results/BENCH.md` "
         "measures speed).",

@@ -3,10 +3,9 @@
 For each built-in sequence, ``tsp`` runs with ``target_error`` in :data:`TARGETS` and without a
 target (the merge-and-split's own count), on the same frames. Per run: the light count (median,
 min-max over the frames), the irradiance error of the lights made (relative, over 256 normals,
-against every pixel of the frame at 512x256 and below: not the sampler's own estimate, from the
-cells of the working resolution), the fraction of frames at or below the target and of frames
-whose splits stopped at the error's floor, the fraction of lights whose id was on the previous
-frame, and the milliseconds of the target step.
+against every pixel of the frame up to 1024x512), the fraction of frames at or below the target
+and of frames whose splits stopped at the error's floor, the fraction of lights whose id was on
+the previous frame, and the milliseconds of the target step.
 
 Run it with ``python scripts/target_study.py`` (writes ``results/TARGET.md``,
 ``results/target_study.csv`` and ``results/target_study.json``).
@@ -25,7 +24,7 @@ import numpy as np
 TARGETS = (0.0003, 0.0005, 0.001, 0.002, 0.005, 0.01, 0.02, 0.05, 0.1)
 SEQUENCES = ("flame", "room", "sunsky")
 #: Rows of the study's reference irradiance (at most: a frame of fewer rows, every pixel).
-CHECK_ROWS = 256
+CHECK_ROWS = 512
 
 
 def run(frames: list[np.ndarray], target: float | None) -> dict:

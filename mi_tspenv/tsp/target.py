@@ -8,10 +8,11 @@ error of a light set is the relative error of the **irradiance over the sphere o
 over ``N`` near-uniform normals (a Fibonacci sphere), ``E_lights(n) = sum_i P_i max(0, n . d_i)``
 with ``P_i`` the luminous power of light ``i`` and ``d_i`` its direction: how well the lights
 light a diffuse surface facing any way (no shadows). ``E`` is computed from the input frame's
-pixels gathered into the pixels of the working frame (the strata's), each such cell's power at
-its power's mean direction (:func:`irradiance_cells`): 1e-5 to 1e-4 from the irradiance of every
-pixel of a 1024x512 frame. (At the cells' centres -- the frame's area average -- a small bright
-sun was off by up to 0.5 %, which made that the floor of the error on ``sunsky``.)
+pixels gathered into the pixels of a map of :data:`REFERENCE_ROWS` rows at most, each such
+cell's power at its power's mean direction (:func:`irradiance_cells`; every pixel up to
+512x256). (At the cells' centres -- the frame's area average, at 128 rows -- a small bright sun
+was off by up to 0.5 %, which made that the floor of the error on ``sunsky``.) The splits rank
+and cut strata on the cells of the working frame, the pixels the strata are made of.
 
 After the merge-and-split of a frame, neighbouring strata are merged pairwise, the pair that
 changes the irradiance least first, as long as the error stays at or below the target (a greedy
@@ -61,10 +62,10 @@ from .superpixels import fibonacci_directions
 
 log = logging.getLogger(__name__)
 
-#: Rows of the cells :func:`reference_irradiance` and :func:`light_set_error` compute the
-#: irradiance from (against every pixel of a 1024x512 frame it differs by 1e-5 to 1e-4 at 128
-#: rows, by up to 4e-4 at 64 rows).
-REFERENCE_ROWS = 128
+#: Rows (at most) of the cells the reference irradiance is computed from: every pixel of a
+#: frame of up to 512x256 (against every pixel of a 1024x512 frame, cells of 256 rows differ by
+#: 0.3e-5 to 3e-5, of 128 rows by 1e-5 to 1e-4, of 64 rows by up to 4e-4).
+REFERENCE_ROWS = 256
 #: A merge that was not made on the previous frame must keep the error at or below this
 #: fraction of the target (one that was: at or below the target), so that a group is not
 #: made and unmade from frame to frame by small changes of the error.
@@ -551,8 +552,9 @@ def apply_target(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray, params:
         Most lights a split may make (None: :data:`SPLIT_LIMIT` times the strata).
     source
         The input frame the lights are made from (``(H, 2H, 3)``, ``H >= h``; None:
-        ``frame``): the irradiance is computed from its pixels gathered into those of
-        ``frame`` (:func:`irradiance_cells`).
+        ``frame``): the irradiance is computed from its pixels (:func:`reference_irradiance`),
+        and the splits from them gathered into the pixels of ``frame``
+        (:func:`irradiance_cells`).
 
     Returns
     -------
@@ -582,8 +584,10 @@ def apply_target(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray, params:
     n_normals = int(params.error_normals)
     normals = fibonacci_directions(n_normals)
     h = frame.shape[0]
-    cells = irradiance_cells(frame if source is None else source, h, n_normals)
-    ref = cells.irradiance()
+    source = frame if source is None else source
+    cells = irradiance_cells(source, h, n_normals)
+    rows = min(REFERENCE_ROWS, source.shape[0])
+    ref = (cells if rows == h else irradiance_cells(source, rows, n_normals)).irradiance()
     full, lights = make(labels, ids)
     power = lights.power @ LUMINANCE
 
