@@ -172,12 +172,14 @@ def _show(params, eid: str, kind: str, t: int, frame: np.ndarray) -> None:
     params.update()
 
 
-def study_combo(sequence: str, scene: str, cfg: StrataStudyConfig, tmp: Path,
-                log: Callable[[str], None] = print) -> list[dict]:
-    """The rows of one (sequence, scene): one per (method, sampler)."""
+def _combo_scenes(sequence: str, scene: str, cfg: StrataStudyConfig, tmp: Path,
+                  kinds: Sequence[str]) -> tuple[list[np.ndarray], dict]:
+    """The frames of one (sequence, scene) and its scene loaded once per kind.
+
+    ``envmap`` is Mitsuba's emitter on frame 0 (written into ``tmp``), any other kind the
+    strata mode with that warp; each entry is ``(scene, parameters, emitter id)``.
+    """
     from ..frameio import write_exr
-    from ..metrics import rmse, temporal_inconsistency
-    from ..report.pixelcentres import render_centres
     from .experiment import StudyConfig, load_frames, scene_path
 
     study = StudyConfig(name="strata", combos=((sequence, scene),), n_frames=cfg.n_frames,
@@ -186,7 +188,16 @@ def study_combo(sequence: str, scene: str, cfg: StrataStudyConfig, tmp: Path,
     first = str(tmp / f"{sequence}_first.exr")
     write_exr(first, frames[0])
     xml = scene_path(scene)
-    loaded = {k: _load(xml, sequence, cfg, k, first) for k in ("envmap", *cfg.warps)}
+    return frames, {k: _load(xml, sequence, cfg, k, first) for k in kinds}
+
+
+def study_combo(sequence: str, scene: str, cfg: StrataStudyConfig, tmp: Path,
+                log: Callable[[str], None] = print) -> list[dict]:
+    """The rows of one (sequence, scene): one per (method, sampler)."""
+    from ..metrics import rmse, temporal_inconsistency
+    from ..report.pixelcentres import render_centres
+
+    frames, loaded = _combo_scenes(sequence, scene, cfg, tmp, ("envmap", *cfg.warps))
     renders: dict[tuple[str, str], list[np.ndarray]] = {}
     for t, frame in enumerate(frames):
         for kind, (sc, params, eid) in loaded.items():
@@ -242,18 +253,10 @@ def bounds_combo(sequence: str, scene: str, cfg: StrataStudyConfig, tmp: Path,
     """The rows of :func:`run_bounds` for one (sequence, scene): ``envmap`` and ``warp``."""
     import mitsuba as mi
 
-    from ..frameio import write_exr
     from ..metrics import rmse, temporal_inconsistency
     from ..report.pixelcentres import render_centres
-    from .experiment import StudyConfig, load_frames, scene_path
 
-    study = StudyConfig(name="strata", combos=((sequence, scene),), n_frames=cfg.n_frames,
-                        film=cfg.film, env_res=cfg.env_res)
-    frames = load_frames(sequence, study)[: cfg.frames]
-    first = str(tmp / f"{sequence}_first.exr")
-    write_exr(first, frames[0])
-    xml = scene_path(scene)
-    loaded = {k: _load(xml, sequence, cfg, k, first) for k in ("envmap", warp)}
+    frames, loaded = _combo_scenes(sequence, scene, cfg, tmp, ("envmap", warp))
     turn = turn_per_frame(sequence)
     r: dict[tuple, list[np.ndarray]] = {}
 
