@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from synthetic import disc_frame
+from synthetic import disc_frame, real_map
 
 import mi_tspenv
 from mi_tspenv.lights import lights_from_labels
@@ -179,6 +179,52 @@ def test_steady_generators_seed_the_next_frame_with_the_k_center_generators():
         # the generators are pixel centres; the centroids of the parts (the paper's seeds, one
         # Lloyd step a frame) in general are not
         assert all(on_pixel) if steady else not all(on_pixel)
+
+
+def _split_part_overlap(stable: bool) -> np.ndarray:
+    """Share of a split part's pixels that were its pixels on the previous frame, for every
+    split part kept from frame to frame of a real map whose brightness changes slightly."""
+    base = real_map("museum.exr", (128, 64))
+    sampler = mi_tspenv.OnlineSampler("tsp", stable_recut=stable)
+    prev, keep = None, []
+    for t in range(5):
+        res = sampler.step(base * np.float32(1.0 + 0.01 * t))
+        strata = sampler._impl.last_strata
+        id_map = _stratum_id_map(res).ravel()
+        split = set(strata.ids[strata.split].tolist())
+        if prev is not None:
+            for i in split & prev[1]:
+                now = id_map == i
+                keep.append((now & (prev[0] == i)).sum() / now.sum())
+        prev = (id_map, split)
+    return np.array(keep)
+
+
+def test_stable_recut_keeps_the_pixels_of_tracked_split_parts():
+    # nothing moves: a k-center cut from scratch moves some parts' pixels anyway (measured:
+    # 94.2 % of the parts keep all their pixels, 96.6 % with the previous cut kept)
+    stable, fresh = _split_part_overlap(True), _split_part_overlap(False)
+    assert stable.size > 100 and fresh.size > 100
+    assert stable.mean() > fresh.mean()
+    assert (stable == 1).mean() > (fresh == 1).mean() + 0.015
+
+
+def test_carried_cut_keeps_carried_pixels_and_refills_a_lost_part():
+    from mi_tspenv.tsp.strata import _carried_cut
+
+    dirs = pixel_directions(H).reshape(-1, 3)
+    pix = np.arange(6)  # six pixels of one row, one region
+    gens = dirs[[0, 5]]
+    # pixels 0-2 were part 10, 3-4 part 11, pixel 5 is new: it goes to the nearest generator
+    assign, centers = _carried_cut(pix, np.array([10, 10, 10, 11, 11, -1]), np.array([10, 11]),
+                                   gens, dirs)
+    np.testing.assert_array_equal(assign, [0, 0, 0, 1, 1, 1])
+    np.testing.assert_array_equal(centers, [0, 5])
+    # part 11 lost its pixels (to another superpixel): it takes the one nearest its generator
+    assign, _ = _carried_cut(pix, np.full(6, 10), np.array([10, 11]), gens, dirs)
+    np.testing.assert_array_equal(assign, [0, 0, 0, 0, 0, 1])
+    # no pixel to give: no carried cut
+    assert _carried_cut(pix[:1], np.array([10]), np.array([10, 11]), gens, dirs) is None
 
 
 def test_subpixel_flow_moves_labels_as_far_as_the_content_moved():

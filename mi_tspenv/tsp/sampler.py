@@ -60,8 +60,8 @@ class TSPSampler:
         ``intensity_eps``, ``epsilon``, ``max_iter``, ``map_merged``, ``track_splits``,
         ``weighted_split``, ``steady_split``, ``max_lights``, ``eq8_whole_set``,
         ``subpixel_directions``, ``decision_hysteresis``, ``steady_generators``,
-        ``steady_merge``, ``relit_merge_base``, ``relative_importance``, ``max_count_drop``,
-        ``direction_window``),
+        ``steady_merge``, ``relit_merge_base``, ``stable_recut``, ``relative_importance``,
+        ``max_count_drop``, ``direction_window``),
         with the paper's values as defaults (``hysteresis``, ``birth_contrast``, ``track_splits``,
         ``weighted_split`` and ``steady_split`` go beyond the paper; each field's docstring
         says how), or of :class:`~mi_tspenv.tsp.resolution.ResolutionParams` (``work_rows``,
@@ -75,7 +75,8 @@ class TSPSampler:
         ``steady_merge``, ``reseed_local``, ``relit_merge_base``) are on by default and off in
         ``preset="paper"``;
         ``subpixel_flow``, ``decision_hysteresis``, ``relative_importance``,
-        ``max_count_drop`` and ``direction_window`` are off (measured mixed or no better);
+        ``max_count_drop``, ``direction_window`` and ``stable_recut`` are off (measured mixed
+        or no better);
         ``results/FLICKER.md`` has what each one measurably does.
 
     Notes
@@ -155,7 +156,8 @@ class TSPSampler:
                               timings)
         else:
             strata, self.state = build_strata(lum, sa_pix, sp.labels, sp.ids, self.state,
-                                              params, self._new_id, sp.reseeded > 0)
+                                              params, self._new_id, sp.reseeded > 0,
+                                              self.superpixels.last_flow)
             t2 = time.perf_counter()
             sub, win = params.subpixel_directions, params.direction_window
 

@@ -144,6 +144,23 @@ class StrataParams:
         brightening sky the running minimum holds the dawn frame's level; scaling it there as
         well, measured, cuts ``sunsky``'s count from about 300 to 114 and loses its E(t) to
         STS's at the same count: ``results/FLICKER.md``).
+    stable_recut
+        Flicker remedy, measured and left off (with ``track_splits``): a superpixel split into
+        parts on the previous frame and cut again into as many of them (or fewer) keeps the
+        previous cut -- every pixel that was in one of its parts (carried by the superpixels'
+        flow) stays in that part, the pixels it gained go to the nearest moved generator, a
+        part left with no pixel (they went to another superpixel) takes the one nearest its
+        generator -- instead of the k-center cut from scratch, whose parts of a few pixels
+        jump by pixels under one id; the previous cut is kept only while none of its parts is
+        above the split test's threshold or more important than the fresh cut's most important
+        part. Measured (flicker probe, 128x64, 30 frames): E(t) ``room`` 0.00502 -> 0.00506
+        (285 lights instead of 299), ``museum.exr`` 2 deg 0.00292 -> 0.00284 (229 instead of
+        215, rising 205 -> 249 over the frames). Without the guard the previous cut is kept
+        whenever it can be: ``room`` 0.00432, ``museum`` 2 deg 0.00251, ``hall.hdr`` 2 deg
+        0.00384 -> 0.00375, but the count runs away on a turning map (``museum`` 2 deg 208 ->
+        411 over 30 frames; the parts it leaves unbalanced are split further and never
+        merged), and E(t) falls as fast with the count alone (``alpha=0.42`` on ``room``:
+        0.00398 at 375 lights; ``alpha=0.3`` on ``museum`` 2 deg: 0.00161 at 498).
     direction_window
         With ``subpixel_directions``: each pixel weighs the light's mean direction by the
         share of its ``(2r + 1)^2`` window in its own stratum
@@ -172,6 +189,7 @@ class StrataParams:
     steady_merge: bool = True
     direction_window: int = 0
     relit_merge_base: bool = True
+    stable_recut: bool = False
 
 
 @dataclass
@@ -190,6 +208,9 @@ class StrataState:
         Persistent superpixel label -> ``(ids, centroids)`` of the parts it was split into.
     centroids
         Persistent superpixel label -> mean direction of the superpixel.
+    part_map
+        ``(P,)`` int64: the id of the split part holding each pixel, -1 outside split parts
+        (for ``stable_recut``).
     total
         The frame's integrated luminance (for ``relative_importance``).
     """
@@ -202,6 +223,7 @@ class StrataState:
     singles: dict[int, int] = field(default_factory=dict)
     parts: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
     centroids: dict[int, np.ndarray] = field(default_factory=dict)
+    part_map: np.ndarray | None = None
 
 
 def previous_mean(state: StrataState, total: float, params: StrataParams) -> float | None:
@@ -421,12 +443,20 @@ def merge_phase(reg: _Regions, threshold: float, min_live: int = 0) -> int:
 
 
 def split_region(reg: _Regions, k: int, pix: np.ndarray, n_parts: int, dirs: np.ndarray,
-                 seed_ids: np.ndarray | None = None, seed_dirs: np.ndarray | None = None) -> None:
+                 seed_ids: np.ndarray | None = None, seed_dirs: np.ndarray | None = None,
+                 carried: np.ndarray | None = None, split_above: float = np.inf) -> None:
     """Cut region ``k`` (pixels ``pix``) into ``n_parts`` parts by Hochbaum-Shmoys k-center.
 
     The first parts grow around ``seed_dirs`` (tracked parts of the previous frame) and take
-    ``seed_ids``; the rest get ids later. Connectivity is restored by the caller.
+    ``seed_ids``; the rest get ids later. With ``carried`` (the previous frame's part id of
+    every pixel, carried by the flow: ``StrataParams.stable_recut``), the previous cut is kept
+    instead when it can be (:func:`_carried_cut`) and none of its parts is more important
+    than ``split_above`` (the split test's threshold) or than the fresh cut's most important
+    part. Connectivity is restored by the caller.
     """
+    kept, tracked = None, seed_ids
+    if carried is not None and seed_ids is not None and len(seed_ids) >= n_parts:
+        kept = _carried_cut(pix, carried[pix], seed_ids[:n_parts], seed_dirs[:n_parts], dirs)
     if seed_dirs is not None and len(seed_dirs):
         # one seed per point: kcenter snaps seeds to points and skips a repeated one
         snapped = np.argmax(dirs[pix] @ np.asarray(seed_dirs).T, axis=0)
@@ -434,6 +464,18 @@ def split_region(reg: _Regions, k: int, pix: np.ndarray, n_parts: int, dirs: np.
         seed_ids, seed_dirs = seed_ids[first], seed_dirs[first]
     weights = reg.lum_pix[pix] if reg.p.weighted_split else None
     assign, centers = kcenter_partition(dirs[pix], weights, n_parts, seed_dirs)
+    if kept is not None and (_max_part_gamma(reg, pix, kept[0])
+                             <= max(split_above, _max_part_gamma(reg, pix, assign))):
+        assign, centers = kept
+        seed_ids = tracked[:n_parts]
+    _cut(reg, k, pix, assign, centers, dirs, seed_ids)
+
+
+def _cut(reg: _Regions, k: int, pix: np.ndarray, assign: np.ndarray, centers: np.ndarray,
+         dirs: np.ndarray, seed_ids: np.ndarray | None) -> None:
+    """Make region ``k`` (pixels ``pix``) the parts of a cut (``assign`` and ``centers`` as
+    :func:`~mi_tspenv.kcenter.kcenter_partition` returns them); part ``i`` takes
+    ``seed_ids[i]`` where given, the others get ids later."""
     used = np.unique(assign)
     n_seeds = 0 if seed_ids is None else len(seed_ids)
     pids = [int(seed_ids[part]) if part < n_seeds else -1 for part in used.tolist()]
@@ -444,6 +486,45 @@ def split_region(reg: _Regions, k: int, pix: np.ndarray, n_parts: int, dirs: np.
     for r, part in zip(index.tolist(), used.tolist(), strict=True):
         reg.gen[r] = dirs[pix[centers[part]]]
     reg.rl[pix] = index[np.searchsorted(used, assign)]
+
+
+def _carried_cut(pix: np.ndarray, carried: np.ndarray, ids: np.ndarray, gens: np.ndarray,
+                 dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """The previous frame's cut of a region into the parts ``ids`` (moved generators
+    ``gens``), kept: each pixel of ``pix`` whose ``carried`` part id is one of ``ids`` stays
+    in that part, the others go to the nearest generator. Returns ``(assign, centers)`` as
+    :func:`~mi_tspenv.kcenter.kcenter_partition` does (part ``i`` is ``ids[i]``; a part's
+    centre is its pixel nearest its generator). A part that kept no pixel (its pixels went to
+    another superpixel) takes the pixel nearest its generator from a part of several pixels;
+    None when there is no such pixel."""
+    n = len(ids)
+    if pix.size < n:
+        return None
+    order = np.argsort(ids, kind="stable")
+    j = np.minimum(np.searchsorted(ids[order], carried), n - 1)
+    hit = ids[order][j] == carried
+    assign = np.where(hit, order[j], -1)
+    score = dirs[pix] @ np.asarray(gens).T
+    if not hit.all():
+        assign[~hit] = np.argmax(score[~hit], axis=1)
+    count = np.bincount(assign, minlength=n)
+    for i in np.flatnonzero(count == 0).tolist():
+        donors = count[assign] > 1
+        if not donors.any():
+            return None
+        p = int(np.argmax(np.where(donors, score[:, i], -np.inf)))
+        count[assign[p]] -= 1
+        assign[p] = i
+        count[i] = 1
+    score[assign[:, None] != np.arange(n)[None, :]] = -np.inf
+    return assign.astype(np.int64), np.argmax(score, axis=0).astype(np.int64)
+
+
+def _max_part_gamma(reg: _Regions, pix: np.ndarray, assign: np.ndarray) -> float:
+    """Importance of the most important part of a cut of the pixels ``pix``."""
+    lum = np.bincount(assign, reg.lum_pix[pix])
+    sa = np.bincount(assign, reg.sa_pix[pix])
+    return float(np.max(reg.gamma(lum, sa)))
 
 
 def finish_splits(reg: _Regions, height: int, pixels: list[np.ndarray]) -> None:
@@ -458,12 +539,14 @@ def finish_splits(reg: _Regions, height: int, pixels: list[np.ndarray]) -> None:
     reg.alive = reg.npix > 0
 
 
-def split_phase(reg: _Regions, gamma_a: float, height: int, seeds_of) -> int:
+def split_phase(reg: _Regions, gamma_a: float, height: int, seeds_of,
+                carried: np.ndarray | None = None) -> int:
     """Splitting operation (Eqs. 6-7): returns the number of regions split.
 
     Every region with ``Gamma > beta Gamma_a`` that is not a merged region is cut into
     ``N = min(floor(Gamma / Gamma_a), M)`` parts; ``seeds_of(r)`` gives the tracked generators
-    (and ids) of the previous frame's parts that lie in it, or ``(None, None)``.
+    (and ids) of the previous frame's parts that lie in it, or ``(None, None)``; ``carried``:
+    see :func:`split_region`.
     """
     g = reg.gammas()
     thr = reg.p.beta * gamma_a * np.where(reg.pid >= 0, 1.0 + reg.p.decision_hysteresis, 1.0)
@@ -481,7 +564,8 @@ def split_phase(reg: _Regions, gamma_a: float, height: int, seeds_of) -> int:
             continue
         seed_ids, seed_dirs = seeds_of(k)
         cut.append(order[bounds[k] : bounds[k + 1]])
-        split_region(reg, k, cut[-1], n_parts, dirs, seed_ids, seed_dirs)
+        split_region(reg, k, cut[-1], n_parts, dirs, seed_ids, seed_dirs, carried,
+                     reg.p.beta * gamma_a)
     if cut:
         finish_splits(reg, height, cut)
     return len(cut)
@@ -523,6 +607,7 @@ def build_strata(
     params: StrataParams,
     new_id,
     relit: bool = False,
+    flow: np.ndarray | None = None,
 ) -> tuple[Strata, StrataState]:
     """Strata of one frame from its superpixels and the previous frame's state.
 
@@ -545,6 +630,9 @@ def build_strata(
     relit
         The frame was relit abruptly (its superpixels were re-seeded in part): see
         ``StrataParams.relit_merge_base``.
+    flow
+        ``(H, W, 2)`` backward flow the superpixels were carried with from the previous frame
+        (None: none, the pixels stay put); carries the previous cut for ``stable_recut``.
 
     Returns
     -------
@@ -584,8 +672,15 @@ def build_strata(
         ids, centres = state.parts[sid]
         return ids, centres @ _rotation(state.centroids.get(sid, centroids[s]), centroids[s]).T
 
+    carried = None
+    if state.part_map is not None and state.part_map.size == spl.size:
+        carried = state.part_map
+        if flow is not None:
+            from .flow import warp_labels
+
+            carried = warp_labels(carried.reshape(h, w), flow).ravel()
     if params.track_splits and state.parts and gamma_prev:
-        stats_parts = _map_parts(reg, gamma_prev, h, seeds_of)
+        stats_parts = _map_parts(reg, gamma_prev, h, seeds_of, carried)
     else:
         stats_parts = 0
 
@@ -616,7 +711,7 @@ def build_strata(
             split_floor = ga_split
         if params.steady_split:
             ga_split = max(ga_split, split_floor)
-        stats["splits"] += split_phase(reg, ga_split, h, seeds_of)
+        stats["splits"] += split_phase(reg, ga_split, h, seeds_of, carried)
         gan = reg.gamma_a()
         stats["iterations"] = it + 1
         if abs(ga - gan) <= params.epsilon * max(ga, 1e-300):
@@ -648,7 +743,8 @@ def build_strata(
     return strata, nxt
 
 
-def _map_parts(reg: _Regions, gamma_prev: float, height: int, seeds_of) -> int:
+def _map_parts(reg: _Regions, gamma_prev: float, height: int, seeds_of,
+               carried: np.ndarray | None = None) -> int:
     """Beyond the paper: cut again, around their moved generators, the superpixels that were
     split on the previous frame, and let the parts keep their ids.
 
@@ -677,7 +773,8 @@ def _map_parts(reg: _Regions, gamma_prev: float, height: int, seeds_of) -> int:
         if n_parts < 2:
             continue
         cut.append(order[bounds[k] : bounds[k + 1]])
-        split_region(reg, k, cut[-1], n_parts, dirs, seed_ids[:n_parts], seed_dirs[:n_parts])
+        split_region(reg, k, cut[-1], n_parts, dirs, seed_ids[:n_parts], seed_dirs[:n_parts],
+                     carried, keep)
     if cut:
         finish_splits(reg, height, cut)
     return len(cut)
@@ -778,6 +875,9 @@ def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.nda
             parts.setdefault(int(sp_ids[reg.sp[r]]), []).append(i)
         else:
             state.singles[int(sp_ids[reg.sp[r]])] = int(ids[i])
+    if reg.p.stable_recut and reg.p.track_splits:
+        split = reg.split[live]
+        state.part_map = np.where(split[labels], ids[labels], -1).astype(np.int64)
     for s, idx in parts.items():
         if reg.p.steady_generators:  # the k-center generators, else the parts' centroids
             gens = np.array([reg.gen.get(int(live[i]), pc[i]) for i in idx])

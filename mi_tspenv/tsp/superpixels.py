@@ -265,6 +265,9 @@ class TemporalSuperpixels:
         self.reseeded = False
         #: The last step's :func:`~mi_tspenv.tsp.flow.flow_residual` (0: none).
         self.flow_residual = 0.0
+        #: The ``(H, W, 2)`` backward flow the last :meth:`step` carried the labels with (None
+        #: when it seeded them afresh).
+        self.last_flow: np.ndarray | None = None
 
     def reset(self) -> None:
         """Forget the previous frame: the next frame is seeded afresh (after a cut)."""
@@ -289,7 +292,7 @@ class TemporalSuperpixels:
         t0 = time.perf_counter()
         if self._prev_frame is not None and self._prev_frame.shape != frame.shape:
             self.reset()
-        self.reseeded, self.flow_residual = False, 0.0
+        self.reseeded, self.flow_residual, self.last_flow = False, 0.0, None
         local = None  # pixels to seed afresh (reseed_local)
         n_local = 0
         if self._prev_frame is not None:
@@ -317,6 +320,7 @@ class TemporalSuperpixels:
                     flow = flow + self._carry
                 self._carry = flow - np.rint(flow)
             ids_map = warp_labels(self._prev_ids_map, flow).ravel()
+            self.last_flow = flow
             n_iter = self.params.n_iter
             if local is not None and local.size:
                 ids_map, n_local = self._seed_pixels(ids_map, local, h)
