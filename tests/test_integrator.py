@@ -340,4 +340,5 @@ def test_manylights_speed_tiny(jit):
     assert row.relative_mse["envmap_4"] < row.relative_mse["envmap_1"]
     rays = row.shadow_rays_alone
     assert 0 < rays.unoccluded <= rays.rays <= 12 * 12 * row.lights
+    assert rays.no_rays.cpu_ms > 0 and rays.compacted.cpu_ms > 0  # (same rays: counts checked)
     assert "| 0 |" in format_manylights(res)

@@ -312,13 +312,22 @@ class WallCpu:
 
 @dataclass
 class ShadowRays:
-    """:func:`shadow_rays_alone`: rays traced (unoccluded), median ms, ns per ray (wall)."""
+    """:func:`shadow_rays_alone`: rays traced (unoccluded), median ms, ns per ray (wall); the
+    same loop without its ``ray_test`` and the same rays compacted (medians of the same rounds,
+    None in files written before they were measured)."""
 
     rays: int
     unoccluded: int
     wall_ms: float
     cpu_ms: float
     ns_per_ray: float
+    no_rays: WallCpu | None = None
+    compacted: WallCpu | None = None
+
+    @classmethod
+    def from_dict(cls, d: dict) -> ShadowRays:
+        return cls(**{**d, **{k: WallCpu(**d[k]) for k in ("no_rays", "compacted")
+                              if d.get(k) is not None}})
 
 
 @dataclass
@@ -353,7 +362,7 @@ class ManylightsFrame:
     @classmethod
     def from_dict(cls, d: dict) -> ManylightsFrame:
         return cls(**{**d, "times": {k: WallCpu(**v) for k, v in d["times"].items()},
-                      "shadow_rays_alone": ShadowRays(**d["shadow_rays_alone"]),
+                      "shadow_rays_alone": ShadowRays.from_dict(d["shadow_rays_alone"]),
                       "envmap_equal_error": EqualError(**d["envmap_equal_error"])})
 
 
@@ -633,6 +642,10 @@ _LIGHT_RENDERS = {"manylights": ("manylights", {}),
                   "direct_lights": ("direct", {})}
 
 
+#: (sample, light) pairs per chunk of :func:`shadow_rays_alone`'s compacted rays.
+COMPACT_PAIRS = 1 << 23
+
+
 def shadow_rays_alone(scene, film, spp: int, repeats: int) -> ShadowRays:
     """Time of ``manylights``' shadow rays alone, for the profile of :func:`manylights_speed`.
 
@@ -640,7 +653,12 @@ def shadow_rays_alone(scene, film, spp: int, repeats: int) -> ShadowRays:
     symbolic loop over the lights as in the integrator's, but with no BSDF: a shadow ray to
     each light above the shading horizon (where the scene's BSDFs, which reflect only, can be
     non-zero). Returns the rays traced (and how many were unoccluded), the median wall and CPU
-    ms over ``repeats`` runs after a first, and ns per ray (wall).
+    ms over ``repeats`` runs after a first, and ns per ray (wall). In the same rounds, in turn:
+    the loop with its ``ray_test`` replaced by arithmetic on the same rays (what the loop costs
+    without Embree), and Embree's floor for these rays: the same rays built beforehand,
+    compacted (only the rays the loop casts), in light-major order (a SIMD packet's lanes go to
+    one light from adjacent samples) and traced as flat wavefronts of at most
+    ``COMPACT_PAIRS`` pairs, the ``ray_test`` calls alone timed.
     """
     import drjit as dr
     import mitsuba as mi
@@ -650,37 +668,72 @@ def shadow_rays_alone(scene, film, spp: int, repeats: int) -> ShadowRays:
 
     w, h = film
     env = find_lightset_emitter(scene)
-    dirs, _, count, _ = env.light_tables()
-    idx = dr.arange(mi.UInt32, w * h * spp)
+    dirs, _, count, n = env.light_tables()
+    size = w * h * spp
+    idx = dr.arange(mi.UInt32, size)
     pix = idx // spp
     jitter = mi.Float(idx % spp) / spp + 0.5 / spp
     pos = mi.Point2f((mi.Float(pix % w) + jitter) / w, (mi.Float(pix // w) + 0.5) / h)
     ray, _ = scene.sensors()[0].sample_ray(0.0, 0.5, pos, mi.Point2f(0.5))
+    si = scene.ray_intersect(ray)
+    hit = si.is_valid()
+    dr.eval(si, hit)
 
-    def run():
-        si = scene.ray_intersect(ray)
-        hit = si.is_valid()
-
+    def loop(trace: bool):
         def body(i, rays, visible):
             d = gather3(mi.Vector3f, dirs, i, hit)
             lit = hit & (si.to_local(d).z * si.wi.z > 0.0)
             rays += dr.select(lit, 1, 0)
-            visible += dr.select(lit & ~scene.ray_test(si.spawn_ray(d), lit), 1, 0)
+            r = si.spawn_ray(d)
+            free = ~scene.ray_test(r, lit) if trace else r.o.x + r.d.x < 1e30
+            visible += dr.select(lit & free, 1, 0)
             return i + 1, rays, visible
 
         _, rays, visible = dr.while_loop(state=(mi.UInt32(0), mi.UInt32(0), mi.UInt32(0)),
                                          cond=lambda i, *_: hit & (i < count), body=body)
         return int(dr.sum(rays)[0]), int(dr.sum(visible)[0])
 
-    wall, cpu = [], []
+    chunk = max(1, min(n, COMPACT_PAIRS // size))
+    wavefronts = []
+    for first in range(0, n, chunk):
+        j = dr.arange(mi.UInt32, size * min(chunk, n - first))
+        k = j % size
+        d = dr.gather(mi.Vector3f, dirs, first + j // size)
+        wi_z = dr.gather(mi.Float, si.wi.z, k)
+        frame = dr.gather(mi.Frame3f, si.sh_frame, k)
+        keep = dr.compress(dr.gather(mi.Bool, hit, k) & (frame.to_local(d).z * wi_z > 0.0))
+        it = dr.zeros(mi.SurfaceInteraction3f)
+        it.p = dr.gather(mi.Point3f, si.p, dr.gather(mi.UInt32, k, keep))
+        it.n = dr.gather(mi.Normal3f, si.n, dr.gather(mi.UInt32, k, keep))
+        wavefronts.append(it.spawn_ray(dr.gather(mi.Vector3f, d, keep)))
+        dr.eval(wavefronts[-1])
+
+    def compacted():
+        occluded = [scene.ray_test(r) for r in wavefronts]
+        dr.eval(occluded)
+        m = sum(dr.width(r.o.x) for r in wavefronts)
+        return m, m - sum(int(dr.count(o)[0]) for o in occluded)
+
+    variants = {"loop": lambda: loop(True), "no_rays": lambda: loop(False),
+                "compacted": compacted}
+    times = {k: ([], []) for k in variants}
+    counts = {}
     for _ in range(repeats + 1):
-        t, c = time.perf_counter(), time.process_time()
-        rays, visible = run()
-        wall.append((time.perf_counter() - t) * 1e3)
-        cpu.append((time.process_time() - c) * 1e3)
-    ms = float(np.median(wall[1:]))
-    return ShadowRays(rays=rays, unoccluded=visible, wall_ms=ms,
-                      cpu_ms=float(np.median(cpu[1:])), ns_per_ray=ms * 1e6 / max(rays, 1))
+        for name, run in variants.items():
+            t, c = time.perf_counter(), time.process_time()
+            counts[name] = run()
+            times[name][0].append((time.perf_counter() - t) * 1e3)
+            times[name][1].append((time.process_time() - c) * 1e3)
+    if counts["compacted"] != counts["loop"]:
+        raise RuntimeError(f"shadow_rays_alone: compacted rays {counts['compacted']} differ "
+                           f"from the loop's {counts['loop']}")
+    med = {k: WallCpu(wall_ms=float(np.median(v[0][1:])), cpu_ms=float(np.median(v[1][1:])))
+           for k, v in times.items()}
+    rays, visible = counts["loop"]
+    traced = med["loop"]
+    return ShadowRays(rays=rays, unoccluded=visible, wall_ms=traced.wall_ms, cpu_ms=traced.cpu_ms,
+                      ns_per_ray=traced.wall_ms * 1e6 / max(rays, 1), no_rays=med["no_rays"],
+                      compacted=med["compacted"])
 
 
 def _manylights_frame(scene: Path, t: int, film, spp: int, repeats: int, envmap_spp: tuple,
@@ -728,17 +781,24 @@ def _manylights_frame(scene: Path, t: int, film, spp: int, repeats: int, envmap_
         envmap_over_manylights=eq.wall_ms / ml_ms if eq.wall_ms and ml_ms > 0 else None)
 
 
+def _share(t: WallCpu | None, cpu_ms: float) -> str:
+    """``t``'s CPU ms and its ratio to ``cpu_ms`` (``-`` when not measured)."""
+    return "-" if t is None else f"{t.cpu_ms:.0f} ms, {t.cpu_ms / max(cpu_ms, 1e-9):.2f}"
+
+
 def format_manylights(result: ManylightsSpeed) -> str:
     """Markdown table of :func:`manylights_speed`'s result."""
     lines = [f"`{result.scene}`, {result.film[0]}x{result.film[1]}, "
              f"{result.spp} spp; medians of {result.repeats} renders (wall / CPU ms); "
              f"error: relative MSE against `envmap` + `direct` at {result.reference_spp} "
-             f"spp; shadow rays alone: share of `light_set_only`'s CPU time.", "",
+             f"spp; shadow rays alone: share of `light_set_only`'s CPU time; its loop without "
+             f"the rays and the same rays compacted (trace only): CPU time over the loop's.", "",
              "| frame | lights | manylights ms | ns/light/sample | light_set_only ms | "
              "ns/light/sample | direct (lights) ms | shadow rays alone: rays, ms, share | "
+             "loop without rays | compacted rays | "
              "manylights rel. MSE | envmap spp at equal error | envmap ms there | "
              "envmap / manylights |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in result.rows:
         t, ns, eq = r.times, r.ns_per_light_sample, r.envmap_equal_error
         cpu, rays = r.ns_per_light_sample_cpu, r.shadow_rays_alone
@@ -753,6 +813,7 @@ def format_manylights(result: ManylightsSpeed) -> str:
             f"{dl.wall_ms:.0f} / {dl.cpu_ms:.0f} | "
             f"{rays.rays / 1e6:.1f} M, {rays.wall_ms:.0f} / {rays.cpu_ms:.0f}, "
             f"{r.shadow_ray_share:.0%} | "
+            f"{_share(rays.no_rays, rays.cpu_ms)} | {_share(rays.compacted, rays.cpu_ms)} | "
             f"{r.relative_mse['manylights']:.2e} | {spp} | "
             f"{_fmt(eq.wall_ms)} | {_fmt(r.envmap_over_manylights)} |")
     return "\n".join(lines)
