@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import drjit as dr
 import mitsuba as mi
 import numpy as np
 import pytest
@@ -299,7 +300,9 @@ def test_indirect_light_and_determinism(jit):
 def test_spheres_scene_matches_path_with_envmap(jit):
     from mi_tspenv.studies.pathcheck import compare_with_path
 
-    res = compare_with_path(film=(40, 30), spp=64, reference_spp=2048, env_res="64x32")
+    # 256 spp against 4096: the glass sphere's noise at 64 against 2048 spp was about the 5 %
+    # tolerance (-7.0, +0.5, -0.7, -6.4 % on seeds 1-4), now 1-3 %
+    res = compare_with_path(film=(40, 30), spp=256, reference_spp=4096, env_res="64x32")
     assert abs(res["mean"]) < 0.02
     for name, ball in res["balls"].items():
         assert ball["pixels"] > 20, name
@@ -342,3 +345,61 @@ def test_manylights_speed_tiny(jit):
     assert 0 < rays.unoccluded <= rays.rays <= 12 * 12 * row.lights
     assert rays.no_rays.cpu_ms > 0 and rays.compacted.cpu_ms > 0  # (same rays: counts checked)
     assert "| 0 |" in format_manylights(res)
+
+
+
+def draw_probe_class():
+    """A delta BSDF of the active variant that passes light straight through with weight
+    ``2 u`` (``u`` its first sample, mean 1): a path through two of them carries
+    ``4 u_1 u_2``, mean 1 when the two vertices draw independent numbers, 4/3 when both draw
+    the same one."""
+    flags = mi.BSDFFlags.DeltaTransmission | mi.BSDFFlags.FrontSide | mi.BSDFFlags.BackSide
+
+    class DrawProbe(mi.BSDF):
+        def __init__(self, props):
+            mi.BSDF.__init__(self, props)
+            self.m_components = [flags]
+            self.m_flags = flags
+
+        def sample(self, ctx, si, sample1, sample2, active=True):
+            bs = dr.zeros(mi.BSDFSample3f)
+            bs.wo = -si.wi
+            bs.pdf = mi.Float(1.0)
+            bs.eta = mi.Float(1.0)
+            bs.sampled_type = mi.UInt32(+mi.BSDFFlags.DeltaTransmission)
+            bs.sampled_component = mi.UInt32(0)
+            return bs, mi.Color3f(2.0 * sample1)
+
+        def eval(self, ctx, si, wo, active=True):
+            return mi.Color3f(0.0)
+
+        def pdf(self, ctx, si, wo, active=True):
+            return mi.Float(0.0)
+
+        def eval_pdf(self, ctx, si, wo, active=True):
+            return mi.Color3f(0.0), mi.Float(0.0)
+
+        def to_string(self):
+            return "DrawProbe"
+
+    return DrawProbe
+
+
+def test_path_vertices_draw_independent_numbers(tmp_path, jit):
+    """The path loop carries the sampler's state from vertex to vertex."""
+    path = tmp_path / "white.exr"
+    write_exr(path, np.ones((16, 32, 3), np.float32))
+    probe = draw_probe_class()
+    mi.register_bsdf("draw_probe", lambda props: probe(props))
+    sheet = {"type": "rectangle", "bsdf": {"type": "draw_probe"}}
+    scene = mi.load_dict({
+        **plane_scene(env(str(path)), res=32),
+        "integrator": {"type": "manylights", "max_depth": 3},
+        "plane": {**sheet, "to_world": mi.ScalarTransform4f().rotate([1, 0, 0], -90).scale(5)},
+        "upper": {**sheet, "to_world": mi.ScalarTransform4f().translate([0, 0.5, 0])
+                  .rotate([1, 0, 0], -90).scale(5)},
+    })
+    img = np.array(mi.render(scene, seed=2, spp=16))
+    # 16,384 paths through both sheets to the white sky below: mean 1 (sd 0.007), 4/3 if the
+    # second vertex reused the first one's numbers
+    assert abs(img.mean() - 1.0) < 0.03, img.mean()

@@ -308,9 +308,12 @@ class ManyLights:
         tab = self.tables(env, scene)
         state = self._initial_state(ray, active)
         if is_jit():
-            state = dr.while_loop(state=state, cond=lambda *s: s[0],
-                                  body=lambda *s: self._vertex(scene, sampler, env, tab, s),
-                                  labels=self._STATE)
+            # the sampler is loop state: each vertex draws new numbers (a sampler left out of
+            # the state hands every vertex the same ones)
+            state = dr.while_loop(
+                state=(sampler, *state), cond=lambda _, *s: s[0],
+                body=lambda smp, *s: (smp, *self._vertex(scene, smp, env, tab, s)),
+                labels=("sampler", *self._STATE))[1:]
         else:
             while state[0]:
                 state = self._vertex(scene, sampler, env, tab, state)
