@@ -1,4 +1,6 @@
-"""Compiled kernel (numba) of :mod:`mi_tspenv.kcenter`: the greedy farthest-point loop.
+"""Compiled kernels (numba) of :mod:`mi_tspenv.kcenter`: the first centre and the greedy
+farthest-point loop (:func:`partition`, also called by the splits of
+:mod:`mi_tspenv.tsp._strata_kernels`).
 
 The rules every kernel module follows (bit for bit what the numpy code it replaced computed,
 imported lazily, cached on disk) are in ``docs/architecture.md``. The dot products of a new
@@ -92,3 +94,55 @@ def greedy_kcenter(pts: np.ndarray, w: np.ndarray, weighted: bool, k: int, seeds
             break
         n = _add(pts, idx, best, assign, centers, n, is_center)
     return assign, centers[:n]
+
+
+@njit(cache=True)
+def partition(pts: np.ndarray, w: np.ndarray, weighted: bool, k: int,
+              seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`mi_tspenv.kcenter.kcenter_partition` of checked input: the first centre, when no
+    seed is given, then :func:`greedy_kcenter`.
+
+    The first centre is the point closest to the (weighted) mean direction, as the numpy code
+    computed it: the mean summed row after row (as ``sum(axis=0)`` of a ``(P, 3)`` array), its
+    norm the square root of ``numpy.dot(mean, mean)`` (as ``numpy.linalg.norm``), the scores
+    one BLAS matrix-vector product.
+
+    Parameters
+    ----------
+    pts
+        ``(P, 3)`` C-contiguous float64 points, ``P >= 1``.
+    w
+        ``(P,)`` weights clipped at 0 (read only when ``weighted``).
+    weighted
+        Weighted k-center.
+    k
+        Centres wanted, ``1 <= k <= P``.
+    seeds
+        ``(m, 3)`` C-contiguous seed directions (``m`` may be 0).
+    """
+    n_pts = pts.shape[0]
+    first = -1
+    if seeds.shape[0] == 0:
+        positive = False
+        if weighted:
+            for i in range(n_pts):
+                if w[i] > 0:
+                    positive = True
+                    break
+        mean = np.empty(3)
+        for j in range(3):
+            mean[j] = pts[0, j] * w[0] if positive else pts[0, j]
+        for i in range(1, n_pts):
+            for j in range(3):
+                mean[j] += pts[i, j] * w[i] if positive else pts[i, j]
+        norm = np.sqrt(np.dot(mean, mean))
+        if norm > 1e-12:
+            score = np.dot(pts, mean / norm)
+        else:
+            score = np.zeros(n_pts)
+        if positive:
+            for i in range(n_pts):
+                if not w[i] > 0:
+                    score[i] = -np.inf
+        first = np.argmax(score)
+    return greedy_kcenter(pts, w, weighted, k, seeds, first)

@@ -69,17 +69,7 @@ def kcenter_partition(
     w = None if weights is None else np.maximum(np.asarray(weights, dtype=np.float64), 0.0)
     seeds = (np.empty((0, 3)) if seeds is None
              else np.ascontiguousarray(np.asarray(seeds, dtype=np.float64).reshape(-1, 3)))
-    first = -1  # the first centre, when no seed gives one (any seed does, as k >= 1)
-    if seeds.shape[0] == 0:
-        mean = (pts if w is None else pts * w[:, None]).sum(axis=0)
-        if w is not None and not np.any(w > 0):
-            mean = pts.sum(axis=0)
-        norm = np.linalg.norm(mean)
-        score = pts @ (mean / norm) if norm > 1e-12 else np.zeros(n_pts)
-        if w is not None and np.any(w > 0):
-            score = np.where(w > 0, score, -np.inf)
-        first = int(np.argmax(score))
-    from ._kcenter_kernels import greedy_kcenter
+    from ._kcenter_kernels import partition
 
-    return greedy_kcenter(pts, np.empty(0) if w is None else np.ascontiguousarray(w),
-                          w is not None, k, seeds, first)
+    return partition(pts, np.empty(0) if w is None else np.ascontiguousarray(w), w is not None,
+                     k, seeds)
