@@ -440,3 +440,222 @@ def test_window_share_equals_the_numpy_code(radius):
     got = lk.window_share(lab, radius)
     np.testing.assert_array_equal(got, ref_window_share(lab, radius))
     assert got.min() > 0 and got.max() == 1.0 and (got < 1).any()
+
+
+# -- strata: the mapping of merged groups, the adjacency sets, the splits ----------------------
+
+
+def _regions(h: int, n: int, seed: int, **params):
+    """A frame's ``_Regions`` over ragged blobs, with some black regions, and its ids."""
+    from mi_tspenv.sphere import flat_solid_angles
+    from mi_tspenv.tsp.strata import StrataParams, _Regions
+
+    rng = np.random.default_rng(seed)
+    rl = blobs(h, n, seed).ravel()
+    rl = unique_inverse(rl)[1]  # every label present
+    k = int(rl.max()) + 1
+    sa = flat_solid_angles(h)
+    level = rng.random(k) ** 3 * (rng.random(k) > 0.15)
+    lum = level[rl] * (0.5 + rng.random(rl.size)) * sa
+    reg = _Regions(rl.copy(), lum, sa, np.arange(k), StrataParams(**params),
+                   float(lum.sum() / sa.sum()))
+    reg.pid[:] = np.where(rng.random(k) < 0.5, rng.integers(0, 50, k), -1)
+    sp_ids = rng.permutation(3 * k)[:k] + 100  # persistent labels
+    return reg, sp_ids, rng
+
+
+def _same_regions(a, b) -> None:
+    for name in ("rl", "lum", "sa", "npix", "pid", "sp", "merged", "split", "alive"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert a.members == b.members
+    assert sorted(a.gen) == sorted(b.gen)
+    for r in a.gen:
+        np.testing.assert_array_equal(a.gen[r], b.gen[r])
+
+
+def ref_adjacency_sets(reg) -> list[set[int]]:
+    """``_Regions.adjacency`` as it was: one ``set.add`` per direction of every pair."""
+    h = int(np.sqrt(reg.rl.size / 2))
+    adj: list[set[int]] = [set() for _ in range(reg.sp.size)]
+    for a, b in label_adjacency(reg.rl.reshape(h, 2 * h)).tolist():
+        adj[a].add(b)
+        adj[b].add(a)
+    return adj
+
+
+def ref_largest_connected(nodes: list[int], adj: list[set[int]]) -> list[int]:
+    todo = set(nodes)
+    best: list[int] = []
+    for start in nodes:
+        if start not in todo:
+            continue
+        comp, stack = [], [start]
+        todo.discard(start)
+        while stack:
+            x = stack.pop()
+            comp.append(x)
+            for y in adj[x]:
+                if y in todo:
+                    todo.discard(y)
+                    stack.append(y)
+        if len(comp) > len(best):
+            best = sorted(comp)
+    return best
+
+
+def ref_map_groups(reg, state, gamma_prev, index_of, params) -> int:
+    """``strata._map_groups`` as it was (Python sets, contracted as regions merge)."""
+    adj = ref_adjacency_sets(reg)
+    redirect = np.arange(reg.sp.size)
+    whole = params.eq8_whole_set
+    passes = (reg.gamma(reg.lum, reg.sa) <= gamma_prev).tolist()
+    n = 0
+    for gid, members in state.groups.items():
+        present = [index_of[s] for s in members.tolist() if s in index_of]
+        present = [p for p in present if (whole or passes[p]) and reg.alive[p]
+                   and not reg.merged[p]]
+        part = ref_largest_connected(present, adj)
+        if len(part) < 2:
+            continue
+        if whole and not reg.gamma(reg.lum[part].sum(), reg.sa[part].sum()) <= gamma_prev:
+            continue
+        for p in part[1:]:
+            reg.merge_into(p, part[0], adj, redirect)
+        reg.pid[part[0]] = gid
+        n += 1
+    if n:
+        reg.apply_redirect(redirect)
+    return n
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_adjacency_sets_iterate_as_the_sets_filled_pair_by_pair(seed):
+    """The neighbour sets built from the lists hold the same regions and iterate in the same
+    order (which breaks ties of Eq. 4) as the sets filled by ``set.add`` over the pairs."""
+    reg, _, _ = _regions(32, 150, seed)
+    got, expect = reg.adjacency(), ref_adjacency_sets(reg)
+    assert [list(s) for s in got] == [list(s) for s in expect]
+    offs, nbrs = reg.neighbours()
+    assert [sorted(s) for s in expect] == [nbrs[a:b].tolist() for a, b in
+                                          zip(offs[:-1], offs[1:], strict=True)]
+
+
+@pytest.mark.parametrize("whole", [False, True])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_map_groups_equals_the_python_code(seed, whole):
+    """Groups of present and absent superpixels, disconnected ones, a superpixel in two groups
+    and twice in one: the same regions merged, sums, ids, flags and pixel map."""
+    from mi_tspenv.tsp.strata import StrataState, _map_groups
+
+    reg, sp_ids, rng = _regions(32, 150, seed, eq8_whole_set=whole)
+    ref = _regions(32, 150, seed, eq8_whole_set=whole)[0]
+    k = sp_ids.size
+    adj = ref_adjacency_sets(reg)
+    groups = {}
+    for gid in rng.permutation(400)[:40]:
+        start = int(rng.integers(k))
+        nodes = [start]
+        for _ in range(int(rng.integers(1, 7))):  # a walk over neighbours, sometimes a jump
+            nb = sorted(adj[nodes[-1]])
+            nodes.append(int(rng.integers(k)) if rng.random() < 0.15 or not nb
+                         else nb[int(rng.integers(len(nb)))])
+        labels = sp_ids[nodes].tolist() + [5000 + int(gid)]  # and one absent superpixel
+        groups[int(gid)] = np.array(labels, np.int64)
+    first = next(iter(groups))
+    groups[first] = np.concatenate([groups[first], groups[first][:1]])
+    state = StrataState(groups=groups)
+    gamma_prev = float(np.median(reg.gamma(reg.lum, reg.sa))) * (4.0 if whole else 1.5)
+    index_of = {int(s): i for i, s in enumerate(sp_ids.tolist())}
+    n_ref = ref_map_groups(ref, state, gamma_prev, index_of, ref.p)
+    assert _map_groups(reg, state, gamma_prev, sp_ids, reg.p) == n_ref > 3
+    _same_regions(reg, ref)
+
+
+def ref_split_region(reg, k, pix, n_parts, dirs, seed_ids=None, seed_dirs=None) -> None:
+    """``strata.split_region`` as it was, with the numpy k-center of :func:`ref_kcenter`."""
+    if seed_dirs is not None and len(seed_dirs):
+        snapped = np.argmax(dirs[pix] @ np.asarray(seed_dirs).T, axis=0)
+        first = np.sort(np.unique(snapped, return_index=True)[1])
+        seed_ids, seed_dirs = seed_ids[first], seed_dirs[first]
+    weights = reg.lum_pix[pix] if reg.p.weighted_split else None
+    assign, centers = ref_kcenter(dirs[pix], weights, n_parts, seed_dirs)
+    used = np.unique(assign)
+    n_seeds = 0 if seed_ids is None else len(seed_ids)
+    pids = [int(seed_ids[part]) if part < n_seeds else -1 for part in used.tolist()]
+    reg.pid[k] = pids[0]
+    reg.split[k] = True
+    start = reg.sp.size
+    reg.append_parts(np.full(len(pids) - 1, k, np.int64), np.array(pids[1:], np.int64))
+    index = np.concatenate([[k], np.arange(start, start + used.size - 1)])
+    for r, part in zip(index.tolist(), used.tolist(), strict=True):
+        reg.gen[r] = dirs[pix[centers[part]]]
+    reg.rl[pix] = index[np.searchsorted(used, assign)]
+
+
+@pytest.mark.parametrize("weighted", [True, False])
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_split_regions_equals_the_python_code(seed, weighted):
+    """Regions cut one after the other: unseeded, seeded (one seed, a repeated seed, two seeds
+    snapping to one pixel, more parts than seeds), black and one-pixel-short regions."""
+    from mi_tspenv.tsp._superpixel_kernels import group_by_label
+    from mi_tspenv.tsp.strata import split_regions
+
+    reg, _, rng = _regions(32, 60, seed, weighted_split=weighted)
+    ref = _regions(32, 60, seed, weighted_split=weighted)[0]
+    dirs = pixel_directions(32).reshape(-1, 3)
+    order, bounds = group_by_label(reg.rl, reg.sp.size)
+    cuts = []
+    for q, k in enumerate(rng.permutation(reg.sp.size)[:12].tolist()):
+        pix = order[bounds[k] : bounds[k + 1]]
+        n_parts = int(min(rng.integers(2, 7), pix.size))
+        if n_parts < 2:
+            continue
+        if q % 3 == 0:
+            cuts.append((k, n_parts, None, None))
+            continue
+        m = 1 if q % 3 == 1 and q < 6 else int(rng.integers(2, 5))
+        sd = dirs[pix[rng.integers(pix.size, size=m)]] + 0.01 * rng.normal(size=(m, 3))
+        if m > 2:
+            sd[1] = sd[0]  # a repeated seed
+            sd[2] = sd[0] * (1 + 1e-9)  # one snapping to the same pixel
+        sd /= np.linalg.norm(sd, axis=1, keepdims=True)
+        cuts.append((k, n_parts, rng.integers(0, 90, m), sd))
+    assert len(cuts) >= 8
+    cut = split_regions(reg, cuts, dirs)
+    pixels = [order[bounds[k] : bounds[k + 1]] for k, *_ in cuts]
+    np.testing.assert_array_equal(cut, np.sort(np.concatenate(pixels)))
+    for (k, n_parts, ids, sd), pix in zip(cuts, pixels, strict=True):
+        ref_split_region(ref, k, pix, n_parts, dirs, ids, sd)
+    _same_regions(reg, ref)
+
+
+def ref_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``strata._rotation`` as it was: the rotation taking ``a`` to ``b`` (Rodrigues)."""
+    a0, a1, a2 = a.tolist()
+    b0, b1, b2 = b.tolist()
+    v0, v1, v2 = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+    c = float(np.dot(a, b))
+    if c < -1.0 + 1e-9:
+        return -np.eye(3)
+    vx = np.array([[0.0, -v2, v1], [v2, 0.0, -v0], [-v1, v0, 0.0]])
+    return np.eye(3) + vx + vx @ vx / (1.0 + c)
+
+
+def test_rotated_points_equal_the_numpy_code():
+    """Groups of 1 to 6 points turned by the rotation of their pair of unit vectors (near,
+    far, equal and opposite pairs): ``points @ R.T`` of numpy, bit for bit."""
+    rng = np.random.default_rng(5)
+    n = 200
+    a = rng.normal(size=(n, 3))
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b = a + rng.choice([1e-3, 0.1, 2.0], size=(n, 1)) * rng.normal(size=(n, 3))
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    b[0], b[1] = a[0], -a[1]
+    sizes = rng.integers(1, 7, n)
+    bounds = np.concatenate([[0], np.cumsum(sizes)])
+    pts = rng.normal(size=(bounds[-1], 3))
+    got = stk.rotated(a, b, pts, bounds)
+    for q in range(n):
+        seg = pts[bounds[q] : bounds[q + 1]]
+        np.testing.assert_array_equal(got[bounds[q] : bounds[q + 1]],
+                                      seg @ ref_rotation(a[q], b[q]).T)

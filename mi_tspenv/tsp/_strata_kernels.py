@@ -1,13 +1,20 @@
-"""Compiled kernels (numba) of :mod:`mi_tspenv.tsp.strata`: per-label weighted sums.
+"""Compiled kernels (numba) of :mod:`mi_tspenv.tsp.strata`: per-label weighted sums, the
+mapping of merged groups (neighbour lists, largest connected parts, merges), the splits of a
+phase (seed snapping and the k-center of :mod:`mi_tspenv._kcenter_kernels`) and the moving of
+tracked parts.
 
 The rules every kernel module follows (bit for bit what the numpy code it replaced computed,
-imported lazily, cached on disk) are in ``docs/architecture.md``.
+imported lazily, cached on disk) are in ``docs/architecture.md``. The matrix products are
+numba's ``numpy.dot``, the BLAS routine numpy's ``@`` calls for arrays of the same shapes and
+layouts (``dgemm``; ``dgemv`` where numpy takes it, a single column or row; ``ddot``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
+
+from .._kcenter_kernels import partition
 
 
 @njit(cache=True)
@@ -35,4 +42,321 @@ def weighted_label_sums(lab: np.ndarray, w: np.ndarray, vals: np.ndarray,
         s1 += wi * vals[i, 1]
         s2 += wi * vals[i, 2]
     out[cur, 0], out[cur, 1], out[cur, 2] = s0, s1, s2
+    return out
+
+
+@njit(cache=True)
+def neighbour_lists(pairs: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The symmetric adjacency of ``n`` nodes from their pairs ``(K, 2)`` (``a < b``, sorted,
+    as :func:`mi_tspenv.sphere.label_adjacency` gives them), as lists: the neighbours of node
+    ``x`` are ``nbrs[offs[x]:offs[x + 1]]``, in the order the pairs name them (increasing,
+    the order in which ``set.add`` over the pairs met them)."""
+    offs = np.zeros(n + 1, np.int64)
+    for t in range(pairs.shape[0]):
+        offs[pairs[t, 0] + 1] += 1
+        offs[pairs[t, 1] + 1] += 1
+    for x in range(n):
+        offs[x + 1] += offs[x]
+    fill = offs[:-1].copy()
+    nbrs = np.empty(offs[n], np.int64)
+    for t in range(pairs.shape[0]):
+        a, b = pairs[t, 0], pairs[t, 1]
+        nbrs[fill[a]] = b
+        fill[a] += 1
+        nbrs[fill[b]] = a
+        fill[b] += 1
+    return offs, nbrs
+
+
+@njit(cache=True)
+def largest_part(offs: np.ndarray, nbrs: np.ndarray, nodes: np.ndarray, ok: np.ndarray,
+                 mark: np.ndarray) -> np.ndarray:
+    """The largest connected set, sorted, of the ``nodes`` (negative: none) with ``ok`` in the
+    graph of :func:`neighbour_lists`; at a tie the first found, searching from each node in
+    the order of ``nodes``. ``mark``: ``(n,)`` int8 zeros, left zeros."""
+    for x in nodes:
+        if x >= 0 and ok[x]:
+            mark[x] = 1  # a candidate not yet reached
+    comp = np.empty(nodes.size, np.int64)
+    best = np.empty(0, np.int64)
+    for start in nodes:
+        if start < 0 or mark[start] != 1:
+            continue
+        mark[start] = 2
+        comp[0] = start
+        size, head = 1, 0  # breadth first: comp[head:size] still to expand
+        while head < size:
+            x = comp[head]
+            head += 1
+            for t in range(offs[x], offs[x + 1]):
+                y = nbrs[t]
+                if mark[y] == 1:
+                    mark[y] = 2
+                    comp[size] = y
+                    size += 1
+        if size > best.size:
+            best = np.sort(comp[:size])
+    for x in nodes:
+        if x >= 0:
+            mark[x] = 0
+    return best
+
+
+@njit(cache=True)
+def merge_part(part: np.ndarray, lum: np.ndarray, sa: np.ndarray, npix: np.ndarray,
+               pid: np.ndarray, sp: np.ndarray, merged: np.ndarray, alive: np.ndarray,
+               ok: np.ndarray, redirect: np.ndarray) -> None:
+    """Merge the regions ``part[1:]``, in order, into ``part[0]``: the per-region steps of
+    ``_Regions.merge_into`` (sums, the tracked id, the flags, ``redirect``); every region of
+    ``part`` loses ``ok``."""
+    j = part[0]
+    for t in range(1, part.size):
+        i = part[t]
+        lum[j] += lum[i]
+        sa[j] += sa[i]
+        npix[j] += npix[i]
+        if pid[i] >= 0 and (pid[j] < 0 or sa[i] > sa[j] - sa[i]):
+            pid[j] = pid[i]
+        sp[j] = -1
+        merged[j] = True
+        alive[i] = False
+        redirect[i] = j
+        ok[i] = False
+    ok[j] = False
+
+
+@njit(cache=True)
+def map_groups(offs: np.ndarray, nbrs: np.ndarray, members: np.ndarray, bounds: np.ndarray,
+               gids: np.ndarray, ok: np.ndarray, lum: np.ndarray, sa: np.ndarray,
+               npix: np.ndarray, pid: np.ndarray, sp: np.ndarray, merged: np.ndarray,
+               alive: np.ndarray, redirect: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Merge again every group ``g`` (regions ``members[bounds[g]:bounds[g + 1]]``, negative:
+    absent), in order: its largest connected set of regions with ``ok``
+    (:func:`largest_part`), when of two or more, merged into its first region
+    (:func:`merge_part`), which takes the id ``gids[g]``.
+
+    Returns
+    -------
+    parts : ndarray
+        The regions merged, group after group, each group's root first.
+    part_bounds : ndarray
+        Group ``m`` merged is ``parts[part_bounds[m]:part_bounds[m + 1]]``.
+    """
+    mark = np.zeros(ok.size, np.int8)
+    parts = np.empty(members.size, np.int64)
+    part_bounds = np.zeros(bounds.size, np.int64)
+    m = 0
+    for g in range(bounds.size - 1):
+        part = largest_part(offs, nbrs, members[bounds[g]:bounds[g + 1]], ok, mark)
+        if part.size < 2:
+            continue
+        merge_part(part, lum, sa, npix, pid, sp, merged, alive, ok, redirect)
+        pid[part[0]] = gids[g]
+        parts[part_bounds[m]:part_bounds[m] + part.size] = part
+        part_bounds[m + 1] = part_bounds[m] + part.size
+        m += 1
+    return parts[:part_bounds[m]], part_bounds[:m + 1]
+
+
+@njit(cache=True)
+def kcenter_cuts(rl: np.ndarray, regions: np.ndarray, n_parts: np.ndarray, seeds: np.ndarray,
+                 seed_bounds: np.ndarray, seed_ids: np.ndarray, dirs: np.ndarray,
+                 lum_pix: np.ndarray, weighted: bool, start: int) -> tuple:
+    """The k-center cut of each region ``regions[q]`` (labels of ``rl``, all below ``start``)
+    into ``n_parts[q]`` parts, as ``strata.split_region`` computed it.
+
+    The seeds of region ``q`` are ``seeds[seed_bounds[q]:seed_bounds[q + 1]]`` (ids
+    ``seed_ids``): each is snapped to the pixel of the largest dot product (one BLAS product
+    of the pixels' directions with the seeds, as numpy's ``@`` of the same arrays), a seed
+    snapped to the pixel of an earlier one dropped; the k-center is
+    :func:`mi_tspenv._kcenter_kernels.partition` of the region's pixels in index order
+    (weighted by ``lum_pix`` when ``weighted``) around the seeds kept.
+
+    Returns
+    -------
+    pixels, pix_bounds : ndarray
+        Region ``q``'s pixels, in index order, are ``pixels[pix_bounds[q]:pix_bounds[q + 1]]``.
+    assign : ndarray
+        Beside ``pixels``: the centre of each pixel, numbered within its region.
+    centers, center_bounds : ndarray
+        Region ``q``'s centres (indices into its pixels, in the order chosen) are
+        ``centers[center_bounds[q]:center_bounds[q + 1]]``.
+    ids, id_bounds : ndarray
+        The ids of the seeds kept, region after region.
+    cut : ndarray
+        The pixels of all the regions, in index order.
+    """
+    n_reg = regions.size
+    slot = np.full(start, -1, np.int64)
+    for q in range(n_reg):
+        slot[regions[q]] = q
+    pix_bounds = np.zeros(n_reg + 1, np.int64)
+    for i in range(rl.size):
+        q = slot[rl[i]]
+        if q >= 0:
+            pix_bounds[q + 1] += 1
+    for q in range(n_reg):
+        pix_bounds[q + 1] += pix_bounds[q]
+    fill = pix_bounds[:-1].copy()
+    pixels = np.empty(pix_bounds[n_reg], np.int64)
+    cut = np.empty(pix_bounds[n_reg], np.int64)
+    n_cut = 0
+    for i in range(rl.size):
+        q = slot[rl[i]]
+        if q >= 0:
+            pixels[fill[q]] = i
+            fill[q] += 1
+            cut[n_cut] = i
+            n_cut += 1
+    assign = np.empty(pixels.size, np.int64)
+    center_bounds = np.zeros(n_reg + 1, np.int64)
+    id_bounds = np.zeros(n_reg + 1, np.int64)
+    for q in range(n_reg):
+        center_bounds[q + 1] = center_bounds[q] + n_parts[q]
+        id_bounds[q + 1] = id_bounds[q] + seed_bounds[q + 1] - seed_bounds[q]
+    centers = np.empty(center_bounds[n_reg], np.int64)
+    ids = np.empty(id_bounds[n_reg], np.int64)
+    n_centers = 0
+    n_ids = 0
+    for q in range(n_reg):
+        p0, p1 = pix_bounds[q], pix_bounds[q + 1]
+        n_pts = p1 - p0
+        pts = np.empty((n_pts, 3))
+        for i in range(n_pts):
+            for j in range(3):
+                pts[i, j] = dirs[pixels[p0 + i], j]
+        s0, s1 = seed_bounds[q], seed_bounds[q + 1]
+        m = s1 - s0
+        keep = np.zeros(m, np.bool_)
+        if m == 1:
+            keep[0] = True
+        elif m > 1:
+            sd = np.ascontiguousarray(seeds[s0:s1])
+            prod = np.dot(pts, sd.T)
+            snapped = np.empty(m, np.int64)
+            for c in range(m):
+                best = 0
+                for i in range(1, n_pts):
+                    if prod[i, c] > prod[best, c]:
+                        best = i
+                snapped[c] = best
+                keep[c] = True
+                for c2 in range(c):
+                    if snapped[c2] == best:
+                        keep[c] = False
+                        break
+        n_keep = 0
+        for c in range(m):
+            if keep[c]:
+                n_keep += 1
+        kept = np.empty((n_keep, 3))
+        t = 0
+        for c in range(m):
+            if keep[c]:
+                for j in range(3):
+                    kept[t, j] = seeds[s0 + c, j]
+                ids[n_ids + t] = seed_ids[s0 + c]
+                t += 1
+        id_bounds[q + 1] = n_ids + n_keep
+        n_ids += n_keep
+        w = np.empty(n_pts if weighted else 0)
+        if weighted:
+            for i in range(n_pts):
+                x = lum_pix[pixels[p0 + i]]
+                w[i] = x if (x >= 0.0 or np.isnan(x)) else 0.0  # numpy.maximum(x, 0.0)
+        part_of, chosen = partition(pts, w, weighted, min(n_parts[q], n_pts), kept)
+        assign[p0:p1] = part_of
+        centers[n_centers:n_centers + chosen.size] = chosen
+        n_centers += chosen.size
+        center_bounds[q + 1] = n_centers
+    return (pixels, pix_bounds, assign, centers[:n_centers], center_bounds, ids[:n_ids],
+            id_bounds, cut)
+
+
+@njit(cache=True)
+def apply_cuts(rl: np.ndarray, regions: np.ndarray, pixels: np.ndarray, pix_bounds: np.ndarray,
+               assign: np.ndarray, centers: np.ndarray, center_bounds: np.ndarray,
+               ids: np.ndarray, id_bounds: np.ndarray, dirs: np.ndarray,
+               start: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Make each region ``regions[q]`` the parts of its cut (as :func:`kcenter_cuts` returns
+    them), as ``strata.split_region`` did: the parts with a pixel, in the order of their
+    centres; the first keeps the region's index, the others take ``start``, ``start + 1``, ...
+    region after region; part ``c`` takes the id ``ids[c]`` of the region where there is one
+    (-1: none); ``rl`` is relabelled.
+
+    Returns
+    -------
+    part_region, part_pid : ndarray
+        ``(Q,)`` region index and tracked id (-1: none) of every part, region after region.
+    part_gen : ndarray
+        ``(Q, 3)`` the direction of each part's centre (its k-center generator).
+    part_bounds : ndarray
+        ``(R + 1,)``: region ``q``'s parts are ``part_bounds[q]:part_bounds[q + 1]``.
+    """
+    n_reg = regions.size
+    total = centers.size
+    part_region = np.empty(total, np.int64)
+    part_pid = np.empty(total, np.int64)
+    part_gen = np.empty((total, 3))
+    part_bounds = np.zeros(n_reg + 1, np.int64)
+    nxt = start
+    out = 0
+    for q in range(n_reg):
+        k = regions[q]
+        p0, p1 = pix_bounds[q], pix_bounds[q + 1]
+        c0, n_c = center_bounds[q], center_bounds[q + 1] - center_bounds[q]
+        i0, n_ids = id_bounds[q], id_bounds[q + 1] - id_bounds[q]
+        count = np.zeros(n_c, np.int64)
+        for i in range(p0, p1):
+            count[assign[i]] += 1
+        region_of = np.empty(n_c, np.int64)
+        first = True
+        for c in range(n_c):
+            if count[c] == 0:
+                continue
+            region_of[c] = k if first else nxt
+            if not first:
+                nxt += 1
+            first = False
+            part_region[out] = region_of[c]
+            part_pid[out] = ids[i0 + c] if c < n_ids else -1
+            for j in range(3):
+                part_gen[out, j] = dirs[pixels[p0 + centers[c0 + c]], j]
+            out += 1
+        part_bounds[q + 1] = out
+        for i in range(p0, p1):
+            rl[pixels[i]] = region_of[assign[i]]
+    return part_region[:out], part_pid[:out], part_gen[:out], part_bounds
+
+
+@njit(cache=True)
+def rotated(a: np.ndarray, b: np.ndarray, points: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+    """``points[bounds[q]:bounds[q + 1]] @ R_q.T`` for every ``q``, ``R_q`` the rotation taking
+    unit vector ``a[q]`` to ``b[q]`` (Rodrigues), as ``strata`` computed them with numpy:
+    ``R = eye(3) + [v]x + [v]x @ [v]x / (1 + c)``, ``v = a x b`` written out, ``c`` the BLAS
+    dot product, ``-eye(3)`` for opposite vectors; the products BLAS ones as numpy's ``@`` of
+    the same shapes (a vector times a matrix for a single point)."""
+    out = np.empty_like(points)
+    for q in range(a.shape[0]):
+        a0, a1, a2 = a[q, 0], a[q, 1], a[q, 2]
+        b0, b1, b2 = b[q, 0], b[q, 1], b[q, 2]
+        v0, v1, v2 = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
+        c = np.dot(a[q], b[q])
+        if c < -1.0 + 1e-9:
+            rot = -np.eye(3)
+        else:
+            vx = np.zeros((3, 3))
+            vx[0, 1], vx[0, 2] = -v2, v1
+            vx[1, 0], vx[1, 2] = v2, -v0
+            vx[2, 0], vx[2, 1] = -v1, v0
+            sq = np.dot(vx, vx)
+            rot = np.eye(3) + vx
+            for i in range(3):
+                for j in range(3):
+                    rot[i, j] += sq[i, j] / (1.0 + c)
+        s0, s1 = bounds[q], bounds[q + 1]
+        if s1 - s0 == 1:
+            out[s0] = np.dot(np.ascontiguousarray(points[s0]), rot.T)
+        elif s1 > s0:
+            out[s0:s1] = np.dot(np.ascontiguousarray(points[s0:s1]), rot.T)
     return out

@@ -50,7 +50,6 @@ from functools import cached_property
 
 import numpy as np
 
-from ..kcenter import kcenter_partition
 from ..sphere import label_adjacency, pixel_directions, unique_inverse
 from .superpixels import enforce_connectivity
 
@@ -311,7 +310,7 @@ class _Regions:
         self.alive = np.ones(n, bool)
         self.pid = np.full(n, -1, np.int64)
         self.gen: dict[int, np.ndarray] = {}  # region -> k-center generator of a split part
-        self.members: list[list[int]] = [[int(s)] for s in self.sp]
+        self.members: list[list[int]] = [[s] for s in self.sp.tolist()]
         self.spl = rl.copy()  # superpixel of every pixel
         self.recount()
 
@@ -324,17 +323,16 @@ class _Regions:
         self.lum, self.sa, self.npix = region_sums(self.rl, self.lum_pix, self.sa_pix,
                                                    self.sp.size)
 
-    def add_parts(self, k: int, pids: list[int]) -> int:
-        """Append new parts of region ``k`` (one per tracked id in ``pids``, -1: untracked);
-        returns the index of the first."""
-        n, start = len(pids), self.sp.size
-        self.sp = np.concatenate([self.sp, np.full(n, self.sp[k])])
+    def append_parts(self, of: np.ndarray, pids: np.ndarray) -> None:
+        """Append new split parts, part ``i`` of region ``of[i]`` with the tracked id
+        ``pids[i]`` (-1: untracked)."""
+        n = of.size
+        self.sp = np.concatenate([self.sp, self.sp[of]])
         self.merged = np.concatenate([self.merged, np.zeros(n, bool)])
         self.split = np.concatenate([self.split, np.ones(n, bool)])
         self.alive = np.concatenate([self.alive, np.ones(n, bool)])
-        self.pid = np.concatenate([self.pid, np.asarray(pids, np.int64)])
-        self.members.extend(list(self.members[k]) for _ in range(n))
-        return start
+        self.pid = np.concatenate([self.pid, pids])
+        self.members.extend(list(self.members[k]) for k in of.tolist())
 
     def gamma(self, lum, sa):
         """Importance of Eq. 1."""
@@ -352,16 +350,23 @@ class _Regions:
         """Log mean intensity of regions, the quantity Eq. 5 compares."""
         return np.log1p(self.lum[r] / np.maximum(self.sa[r], 1e-300) / self.mean_lum)
 
+    def neighbours(self) -> tuple[np.ndarray, np.ndarray]:
+        """Neighbours of every region, seam- and pole-aware, as lists
+        (:func:`~mi_tspenv.tsp._strata_kernels.neighbour_lists`: region ``x``'s are
+        ``nbrs[offs[x]:offs[x + 1]]``, increasing)."""
+        from ._strata_kernels import neighbour_lists
+
+        h = int(np.sqrt(self.rl.size / 2))
+        return neighbour_lists(label_adjacency(self.rl.reshape(h, 2 * h)), self.sp.size)
+
     def adjacency(self) -> list[set[int]]:
-        """Neighbour sets of every region, seam- and pole-aware."""
-        h = self.rl.size
-        h = int(np.sqrt(h / 2))
-        pairs = label_adjacency(self.rl.reshape(h, 2 * h))
-        adj: list[set[int]] = [set() for _ in range(self.sp.size)]
-        for a, b in pairs.tolist():
-            adj[a].add(b)
-            adj[b].add(a)
-        return adj
+        """Neighbour sets of every region, seam- and pole-aware. Each set is filled in
+        increasing order, as ``set.add`` over the sorted pairs did (a set's order of iteration,
+        which breaks ties of Eq. 4, depends on the order it was filled in)."""
+        offs, nbrs = self.neighbours()
+        flat = nbrs.tolist()
+        return [set(flat[a:b]) for a, b in zip(offs[:-1].tolist(), offs[1:].tolist(),
+                                               strict=True)]
 
     # -- operations --------------------------------------------------------------------------
 
@@ -442,50 +447,75 @@ def merge_phase(reg: _Regions, threshold: float, min_live: int = 0) -> int:
     return n
 
 
-def split_region(reg: _Regions, k: int, pix: np.ndarray, n_parts: int, dirs: np.ndarray,
-                 seed_ids: np.ndarray | None = None, seed_dirs: np.ndarray | None = None,
-                 carried: np.ndarray | None = None, split_above: float = np.inf) -> None:
-    """Cut region ``k`` (pixels ``pix``) into ``n_parts`` parts by Hochbaum-Shmoys k-center.
+def split_regions(reg: _Regions, cuts: list[tuple], dirs: np.ndarray,
+                  carried: np.ndarray | None = None, split_above: float = np.inf) -> np.ndarray:
+    """Cut regions by Hochbaum-Shmoys k-center, one after the other
+    (:func:`~mi_tspenv.tsp._strata_kernels.kcenter_cuts`,
+    :func:`~mi_tspenv.tsp._strata_kernels.apply_cuts`).
 
-    The first parts grow around ``seed_dirs`` (tracked parts of the previous frame) and take
-    ``seed_ids``; the rest get ids later. With ``carried`` (the previous frame's part id of
-    every pixel, carried by the flow: ``StrataParams.stable_recut``), the previous cut is kept
-    instead when it can be (:func:`_carried_cut`) and none of its parts is more important
-    than ``split_above`` (the split test's threshold) or than the fresh cut's most important
-    part. Connectivity is restored by the caller.
+    ``cuts``: ``(k, n_parts, seed_ids, seed_dirs)`` of each region ``k`` to cut into
+    ``n_parts`` parts. The first parts grow around ``seed_dirs`` (tracked parts of the previous
+    frame, or None) and take ``seed_ids``; the rest get ids later. With ``carried`` (the
+    previous frame's part id of every pixel, carried by the flow:
+    ``StrataParams.stable_recut``), a region's previous cut is kept instead when it can be
+    (:func:`_carried_cut`) and none of its parts is more important than ``split_above`` (the
+    split test's threshold) or than the fresh cut's most important part. Returns the pixels of
+    the regions cut, in index order; connectivity is restored by the caller.
     """
-    kept, tracked = None, seed_ids
-    if carried is not None and seed_ids is not None and len(seed_ids) >= n_parts:
-        kept = _carried_cut(pix, carried[pix], seed_ids[:n_parts], seed_dirs[:n_parts], dirs)
-    if seed_dirs is not None and len(seed_dirs):
-        # one seed per point: kcenter snaps seeds to points and skips a repeated one
-        snapped = np.argmax(dirs[pix] @ np.asarray(seed_dirs).T, axis=0)
-        first = np.sort(np.unique(snapped, return_index=True)[1])
-        seed_ids, seed_dirs = seed_ids[first], seed_dirs[first]
-    weights = reg.lum_pix[pix] if reg.p.weighted_split else None
-    assign, centers = kcenter_partition(dirs[pix], weights, n_parts, seed_dirs)
-    if kept is not None and (_max_part_gamma(reg, pix, kept[0])
-                             <= max(split_above, _max_part_gamma(reg, pix, assign))):
-        assign, centers = kept
-        seed_ids = tracked[:n_parts]
-    _cut(reg, k, pix, assign, centers, dirs, seed_ids)
+    from ._strata_kernels import apply_cuts, kcenter_cuts
+
+    regions = np.array([c[0] for c in cuts], np.int64)
+    seeded = [c for c in cuts if c[3] is not None and len(c[3])]
+    seeds = np.concatenate([c[3] for c in seeded]) if seeded else np.empty((0, 3))
+    seed_ids = (np.concatenate([c[2][:len(c[3])] for c in seeded]).astype(np.int64)
+                if seeded else np.empty(0, np.int64))
+    seed_bounds = np.zeros(len(cuts) + 1, np.int64)
+    np.cumsum([0 if c[3] is None else len(c[3]) for c in cuts], out=seed_bounds[1:])
+    pixels, pix_bounds, *cut_of, cut = kcenter_cuts(
+        reg.rl, regions, np.array([c[1] for c in cuts], np.int64),
+        np.ascontiguousarray(seeds, dtype=np.float64), seed_bounds, seed_ids, dirs,
+        reg.lum_pix, reg.p.weighted_split, reg.sp.size)
+    if carried is not None:
+        cut_of = _keep_carried_cuts(reg, cuts, pixels, pix_bounds, cut_of, carried, dirs,
+                                    split_above)
+    part_region, part_pid, part_gen, part_bounds = apply_cuts(
+        reg.rl, regions, pixels, pix_bounds, *cut_of, dirs, reg.sp.size)
+    firsts = part_bounds[:-1]
+    reg.pid[regions] = part_pid[firsts]
+    reg.split[regions] = True
+    rest = np.ones(part_region.size, bool)
+    rest[firsts] = False
+    reg.append_parts(np.repeat(regions, np.diff(part_bounds) - 1), part_pid[rest])
+    reg.gen.update(zip(part_region.tolist(), part_gen, strict=True))
+    return cut
 
 
-def _cut(reg: _Regions, k: int, pix: np.ndarray, assign: np.ndarray, centers: np.ndarray,
-         dirs: np.ndarray, seed_ids: np.ndarray | None) -> None:
-    """Make region ``k`` (pixels ``pix``) the parts of a cut (``assign`` and ``centers`` as
-    :func:`~mi_tspenv.kcenter.kcenter_partition` returns them); part ``i`` takes
-    ``seed_ids[i]`` where given, the others get ids later."""
-    used = np.unique(assign)
-    n_seeds = 0 if seed_ids is None else len(seed_ids)
-    pids = [int(seed_ids[part]) if part < n_seeds else -1 for part in used.tolist()]
-    reg.pid[k] = pids[0]
-    reg.split[k] = True
-    first = reg.add_parts(k, pids[1:])
-    index = np.concatenate([[k], np.arange(first, first + used.size - 1)])
-    for r, part in zip(index.tolist(), used.tolist(), strict=True):
-        reg.gen[r] = dirs[pix[centers[part]]]
-    reg.rl[pix] = index[np.searchsorted(used, assign)]
+def _keep_carried_cuts(reg: _Regions, cuts: list[tuple], pixels: np.ndarray,
+                       pix_bounds: np.ndarray, cut_of: list[np.ndarray], carried: np.ndarray,
+                       dirs: np.ndarray, split_above: float) -> list[np.ndarray]:
+    """``stable_recut``: the cuts of :func:`~mi_tspenv.tsp._strata_kernels.kcenter_cuts`
+    (``cut_of``: assignment, centres and their bounds, ids and their bounds), with the
+    previous cut of each tracked region that keeps it (see :func:`split_regions`)."""
+    assign, centers, center_bounds, ids, id_bounds = cut_of
+    per_region = []
+    for q, (_, n_parts, seed_ids, seed_dirs) in enumerate(cuts):
+        pix = pixels[pix_bounds[q] : pix_bounds[q + 1]]
+        fresh = (assign[pix_bounds[q] : pix_bounds[q + 1]],
+                 centers[center_bounds[q] : center_bounds[q + 1]],
+                 ids[id_bounds[q] : id_bounds[q + 1]])
+        if seed_ids is not None and len(seed_ids) >= n_parts:
+            kept = _carried_cut(pix, carried[pix], seed_ids[:n_parts], seed_dirs[:n_parts],
+                                dirs)
+            if kept is not None and (_max_part_gamma(reg, pix, kept[0])
+                                     <= max(split_above, _max_part_gamma(reg, pix, fresh[0]))):
+                fresh = (kept[0], kept[1], np.asarray(seed_ids[:n_parts], np.int64))
+        per_region.append(fresh)
+    bounds = [np.zeros(len(cuts) + 1, np.int64) for _ in range(2)]
+    for b, j in zip(bounds, (1, 2), strict=True):
+        np.cumsum([len(r[j]) for r in per_region], out=b[1:])
+    return [np.concatenate([r[0] for r in per_region]).astype(np.int64),
+            np.concatenate([r[1] for r in per_region]).astype(np.int64), bounds[0],
+            np.concatenate([r[2] for r in per_region]).astype(np.int64), bounds[1]]
 
 
 def _carried_cut(pix: np.ndarray, carried: np.ndarray, ids: np.ndarray, gens: np.ndarray,
@@ -527,14 +557,13 @@ def _max_part_gamma(reg: _Regions, pix: np.ndarray, assign: np.ndarray) -> float
     return float(np.max(reg.gamma(lum, sa)))
 
 
-def finish_splits(reg: _Regions, height: int, pixels: list[np.ndarray]) -> None:
+def finish_splits(reg: _Regions, height: int, cut: np.ndarray) -> None:
     """Make every part connected (within its superpixel) and recount the regions.
 
-    ``pixels``: the pixels of the regions just split (every other region is connected).
+    ``cut``: the pixels of the regions just split, in index order (every other region is
+    connected).
     """
-    cut = np.zeros(reg.rl.size, dtype=bool)
-    cut[np.concatenate(pixels)] = True
-    enforce_connectivity(reg.rl, height, group=reg.spl, pixels=np.flatnonzero(cut))
+    enforce_connectivity(reg.rl, height, group=reg.spl, pixels=cut)
     reg.recount()
     reg.alive = reg.npix > 0
 
@@ -544,31 +573,25 @@ def split_phase(reg: _Regions, gamma_a: float, height: int, seeds_of,
     """Splitting operation (Eqs. 6-7): returns the number of regions split.
 
     Every region with ``Gamma > beta Gamma_a`` that is not a merged region is cut into
-    ``N = min(floor(Gamma / Gamma_a), M)`` parts; ``seeds_of(r)`` gives the tracked generators
-    (and ids) of the previous frame's parts that lie in it, or ``(None, None)``; ``carried``:
-    see :func:`split_region`.
+    ``N = min(floor(Gamma / Gamma_a), M)`` parts; ``seeds_of(regions)`` gives, for each, the
+    tracked generators (and ids) of the previous frame's parts that lie in it, or
+    ``(None, None)``; ``carried``: see :func:`split_regions`.
     """
     g = reg.gammas()
     thr = reg.p.beta * gamma_a * np.where(reg.pid >= 0, 1.0 + reg.p.decision_hysteresis, 1.0)
     todo = np.flatnonzero(reg.alive & ~reg.merged & (g > thr))
     if todo.size == 0 or not gamma_a > 0:
         return 0
-    from ._superpixel_kernels import group_by_label
-
     dirs = pixel_directions(height).reshape(-1, 3)
-    order, bounds = group_by_label(reg.rl, reg.sp.size)
-    cut = []
+    cuts = []
     for k in todo.tolist():
         n_parts = int(min(np.floor(g[k] / gamma_a), reg.npix[k]))
-        if n_parts < 2:
-            continue
-        seed_ids, seed_dirs = seeds_of(k)
-        cut.append(order[bounds[k] : bounds[k + 1]])
-        split_region(reg, k, cut[-1], n_parts, dirs, seed_ids, seed_dirs, carried,
-                     reg.p.beta * gamma_a)
-    if cut:
-        finish_splits(reg, height, cut)
-    return len(cut)
+        if n_parts >= 2:
+            cuts.append((k, n_parts))
+    cuts = [(*c, *seeds) for c, seeds in zip(cuts, seeds_of([c[0] for c in cuts]), strict=True)]
+    if cuts:
+        finish_splits(reg, height, split_regions(reg, cuts, dirs, carried, reg.p.beta * gamma_a))
+    return len(cuts)
 
 
 def cap_phase(reg: _Regions, max_lights: int) -> int:
@@ -650,27 +673,42 @@ def build_strata(
     dirs = pixel_directions(h).reshape(-1, 3)
     centroids = weighted_label_sums(spl, sa_pix, dirs, k)
     centroids /= np.maximum(np.linalg.norm(centroids, axis=1, keepdims=True), 1e-300)
-    index_of = {int(s): i for i, s in enumerate(sp_ids.tolist())}
 
     total = float(lum_pix.sum())
     gamma_prev = previous_mean(state, total, params)
     reg = _Regions(spl.copy(), lum_pix, sa_pix, np.arange(k), params, mean_lum)
-    for i, s in enumerate(sp_ids.tolist()):
-        reg.pid[i] = state.singles.get(s, -1)
+    get = state.singles.get
+    reg.pid[:] = [get(s, -1) for s in sp_ids.tolist()]
     t0 = time.perf_counter()
-    n_mapped = (_map_groups(reg, state, gamma_prev, index_of, params) if params.map_merged
+    n_mapped = (_map_groups(reg, state, gamma_prev, sp_ids, params) if params.map_merged
                 else 0)
 
-    def seeds_of(r: int):
-        """Previous parts of region ``r``'s superpixel, moved with it: ids and centroids.
+    def seeds_of(rs: list[int]) -> list[tuple]:
+        """Previous parts of each region's superpixel, moved with it: ids and centroids, or
+        ``(None, None)`` (:func:`~mi_tspenv.tsp._strata_kernels.rotated`).
 
         Only a whole superpixel is seeded: parts already cut on this frame are cut afresh."""
-        s = int(reg.sp[r])
-        if not params.track_splits or s < 0 or reg.split[r] or int(sp_ids[s]) not in state.parts:
-            return None, None
-        sid = int(sp_ids[s])
-        ids, centres = state.parts[sid]
-        return ids, centres @ _rotation(state.centroids.get(sid, centroids[s]), centroids[s]).T
+        from ._strata_kernels import rotated
+
+        found = {}
+        for q, r in enumerate(rs):
+            s = int(reg.sp[r])
+            if params.track_splits and s >= 0 and not reg.split[r]:
+                sid = int(sp_ids[s])
+                if sid in state.parts:
+                    found[q] = (s, sid)
+        out = [(None, None)] * len(rs)
+        if not found:
+            return out
+        prev = [state.parts[sid] for _, sid in found.values()]
+        a = np.array([state.centroids.get(sid, centroids[s]) for s, sid in found.values()])
+        b = centroids[[s for s, _ in found.values()]]
+        bounds = np.zeros(len(prev) + 1, np.int64)
+        np.cumsum([len(c) for _, c in prev], out=bounds[1:])
+        moved = rotated(a, b, np.concatenate([c for _, c in prev]), bounds)
+        for t, q in enumerate(found):
+            out[q] = (prev[t][0], moved[bounds[t] : bounds[t + 1]])
+        return out
 
     carried = None
     if state.part_map is not None and state.part_map.size == spl.size:
@@ -700,19 +738,22 @@ def build_strata(
         if relit and params.relit_merge_base and not params.relative_importance and state.total:
             base_prev *= (total / state.total) ** params.a
     base = None
+    # the mean importance is recomputed after a phase that changed the regions only
+    gan = reg.gamma_a()
     for it in range(params.max_iter):
-        ga = reg.gamma_a()
+        ga = gan
         base = min(ga if base_prev is None else base_prev, ga)
-        stats["merges"] += merge_phase(reg, params.alpha * base, min_live)
+        n_merged = merge_phase(reg, params.alpha * base, min_live)
+        stats["merges"] += n_merged
         if merged_labels is None:
             merged_labels = reg.rl.copy()
-        ga_split = reg.gamma_a()
+        ga_merged = reg.gamma_a() if n_merged else ga
         if it == 0:
-            split_floor = ga_split
-        if params.steady_split:
-            ga_split = max(ga_split, split_floor)
-        stats["splits"] += split_phase(reg, ga_split, h, seeds_of, carried)
-        gan = reg.gamma_a()
+            split_floor = ga_merged
+        ga_split = max(ga_merged, split_floor) if params.steady_split else ga_merged
+        n_split = split_phase(reg, ga_split, h, seeds_of, carried)
+        stats["splits"] += n_split
+        gan = reg.gamma_a() if n_split else ga_merged
         stats["iterations"] = it + 1
         if abs(ga - gan) <= params.epsilon * max(ga, 1e-300):
             break
@@ -759,25 +800,20 @@ def _map_parts(reg: _Regions, gamma_prev: float, height: int, seeds_of,
     at 256x128 that way.)
     """
     g = reg.gammas()
-    from ._superpixel_kernels import group_by_label
-
     dirs = pixel_directions(height).reshape(-1, 3)
-    order, bounds = group_by_label(reg.rl, reg.sp.size)
-    cut = []
+    cuts = []
     keep = reg.p.beta * gamma_prev / (1.0 + reg.p.decision_hysteresis)
-    for k in np.flatnonzero(reg.alive & ~reg.merged & (g > keep)).tolist():
-        seed_ids, seed_dirs = seeds_of(k)
+    todo = np.flatnonzero(reg.alive & ~reg.merged & (g > keep)).tolist()
+    for k, (seed_ids, seed_dirs) in zip(todo, seeds_of(todo), strict=True):
         if seed_ids is None:
             continue
         n_parts = int(min(len(seed_ids), np.floor(g[k] / gamma_prev), reg.npix[k]))
         if n_parts < 2:
             continue
-        cut.append(order[bounds[k] : bounds[k + 1]])
-        split_region(reg, k, cut[-1], n_parts, dirs, seed_ids[:n_parts], seed_dirs[:n_parts],
-                     carried, keep)
-    if cut:
-        finish_splits(reg, height, cut)
-    return len(cut)
+        cuts.append((k, n_parts, seed_ids[:n_parts], seed_dirs[:n_parts]))
+    if cuts:
+        finish_splits(reg, height, split_regions(reg, cuts, dirs, carried, keep))
+    return len(cuts)
 
 
 def _unique_ids(pid: np.ndarray, sa: np.ndarray, new_id) -> np.ndarray:
@@ -793,68 +829,57 @@ def _unique_ids(pid: np.ndarray, sa: np.ndarray, new_id) -> np.ndarray:
 
 
 def _map_groups(reg: _Regions, state: StrataState, gamma_prev: float | None,
-                index_of: dict[int, int], params: StrataParams) -> int:
-    """Merge again, on this frame, the superpixels merged together on the previous frame."""
+                sp_ids: np.ndarray, params: StrataParams) -> int:
+    """Merge again, on this frame, the superpixels merged together on the previous frame.
+
+    Each group, in the order of ``state.groups``, merges the largest connected set of its
+    superpixels present on this frame that are candidates (Eq. 8, not merged yet), when of
+    two or more (:func:`~mi_tspenv.tsp._strata_kernels.map_groups`). The adjacency is that of
+    the superpixels before any merge: two candidates are never merged ones, and merging
+    others changes no edge between them."""
     if not state.groups:
         return 0
-    adj = reg.adjacency()
+    from ._strata_kernels import largest_part, map_groups, merge_part
+
+    offs, nbrs = reg.neighbours()
     redirect = np.arange(reg.sp.size)
     gamma_prev = gamma_prev if gamma_prev is not None else np.inf
+    gids = np.fromiter(state.groups, np.int64, len(state.groups))
+    members = np.concatenate(list(state.groups.values())).astype(np.int64)
+    bounds = np.zeros(gids.size + 1, np.int64)
+    np.cumsum([len(m) for m in state.groups.values()], out=bounds[1:])
+    order = np.argsort(sp_ids, kind="stable")
+    pos = np.minimum(np.searchsorted(sp_ids[order], members), sp_ids.size - 1)
+    members = np.where(sp_ids[order[pos]] == members, order[pos], -1)  # index on this frame
     # Eq. 8, for every region at once: a region's importance only changes when it takes in
     # another, and then it is merged and no longer a candidate
     whole = params.eq8_whole_set
-    passes = (reg.gamma(reg.lum, reg.sa) <= gamma_prev).tolist()
-    alive, merged = reg.alive, reg.merged
-    n = 0
-    for gid, members in state.groups.items():
-        present = [index_of[s] for s in members.tolist() if s in index_of]
-        present = [p for p in present if (whole or passes[p]) and alive[p] and not merged[p]]
-        part = _largest_connected(present, adj)
-        if len(part) < 2:
-            continue
-        if whole and not reg.gamma(reg.lum[part].sum(), reg.sa[part].sum()) <= gamma_prev:
-            continue
-        root = part[0]
-        for p in part[1:]:
-            reg.merge_into(p, root, adj, redirect)
-        reg.pid[root] = gid
-        n += 1
-    if n:
+    ok = reg.alive & ~reg.merged
+    if not whole:
+        ok &= reg.gamma(reg.lum, reg.sa) <= gamma_prev
+    if whole:  # the set as a whole, tested with numpy's sums and powers, group by group
+        mark = np.zeros(ok.size, np.int8)
+        parts = []
+        for g in range(gids.size):
+            part = largest_part(offs, nbrs, members[bounds[g]:bounds[g + 1]], ok, mark)
+            if part.size < 2 or not reg.gamma(reg.lum[part].sum(),
+                                              reg.sa[part].sum()) <= gamma_prev:
+                continue
+            merge_part(part, reg.lum, reg.sa, reg.npix, reg.pid, reg.sp, reg.merged,
+                       reg.alive, ok, redirect)
+            reg.pid[part[0]] = gids[g]
+            parts.append(part)
+    else:
+        flat, part_bounds = map_groups(offs, nbrs, members, bounds, gids, ok, reg.lum, reg.sa,
+                                       reg.npix, reg.pid, reg.sp, reg.merged, reg.alive,
+                                       redirect)
+        flat, pb = flat.tolist(), part_bounds.tolist()
+        parts = [flat[a:b] for a, b in zip(pb[:-1], pb[1:], strict=True)]
+    for part in parts:
+        reg.members[int(part[0])] = list(part)
+    if parts:
         reg.apply_redirect(redirect)
-    return n
-
-
-def _largest_connected(nodes: list[int], adj: list[set[int]]) -> list[int]:
-    """Largest connected subset of ``nodes`` in the graph ``adj`` (ties: the first found)."""
-    todo = set(nodes)
-    best: list[int] = []
-    for start in nodes:
-        if start not in todo:
-            continue
-        comp, stack = [], [start]
-        todo.discard(start)
-        while stack:
-            x = stack.pop()
-            comp.append(x)
-            for y in adj[x]:
-                if y in todo:
-                    todo.discard(y)
-                    stack.append(y)
-        if len(comp) > len(best):
-            best = sorted(comp)
-    return best
-
-
-def _rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The rotation matrix taking unit vector ``a`` to unit vector ``b`` (Rodrigues)."""
-    a0, a1, a2 = a.tolist()
-    b0, b1, b2 = b.tolist()
-    v0, v1, v2 = a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0  # numpy.cross(a, b)
-    c = float(np.dot(a, b))
-    if c < -1.0 + 1e-9:
-        return -np.eye(3)
-    vx = np.array([[0.0, -v2, v1], [v2, 0.0, -v0], [-v1, v0, 0.0]])
-    return np.eye(3) + vx + vx @ vx / (1.0 + c)
+    return len(parts)
 
 
 def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.ndarray,
@@ -866,22 +891,31 @@ def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.nda
     pc = weighted_label_sums(labels, reg.sa_pix, dirs, n)
     pc /= np.maximum(np.linalg.norm(pc, axis=1, keepdims=True), 1e-300)
     state = StrataState(gamma_a=gamma_a,
-                        centroids={int(s): centroids[i] for i, s in enumerate(sp_ids.tolist())})
+                        centroids=dict(zip(sp_ids.tolist(), centroids, strict=True)))
+    merged, split = reg.merged[live], reg.split[live]
+    sp_of = sp_ids[reg.sp[live]].tolist()  # persistent superpixel of each (not merged) stratum
+    ids_list = ids.tolist()
+    groups = np.flatnonzero(merged).tolist()
+    members = [reg.members[r] for r in live[groups].tolist()]
+    bounds = np.cumsum([0] + [len(m) for m in members]).tolist()
+    labels_of = sp_ids[[s for m in members for s in m]]  # persistent labels, group after group
+    for t, i in enumerate(groups):
+        state.groups[ids_list[i]] = labels_of[bounds[t] : bounds[t + 1]]
     parts: dict[int, list[int]] = {}
-    for i, r in enumerate(live.tolist()):
-        if reg.merged[r]:
-            state.groups[int(ids[i])] = sp_ids[np.array(reg.members[r])]
-        elif reg.split[r]:
-            parts.setdefault(int(sp_ids[reg.sp[r]]), []).append(i)
-        else:
-            state.singles[int(sp_ids[reg.sp[r]])] = int(ids[i])
+    for i in np.flatnonzero(split & ~merged).tolist():
+        parts.setdefault(sp_of[i], []).append(i)
     if reg.p.stable_recut and reg.p.track_splits:
-        split = reg.split[live]
         state.part_map = np.where(split[labels], ids[labels], -1).astype(np.int64)
+    single = np.flatnonzero(~merged & ~split).tolist()
+    state.singles = dict(zip([sp_of[i] for i in single], [ids_list[i] for i in single],
+                             strict=True))
+    if reg.p.steady_generators and reg.gen:  # the k-center generators, else the centroids
+        at = np.full(reg.sp.size, -1, np.int64)
+        at[live] = np.arange(n)
+        regions = np.fromiter(reg.gen, np.int64, len(reg.gen))
+        gens = np.array(list(reg.gen.values()))
+        keep = at[regions] >= 0
+        pc[at[regions[keep]]] = gens[keep]
     for s, idx in parts.items():
-        if reg.p.steady_generators:  # the k-center generators, else the parts' centroids
-            gens = np.array([reg.gen.get(int(live[i]), pc[i]) for i in idx])
-        else:
-            gens = pc[idx]
-        state.parts[s] = (ids[idx], gens)
+        state.parts[s] = (ids[idx], pc[idx])
     return state
