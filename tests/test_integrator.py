@@ -403,3 +403,24 @@ def test_path_vertices_draw_independent_numbers(tmp_path, jit):
     # 16,384 paths through both sheets to the white sky below: mean 1 (sd 0.007), 4/3 if the
     # second vertex reused the first one's numbers
     assert abs(img.mean() - 1.0) < 0.03, img.mean()
+
+
+def test_frames_and_light_counts_reuse_the_kernels(tmp_path, jit):
+    """A frame with another light set (and light count) runs only kernels the first frame ran:
+    no table of the light set is a constant in a kernel."""
+    from test_emitter import _kernel_hashes
+
+    from mi_tspenv.render.loop import RenderConfig, open_session, render_frame
+
+    cfg = RenderConfig(scene=str(SPHERES), out=str(tmp_path / "o"), sequence="flame",
+                       n_frames=4, env_resolution=(32, 16), resolution=(16, 12), spp=2,
+                       cache_dir=str(tmp_path / "store"))
+    session = open_session(cfg)
+    assert str(session.scene.integrator()).startswith("ManyLights")
+    first = _kernel_hashes(lambda: render_frame(session, 0))
+    second = _kernel_hashes(lambda: render_frame(session, 3))
+    first |= _kernel_hashes(lambda: render_frame(session, 0))
+    lights = {len(session.env.lights[t].lights) for t in (0, 3)}
+    assert len(lights) == 2, lights  # the light count changed
+    assert second <= first, second - first
+

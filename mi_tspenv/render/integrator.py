@@ -174,6 +174,7 @@ class _Tables:
         self.inverse_power = float_table(inverse_power)
         rot = matrix4(env.m_to_world)[:3, :3]
         self.to_local = float_table(np.linalg.inv(rot))
+        self.rows = light_rows(env)
         self.width, self.height = env.width, env.height
         others = [e for e in scene.emitters() if e is not env]
         self.n_others = len(others)
@@ -223,13 +224,32 @@ def lambertian_mask(scene, bsdf, active):
     return active & mask
 
 
-def light_loop(scene, si, bsdf, env, active, glossy=False, light_density=None):
+def light_rows(env):
+    """JIT: the light set as one flat table of 8 floats per light (direction, 0, power, 0), so
+    that a light's direction and power are two 4-float packet gathers instead of six scalar
+    ones from :meth:`~mi_tspenv.render.emitter.TspEnvmap.light_tables`' tables (the same
+    values); None in scalar variants.
+
+    (The padding stays 0: the MIS density put there instead of its own gather made the frame
+    slower, 1.10-1.17x, a value held across the BSDF call.)
+    """
+    if not is_jit():
+        return None
+    dirs, power, _, n = env.light_tables()
+    rows = np.zeros((max(n, 1), 8), np.float32)
+    rows[:, 0:3] = np.asarray(dirs, np.float32).reshape(-1, 3)[: len(rows)]
+    rows[:, 4:7] = np.asarray(power, np.float32).reshape(-1, 3)[: len(rows)]
+    return float_table(rows)
+
+
+def light_loop(scene, si, bsdf, env, active, glossy=False, light_density=None, rows=None):
     """Sum over every light of ``env`` of BSDF x power x visibility, one shadow ray each.
 
     Where ``glossy`` is set, the BSDF is weighted by ``1 - w_B`` (the power heuristic of BSDF
     sampling against the light set, ``light_density`` per light). A
     plain ``diffuse`` BSDF is evaluated here without a call into the BSDF (the same arithmetic
     as Mitsuba's: reflectance / pi x cos); lights below the horizon cast no shadow ray.
+    ``rows`` (JIT) is :func:`light_rows` of ``env``: the same values, read in fewer gathers.
     """
     dirs, power, count, n = env.light_tables()
     if n == 0 or (not is_jit() and not active):
@@ -242,7 +262,10 @@ def light_loop(scene, si, bsdf, env, active, glossy=False, light_density=None):
     other = active & lnot(lamb)
 
     def body(i, acc):
-        d = gather3(mi.Vector3f, dirs, i, active)
+        if rows is None:
+            d = gather3(mi.Vector3f, dirs, i, active)
+        else:
+            d = mi.Vector3f(dr.gather(mi.Vector4f, rows, 2 * i, active).xyz)
         wo = si.to_local(d)
         f = dr.select(wo.z > 0.0, albedo * wo.z, 0.0)
         if jit or other:
@@ -258,7 +281,10 @@ def light_loop(scene, si, bsdf, env, active, glossy=False, light_density=None):
             f = dr.select(other, fo, f)
         lit = active & dr.any(f != 0.0)
         occluded = scene.ray_test(si.spawn_ray(d), lit)
-        e = gather3(mi.Color3f, power, i, lit)
+        if rows is None:
+            e = gather3(mi.Color3f, power, i, lit)
+        else:
+            e = mi.Color3f(dr.gather(mi.Vector4f, rows, 2 * i + 1, lit).xyz)
         acc += dr.select(lit & lnot(occluded), f * e, 0.0)
         return i + 1, acc
 
@@ -445,7 +471,7 @@ class ManyLights:
 
     def light_set(self, scene, si, bsdf, env, tab, active, glossy):
         """Sum over every light of ``env`` of ``w_L f x power x visibility``."""
-        return light_loop(scene, si, bsdf, env, active, glossy, tab.light_density)
+        return light_loop(scene, si, bsdf, env, active, glossy, tab.light_density, tab.rows)
 
     def sample_light_set_only(self, scene, ray, env, active):
         """The light set alone at the first hit, the background and directly seen emitters."""
@@ -463,7 +489,8 @@ class ManyLights:
             result += emitter.eval(si, hit)
         if not is_jit() and not hit:
             return result
-        return result + light_loop(scene, si, si.bsdf(), env, hit)
+        return result + light_loop(scene, si, si.bsdf(), env, hit,
+                                   rows=self.tables(env, scene).rows)
 
     def aov_names(self):
         """No AOVs."""
