@@ -310,7 +310,7 @@ def test_eq8_whole_set_maps_at_most_the_previous_groups_and_fewer_than_per_candi
 
 
 def test_hysteresis_contrast_is_on_by_default_and_checked():
-    assert SuperpixelParams().hysteresis_contrast == 1.0
+    assert SuperpixelParams().hysteresis_contrast == 10.0
     with pytest.raises(ValueError, match="hysteresis_contrast"):
         SuperpixelParams(hysteresis_contrast=-1.0)
     # without track_hysteresis (the paper preset) it has nothing to act on: same results

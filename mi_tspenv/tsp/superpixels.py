@@ -71,17 +71,34 @@ class SuperpixelParams:
         Flicker remedy: the hysteresis of the refinement on every frame after the first (None:
         ``hysteresis``). Carried by the flow, a superpixel already fits its content; a higher
         value keeps its boundary pixels from flipping to a neighbour on a small change, which
-        would move power and direction between the lights on either side. 0.3 by default:
-        0.5 keeps the boundaries stiller on ``room`` but lets the superpixel of the ``sun``
-        stress sequence lag behind the sun (E(t) and RMSE up by 60-70 %).
+        would move power and direction between the lights on either side. 1.5 by default
+        (with ``hysteresis_contrast`` 10: a boundary pixel moves only where the content under
+        it changed; see there). Alone (``hysteresis_contrast`` at 1) a higher value does
+        little on a turning map (``museum.exr`` 0.5 deg, probe E(t): 0.00182 at 0.3, 0.00174
+        at 0.6, 0.00180 at 1.5), and 0.5 then let the superpixel of the ``sun`` stress
+        sequence lag behind the sun (E(t) and RMSE up by 60-70 %, before
+        ``hysteresis_contrast``).
     hysteresis_contrast
         Flicker remedy (with ``track_hysteresis``): a boundary pixel whose colour term to its
         own superpixel, ``|f_p - f_k|^2 / m^2``, exceeds this no longer looks like it (the
         content under it changed: a light moved in or out) and changes superpixel with the
         first frame's ``hysteresis`` instead of ``track_hysteresis``, so a superpixel follows
-        a moving light without lagging while still boundaries stay still. None: off. 1 by
-        default (probe E(t), 128x64: ``sun`` -20 %, ``sunsky`` -9 %, ``room`` -6 %, ``flame``
-        -4 %; the turntables 0 to +10 %; ``results/FLICKER.md``).
+        a moving light without lagging while still boundaries stay still. None: off. 10 by
+        default, with ``track_hysteresis`` 1.5 (was 1 and 0.3): on a map turning slowly every
+        boundary pixel's content changes a little each frame, and with a threshold of 1 the
+        refinement moved boundaries (power and direction between neighbouring lights) on every
+        frame where one light per pixel only cross-fades. Probe E(t) / RMSE, 128x64, 30
+        frames (``python scripts/flicker.py --runs tsp,q2tree,q2tree-const,sts,sts-const``),
+        from (1, 0.3) to (10, 1.5): ``museum.exr`` 0.5 deg 0.00182 / 0.00444 -> 0.00114 /
+        0.00388, ``hall.hdr`` 0.5 deg 0.00185 / 0.00515 -> 0.00118 / 0.00514, ``room``
+        0.00502 / 0.0134 -> 0.00381 / 0.0151 (254 lights, was 299), ``flame`` 0.00071 ->
+        0.00052, ``switch`` 0.00713 -> 0.00689, ``museum`` 2 deg 0.00292 -> 0.00276; worse on
+        ``sunsky`` 0.00599 / 0.0065 -> 0.00697 / 0.0083, ``sun`` 0.00170 / 0.0061 -> 0.00186
+        / 0.0064 and ``hall`` 2 deg 0.00384 -> 0.00390 (each still below the best baseline on
+        ``sunsky`` and ``sun``). (5, 1.5): ``museum`` 0.5 deg 0.00128, ``room`` 0.00422. No
+        boundary move at all (``n_iter=0``; None with 1.5 gave the same on ``museum``):
+        ``museum`` 0.5 deg 0.00113, ``sun`` 0.00228, ``sunsky`` 0.00701, ``museum`` 2 deg
+        0.00296.
     subpixel_flow
         Flicker remedy: labels are carried by the flow to the nearest pixel, and the part of
         the displacement the rounding left out is carried over to the next frame, so content
@@ -128,8 +145,8 @@ class SuperpixelParams:
     n_iter_first: int = 100
     n_iter: int = 3
     hysteresis: float = 0.05
-    track_hysteresis: float | None = 0.3
-    hysteresis_contrast: float | None = 1.0
+    track_hysteresis: float | None = 1.5
+    hysteresis_contrast: float | None = 10.0
     subpixel_flow: bool = False
     death_fraction: float = 0.2
     birth_fraction: float = 3.0
