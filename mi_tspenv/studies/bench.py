@@ -663,12 +663,12 @@ def shadow_rays_alone(scene, film, spp: int, repeats: int) -> ShadowRays:
     import drjit as dr
     import mitsuba as mi
 
-    from ..render.integrator import find_lightset_emitter
-    from ..render.jit import gather3
+    from ..render.integrator import find_lightset_emitter, light_rows
 
     w, h = film
     env = find_lightset_emitter(scene)
     dirs, _, count, n = env.light_tables()
+    rows = light_rows(env)
     size = w * h * spp
     idx = dr.arange(mi.UInt32, size)
     pix = idx // spp
@@ -681,7 +681,7 @@ def shadow_rays_alone(scene, film, spp: int, repeats: int) -> ShadowRays:
 
     def loop(trace: bool):
         def body(i, rays, visible):
-            d = gather3(mi.Vector3f, dirs, i, hit)
+            d = mi.Vector3f(dr.gather(mi.Vector4f, rows, 2 * i, hit).xyz)  # as light_loop
             lit = hit & (si.to_local(d).z * si.wi.z > 0.0)
             rays += dr.select(lit, 1, 0)
             r = si.spawn_ray(d)
