@@ -227,31 +227,42 @@ def test_carried_cut_keeps_carried_pixels_and_refills_a_lost_part():
     assert _carried_cut(pix[:1], np.array([10]), np.array([10, 11]), gens, dirs) is None
 
 
-def test_subpixel_flow_moves_labels_as_far_as_the_content_moved():
-    # a texture turning by 0.3 pixel a frame: rounding alone never moves the labels
+def _label_shift(step: float, **params) -> int:
+    """How far (columns) the superpixel labels of a texture turning ``step`` pixels a frame
+    move over 10 frames: the best circular shift of the first label map onto the last."""
     rng = np.random.default_rng(9)
     w = 2 * H
     tex = np.exp(rng.standard_normal((H, w))).astype(np.float32)
     from mi_tspenv.generators._util import shift_u
 
     base = np.repeat(tex[..., None], 3, axis=2)
-    frames = [np.ascontiguousarray(shift_u(base, 0.3 * t / w), dtype=np.float32)
+    frames = [np.ascontiguousarray(shift_u(base, step * t / w), dtype=np.float32)
               for t in range(11)]
-    shift = {}
-    for sub in (False, True):
-        tsp = TemporalSuperpixels(SuperpixelParams(n_superpixels=40, subpixel_flow=sub,
-                                                   track_hysteresis=1.0))
-        first = last = None
-        for f in frames:
-            sp = tsp.step(f)
-            m = sp.ids[sp.labels]
-            first = m if first is None else first
-            last = m
-        # how far (in columns) the label map moved: the best circular shift of first onto last
-        agree = [np.mean(np.roll(first, k, axis=1) == last) for k in range(-1, 6)]
-        shift[sub] = int(np.argmax(agree)) - 1
-    assert shift[False] == 0
-    assert shift[True] == 3  # 10 frames x 0.3 pixel
+    tsp = TemporalSuperpixels(SuperpixelParams(n_superpixels=40, track_hysteresis=1.0,
+                                               **params))
+    first = last = None
+    for f in frames:
+        sp = tsp.step(f)
+        m = sp.ids[sp.labels]
+        first = m if first is None else first
+        last = m
+    agree = [np.mean(np.roll(first, k, axis=1) == last) for k in range(-1, 13)]
+    return int(np.argmax(agree)) - 1
+
+
+def test_subpixel_flow_moves_labels_as_far_as_the_content_moved():
+    # a texture turning by 0.3 pixel a frame: rounding alone never moves the labels
+    assert _label_shift(0.3, subpixel_flow=False) == 0
+    assert _label_shift(0.3, subpixel_flow=True, subpixel_flow_min=0.0) == 3  # 10 x 0.3
+
+
+def test_subpixel_flow_min_carries_only_flows_of_at_least_that_length():
+    assert SuperpixelParams().subpixel_flow and SuperpixelParams().subpixel_flow_min == 0.6
+    # below it the labels stay put, as with rounding alone
+    assert _label_shift(0.3, subpixel_flow=True, subpixel_flow_min=0.6) == 0
+    # above it they move as far as the content (10 x 0.8), where rounding moves them 10
+    assert _label_shift(0.8, subpixel_flow=False) == 10
+    assert _label_shift(0.8, subpixel_flow=True, subpixel_flow_min=0.6) == 8
 
 
 def test_mean_and_anchor_kernel_matches_numpy():

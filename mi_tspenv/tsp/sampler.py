@@ -53,7 +53,8 @@ class TSPSampler:
     **params
         Any field of :class:`~mi_tspenv.tsp.superpixels.SuperpixelParams` (``n_superpixels``,
         ``compactness``, ``n_iter_first``, ``n_iter``, ``hysteresis``,
-        ``track_hysteresis``, ``hysteresis_contrast``, ``subpixel_flow``, ``death_fraction``,
+        ``track_hysteresis``, ``hysteresis_contrast``, ``subpixel_flow``,
+        ``subpixel_flow_min``, ``death_fraction``,
         ``birth_fraction``, ``birth_contrast``, ``flow_preset``, ``flow_rows``,
         ``reseed_threshold``, ``reseed_local``, ``reseed_all``, ``reseed_sign``) or of
         :class:`~mi_tspenv.tsp.strata.StrataParams` (``a``, ``b``, ``alpha``, ``beta``,
@@ -72,9 +73,9 @@ class TSPSampler:
         strata merged or split until the irradiance error is at or below ``target_error``
         (:mod:`~mi_tspenv.tsp.target`). The flicker remedies (``subpixel_directions``,
         ``track_hysteresis`` with ``hysteresis_contrast``, ``steady_generators``,
-        ``steady_merge``, ``reseed_local``, ``relit_merge_base``) are on by default and off in
-        ``preset="paper"``;
-        ``subpixel_flow``, ``decision_hysteresis``, ``relative_importance``,
+        ``steady_merge``, ``reseed_local``, ``relit_merge_base``, ``subpixel_flow`` with
+        ``subpixel_flow_min``) are on by default and off in ``preset="paper"``;
+        ``decision_hysteresis``, ``relative_importance``,
         ``max_count_drop``, ``direction_window`` and ``stable_recut`` are off (measured mixed
         or no better);
         ``results/FLICKER.md`` has what each one measurably does.

@@ -104,7 +104,20 @@ class SuperpixelParams:
         the displacement the rounding left out is carried over to the next frame, so content
         moving a fraction of a pixel a frame moves its superpixels by a pixel every few
         frames, as far as it moved (without it, a motion below half a pixel a frame never
-        moves the labels, and one of 0.7 pixel moves them a whole pixel every frame).
+        moves the labels, and one of 0.7 pixel moves them a whole pixel every frame). On by
+        default with ``subpixel_flow_min`` 0.6.
+    subpixel_flow_min
+        With ``subpixel_flow``: the left-out part is carried over only where the flow of the
+        frame is at least this long (pixels); elsewhere the labels round as without it, so
+        content moving slowly stays under still labels (as one light per pixel cross-fades)
+        and flow noise does not add up into moves. Probe E(t) / RMSE, 128x64, 30 frames
+        (``python scripts/flicker.py --runs tsp,q2tree,q2tree-const,sts,sts-const``), from
+        ``subpixel_flow`` off (with ``hysteresis_contrast`` 10): ``museum.exr`` 2 deg 0.00276 /
+        0.00410 -> 0.00245 / 0.00386, ``hall.hdr`` 2 deg 0.00390 / 0.00522 -> 0.00341 /
+        0.00520, ``sunsky`` 0.00697 / 0.0083 -> 0.00690 / 0.0076, ``sun`` 0.00186 -> 0.00182,
+        the 0.5 deg turns unchanged, ``room`` 0.00381 -> 0.00384, ``switch`` 0.00689 ->
+        0.00697. At 0 (carried everywhere): ``room`` 0.00612, ``museum`` 0.5 deg 0.00139,
+        ``hall`` 0.5 deg 0.00158; at 0.4: ``room`` 0.00406, ``flame`` 0.00060 (0.00052 at 0.6).
     death_fraction, birth_fraction
         Retire below, split above these multiples of the target solid angle.
     birth_contrast
@@ -147,7 +160,8 @@ class SuperpixelParams:
     hysteresis: float = 0.05
     track_hysteresis: float | None = 1.5
     hysteresis_contrast: float | None = 10.0
-    subpixel_flow: bool = False
+    subpixel_flow: bool = True
+    subpixel_flow_min: float = 0.6
     death_fraction: float = 0.2
     birth_fraction: float = 3.0
     birth_contrast: float = 2.0
@@ -163,6 +177,8 @@ class SuperpixelParams:
             raise ValueError(f"n_superpixels: must be >= 1, got {self.n_superpixels}")
         if not self.compactness > 0:
             raise ValueError(f"compactness: must be > 0, got {self.compactness}")
+        if not self.subpixel_flow_min >= 0:
+            raise ValueError(f"subpixel_flow_min: must be >= 0, got {self.subpixel_flow_min}")
         if self.hysteresis_contrast is not None and not self.hysteresis_contrast >= 0:
             raise ValueError("hysteresis_contrast: must be >= 0 or None, got "
                              f"{self.hysteresis_contrast}")
@@ -333,9 +349,15 @@ class TemporalSuperpixels:
             n_iter = self.params.n_iter_first
         else:
             if self.params.subpixel_flow:
+                moving = None
+                if self.params.subpixel_flow_min > 0:
+                    moving = (np.hypot(flow[..., 0], flow[..., 1])
+                              >= self.params.subpixel_flow_min)[..., None]
                 if self._carry is not None:
                     flow = flow + self._carry
                 self._carry = flow - np.rint(flow)
+                if moving is not None:
+                    self._carry = np.where(moving, self._carry, 0.0)
             ids_map = warp_labels(self._prev_ids_map, flow).ravel()
             self.last_flow = flow
             n_iter = self.params.n_iter
