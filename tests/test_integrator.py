@@ -424,3 +424,26 @@ def test_frames_and_light_counts_reuse_the_kernels(tmp_path, jit):
     assert len(lights) == 2, lights  # the light count changed
     assert second <= first, second - first
 
+
+
+def test_tables_read_with_the_same_kernel_wherever_numpy_put_them(jit):
+    """A light table gathered in packets gives one kernel whatever the alignment of the numpy
+    array it was made from (Dr.Jit maps that memory and packet-gathers only aligned memory)."""
+    from test_emitter import _kernel_hashes
+
+    from mi_tspenv.render.jit import float_table
+
+    buf = np.arange(64 + 16, dtype=np.float32)
+    index = dr.arange(mi.UInt32, 16) % 8
+    hashes, values = set(), []
+    for offset in range(8):  # 4-byte steps: every alignment modulo 32 bytes
+        table = float_table(buf[offset:offset + 64])
+
+        def read(table=table):
+            values.append(np.array(dr.gather(mi.Vector4f, table, index)))
+
+        hashes |= _kernel_hashes(read)
+    assert len(hashes) == 1, hashes
+    for offset, v in enumerate(values):
+        expected = buf[offset:offset + 64].reshape(-1, 4)[np.arange(16) % 8].T
+        assert np.array_equal(v, expected)

@@ -18,12 +18,31 @@ def is_jit() -> bool:
     return bool(dr.is_jit_v(mi.Float))
 
 
+#: Alignment in bytes of the memory a JIT table is made from. Dr.Jit maps a numpy array's memory
+#: as it is and reads a table with packet gathers (several adjacent values in one load, as
+#: ``dr.gather(mi.Vector4f, ...)`` of :func:`~mi_tspenv.render.integrator.light_rows`) only
+#: where that memory is aligned (32 bytes here), else with one gather per value: another
+#: kernel. numpy aligns small arrays to 16 bytes, so without this the kernel a frame runs would
+#: depend on where numpy happened to put its light set.
+TABLE_ALIGNMENT = 64
+
+
+def aligned(flat: np.ndarray) -> np.ndarray:
+    """``flat`` (one-dimensional) copied into memory aligned to :data:`TABLE_ALIGNMENT` bytes."""
+    size = flat.itemsize
+    buf = np.empty(flat.size + TABLE_ALIGNMENT // size, flat.dtype)
+    start = (-buf.ctypes.data % TABLE_ALIGNMENT) // size
+    out = buf[start:start + flat.size]
+    out[:] = flat
+    return out
+
+
 def float_table(values: np.ndarray):
     """A flat float32 table: an opaque ``mi.Float`` (JIT) or a numpy array (scalar)."""
     flat = np.ascontiguousarray(np.asarray(values, dtype=np.float32).reshape(-1))
     if not is_jit():
         return flat
-    arr = mi.Float(flat)
+    arr = mi.Float(aligned(flat))
     dr.make_opaque(arr)
     return arr
 
@@ -33,7 +52,7 @@ def uint_table(values: np.ndarray):
     flat = np.ascontiguousarray(np.asarray(values, dtype=np.uint32).reshape(-1))
     if not is_jit():
         return flat
-    arr = mi.UInt32(flat)
+    arr = mi.UInt32(aligned(flat))
     dr.make_opaque(arr)
     return arr
 
