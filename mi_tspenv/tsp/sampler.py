@@ -73,8 +73,8 @@ class TSPSampler:
         strata merged or split until the irradiance error is at or below ``target_error``
         (:mod:`~mi_tspenv.tsp.target`). The flicker remedies (``subpixel_directions``,
         ``track_hysteresis`` with ``hysteresis_contrast``, ``steady_generators``,
-        ``steady_merge``, ``reseed_local``, ``relit_merge_base``, ``subpixel_flow`` with
-        ``subpixel_flow_min``) are on by default and off in ``preset="paper"``;
+        ``steady_merge``, ``reseed_local``, ``relit_merge_base``) are on by default and off in
+        ``preset="paper"``; ``subpixel_flow`` (with ``subpixel_flow_min``),
         ``decision_hysteresis``, ``relative_importance``,
         ``max_count_drop``, ``direction_window`` and ``stable_recut`` are off (measured mixed
         or no better);
