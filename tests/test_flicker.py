@@ -257,7 +257,7 @@ def test_subpixel_flow_moves_labels_as_far_as_the_content_moved():
 
 
 def test_subpixel_flow_min_carries_only_flows_of_at_least_that_length():
-    assert not SuperpixelParams().subpixel_flow and SuperpixelParams().subpixel_flow_min == 0.6
+    assert SuperpixelParams().subpixel_flow and SuperpixelParams().subpixel_flow_min == 0.6
     # below it the labels stay put, as with rounding alone
     assert _label_shift(0.3, subpixel_flow=True, subpixel_flow_min=0.6) == 0
     # above it they move as far as the content (10 x 0.8), where rounding moves them 10
@@ -321,7 +321,7 @@ def test_eq8_whole_set_maps_at_most_the_previous_groups_and_fewer_than_per_candi
 
 
 def test_hysteresis_contrast_is_on_by_default_and_checked():
-    assert SuperpixelParams().hysteresis_contrast == 1.0
+    assert SuperpixelParams().hysteresis_contrast == 10.0
     with pytest.raises(ValueError, match="hysteresis_contrast"):
         SuperpixelParams(hysteresis_contrast=-1.0)
     # without track_hysteresis (the paper preset) it has nothing to act on: same results

@@ -287,6 +287,30 @@ def test_merge_picks_the_neighbour_of_least_combined_importance_within_eq5():
     assert merge_phase(reg, threshold=10 * np.nanmean(reg.gammas())) == 0
 
 
+def test_merge_cap_keeps_a_dim_region_from_making_a_bright_one_unsplittable():
+    # 0 | 1 | 2 | 3 by column pairs: within Eq. 5 region 1 borders only the bright region 2
+    h = 4
+    rl = np.repeat(np.arange(4), 2)[None, :].repeat(h, 0).ravel()
+    sa = pixel_solid_angles(h).ravel()
+    y = np.array([0.001, 2.0, 5.0, 0.001])[rl]
+
+    def regions():
+        return _Regions(rl.copy(), y * sa, sa, np.arange(4), StrataParams(intensity_eps=0.7),
+                        float(y.mean()))
+
+    reg = regions()
+    cap = 2.0 * float(np.nanmean(reg.gammas()))  # the split test's beta Gamma_a
+    assert reg.gamma(reg.lum[1] + reg.lum[2], reg.sa[1] + reg.sa[2]) > cap
+    threshold = 1.1 * reg.gammas()[1]
+    merge_phase(reg, threshold)
+    assert reg.rl[rl == 1][0] == reg.rl[rl == 2][0]  # 1 went into 2, which no split may cut
+    reg = regions()
+    merge_phase(reg, threshold, cap=cap)
+    assert reg.rl[rl == 1][0] != reg.rl[rl == 2][0]
+    assert StrataParams().merge_cap
+    assert not mi_tspenv.OnlineSampler("tsp", preset="paper")._impl.st_params.merge_cap
+
+
 def test_flow_follows_content_across_the_seam():
     a = lights_frame(0)
     b = np.roll(a, 3, axis=1)  # content moved 3 pixels east, through u = 0

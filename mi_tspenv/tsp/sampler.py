@@ -38,7 +38,8 @@ PRESETS: dict[str, dict] = {
     "paper": {"track_splits": False, "steady_split": False, "weighted_split": False,
               "eq8_whole_set": True, "subpixel_directions": False, "track_hysteresis": None,
               "steady_generators": False, "subpixel_flow": False, "steady_merge": False,
-              "reseed_local": None, "relit_merge_base": False},
+              "reseed_local": None, "relit_merge_base": False,
+              "merge_cap": False},
 }
 
 
@@ -73,8 +74,8 @@ class TSPSampler:
         strata merged or split until the irradiance error is at or below ``target_error``
         (:mod:`~mi_tspenv.tsp.target`). The flicker remedies (``subpixel_directions``,
         ``track_hysteresis`` with ``hysteresis_contrast``, ``steady_generators``,
-        ``steady_merge``, ``reseed_local``, ``relit_merge_base``) are on by default and off in
-        ``preset="paper"``; ``subpixel_flow`` (with ``subpixel_flow_min``),
+        ``steady_merge``, ``reseed_local``, ``relit_merge_base``, ``subpixel_flow`` with
+        ``subpixel_flow_min``, ``merge_cap``) are on by default and off in ``preset="paper"``;
         ``decision_hysteresis``, ``relative_importance``,
         ``max_count_drop``, ``direction_window`` and ``stable_recut`` are off (measured mixed
         or no better);

@@ -22,7 +22,9 @@ Importance (Eq. 1) is ``Gamma(L, dw) = L^a dw^b`` with ``L`` the integrated lumi
 4. Repeat 2-3 until ``|Gamma_a - Gamma_an| <= epsilon Gamma_a`` or ``max_iter`` rounds.
 
 Merged regions are never split, and parts of split regions are never merged (the paper demands
-no intersection between the two sets), which also makes the iteration settle.
+no intersection between the two sets), which also makes the iteration settle. So that no merge
+makes a region the split test would cut unsplittable, a merge above the split threshold is not
+made (``merge_cap``).
 
 Where the paper is silent we chose:
 
@@ -143,6 +145,15 @@ class StrataParams:
         brightening sky the running minimum holds the dawn frame's level; scaling it there as
         well, measured, cuts ``sunsky``'s count from about 300 to 114 and loses its E(t) to
         STS's at the same count: ``results/FLICKER.md``).
+    merge_cap
+        Beyond the paper (off in ``preset="paper"``): a region is not merged into a neighbour
+        when the merge would be more important than the split test's threshold
+        ``beta Gamma_a``. Merged regions are never split, so such a merge made one light of a
+        region the split test says needs many: on ``room`` (128x64, ``hysteresis_contrast``
+        10) the floor lamp's superpixel merged with a neighbour, one light with 42 times the
+        mean importance (a rendered frame's RMSE 0.72 instead of 0.02). Flicker probe, all
+        nine cases: within 3 % of the same settings without it (``hall.hdr`` 0.5 deg 0.00118
+        -> 0.00115, ``room`` 0.00384 -> 0.00383).
     stable_recut
         Flicker remedy, measured and left off (with ``track_splits``): a superpixel split into
         parts on the previous frame and cut again into as many of them (or fewer) keeps the
@@ -188,6 +199,7 @@ class StrataParams:
     steady_merge: bool = True
     direction_window: int = 0
     relit_merge_base: bool = True
+    merge_cap: bool = True
     stable_recut: bool = False
 
 
@@ -384,8 +396,10 @@ class _Regions:
         redirect[i] = j
         contract_edges(adj, i, j)
 
-    def best_partner(self, i: int, adj: list[set[int]], check_intensity: bool) -> int:
-        """Neighbour ``j*`` of Eq. 4 (subject to Eq. 5 when asked), or -1 when there is none."""
+    def best_partner(self, i: int, adj: list[set[int]], check_intensity: bool,
+                     cap: float = np.inf) -> int:
+        """Neighbour ``j*`` of Eq. 4 (subject to Eq. 5 when asked) among those the merge with
+        which stays at or below ``cap``, or -1 when there is none."""
         cand = np.array([j for j in adj[i] if self.alive[j] and not self.split[j]], np.int64)
         if cand.size == 0:
             return -1
@@ -395,6 +409,11 @@ class _Regions:
             if cand.size == 0:
                 return -1
         g = self.gamma(self.lum[i] + self.lum[cand], self.sa[i] + self.sa[cand])
+        if cap < np.inf:
+            keep = g <= cap
+            cand, g = cand[keep], g[keep]
+            if cand.size == 0:
+                return -1
         return int(cand[np.argmin(g)])
 
     def apply_redirect(self, redirect: np.ndarray) -> None:
@@ -408,12 +427,14 @@ class _Regions:
         self.rl = root[self.rl]
 
 
-def merge_phase(reg: _Regions, threshold: float, min_live: int = 0) -> int:
+def merge_phase(reg: _Regions, threshold: float, min_live: int = 0,
+                cap: float = np.inf) -> int:
     """Merging operation (Eqs. 3-5): returns the number of merges.
 
     Regions below the threshold are merged, least important first; a merged region still below
     it is merged again, until no region below it has a partner (so the operation is idempotent:
-    an unchanged frame gives unchanged strata).
+    an unchanged frame gives unchanged strata). A merge whose importance would exceed ``cap``
+    is not a partner (``StrataParams.merge_cap``).
     """
     adj = None  # computed when first needed, from the regions before any merge
     redirect = np.arange(reg.sp.size)
@@ -433,7 +454,7 @@ def merge_phase(reg: _Regions, threshold: float, min_live: int = 0) -> int:
                 continue
             if adj is None:
                 adj = reg.adjacency()
-            j = reg.best_partner(i, adj, check_intensity=True)
+            j = reg.best_partner(i, adj, check_intensity=True, cap=cap)
             if j < 0:
                 continue
             reg.merge_into(i, j, adj, redirect)
@@ -743,7 +764,8 @@ def build_strata(
     for it in range(params.max_iter):
         ga = gan
         base = min(ga if base_prev is None else base_prev, ga)
-        n_merged = merge_phase(reg, params.alpha * base, min_live)
+        cap = params.beta * ga if params.merge_cap else np.inf
+        n_merged = merge_phase(reg, params.alpha * base, min_live, cap)
         stats["merges"] += n_merged
         if merged_labels is None:
             merged_labels = reg.rl.copy()

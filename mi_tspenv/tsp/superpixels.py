@@ -71,9 +71,9 @@ class SuperpixelParams:
         Flicker remedy: the hysteresis of the refinement on every frame after the first (None:
         ``hysteresis``). Carried by the flow, a superpixel already fits its content; a higher
         value keeps its boundary pixels from flipping to a neighbour on a small change, which
-        would move power and direction between the lights on either side. 0.3 by default
-        (1.5 with ``hysteresis_contrast`` 10 was measured and left off: see there). Alone
-        (``hysteresis_contrast`` at 1) a higher value does
+        would move power and direction between the lights on either side. 1.5 by default
+        (with ``hysteresis_contrast`` 10: a boundary pixel moves only where the content under
+        it changed; see there). Alone (``hysteresis_contrast`` at 1) a higher value does
         little on a turning map (``museum.exr`` 0.5 deg, probe E(t): 0.00182 at 0.3, 0.00174
         at 0.6, 0.00180 at 1.5), and 0.5 then let the superpixel of the ``sun`` stress
         sequence lag behind the sun (E(t) and RMSE up by 60-70 %, before
@@ -83,9 +83,8 @@ class SuperpixelParams:
         own superpixel, ``|f_p - f_k|^2 / m^2``, exceeds this no longer looks like it (the
         content under it changed: a light moved in or out) and changes superpixel with the
         first frame's ``hysteresis`` instead of ``track_hysteresis``, so a superpixel follows
-        a moving light without lagging while still boundaries stay still. None: off. 1 by
-        default (with ``track_hysteresis`` 0.3). Measured and left off: 10 with
-        ``track_hysteresis`` 1.5. On a map turning slowly every
+        a moving light without lagging while still boundaries stay still. None: off. 10 by
+        default, with ``track_hysteresis`` 1.5 (was 1 and 0.3): on a map turning slowly every
         boundary pixel's content changes a little each frame, and with a threshold of 1 the
         refinement moved boundaries (power and direction between neighbouring lights) on every
         frame where one light per pixel only cross-fades. Probe E(t) / RMSE, 128x64, 30
@@ -99,21 +98,19 @@ class SuperpixelParams:
         ``sunsky`` and ``sun``). (5, 1.5): ``museum`` 0.5 deg 0.00128, ``room`` 0.00422. No
         boundary move at all (``n_iter=0``; None with 1.5 gave the same on ``museum``):
         ``museum`` 0.5 deg 0.00113, ``sun`` 0.00228, ``sunsky`` 0.00701, ``museum`` 2 deg
-        0.00296. Left off because the rendered study fails with it (``python
-        scripts/coherence_study.py``, 23 Dec, main 0d1b5e2 with (10, 1.5) and
-        ``subpixel_flow``): ``room`` on ``reading_room.xml`` against one light per pixel E(t)
-        0.0148 -> 0.0411, RMSE 0.065 -> 0.082. On frame 14, after the floor lamp switched on,
-        the superpixel holding the lamp was merged with a neighbour: one stratum of 12 pixels
-        holding 1.59 of the frame's 26 units of power, 42 times the mean, and merged strata are
-        never split: one light where there were twelve (image RMSE 0.72 on that frame; with
-        (1, 0.3) the largest light of that frame holds 0.32).
+        0.00296. The rendered study (``python scripts/coherence_study.py``) needs
+        ``StrataParams.merge_cap`` with it: without, on ``room`` two frames after the floor
+        lamp switched on the superpixel holding the lamp was merged with a neighbour, one
+        stratum of 12 pixels with 42 times the mean importance that as a merged stratum was
+        never split (that frame's RMSE 0.72), and E(t) against one light per pixel rose from
+        0.0148 to 0.0411; with it 0.0107 (RMSE 0.065 -> 0.055).
     subpixel_flow
         Flicker remedy: labels are carried by the flow to the nearest pixel, and the part of
         the displacement the rounding left out is carried over to the next frame, so content
         moving a fraction of a pixel a frame moves its superpixels by a pixel every few
         frames, as far as it moved (without it, a motion below half a pixel a frame never
-        moves the labels, and one of 0.7 pixel moves them a whole pixel every frame). Off by
-        default: measured with ``hysteresis_contrast`` 10 (below), which is left off.
+        moves the labels, and one of 0.7 pixel moves them a whole pixel every frame). On by
+        default with ``subpixel_flow_min`` 0.6.
     subpixel_flow_min
         With ``subpixel_flow``: the left-out part is carried over only where the flow of the
         frame is at least this long (pixels); elsewhere the labels round as without it, so
@@ -166,9 +163,9 @@ class SuperpixelParams:
     n_iter_first: int = 100
     n_iter: int = 3
     hysteresis: float = 0.05
-    track_hysteresis: float | None = 0.3
-    hysteresis_contrast: float | None = 1.0
-    subpixel_flow: bool = False
+    track_hysteresis: float | None = 1.5
+    hysteresis_contrast: float | None = 10.0
+    subpixel_flow: bool = True
     subpixel_flow_min: float = 0.6
     death_fraction: float = 0.2
     birth_fraction: float = 3.0
