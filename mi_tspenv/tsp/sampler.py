@@ -62,7 +62,8 @@ class TSPSampler:
         ``intensity_eps``, ``epsilon``, ``max_iter``, ``map_merged``, ``track_splits``,
         ``weighted_split``, ``steady_split``, ``max_lights``, ``eq8_whole_set``,
         ``subpixel_directions``, ``decision_hysteresis``, ``steady_generators``,
-        ``steady_merge``, ``relit_merge_base``, ``stable_recut``, ``relative_importance``,
+        ``steady_merge``, ``relit_merge_base``, ``merge_cap``, ``stable_recut``,
+        ``relative_importance``,
         ``max_count_drop``, ``direction_window``),
         with the paper's values as defaults (``hysteresis``, ``birth_contrast``, ``track_splits``,
         ``weighted_split`` and ``steady_split`` go beyond the paper; each field's docstring

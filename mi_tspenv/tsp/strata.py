@@ -148,12 +148,13 @@ class StrataParams:
     merge_cap
         Beyond the paper (off in ``preset="paper"``): a region is not merged into a neighbour
         when the merge would be more important than the split test's threshold
-        ``beta Gamma_a``. Merged regions are never split, so such a merge made one light of a
-        region the split test says needs many: on ``room`` (128x64, ``hysteresis_contrast``
-        10) the floor lamp's superpixel merged with a neighbour, one light with 42 times the
-        mean importance (a rendered frame's RMSE 0.72 instead of 0.02). Flicker probe, all
-        nine cases: within 3 % of the same settings without it (``hall.hdr`` 0.5 deg 0.00118
-        -> 0.00115, ``room`` 0.00384 -> 0.00383).
+        ``beta Gamma_a`` (``Gamma_a`` the mean importance before the merge phase). Merged
+        regions are never split, so such a merge made one light of a region the split test
+        says needs many: on ``room`` (128x64, ``hysteresis_contrast`` 10) the floor lamp's
+        superpixel merged with a neighbour, one light with 42 times the mean importance (a
+        rendered frame's RMSE 0.72 instead of 0.02). Flicker probe, all nine cases: within
+        3 % of the same settings without it (``hall.hdr`` 0.5 deg 0.00118 -> 0.00115,
+        ``room`` 0.00384 -> 0.00383).
     stable_recut
         Flicker remedy, measured and left off (with ``track_splits``): a superpixel split into
         parts on the previous frame and cut again into as many of them (or fewer) keeps the
@@ -877,8 +878,6 @@ def _map_groups(reg: _Regions, state: StrataState, gamma_prev: float | None,
     # another, and then it is merged and no longer a candidate
     whole = params.eq8_whole_set
     ok = reg.alive & ~reg.merged
-    if not whole:
-        ok &= reg.gamma(reg.lum, reg.sa) <= gamma_prev
     if whole:  # the set as a whole, tested with numpy's sums and powers, group by group
         mark = np.zeros(ok.size, np.int8)
         parts = []
@@ -892,6 +891,7 @@ def _map_groups(reg: _Regions, state: StrataState, gamma_prev: float | None,
             reg.pid[part[0]] = gids[g]
             parts.append(part)
     else:
+        ok &= reg.gamma(reg.lum, reg.sa) <= gamma_prev
         flat, part_bounds = map_groups(offs, nbrs, members, bounds, gids, ok, reg.lum, reg.sa,
                                        reg.npix, reg.pid, reg.sp, reg.merged, reg.alive,
                                        redirect)
