@@ -163,7 +163,8 @@ def kcenter_cuts(rl: np.ndarray, regions: np.ndarray, n_parts: np.ndarray, seeds
                  seed_bounds: np.ndarray, seed_ids: np.ndarray, dirs: np.ndarray,
                  lum_pix: np.ndarray, weighted: bool, start: int) -> tuple:
     """The k-center cut of each region ``regions[q]`` (labels of ``rl``, all below ``start``)
-    into ``n_parts[q]`` parts, as ``strata.split_region`` computed it.
+    into ``n_parts[q]`` parts, as the former ``strata.split_region`` computed it (kept as the
+    oracle ``ref_split_region`` in ``tests/test_kernels.py``).
 
     The seeds of region ``q`` are ``seeds[seed_bounds[q]:seed_bounds[q + 1]]`` (ids
     ``seed_ids``): each is snapped to the pixel of the largest dot product (one BLAS product
@@ -279,7 +280,7 @@ def apply_cuts(rl: np.ndarray, regions: np.ndarray, pixels: np.ndarray, pix_boun
                ids: np.ndarray, id_bounds: np.ndarray, dirs: np.ndarray,
                start: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Make each region ``regions[q]`` the parts of its cut (as :func:`kcenter_cuts` returns
-    them), as ``strata.split_region`` did: the parts with a pixel, in the order of their
+    them), as the former ``strata.split_region`` did: the parts with a pixel, in the order of their
     centres; the first keeps the region's index, the others take ``start``, ``start + 1``, ...
     region after region; part ``c`` takes the id ``ids[c]`` of the region where there is one
     (-1: none); ``rl`` is relabelled.
