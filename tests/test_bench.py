@@ -82,12 +82,15 @@ def test_bad_input_is_one_line(capsys):
 
 
 def test_flow_rows_change_compares_the_two_flows():
-    rows = bench.flow_rows_change(["flame"], (256, 128), 3)
+    rows = bench.flow_rows_change(["flame"], (128, 64), 3)
     (r,) = rows
     assert 0 < r.agreement_frame_to_frame <= 1 + 1e-12
-    assert r.agreement == pytest.approx(1.0)  # 128 rows: the preset's own levels
+    assert r.agreement == pytest.approx(1.0)  # 64 rows: the preset's own levels
     for side in (r.before, r.after):
         assert 0 <= side.ids_kept <= 1 and side.lights_median >= 1
+    # 128 rows (the working frames): a level of 32 rows, not the preset's 64
+    (r,) = bench.flow_rows_change(["flame"], (256, 128), 3)
+    assert r.agreement < 1.0
 
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"

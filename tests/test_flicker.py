@@ -306,6 +306,17 @@ def test_cli_rejects_an_unknown_case(capsys):
     assert len(err) == 1 and "--cases" in err[0] and "nope" in err[0]
 
 
+def test_cli_env_res_sets_every_case_resolution(tmp_path, capsys):
+    from mi_tspenv.cli.flicker import main
+
+    assert main(["--cases", "flame", "--runs", "tsp", "--env-res", "32x16", "--out",
+                 str(tmp_path), "--quiet"]) == 0
+    md = (tmp_path / "FLICKER.md").read_text()
+    assert "Cases: 32x16 environment" in md and "--env-res 32x16" in md
+    assert main(["--env-res", "32x32", "--out", str(tmp_path)]) == 2
+    assert "--env-res" in capsys.readouterr().err
+
+
 def test_eq8_whole_set_maps_at_most_the_previous_groups_and_fewer_than_per_candidate():
     frames = [disc_frame(H, [((0.3 + 0.01 * t) % 1, 0.4, 0.1, 30.0), (0.7, 0.6, 0.3, 2.0)])
               for t in range(5)]

@@ -35,15 +35,15 @@ DIGESTS = Path(__file__).resolve().parent / "data" / "tsp_digests.json"
 #: name -> (spec, (W, H), frames, tsp parameters): the fixed sequences. ``flame_512`` keeps
 #: the flow at full detail (``flow_rows=None``, the only setting before it existed), so its
 #: digests still check the code before the speed work; ``flame_512_rows64`` has the flow's
-#: defaults. Both sample at the frames' own resolution (``work_rows=None``, the only setting
-#: before it existed); ``flame_512_work128`` has the defaults (sampled at 256x128, strata
-#: brought back to 512x256).
+#: level of 64 rows (the default until Dec 23, 32 since). Both sample at the frames' own
+#: resolution (``work_rows=None``, the only setting before it existed); ``flame_512_work128``
+#: has the defaults (sampled at 256x128, strata brought back to 512x256).
 CASES = {
     "flame_256": ("flame", (256, 128), 12, {}),
     "room_256": ("room", (256, 128), 12, {}),
     "sunsky_128": ("sunsky", (128, 64), 12, {}),
     "flame_512": ("flame", (512, 256), 4, {"flow_rows": None, "work_rows": None}),
-    "flame_512_rows64": ("flame", (512, 256), 4, {"work_rows": None}),
+    "flame_512_rows64": ("flame", (512, 256), 4, {"work_rows": None, "flow_rows": 64}),
     "flame_512_work128": ("flame", (512, 256), 4, {}),
     # a captured map's path (read, resampled, turned 1.3 pixels a frame) on a generated map of
     # the same character (the museum's stand-in of tests/synthetic.py), so every clone checks it

@@ -3,18 +3,20 @@
 ::
 
     python scripts/flicker.py [--cases flame,room,...] [--runs tsp,q2tree,...]
-        [--data ../shared/data] [--light-models point,bilinear] [--validate] [--out results]
+        [--env-res 128x64] [--data ../shared/data] [--light-models point,bilinear]
+        [--validate] [--out results]
 
 Writes ``OUT/flicker.csv`` and ``OUT/FLICKER.md`` (see :mod:`mi_tspenv.studies.flicker`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from .args import Parser, UsageError, name_list, run_main
+from .args import Parser, UsageError, name_list, parse_env_res, run_main
 
 PROG = "flicker"
 
@@ -37,6 +39,8 @@ def main_impl(argv: list[str]) -> int:
     p.add_argument("--light-models", default="point",
                    help=f"comma-separated subset of {','.join(LIGHT_MODELS)}: how a light shades "
                    "the probe (default point; bilinear: a diagnostic, see the study's docstring)")
+    p.add_argument("--env-res", default="128x64",
+                   help="environment WxH of every case (default 128x64)")
     p.add_argument("--data", help="folder with museum.exr / hall.hdr (default ../shared/data)")
     p.add_argument("--validate", action="store_true",
                    help="also compare the probe's E(t) with rendered E(t) (needs Mitsuba)")
@@ -48,7 +52,8 @@ def main_impl(argv: list[str]) -> int:
         data = Path(args.data)
         if not data.is_dir():
             raise UsageError(f"--data: {data} is not a folder")
-    cases = {c.name: c for c in default_cases(data)}
+    env_res = parse_env_res(args.env_res)
+    cases = {c.name: dataclasses.replace(c, res=env_res) for c in default_cases(data)}
     picked = name_list(args.cases, list(cases), "--cases")
     runs = {k: RUNS[k] for k in name_list(args.runs, list(RUNS), "--runs")}
     models = name_list(args.light_models, list(LIGHT_MODELS), "--light-models")
@@ -57,7 +62,7 @@ def main_impl(argv: list[str]) -> int:
                for name in picked}
     check = validate() if args.validate else None
     command = ("python scripts/flicker.py " + " ".join(argv)).strip()
-    _, md = write(results, Path(args.out), command, check)
+    _, md = write(results, Path(args.out), command, check, env_res)
     print(f"{PROG}: wrote {md}", file=sys.stderr)
     return 0
 

@@ -1101,8 +1101,10 @@ def format_table(result: BenchResult) -> str:
                      f"{r.envmap.render_ms_median:.1f} ms ({r.envmap.spp} spp, "
                      f"{r.envmap.rays_per_pixel} rays/px)")
     if result.flow_rows_change:
-        lines.append("\nflow_rows=64 (default) against None (the flow before it): strata "
-                     "agreement, ids kept (plain/power), lights, flow ms")
+        from ..tsp.flow import FLOW_ROWS
+
+        lines.append(f"\nflow_rows={FLOW_ROWS} (default) against None (the flow before it): "
+                     "strata agreement, ids kept (plain/power), lights, flow ms")
         for r in result.flow_rows_change:
             b, a = r.before, r.after
             lines.append(

@@ -14,8 +14,10 @@ from ..sphere import luminance, row_solid_angles
 #: OpenCV's DIS needs images of at least 8 rows: smaller frames are enlarged (pixel repeat) to
 #: at least this many rows for the flow, and the flow is averaged back.
 MIN_FLOW_ROWS = 16
-#: DIS computes its finest level at about this many rows (see :func:`backward_flow`).
-FLOW_ROWS = 64
+#: DIS computes its finest level at about this many rows (see :func:`backward_flow`): 32, as
+#: DIS ``medium`` (finest level at half resolution) does on the 128x64 frames of the studies,
+#: for the 256x128 working frames too (was 64: a 64-row level there; ``SuperpixelParams``).
+FLOW_ROWS = 32
 #: Tone-mapped levels (of 255) above which a pixel counts as mismatched in :func:`flow_residual`.
 RESIDUAL_LEVELS = 32
 
@@ -77,7 +79,9 @@ def backward_flow(prev: np.ndarray, cur: np.ndarray, preset: str = "medium",
         resolution; its finest level is made no finer than about this many rows (scale
         ``2^-floor(log2(H / flow_rows))``, or the preset's own when coarser), so the flow costs
         about the same at every resolution and follows motion at the same angular detail.
-        With the default 64, frames up to 128 rows keep the presets' own levels. None: the
+        With the default 32, frames up to 64 rows keep the presets' own levels (``medium``:
+        half resolution) and the 256x128 working frames (``work_rows``) get a level of 32
+        rows too, a quarter of their rows (64 before Dec 23). None: the
         preset's levels at every resolution.
 
     Returns

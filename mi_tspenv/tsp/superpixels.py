@@ -133,7 +133,20 @@ class SuperpixelParams:
         OpenCV DIS preset: ``ultrafast``, ``fast`` or ``medium``.
     flow_rows
         The flow's finest level has about this many rows at most (None: the preset's own at
-        every resolution); see :func:`~mi_tspenv.tsp.flow.backward_flow`.
+        every resolution); see :func:`~mi_tspenv.tsp.flow.backward_flow`. 32 by default (was
+        64): the 256x128 working frames get the 32-row flow the 128x64 frames already had
+        (those unchanged); tsp / q2-tree at 256x128 in CPU time (``python scripts/bench.py
+        --resolutions 256x128 --methods tsp,q2tree --no-render``) flame 4.9-5.4 -> 3.9-4.1,
+        room 3.8-3.9 -> 3.0-3.1, sunsky 3.0-3.1 -> 2.4-2.5. Probe at 256x128, 30
+        frames (the flicker study's cases, 64 -> 32), E(t): ``room`` 0.00641 -> 0.00625,
+        ``sunsky`` 0.00698 -> 0.00671 (RMSE 0.0086 -> 0.0076), ``switch`` 0.00672 -> 0.00663,
+        ``museum.exr`` / ``hall.hdr`` 0.5 and 2 deg within 1.5 %, ``flame`` 0.00015 ->
+        0.00018 (baselines 0.00048+), ``sun`` 0.00139 -> 0.00143 (RMSE 0.0058 -> 0.0064;
+        baselines 0.0052 / 0.0140) (``python scripts/flicker.py --env-res 256x128 --runs
+        tsp,q2tree,sts``). Rendered (``python scripts/coherence_study.py --env-res 256x128
+        --cases room-reading_room,sunsky-spheres,flame-grace_flame``), against one light per
+        pixel, E(t) / RMSE: ``room`` 0.0178 / 0.0764 -> 0.0139 / 0.0691, ``sunsky`` 0.0103
+        / 0.0355 -> 0.0084 / 0.0300, ``flame`` 0.00049 / 0.0024 -> 0.00053 / 0.0026.
     reseed_threshold
         Re-seed (forget the previous frame, as on the first frame) when more than this
         fraction of the sphere is not explained by the flow
