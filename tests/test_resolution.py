@@ -146,7 +146,7 @@ def test_resolution_study_reports_where_strata_differ_and_how_well_they_light(tm
     assert res["ref_height"] == 64 and len(res["rows"]) == 2 * 2 * 2
     for r in res["rows"]:
         ref = r["resolution"][1] == 64
-        for key in ("agreement", "sp_agreement"):
+        for key in ("agreement", "merged_agreement", "sp_agreement"):
             assert len(r[key]) == 2 and all(0.0 < a <= 1.0 + 1e-12 for a in r[key])
             assert not ref or r[key] == pytest.approx([1.0, 1.0])
         assert all(0.0 < e < 0.1 for e in r["irradiance_error"])
@@ -157,5 +157,5 @@ def test_resolution_study_reports_where_strata_differ_and_how_well_they_light(tm
         assert min(coarse["irradiance_error"]) > max(fine["irradiance_error"])
     resolution_study.write(res, tmp_path, "cmd")
     md = (tmp_path / "RESOLUTION.md").read_text()
-    assert "| strata agree | superpixels agree | irradiance | power |" in md
+    assert "| strata agree | merged agree | superpixels agree | irradiance | power |" in md
     assert md.count("| flame |") == 8

@@ -14,11 +14,12 @@ working resolution of 256 rows, and at the frames' own resolution (``work_rows=N
 behaviour before the working resolution). Reported per frame and resolution: the light count,
 the agreement of the strata with those at 512x256 (the fraction of the sphere on which they
 coincide, :func:`~mi_tspenv.tsp.resolution.strata_agreement`), the same for the temporal
-superpixels the strata are made of (where a disagreement of the strata comes from: the
-superpixels, or the merge-and-split's decisions on them), the relative irradiance error of the
-lights against their own frame (:func:`~mi_tspenv.tsp.target.light_set_error`: whether the
-strata, where they differ, light as well) and the largest relative error of the lights' total
-power against the frame's integral.
+superpixels the strata are made of and for the regions after the mapping and the first merge
+phase (where a disagreement of the strata comes from: the superpixels, the merges, or the
+splits after them), the relative irradiance error of the lights against their own frame
+(:func:`~mi_tspenv.tsp.target.light_set_error`: whether the strata, where they differ, light
+as well) and the largest relative error of the lights' total power against the frame's
+integral.
 
 Run it with ``python scripts/resolution_study.py`` (writes ``results/RESOLUTION.md`` and
 ``results/resolution_study.json``).
@@ -70,27 +71,29 @@ def _run(frames: list[np.ndarray], params: dict) -> dict:
     from ..tsp.target import light_set_error
 
     sampler = OnlineSampler("tsp", **params)
-    labels, sp_labels, counts, ms, irr, err = [], [], [], [], [], 0.0
+    labels, sp_labels, merged, counts, ms, irr, err = [], [], [], [], [], [], 0.0
     for f in frames:
         t0 = time.perf_counter()
         res = sampler.step(f)
         ms.append((time.perf_counter() - t0) * 1e3)
         labels.append(res.labels)
         sp_labels.append(sampler._impl.last_superpixels.labels)
+        merged.append(sampler._impl.last_strata.merged_regions)
         counts.append(len(res.lights))
         irr.append(light_set_error(f, res.lights, rows=IRRADIANCE_ROWS))
         total = frame_power(f)
         err = max(err, float(np.max(np.abs(res.lights.total_power() - total)
                                     / np.maximum(total, 1e-300))))
-    return {"labels": labels, "sp_labels": sp_labels, "counts": counts, "ms": ms,
-            "irradiance_error": irr, "power_error": err}
+    return {"labels": labels, "sp_labels": sp_labels, "merged": merged, "counts": counts,
+            "ms": ms, "irradiance_error": irr, "power_error": err}
 
 
 def study(sequences=SEQUENCES, heights=HEIGHTS, n_frames: int = 10, variants=None,
           progress=print) -> dict:
     """Run the study; returns rows of ``sequence, mode, variant, height`` with ``counts``,
-    ``agreement`` and ``sp_agreement`` (per frame, of the strata and of the superpixels with
-    those at :data:`REF_HEIGHT` of the same mode and variant), ``irradiance_error`` (per
+    ``agreement``, ``merged_agreement`` and ``sp_agreement`` (per frame, of the strata, of the
+    regions after the mapping and the first merge phase and of the superpixels with those at
+    :data:`REF_HEIGHT` of the same mode and variant), ``irradiance_error`` (per
     frame), ``power_error`` and ``ms_median``."""
     from ..tsp.resolution import strata_agreement
 
@@ -104,13 +107,14 @@ def study(sequences=SEQUENCES, heights=HEIGHTS, n_frames: int = 10, variants=Non
             for var, params in variants.items():
                 runs = {h: _run(per_height[h], params) for h in heights}
                 for h in heights:
-                    agree, sp_agree = ([strata_agreement(a, b) for a, b in
-                                        zip(runs[h][key], runs[ref_h][key], strict=True)]
-                                       for key in ("labels", "sp_labels"))
+                    agree, merged_agree, sp_agree = (
+                        [strata_agreement(a, b) for a, b in
+                         zip(runs[h][key], runs[ref_h][key], strict=True)]
+                        for key in ("labels", "merged", "sp_labels"))
                     rows.append({"sequence": name, "mode": mode, "variant": var,
                                  "params": params, "resolution": [2 * h, h],
                                  "counts": runs[h]["counts"], "agreement": agree,
-                                 "sp_agreement": sp_agree,
+                                 "merged_agreement": merged_agree, "sp_agreement": sp_agree,
                                  "irradiance_error": runs[h]["irradiance_error"],
                                  "power_error": runs[h]["power_error"],
                                  "ms_median": float(np.median(runs[h]["ms"][1:] or
@@ -136,8 +140,10 @@ def markdown(result: dict, command: str) -> str:
         "median over the frames of the count's relative difference from the count at "
         f"{2 * ref}x{ref}, and the mean agreement of the strata with those at {2 * ref}x{ref} "
         "(fraction of the sphere where they coincide); `superpixels agree`: the same for the "
-        "temporal superpixels the strata are made of (the strata agreeing less than their "
-        "superpixels is the merge-and-split deciding differently on them); `irradiance`: the "
+        "temporal superpixels the strata are made of, `merged agree` for the regions after the "
+        "mapping of the previous frame's merged groups and the first merge phase (superpixels "
+        "agreeing more than the merged regions: the merges decided differently on them; the "
+        "merged regions more than the strata: the splits after them); `irradiance`: the "
         "median over the frames of the lights' relative irradiance error against their own "
         f"frame (256 normals, the frame gathered into cells of {IRRADIANCE_ROWS} rows; "
         "`mi_tspenv.tsp.target.light_set_error`); `power`: the largest "
@@ -146,8 +152,8 @@ def markdown(result: dict, command: str) -> str:
         "measures speed).",
         "",
         f"| sequence | mode | variant | resolution | count | count vs {2 * ref}x{ref} | "
-        f"strata agree | superpixels agree | irradiance | power | ms/frame |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        f"strata agree | merged agree | superpixels agree | irradiance | power | ms/frame |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     refs = {(r["sequence"], r["mode"], r["variant"]): r for r in result["rows"]
             if r["resolution"][1] == ref}
@@ -160,7 +166,8 @@ def markdown(result: dict, command: str) -> str:
             f"| {r['sequence']} | {r['mode']} | {r['variant']} | "
             f"{r['resolution'][0]}x{r['resolution'][1]} | {np.median(c):.0f} "
             f"({min(c)}-{max(c)}) | {100 * diff:.1f} % | {np.mean(r['agreement']):.3f} | "
-            f"{np.mean(r['sp_agreement']):.3f} | {np.median(r['irradiance_error']):.5f} | "
+            f"{np.mean(r['merged_agreement']):.3f} | {np.mean(r['sp_agreement']):.3f} | "
+            f"{np.median(r['irradiance_error']):.5f} | "
             f"{r['power_error']:.1e} | {r['ms_median']:.0f} |")
     return "\n".join(lines) + "\n"
 
