@@ -84,6 +84,53 @@ def pixel_directions(height: int) -> np.ndarray:
     return _directions(height)
 
 
+def texel_taps(dirs: np.ndarray, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """The four pixel centres around each direction and their bilinear weights.
+
+    ``x = u W - 0.5`` and ``y = v H - 0.5`` put the pixel centres on the integer grid of an
+    ``height x 2 height`` map; the taps are the centres at ``floor(x)``, ``floor(x) + 1``
+    (columns wrap at the seam) and ``floor(y)``, ``floor(y) + 1`` (``y`` clamped to
+    ``[0, H - 1]``: between the pole and the first or last row's centres a direction takes
+    that row alone), weighted ``(1 - fx)(1 - fy)``, ``fx (1 - fy)``, ``(1 - fx) fy`` and
+    ``fx fy``. A direction at a pixel centre gets that pixel with weight 1 (up to the
+    rounding of ``direction_to_uv``), one between centres a blend whose weights change
+    linearly with it: the lights of the ``bilinear`` light model of
+    :mod:`mi_tspenv.studies.flicker` and of the ``manylights`` integrator's
+    ``light_extent="texel"``.
+
+    Parameters
+    ----------
+    dirs
+        ``(L, 3)`` unit directions (the map's local frame).
+    height
+        Rows of the map.
+
+    Returns
+    -------
+    index
+        ``(L, 4)`` int64 flat pixel indices ``row * 2 height + column``, in the order
+        ``(r0, c0), (r0, c1), (r1, c0), (r1, c1)``.
+    weight
+        ``(L, 4)`` float64 weights (non-negative, summing to 1 per direction).
+    """
+    dirs = np.asarray(dirs, dtype=np.float64).reshape(-1, 3)
+    height = int(height)
+    width = 2 * height
+    u, v = direction_to_uv(dirs)
+    x = u * width - 0.5
+    y = np.clip(v * height - 0.5, 0.0, height - 1.0)
+    x0 = np.floor(x)
+    y0 = np.minimum(np.floor(y), max(height - 2, 0))
+    fx, fy = x - x0, y - y0
+    c0 = x0.astype(np.int64) % width
+    c1 = (c0 + 1) % width
+    r0 = y0.astype(np.int64)
+    r1 = np.minimum(r0 + 1, height - 1)
+    index = np.stack([r0 * width + c0, r0 * width + c1, r1 * width + c0, r1 * width + c1], 1)
+    weight = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], 1)
+    return index, weight
+
+
 @lru_cache(maxsize=16)
 def row_solid_angles(height: int) -> np.ndarray:
     """Solid angle of one pixel in each row, ``(H,)``: ``(2 pi / W)(cos t_top - cos t_bottom)``

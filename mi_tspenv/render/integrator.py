@@ -7,6 +7,7 @@
         <integer name="rr_depth" value="5"/>           <!-- Russian roulette from this depth -->
         <boolean name="hide_emitters" value="false"/>  <!-- camera rays see no emission -->
         <boolean name="light_set_only" value="false"/> <!-- the light set alone, direct only -->
+        <string name="light_extent" value="point"/>    <!-- point | texel (see below) -->
     </integrator>
 
 It is Mitsuba's ``path`` (same depth convention, Russian roulette, next-event estimation of the
@@ -67,6 +68,32 @@ weighted against BSDF sampling with the power heuristic.
 ``light_set_only`` gives the original, purely deterministic integrator: the light set alone at
 the first hit, plus the background and directly seen emitters (for studies of light sets that
 want no BSDF sampling at all).
+
+**Light extent** (``light_extent``). ``point`` (the default): a light shines from its one
+direction, deterministically. ``texel``: a light has the extent of one texel of the frame's map
+(the map its light set was made from, ``height x 2 height``): it shines, with its whole power,
+from one of the four pixel centres around its direction (:func:`~mi_tspenv.sphere.texel_taps`:
+columns wrap at the seam, rows clamp at the poles), drawn per sample with their bilinear
+weights, so over a pixel's samples it converges to the bilinear blend of four pixel-centre
+point lights -- what Mitsuba's ``envmap`` (bilinear texel lookup on a fixed grid) and a light
+per pixel make of light that moves by a fraction of a pixel. Why: ``tsp``'s lights follow
+their content continuously (sub-pixel directions), so as point lights a compact source's hard
+shadow *sweeps* across the scene, while the references *cross-fade* between fixed
+pixel-centre shadows; as texel lights they cross-fade too (``studies/flicker.py``'s
+``bilinear`` light model is this light, evaluated in closed form). Still one shadow ray and one
+BSDF evaluation per light per sample. The tap's number is ``frac(h(id) + u)``: ``h`` a hash of
+the light's persistent id (:func:`light_hash`; ``tsp``'s ids persist from frame to frame), ``u``
+one number of the render's sampler per shading point, the same for every light (drawn after
+every other number of the vertex). With a fixed seed the same light so draws the same tap on
+every frame for the same sample, and between frames a tap changes only where one of the
+light's cumulative weights crossed its number; a stratified sampler (``multijitter``,
+``orthogonal``, ``ldsampler``) stratifies ``u`` over a pixel's samples (``independent``: one
+uniform number each). At 1 spp a light dithers between its taps (a pattern fixed in time where
+the light stands still, flipping where its weights move); with ``N`` spp the pixel converges
+to the blend. A light at a pixel centre, up to :data:`TAP_SNAP` (every baseline's but
+``hsw``'s), keeps its own direction with weight 1 and renders exactly as a point light; in JIT
+variants bit for bit at any spp (in ``scalar_rgb`` a pixel's samples share one stream of
+numbers, so beyond the first sample only in expectation).
 
 The film's pixel-sample positions and the BSDF samples come from the render's sampler, so a
 render is deterministic for a fixed seed. In JIT variants the lights are visited by a symbolic
@@ -167,14 +194,15 @@ UNLIT = 1e30
 class _Tables:
     """Dr.Jit tables of one light set for the integrator (rebuilt when the light set changes)."""
 
-    def __init__(self, env, scene) -> None:
+    def __init__(self, env, scene, light_extent: str = "point") -> None:
         self.key = env.light_tables()[0]
         per_light, inverse_power = stratum_densities(env)
         self.light_density = float_table(per_light)
         self.inverse_power = float_table(inverse_power)
         rot = matrix4(env.m_to_world)[:3, :3]
         self.to_local = float_table(np.linalg.inv(rot))
-        self.rows = light_rows(env)
+        self.texel = light_extent == "texel"
+        self.rows = texel_rows(env) if self.texel else light_rows(env)
         self.width, self.height = env.width, env.height
         others = [e for e in scene.emitters() if e is not env]
         self.n_others = len(others)
@@ -242,7 +270,94 @@ def light_rows(env):
     return float_table(rows)
 
 
-def light_loop(scene, si, bsdf, env, active, glossy=False, light_density=None, rows=None):
+#: How a light of the set lands on a surface (``light_extent``, see the module documentation).
+LIGHT_EXTENTS = ("point", "texel")
+#: ``texel``: a tap weight below this is dropped (the light is within ``1e-6`` pixel of a
+#: pixel centre's row or column), so a light at a pixel centre, up to the rounding of its
+#: ``(u, v)``, keeps its own direction with weight 1 and renders exactly as a point light.
+TAP_SNAP = 1e-6
+#: Floats per light of :func:`texel_rows`' table.
+TEXEL_ROW = 24
+
+
+def light_hash(ids: np.ndarray) -> np.ndarray:
+    """``(N,)`` float32 in ``[0, 1)``: a hash of each light's persistent id (the splitmix64
+    finaliser, its top 24 bits, exact in float32), the same for the same id on every frame."""
+    z = np.asarray(ids, dtype=np.int64).astype(np.uint64) + np.uint64(0x9E3779B97F4A7C15)
+    z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+    z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    z = z ^ (z >> np.uint64(31))
+    return ((z >> np.uint64(40)).astype(np.float64) / float(1 << 24)).astype(np.float32)
+
+
+def texel_taps_world(env) -> tuple[np.ndarray, np.ndarray]:
+    """The ``texel`` lights of ``env``'s light set: per light its four taps' world directions
+    ``(N, 4, 3)`` and weights ``(N, 4)`` (:func:`~mi_tspenv.sphere.texel_taps` on the frame's
+    map, weights below :data:`TAP_SNAP` dropped and the rest renormalised; a tap of weight 1
+    is the light's own direction, any other a pixel centre)."""
+    from ..sphere import pixel_directions, texel_taps
+
+    ls = env.frame_lights.lights
+    index, weight = texel_taps(ls.directions, env.height)
+    weight = np.where(weight < TAP_SNAP, 0.0, weight)
+    weight /= weight.sum(axis=1, keepdims=True)
+    world = pixel_directions(env.height).reshape(-1, 3)[index] @ env._rot.T
+    world /= np.linalg.norm(world, axis=2, keepdims=True)
+    whole = weight == 1.0
+    world[whole] = np.broadcast_to(env.world_directions[:, None, :], world.shape)[whole]
+    return world, weight
+
+
+def texel_rows(env):
+    """The light set as :data:`TEXEL_ROW` floats per light for ``light_extent="texel"``: the
+    cumulative tap weights ``c1, c2, c3`` and the id's hash (:func:`light_hash`), the four tap
+    directions (each padded to 4 floats) and the power (padded), so that a light costs three
+    4-float packet gathers (the thresholds, the drawn tap, the power). A threshold is exactly
+    0 where every weight before it is 0 and exactly 1 where every weight from it on is, so a
+    tap of weight 0 is never drawn and one of weight 1 always is. A flat float table in both
+    variants (numpy in scalar ones)."""
+    n = env.n
+    rows = np.zeros((max(n, 1), TEXEL_ROW // 4, 4), np.float64)
+    if n:
+        taps, weight = texel_taps_world(env)
+        cum = np.cumsum(weight, axis=1)[:, :3]
+        head = cum > 0.0
+        tail = np.cumsum(weight[:, ::-1], axis=1)[:, ::-1][:, 1:] > 0.0  # weight from k+1 on
+        rows[:n, 0, :3] = np.where(tail, np.where(head, cum, 0.0), 1.0)
+        rows[:n, 0, 3] = light_hash(env.frame_lights.lights.ids)
+        rows[:n, 1:5, :3] = taps
+        rows[:n, 5, :3] = env.frame_lights.lights.power
+    return float_table(rows)
+
+
+def _gather4(table, index, active):
+    """Floats ``4 index .. 4 index + 3`` of a flat table as a ``mi.Vector4f``."""
+    if is_jit():
+        return dr.gather(mi.Vector4f, table, index, active)
+    if not active:
+        return mi.Vector4f(0.0)
+    i = 4 * int(index)
+    return mi.Vector4f(*(float(x) for x in table[i : i + 4]))
+
+
+def texel_tap(rows, i, u, active):
+    """Light ``i``'s tap of :func:`texel_rows` for the sample number ``u`` in ``[0, 1)``: the
+    number ``frac(hash(id) + u)``, compared with the light's cumulative weights, picks tap
+    ``k`` with probability ``w_k``; its world direction."""
+    q = _gather4(rows, 6 * i, active)
+    x = q.w + u
+    x = x - dr.floor(x)
+    if is_jit():
+        one, zero = mi.UInt32(1), mi.UInt32(0)
+        k = (dr.select(x >= q.x, one, zero) + dr.select(x >= q.y, one, zero)
+             + dr.select(x >= q.z, one, zero))
+        return mi.Vector3f(_gather4(rows, 6 * i + 1 + k, active).xyz)
+    k = int(x >= q.x) + int(x >= q.y) + int(x >= q.z)
+    return mi.Vector3f(_gather4(rows, 6 * i + 1 + k, active).xyz)
+
+
+def light_loop(scene, si, bsdf, env, active, glossy=False, light_density=None, rows=None,
+               u=None):
     """Sum over every light of ``env`` of BSDF x power x visibility, one shadow ray each.
 
     Where ``glossy`` is set, the BSDF is weighted by ``1 - w_B`` (the power heuristic of BSDF
@@ -250,7 +365,10 @@ def light_loop(scene, si, bsdf, env, active, glossy=False, light_density=None, r
     plain ``diffuse`` BSDF is evaluated here without a call into the BSDF (the same arithmetic
     as Mitsuba's: reflectance / pi x cos); lights below the horizon cast no shadow ray.
     ``rows`` (JIT) is :func:`light_rows` of ``env``: the same values, read in fewer gathers.
+    With a sample number ``u`` the lights are ``texel`` ones: ``rows`` is :func:`texel_rows`
+    of ``env`` (both variants) and each light shines from the tap :func:`texel_tap` draws.
     """
+    texel = u is not None
     dirs, power, count, n = env.light_tables()
     if n == 0 or (not is_jit() and not active):
         return mi.Color3f(0.0)
@@ -262,7 +380,9 @@ def light_loop(scene, si, bsdf, env, active, glossy=False, light_density=None, r
     other = active & lnot(lamb)
 
     def body(i, acc):
-        if rows is None:
+        if texel:
+            d = texel_tap(rows, i, u, active)
+        elif rows is None:
             d = gather3(mi.Vector3f, dirs, i, active)
         else:
             d = mi.Vector3f(dr.gather(mi.Vector4f, rows, 2 * i, active).xyz)
@@ -281,7 +401,9 @@ def light_loop(scene, si, bsdf, env, active, glossy=False, light_density=None, r
             f = dr.select(other, fo, f)
         lit = active & dr.any(f != 0.0)
         occluded = scene.ray_test(si.spawn_ray(d), lit)
-        if rows is None:
+        if texel:
+            e = mi.Color3f(_gather4(rows, 6 * i + 5, lit).xyz)
+        elif rows is None:
             e = gather3(mi.Color3f, power, i, lit)
         else:
             e = mi.Color3f(dr.gather(mi.Vector4f, rows, 2 * i + 1, lit).xyz)
@@ -310,6 +432,10 @@ class ManyLights:
         self.max_depth = int(props.get("max_depth", 2))
         self.rr_depth = int(props.get("rr_depth", 5))
         self.light_set_only = bool(props.get("light_set_only", False))
+        self.light_extent = str(props.get("light_extent", "point"))
+        if self.light_extent not in LIGHT_EXTENTS:
+            raise ValueError(f"manylights: light_extent: unknown {self.light_extent!r} "
+                             f"(choose from {', '.join(LIGHT_EXTENTS)})")
         if self.max_depth < -1:
             raise ValueError(f"manylights: max_depth must be -1 (unlimited) or >= 0, "
                              f"not {self.max_depth}")
@@ -321,7 +447,7 @@ class ManyLights:
         """The light set's tables, rebuilt when ``env`` has a new light set or transform."""
         key = env.light_tables()[0]
         if self._tables is None or self._tables.key is not key:
-            self._tables = _Tables(env, scene)
+            self._tables = _Tables(env, scene, self.light_extent)
         return self._tables
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
@@ -330,7 +456,8 @@ class ManyLights:
         if self.max_depth == 0:
             return mi.Spectrum(0.0), active, []
         if self.light_set_only:
-            return mi.Spectrum(self.sample_light_set_only(scene, ray, env, active)), active, []
+            return (mi.Spectrum(self.sample_light_set_only(scene, sampler, ray, env, active)),
+                    active, [])
         tab = self.tables(env, scene)
         state = self._initial_state(ray, active)
         if is_jit():
@@ -384,10 +511,10 @@ class ManyLights:
         smooth = active_next & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
         glossy = smooth & mi.has_flag(bsdf.flags(), mi.BSDFFlags.Glossy)
 
-        # --- next-event estimation: every light of the set, then one other emitter
-        result += throughput * self.light_set(scene, si, bsdf, env, tab, smooth, glossy)
-        if tab.n_others:
-            result += throughput * self._other_emitters(scene, sampler, si, bsdf, tab, smooth)
+        # --- next-event estimation of one other emitter (added after the light set's, below)
+        nee_throughput = throughput
+        other = (throughput * self._other_emitters(scene, sampler, si, bsdf, tab, smooth)
+                 if tab.n_others else None)
 
         # --- BSDF sampling: the next ray, and the share of the environment it carries
         bs, weight = bsdf.sample(ctx, si, sampler.next_1d(active_next),
@@ -413,6 +540,15 @@ class ManyLights:
         env_weight *= inv_rr  # (an escape at the next vertex is counted only if the path goes on)
         go_on = lnot(rr_active) | (sampler.next_1d(active_next) < rr_prob)
         active = active_next & go_on & (tmax != 0.0)
+
+        # --- next-event estimation over every light of the set. Its sum is taken last so that
+        # the number of ``texel`` lights is the vertex's last draw: every other number (and so
+        # every path) is the one point lights get, and a light set at pixel centres renders
+        # exactly as in ``point`` mode.
+        u = sampler.next_1d(smooth) if tab.texel else None
+        result += nee_throughput * self.light_set(scene, si, bsdf, env, tab, smooth, glossy, u)
+        if other is not None:
+            result += other
         return (active, result, ray, throughput, env_weight, eta, depth, prev_si, prev_pdf,
                 prev_delta, env_mis)
 
@@ -469,11 +605,12 @@ class ManyLights:
         wb = mis_weight(bsdf_pdf, tab.direction_density(ray.d, y, mis))
         return radiance * dr.select(mis, wb, 1.0)
 
-    def light_set(self, scene, si, bsdf, env, tab, active, glossy):
-        """Sum over every light of ``env`` of ``w_L f x power x visibility``."""
-        return light_loop(scene, si, bsdf, env, active, glossy, tab.light_density, tab.rows)
+    def light_set(self, scene, si, bsdf, env, tab, active, glossy, u=None):
+        """Sum over every light of ``env`` of ``w_L f x power x visibility`` (``u``: the
+        sample number of ``texel`` lights)."""
+        return light_loop(scene, si, bsdf, env, active, glossy, tab.light_density, tab.rows, u)
 
-    def sample_light_set_only(self, scene, ray, env, active):
+    def sample_light_set_only(self, scene, sampler, ray, env, active):
         """The light set alone at the first hit, the background and directly seen emitters."""
         ray = mi.Ray3f(ray)
         si = scene.ray_intersect(ray, mi.RayFlags.All, coherent=True, active=active)
@@ -489,8 +626,9 @@ class ManyLights:
             result += emitter.eval(si, hit)
         if not is_jit() and not hit:
             return result
-        return result + light_loop(scene, si, si.bsdf(), env, hit,
-                                   rows=self.tables(env, scene).rows)
+        tab = self.tables(env, scene)
+        u = sampler.next_1d(hit) if tab.texel else None
+        return result + light_loop(scene, si, si.bsdf(), env, hit, rows=tab.rows, u=u)
 
     def aov_names(self):
         """No AOVs."""
@@ -499,7 +637,8 @@ class ManyLights:
     def to_string(self) -> str:
         """Short description."""
         return (f"ManyLights[max_depth={self.max_depth}, rr_depth={self.rr_depth}, "
-                f"hide_emitters={self.hide_background}, light_set_only={self.light_set_only}]")
+                f"hide_emitters={self.hide_background}, light_set_only={self.light_set_only}, "
+                f"light_extent={self.light_extent}]")
 
 
 _CLASSES: dict[str, type] = {}

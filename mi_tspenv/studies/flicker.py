@@ -18,10 +18,12 @@ Light models
     map around ``d`` (a light with the one-pixel extent of an interpolated texel), so a light
     moving by a fraction of a pixel cross-fades between pixel-centre shadows, as the
     one-light-per-pixel reference does when the content under it moves, instead of sweeping
-    one hard shadow. A light at a pixel centre (every baseline's, ``tsp`` with
+    one hard shadow. A light at a pixel centre (every baseline's but ``hsw``'s, ``tsp`` with
     ``subpixel_directions=False``) shades exactly as the point light, so the model changes
-    only the lights placed between pixel centres. The renderer has no such light (it would be
-    a light whose direction is drawn among four taps): the model measures what it would give.
+    only the lights placed between pixel centres. The renderer's light of this model is
+    ``manylights``' ``light_extent="texel"`` (one of the four taps drawn per sample with these
+    weights, :func:`~mi_tspenv.sphere.texel_taps`), which converges to it over a pixel's
+    samples.
 
 The decomposition
     Rendering is linear in the lights. Between frames ``t-1`` and ``t``, with ``K`` the lights
@@ -146,25 +148,13 @@ def bilinear_transport(dirs: np.ndarray, height: int) -> np.ndarray:
     height
         Rows of the map whose pixel centres the lights blend between.
     """
-    from ..sphere import direction_to_uv
+    from ..sphere import texel_taps
 
-    dirs = np.asarray(dirs, dtype=np.float64).reshape(-1, 3)
+    index, weight = texel_taps(dirs, height)
     table = _pixel_transport(int(height))
-    width = 2 * int(height)
-    u, v = direction_to_uv(dirs)
-    x = u * width - 0.5
-    y = np.clip(v * height - 0.5, 0.0, height - 1.0)
-    x0 = np.floor(x)
-    y0 = np.minimum(np.floor(y), max(height - 2, 0))
-    fx, fy = x - x0, y - y0
-    c0 = x0.astype(np.int64) % width
-    c1 = (c0 + 1) % width
-    r0 = y0.astype(np.int64)
-    r1 = np.minimum(r0 + 1, height - 1)
-    out = np.zeros((table.shape[0], dirs.shape[0]))
-    for r, c, wt in ((r0, c0, (1 - fx) * (1 - fy)), (r0, c1, fx * (1 - fy)),
-                     (r1, c0, (1 - fx) * fy), (r1, c1, fx * fy)):
-        out += table[:, r * width + c] * wt
+    out = np.zeros((table.shape[0], index.shape[0]))
+    for k in range(4):
+        out += table[:, index[:, k]] * weight[:, k]
     return out
 
 
@@ -532,11 +522,12 @@ def _case_label(t: dict) -> str:
 BILINEAR_NOTE = (
     "Rows marked `(bilinear)` (and runs `<run>@bilinear`) shade the same light sets with the "
     "`bilinear` light model: a light blends the four pixel-centre directions around its "
-    "direction (a one-pixel extent, as an interpolated texel). Every baseline's lights sit at "
-    "pixel centres, where the model is the point light, so only tsp's sub-pixel directions "
-    "shade differently; the count of lights is the same. The renderer has no such light "
-    "(`manylights` renders point lights): these rows measure what a light with that extent "
-    "would give, not what is rendered.")
+    "direction (a one-pixel extent, as an interpolated texel). Every baseline's lights but "
+    "hsw's sit at pixel centres, where the model is the point light, so only tsp's sub-pixel "
+    "directions and hsw's shade differently; the count of lights is the same. The renderer's "
+    "light of that extent is `manylights`' `light_extent=\"texel\"` (one of the four "
+    "pixel centres drawn per sample with these weights): these rows are what its pixels "
+    "converge to over their samples.")
 
 #: The direction term of tsp's E(t): what was measured (issue 10), part of the report.
 DIRECTION_NOTE = (
