@@ -128,8 +128,11 @@ def test_cli_bad_input(capsys):
     assert main(["--frames", "1"]) == 2
     assert main(["--env-res", "100x64"]) == 2
     assert main(["--cases", "nope"]) == 2
+    assert main(["--light-extent", "area"]) == 2
+    assert main(["--spp", "0"]) == 2
     err = capsys.readouterr().err
     assert "--frames" in err and "--env-res" in err and "nope" in err
+    assert "--light-extent" in err and "--spp" in err
     assert "Traceback" not in err
 
 
@@ -154,3 +157,25 @@ def test_tiny_study_end_to_end(tmp_path, jit):
         assert svg.startswith("<svg") and "tsp (paper)" in svg and "q2-tree" in svg
     frames = (out / "coherence_frames.csv").read_text().splitlines()
     assert len(frames) == 1 + 2 * len(runs) * 3
+
+
+def test_texel_lights_change_only_the_runs_off_pixel_centres(jit):
+    """With ``light_extent="texel"`` every run gets the same samples; the baselines whose lights
+    sit at pixel centres render exactly as with point lights, tsp's sub-pixel lights do not."""
+    frames = moving_discs(n=2)
+    runs = cs.sample_case(frames, baselines=("mediancut", "q2tree"), paper=False)
+    case = cs.Case("discs", "flame", "spheres.xml")
+    images = {}
+    for extent, spp in (("point", 1), ("texel", 4)):
+        cfg = cs.CoherenceConfig(cases=(case,), n_frames=2, film=(12, 12), env_res=(32, 16),
+                                 ref_spp=2, light_extent=extent, spp=spp)
+        images[extent], _ = cs.render_case(case, frames, runs, cfg, log=lambda m: None)
+    for name in ("mediancut-frame", "q2tree-constant"):
+        assert all(np.array_equal(a, b) for a, b in
+                   zip(images["point"][name], images["texel"][name], strict=True)), name
+    assert not all(np.array_equal(a, b) for a, b in
+                   zip(images["point"]["tsp"], images["texel"]["tsp"], strict=True))
+    with pytest.raises(ValueError, match="light_extent: unknown 'area'"):
+        cs.light_kind("area")
+    md = cs.extent_line({"light_extent": "texel", "spp": 16})
+    assert "16 spp of `multijitter`" in md and "texel" in md

@@ -4,7 +4,7 @@
 
     python scripts/coherence_study.py [--frames 24] [--env-res 128x64] [--res 48x48]
         [--ref-spp 1024] [--cases flame-grace_flame,...] [--data ../shared/data]
-        [--sts-sweep] [--out results]
+        [--sts-sweep] [--light-extent texel|point] [--spp 16] [--out results]
 
 Writes ``OUT/COHERENCE.md``, ``OUT/coherence.json``, ``OUT/coherence.csv`` and
 ``OUT/coherence_frames.csv`` (see :mod:`mi_tspenv.studies.coherence_study`).
@@ -34,6 +34,9 @@ def main_impl(argv: list[str]) -> int:
     """Parse ``argv``, run the study and write its results."""
     from ..studies.coherence_study import (
         DATA,
+        DEFAULT_LIGHT_EXTENT,
+        DEFAULT_SPP,
+        LIGHT_EXTENTS,
         STS_BEFORE,
         STS_SWEEP,
         CoherenceConfig,
@@ -54,6 +57,11 @@ def main_impl(argv: list[str]) -> int:
                    help="folder with museum.exr and hall.hdr (cases skipped when absent)")
     p.add_argument("--sts-sweep", action="store_true",
                    help="also run the STS settings of the tuning sweep")
+    p.add_argument("--light-extent", default=DEFAULT_LIGHT_EXTENT, choices=LIGHT_EXTENTS,
+                   help="manylights' light_extent of the light-set renders (default "
+                   f"{DEFAULT_LIGHT_EXTENT})")
+    p.add_argument("--spp", default=str(DEFAULT_SPP),
+                   help=f"samples per pixel of the light-set renders (default {DEFAULT_SPP})")
     p.add_argument("--out", default="results", help="output folder (default results)")
     args = p.parse_args(argv)
     n = positive_int(args.frames, "--frames")
@@ -66,7 +74,8 @@ def main_impl(argv: list[str]) -> int:
         cases = tuple(c for c in cases if c.name in names)
     cfg = CoherenceConfig(cases=cases, n_frames=n, film=parse_wxh(args.res, "--res"),
                           env_res=env_res, ref_spp=positive_int(args.ref_spp, "--ref-spp"),
-                          sts_variants=dict(STS_SWEEP if args.sts_sweep else STS_BEFORE))
+                          sts_variants=dict(STS_SWEEP if args.sts_sweep else STS_BEFORE),
+                          light_extent=args.light_extent, spp=positive_int(args.spp, "--spp"))
     command = ("python scripts/coherence_study.py " + " ".join(argv)).strip()
     log = info_lines(PROG)
     summary, frame_rows = study(cfg, log=log, command=command)

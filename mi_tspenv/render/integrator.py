@@ -93,7 +93,12 @@ the light stands still, flipping where its weights move); with ``N`` spp the pix
 to the blend. A light at a pixel centre, up to :data:`TAP_SNAP` (every baseline's but
 ``hsw``'s), keeps its own direction with weight 1 and renders exactly as a point light; in JIT
 variants bit for bit at any spp (in ``scalar_rgb`` a pixel's samples share one stream of
-numbers, so beyond the first sample only in expectation).
+numbers, so beyond the first sample only in expectation). The default stays ``point``: it is
+deterministic (the paper's 1-spp protocol), and at 1 spp the dither of texel lights raises
+E(t) (on all six cases measured, while at 16 spp texel lights lower it on all six:
+:data:`mi_tspenv.studies.coherence_study.DEFAULT_LIGHT_EXTENT`, which the coherence study
+renders with). Cost: 0.95-1.1x the CPU time of point lights per frame on
+``scenes/spheres.xml`` (256x192, 16 spp, ``flame``: default and ``light_set_only``).
 
 The film's pixel-sample positions and the BSDF samples come from the render's sampler, so a
 render is deterministic for a fixed seed. In JIT variants the lights are visited by a symbolic

@@ -10,7 +10,10 @@ sequences ``sun`` and ``switch``) it
    (:func:`mi_tspenv.studies.experiment.mode_budgets`): ``frame``, ``tsp``'s count of each frame
    (the paper's protocol), and ``constant``, its mean over the sequence;
 2. renders every light set with ``manylights`` (``light_set_only``: every light, one shadow ray
-   each, no BSDF sampling) through pixel centres, and the two references:
+   each, no BSDF sampling) through pixel centres, as point lights (deterministic) or, with
+   ``light_extent="texel"``, as lights of one texel's extent (each light one of its four pixel
+   centres, drawn per sample: :mod:`~mi_tspenv.render.integrator`), every method at the same
+   ``spp`` and with the same sample numbers, and the two references:
    Mitsuba's ``envmap`` with ``direct`` at ``ref_spp`` samples per pixel (one seed for every
    frame) and one light per environment pixel;
 3. reports, per case, reference and run, the mean RMSE, E(t) (Eq. 9) and E(t) normalised by the
@@ -20,7 +23,9 @@ sequences ``sun`` and ``switch``) it
    most every baseline's in either mode.
 
 Images stay in memory (nothing is written but the results), so the study is small enough for a
-2-core machine: :data:`DEFAULT` takes about 10-15 minutes there when it is idle.
+2-core machine (per case, measured on Dec 23 under load: sampling 4-6 s of CPU time, the
+references and the light sets as point lights at 1 spp 37-46 s; the light sets alone as
+texel lights 11-13 s at 1 spp, 61-100 s at 16 spp).
 """
 
 from __future__ import annotations
@@ -65,6 +70,25 @@ STS_SWEEP = {**STS_BEFORE, **{f"sts-shape-{tau:g}": {"change": "shape", "tempora
 COLUMNS = ("case", "reference", "run", "method", "mode", "variant", "frames", "lights", "rmse",
            "E", "E_norm", "E_hot", "sts_cell_frames")
 FRAME_COLUMNS = ("case", "reference", "run", "frame", "lights", "rmse", "E", "E_norm")
+
+#: ``manylights``' light extents the study renders light sets with.
+LIGHT_EXTENTS = ("point", "texel")
+#: The default light extent and samples per pixel of the light-set renders: texel lights at
+#: 16 spp for every method. Measured on Dec 23 (main a29aec6 with this option) by
+#: ``python scripts/coherence_study.py --cases room-reading_room,sunsky-spheres,museum-0.5deg,
+#: museum-2deg,hall-0.5deg,hall-2deg --light-extent point --spp 1`` and the same with
+#: ``--light-extent texel --spp 16`` (and ``--spp 1``, ``4``): against one light per pixel,
+#: in that order of cases, tsp's E(t) falls on every case from point lights to texel lights
+#: at 16 spp (0.0107 -> 0.0058, 0.0098 -> 0.0082, 0.00060 -> 0.00047, 0.00150 -> 0.00107,
+#: 0.00116 -> 0.00090, 0.00383 -> 0.00263) and so does its RMSE (0.055 -> 0.036,
+#: 0.033 -> 0.028, 0.0150 -> 0.0105, 0.0111 -> 0.0087, 0.0232 -> 0.0174, 0.0264 -> 0.0195),
+#: while the baselines at pixel centres render the same (hsw's lights are not at pixel
+#: centres and change a little); the targets met (both references) go from 6 of 36 to 22 of
+#: 36 (E(t) 0 -> 6 of 12). At 1 spp texel lights dither between their taps and E(t) rises on
+#: every case (5 of 36 met), at 4 spp 13 of 36: the extent pays with a few samples per pixel,
+#: hence 16. Point lights draw no numbers: their images are the same at every spp.
+DEFAULT_LIGHT_EXTENT = "texel"
+DEFAULT_SPP = 16
 
 
 @dataclass(frozen=True)
@@ -130,6 +154,14 @@ class CoherenceConfig:
     tsp_variants
         Other ``tsp`` settings, name -> parameters, run with their own counts and reported
         outside the targets.
+    light_extent
+        ``manylights``' ``light_extent`` for every light-set run: ``point`` or ``texel``.
+    spp
+        Samples per pixel of every light-set run (one seed for every frame).
+    sampler
+        Mitsuba sampler of their sample numbers (``texel`` draws one per light and sample;
+        ``multijitter`` stratifies them over a pixel's samples). Point lights draw none: their
+        images are the same at every ``spp`` and with every sampler.
     """
 
     cases: tuple[Case, ...]
@@ -141,6 +173,9 @@ class CoherenceConfig:
     paper: bool = True
     sts_variants: dict = field(default_factory=lambda: dict(STS_BEFORE))
     tsp_variants: dict = field(default_factory=lambda: dict(TSP_VARIANTS))
+    light_extent: str = DEFAULT_LIGHT_EXTENT
+    spp: int = DEFAULT_SPP
+    sampler: str = "multijitter"
 
 
 def _log(msg: str) -> None:
@@ -233,6 +268,22 @@ def cell_frames(results: Sequence) -> float | None:
 # --------------------------------------------------------------------------------------------
 
 
+
+
+def light_kind(light_extent: str) -> str:
+    """The :data:`~mi_tspenv.studies.experiment.KINDS` scene of a light extent.
+
+    Raises
+    ------
+    ValueError
+        For an extent not in :data:`LIGHT_EXTENTS`.
+    """
+    if light_extent not in LIGHT_EXTENTS:
+        raise ValueError(f"light_extent: unknown {light_extent!r} (choose from "
+                         f"{', '.join(LIGHT_EXTENTS)})")
+    return "lights" if light_extent == "point" else "texel"
+
+
 def render_case(case: Case, frames: Sequence[np.ndarray], runs: dict[str, dict],
                 cfg: CoherenceConfig, log: Callable[[str], None] = _log
                 ) -> tuple[dict[str, list[np.ndarray]], dict[str, list[np.ndarray]]]:
@@ -246,11 +297,12 @@ def render_case(case: Case, frames: Sequence[np.ndarray], runs: dict[str, dict],
     images: dict[str, list[np.ndarray]] = {}
     refs: dict[str, list[np.ndarray]] = {}
     scenes = StudyScenes(scene_path(case.scene), "flame", scfg)
+    kind = light_kind(cfg.light_extent)
     try:
         for name, run in runs.items():
             t0 = time.perf_counter()
-            images[name] = [scenes.render("lights", t, frames[t], run["results"][t])[0]
-                            for t in range(n)]
+            images[name] = [scenes.render(kind, t, frames[t], run["results"][t], cfg.spp, 0,
+                                          cfg.sampler)[0] for t in range(n)]
             log(f"{case.name}: {name} ({time.perf_counter() - t0:.1f} s)")
         refs["pixels"] = [scenes.render("lights", t, frames[t], pixel_lights(frames[t]))[0]
                           for t in range(n)]
@@ -460,10 +512,23 @@ ROOM_NOTE = (
     "degree a frame, and STS's lights do not move (its cells stay put). No "
     "`hysteresis_contrast` closes the gap (0.5, 1, 2, 4, off: frames 13-23 at 0.0250, 0.0250, "
     "0.0226, 0.0210, 0.0188, STS 0.0059): it is the lights' direction on compact bright "
-    "sources, not that remedy's threshold. The renders are deterministic (`light_set_only`): "
+    "sources, not that remedy's threshold. The renders (point lights) are deterministic "
+    "(`light_set_only`): "
     "noise is not a cause.",
     "",
 )
+
+
+def extent_line(cfg: dict) -> str:
+    """The set-up's words for the light extent and samples of the light-set renders."""
+    extent, spp = cfg.get("light_extent", "point"), int(cfg.get("spp", 1))
+    if extent == "point":
+        return f"as point lights (`light_extent` `point`: deterministic), {spp} spp."
+    return (f"as lights of one texel's extent (`light_extent` `texel`: each light shines from "
+            f"one of the four pixel centres around it, drawn with their bilinear weights per "
+            f"sample), {spp} spp of `{cfg.get('sampler', 'multijitter')}`, one seed for every "
+            "frame, every method with the same sample numbers (a light at a pixel centre, every "
+            "baseline's, renders as a point light).")
 
 
 def markdown(summary: dict) -> str:
@@ -486,7 +551,7 @@ def markdown(summary: dict) -> str:
         f"- {cfg['n_frames']} frames per case, film {cfg['film'][0]}x{cfg['film'][1]}, "
         f"environment {cfg['env_res'][0]}x{cfg['env_res'][1]}; light sets rendered with "
         "`manylights` with `light_set_only` (every light, one shadow ray each, no BSDF "
-        "sampling: deterministic) through pixel centres.",
+        "sampling) through pixel centres, " + extent_line(cfg),
         "- Budgets: `tsp` and `tsp (paper)` choose their own counts; every baseline runs with "
         "tsp's count of each frame (`frame`, the paper's protocol) and with a constant count, "
         "tsp's mean over the sequence (`constant`). A baseline's better mode is taken per "

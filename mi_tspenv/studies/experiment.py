@@ -343,15 +343,19 @@ def pixel_lights(frame: np.ndarray, block: int = 1) -> FrameLights:
 # Rendering
 # --------------------------------------------------------------------------------------------
 
-#: The three scenes of a (sequence, scene) pair: ``kind -> (method, mode, integrator, its
+#: The scenes of a (sequence, scene) pair: ``kind -> (method, mode, integrator, its
 #: properties)``. Light sets alone (``light_set_only``: every light, one shadow ray each, no
 #: BSDF sampling mixed in on glossy lobes), deterministic, as the paper's protocol compares
-#: them; ``tsp`` in ``strata`` mode and Mitsuba's ``envmap`` with ``direct``.
+#: them (``texel``: the same with ``manylights``' ``light_extent="texel"``, each light one tap
+#: of its four pixel centres drawn per sample); ``tsp`` in ``strata`` mode and Mitsuba's
+#: ``envmap`` with ``direct``.
 KINDS = {"lights": ("tsp", "lights", "manylights", {"light_set_only": True}),
+         "texel": ("tsp", "lights", "manylights",
+                   {"light_set_only": True, "light_extent": "texel"}),
          "strata": ("tsp", "strata", "direct", {}),
          "envmap": ("envmap", None, "direct", {})}
 #: Samples per pixel of the untimed first render of each kind (the JIT compiles there).
-WARM_SPP = {"lights": 1, "strata": 4, "envmap": 4}
+WARM_SPP = {"lights": 1, "texel": 1, "strata": 4, "envmap": 4}
 
 
 class StudyScenes:
