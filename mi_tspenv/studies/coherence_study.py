@@ -528,7 +528,7 @@ def extent_line(cfg: dict) -> str:
             f"one of the four pixel centres around it, drawn with their bilinear weights per "
             f"sample), {spp} spp of `{cfg.get('sampler', 'multijitter')}`, one seed for every "
             "frame, every method with the same sample numbers (a light at a pixel centre, every "
-            "baseline's, renders as a point light).")
+            "baseline's but hsw's, renders as a point light).")
 
 
 def markdown(summary: dict) -> str:
