@@ -28,7 +28,10 @@ def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, hei
     ``(1 - hysteresis)`` times the distance to its own -- ``(1 - free_hysteresis)`` for a
     pixel whose colour term to its own label, ``|f - f_own|^2 inv_m2``, exceeds ``contrast``
     (inf: never); all moves of an iteration are decided on the labels before it. Stops early
-    when no pixel is on a boundary or none moves.
+    when no pixel is on a boundary or none moves. After the first iteration a pixel none of
+    whose 5 labels changed pixels in the last one is not looked at again: its labels are the
+    same and so are their centres, so it stays, as it did (had it moved, its label would have
+    changed pixels).
 
     Returns
     -------
@@ -96,6 +99,9 @@ def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, hei
                 if cand[1] == own and cand[2] == own and cand[3] == own and cand[4] == own:
                     continue
                 n_boundary += 1
+                if it > 0 and not (dirty[own] or dirty[cand[1]] or dirty[cand[2]]
+                                   or dirty[cand[3]] or dirty[cand[4]]):
+                    continue  # the same labels and centres as last time: it stays again
                 best_d = 0.0
                 best_l = own
                 d0 = 0.0
