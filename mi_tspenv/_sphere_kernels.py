@@ -93,46 +93,55 @@ def sphere_components(lab: np.ndarray) -> tuple[np.ndarray, int]:
 @njit(cache=True)
 def label_pair_keys(lab: np.ndarray, n: int) -> np.ndarray:
     """Keys ``lo * n + hi`` of the pairs of different labels that touch on the sphere, sorted
-    and unique (neighbours as in :func:`sphere_components`; labels ``0 .. n-1``)."""
+    and unique (neighbours as in :func:`sphere_components`; labels ``0 .. n-1``): one pass over
+    the pixels, each with its east (the seam included) and south neighbour, then the pixels
+    across the poles."""
     h, w = lab.shape
     flat = lab.ravel()
     half = w // 2
     dense = n <= 2048
     seen = np.zeros(n * n if dense else 1, np.bool_)
-    keys = np.empty(64, np.int64)
+    keys = np.empty(2 * h * w + w, np.int64)  # at most one key per pixel pair
     m = 0
-    last = -1
-    for k in range(4):
-        if k == 0:  # east, the seam included
-            rows, cols, step = h, w, 1
-        elif k == 1:  # south
-            rows, cols, step = h - 1, w, w
-        else:  # across the north (k == 2) and the south (k == 3) pole
-            rows, cols, step = 1, half, half
-        for r in range(rows):
-            base = (h - 1) * w if k == 3 else r * w
-            for c in range(cols):
-                i = base + c
-                j = i + step
-                if k == 0 and c == w - 1:
-                    j = base
-                a, b = flat[i], flat[j]
-                if a == b:
-                    continue
+    for r in range(h):
+        row = r * w
+        south = r + 1 < h
+        prev_e = -1  # the last key met eastwards and southwards: runs repeat them
+        prev_s = -1
+        for c in range(w):
+            i = row + c
+            a = flat[i]
+            b = flat[i + 1] if c + 1 < w else flat[row]
+            if a != b:
                 key = min(a, b) * n + max(a, b)
-                if key == last:
-                    continue
-                last = key
-                if dense:
-                    if seen[key]:
-                        continue
-                    seen[key] = True
-                if m == keys.size:
-                    grown = np.empty(2 * m, np.int64)
-                    grown[:m] = keys
-                    keys = grown
-                keys[m] = key
-                m += 1
+                if key != prev_e:
+                    prev_e = key
+                    if not dense or not seen[key]:
+                        if dense:
+                            seen[key] = True
+                        keys[m] = key
+                        m += 1
+            if south:
+                b = flat[i + w]
+                if a != b:
+                    key = min(a, b) * n + max(a, b)
+                    if key != prev_s:
+                        prev_s = key
+                        if not dense or not seen[key]:
+                            if dense:
+                                seen[key] = True
+                            keys[m] = key
+                            m += 1
+    for base in (0, (h - 1) * w):  # across the north and the south pole
+        for c in range(half):
+            a, b = flat[base + c], flat[base + c + half]
+            if a != b:
+                key = min(a, b) * n + max(a, b)
+                if not dense or not seen[key]:
+                    if dense:
+                        seen[key] = True
+                    keys[m] = key
+                    m += 1
     return np.unique(keys[:m])
 
 
