@@ -332,6 +332,22 @@ def test_superpixels_are_connected_and_persist():
     assert np.isin(b.ids, a.ids).mean() > 0.95
 
 
+def test_the_adjacency_the_superpixels_hand_on_is_that_of_their_labels():
+    # Superpixels.adjacency (what the strata take instead of computing it again) must be the
+    # label adjacency of the labels returned, on frames that retired superpixels (the pairs
+    # brought up to date) as on the others
+    from mi_tspenv.sphere import label_adjacency
+
+    sp = TemporalSuperpixels()
+    given = {True: 0, False: 0}
+    for t in range(8):
+        s = sp.step(turned(real_map("museum.exr", (128, 64)), 2.0 * t))
+        if s.adjacency is not None:
+            given[s.deaths > 0] += 1
+            np.testing.assert_array_equal(s.adjacency, label_adjacency(s.labels))
+    assert given[True] > 0 and given[False] > 0
+
+
 def strata_of_scaled_frames(scales, relit=(), **params):
     """Strata of one real map's superpixels, the map scaled by each of ``scales`` in turn
     (the frames whose indices are in ``relit`` passed to ``build_strata`` as relit)."""

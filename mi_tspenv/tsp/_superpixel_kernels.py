@@ -176,6 +176,49 @@ def fill_unlabelled(lab: np.ndarray, nb: np.ndarray, group: np.ndarray, use_grou
 
 
 @njit(cache=True)
+def adjacency_after_fill(pairs: np.ndarray, is_dead: np.ndarray, lab: np.ndarray,
+                         pix: np.ndarray, height: int) -> np.ndarray:
+    """The label adjacency (:func:`mi_tspenv.sphere.label_adjacency`, ``(K, 2)`` sorted pairs
+    ``a < b``) of the flat map ``lab`` whose pixels ``pix`` were relabelled (the pixels of the
+    labels ``is_dead``, handed to their neighbours), from ``pairs``, the adjacency before:
+    the pairs of two labels that kept their pixels are those of their unchanged pixels, and
+    every other pair touches a pixel of ``pix``, whose 4 neighbours on the sphere are looked
+    at (the seam and the poles as there)."""
+    n = is_dead.size
+    w = 2 * height
+    half = w // 2
+    keys = np.empty(pairs.shape[0] + 4 * pix.size, np.int64)
+    m = 0
+    for t in range(pairs.shape[0]):
+        a, b = pairs[t, 0], pairs[t, 1]
+        if not (is_dead[a] or is_dead[b]):
+            keys[m] = a * n + b
+            m += 1
+    for i in pix:
+        r, c = i // w, i % w
+        a = lab[i]
+        for d in range(4):
+            if d == 0:
+                j = r * w + (c + 1) % w
+            elif d == 1:
+                j = r * w + (c - 1) % w
+            elif d == 2:
+                j = (r + 1) * w + c if r + 1 < height else r * w + (c + half) % w
+            else:
+                j = (r - 1) * w + c if r > 0 else r * w + (c + half) % w
+            b = lab[j]
+            if a != b:
+                keys[m] = min(a, b) * n + max(a, b)
+                m += 1
+    u = np.unique(keys[:m])
+    out = np.empty((u.size, 2), np.int64)
+    for t in range(u.size):
+        out[t, 0] = u[t] // n
+        out[t, 1] = u[t] % n
+    return out
+
+
+@njit(cache=True)
 def first_argmax(score: np.ndarray, lab: np.ndarray, n: int) -> np.ndarray:
     """For each label ``0 .. n-1``, the first pixel (lowest index) of highest ``score``; -1 for
     a label with no pixel."""

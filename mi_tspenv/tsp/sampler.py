@@ -160,7 +160,7 @@ class TSPSampler:
         else:
             strata, self.state = build_strata(lum, sa_pix, sp.labels, sp.ids, self.state,
                                               params, self._new_id, sp.reseeded > 0,
-                                              self.superpixels.last_flow)
+                                              self.superpixels.last_flow, sp.adjacency)
             t2 = time.perf_counter()
             sub, win = params.subpixel_directions, params.direction_window
 

@@ -363,14 +363,17 @@ class _Regions:
         """Log mean intensity of regions, the quantity Eq. 5 compares."""
         return np.log1p(self.lum[r] / np.maximum(self.sa[r], 1e-300) / self.mean_lum)
 
-    def neighbours(self) -> tuple[np.ndarray, np.ndarray]:
+    def neighbours(self, pairs: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Neighbours of every region, seam- and pole-aware, as lists
         (:func:`~mi_tspenv.tsp._strata_kernels.neighbour_lists`: region ``x``'s are
-        ``nbrs[offs[x]:offs[x + 1]]``, increasing)."""
+        ``nbrs[offs[x]:offs[x + 1]]``, increasing); ``pairs``: the
+        :func:`~mi_tspenv.sphere.label_adjacency` of the region map, when known."""
         from ._strata_kernels import neighbour_lists
 
-        h = int(np.sqrt(self.rl.size / 2))
-        return neighbour_lists(label_adjacency(self.rl.reshape(h, 2 * h)), self.sp.size)
+        if pairs is None:
+            h = int(np.sqrt(self.rl.size / 2))
+            pairs = label_adjacency(self.rl.reshape(h, 2 * h))
+        return neighbour_lists(pairs, self.sp.size)
 
     def adjacency(self) -> list[set[int]]:
         """Neighbour sets of every region, seam- and pole-aware. Each set is filled in
@@ -653,6 +656,7 @@ def build_strata(
     new_id,
     relit: bool = False,
     flow: np.ndarray | None = None,
+    adjacency: np.ndarray | None = None,
 ) -> tuple[Strata, StrataState]:
     """Strata of one frame from its superpixels and the previous frame's state.
 
@@ -678,6 +682,10 @@ def build_strata(
     flow
         ``(H, W, 2)`` backward flow the superpixels were carried with from the previous frame
         (None: none, the pixels stay put); carries the previous cut for ``stable_recut``.
+    adjacency
+        :func:`~mi_tspenv.sphere.label_adjacency` of ``sp_labels``, when known
+        (:attr:`Superpixels.adjacency <mi_tspenv.tsp.superpixels.Superpixels>`; None: computed
+        here when needed).
 
     Returns
     -------
@@ -702,8 +710,8 @@ def build_strata(
     get = state.singles.get
     reg.pid[:] = [get(s, -1) for s in sp_ids.tolist()]
     t0 = time.perf_counter()
-    n_mapped = (_map_groups(reg, state, gamma_prev, sp_ids, params) if params.map_merged
-                else 0)
+    n_mapped = (_map_groups(reg, state, gamma_prev, sp_ids, params, adjacency)
+                if params.map_merged else 0)
 
     def seeds_of(rs: list[int]) -> list[tuple]:
         """Previous parts of each region's superpixel, moved with it: ids and centroids, or
@@ -852,19 +860,21 @@ def _unique_ids(pid: np.ndarray, sa: np.ndarray, new_id) -> np.ndarray:
 
 
 def _map_groups(reg: _Regions, state: StrataState, gamma_prev: float | None,
-                sp_ids: np.ndarray, params: StrataParams) -> int:
+                sp_ids: np.ndarray, params: StrataParams,
+                pairs: np.ndarray | None = None) -> int:
     """Merge again, on this frame, the superpixels merged together on the previous frame.
 
     Each group, in the order of ``state.groups``, merges the largest connected set of its
     superpixels present on this frame that are candidates (Eq. 8, not merged yet), when of
     two or more (:func:`~mi_tspenv.tsp._strata_kernels.map_groups`). The adjacency is that of
     the superpixels before any merge: two candidates are never merged ones, and merging
-    others changes no edge between them."""
+    others changes no edge between them. ``pairs``: the label adjacency of the superpixels,
+    when known."""
     if not state.groups:
         return 0
     from ._strata_kernels import largest_part, map_groups, merge_part
 
-    offs, nbrs = reg.neighbours()
+    offs, nbrs = reg.neighbours(pairs)
     redirect = np.arange(reg.sp.size)
     gamma_prev = gamma_prev if gamma_prev is not None else np.inf
     gids = np.fromiter(state.groups, np.int64, len(state.groups))

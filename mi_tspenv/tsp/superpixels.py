@@ -222,6 +222,10 @@ class Superpixels:
         Superpixels born and retired at this frame.
     reseeded
         Superpixels seeded afresh at this frame by a local re-seed (``reseed_local``).
+    adjacency
+        :func:`~mi_tspenv.sphere.label_adjacency` of ``labels`` when the step computed it (to
+        find the superpixels to retire; brought up to date after the retirement), else None:
+        the strata take it instead of computing it again.
     """
 
     labels: np.ndarray
@@ -229,6 +233,7 @@ class Superpixels:
     births: int = 0
     deaths: int = 0
     reseeded: int = 0
+    adjacency: np.ndarray | None = None
 
 
 def fibonacci_directions(n: int) -> np.ndarray:
@@ -395,8 +400,12 @@ class TemporalSuperpixels:
         sa_pix = flat_solid_angles(h)
         wq = sa_pix * q
         lab, ids, births = self._give_birth(lab, ids, h, q, wq)
-        lab, ids, deaths = self._retire(lab, ids, h, q, wq)
+        lab, ids, deaths, pairs = self._retire(lab, ids, h, q, wq)
         used, lab = unique_inverse(lab)
+        if pairs is not None and used.size < ids.size:  # renumbered: so are the pairs
+            index = np.full(ids.size, -1, np.int64)
+            index[used] = np.arange(used.size)
+            pairs = index[pairs]  # in order: the new numbers keep the order of the old
         ids = ids[used]
         self._prev_frame, self._prev_lum = frame, lum
         self._prev_ids_map = ids[lab].reshape(h, 2 * h)
@@ -405,7 +414,7 @@ class TemporalSuperpixels:
         self._q_mean = dict(zip(ids.tolist(), q_mean.tolist(), strict=True))
         self.timings_ms = {"flow": (t1 - t0) * 1e3, "refine": (time.perf_counter() - t1) * 1e3}
         return Superpixels(lab.reshape(h, 2 * h).astype(np.int32), ids, births, deaths,
-                           n_local)
+                           n_local, pairs)
 
     # -- stages ------------------------------------------------------------------------------
 
@@ -480,13 +489,15 @@ class TemporalSuperpixels:
         """Retire superpixels shrunk below ``death_fraction`` of the target solid angle, unless
         they stand out from their surroundings (a small bright light keeps its superpixel).
 
-        ``wq`` is ``q`` times the pixel solid angles."""
-        from ._superpixel_kernels import region_sums
+        ``wq`` is ``q`` times the pixel solid angles. Returns the labels, ids, the number
+        retired and the label adjacency of the labels returned when it was computed (None
+        when not)."""
+        from ._superpixel_kernels import adjacency_after_fill, region_sums
 
         wq_sum, sa, _ = region_sums(lab, wq, flat_solid_angles(height), ids.size)
         small = np.flatnonzero(sa < self.params.death_fraction * self._target_sa())
         if small.size == 0 or small.size == ids.size:
-            return lab, ids, 0
+            return lab, ids, 0, None
         q_mean = wq_sum / np.maximum(sa, 1e-300)
         pairs = label_adjacency(lab.reshape(height, 2 * height))
         # both directions of every pair, summed in this order (as numpy.add.at over the
@@ -498,12 +509,14 @@ class TemporalSuperpixels:
         contrast = np.abs(q_mean - around / np.maximum(weight, 1e-300))
         dead = small[contrast[small] < 0.5 * self.params.birth_contrast]
         if dead.size == 0:
-            return lab, ids, 0
+            return lab, ids, 0, pairs
         is_dead = np.zeros(ids.size, dtype=bool)
         is_dead[dead] = True
-        lab[is_dead[lab]] = -1
+        gone = np.flatnonzero(is_dead[lab])
+        lab[gone] = -1
         fill_unlabelled(lab, neighbour_indices(height))
-        return lab, ids, int(dead.size)
+        return (lab, ids, int(dead.size),
+                adjacency_after_fill(pairs, is_dead, lab, gone, height))
 
     def _give_birth(self, lab: np.ndarray, ids: np.ndarray, height: int, q: np.ndarray,
                     wq: np.ndarray):
