@@ -417,6 +417,24 @@ def test_region_sums_mismatch_rows_and_u8():
                                   np.clip(v * 91.3, 0, 255).astype(np.uint8))
 
 
+def test_median_of_two_equals_numpy_median():
+    # the tone map's reference level: numpy.median of two frames' luminances, bit for bit,
+    # through the sampled candidates and through the fallback (a sample that misleads: every
+    # sampled value far above the others)
+    rng = np.random.default_rng(21)
+    cases = [(np.array([3.0]), np.array([1.0])), (np.array([2.0]), np.array([5.0, 1.0])),
+             (np.zeros(7), np.ones(6))]
+    for _ in range(300):
+        n1, n2 = rng.integers(1, 5000, 2)
+        cases.append((rng.integers(0, rng.integers(1, 40), n1).astype(float),  # ties
+                      np.exp(rng.normal(0, 4, n2))))
+    x = rng.random(40000)
+    x[:: 40009 // 2048] = 1e6  # the values sampled (every 19th of the 40009) all outliers
+    cases.append((x, rng.random(9)))
+    for a, b in cases:
+        assert fk.median_of_two(a, b) == np.median(np.concatenate([a, b]))
+
+
 def ref_window_share(lab: np.ndarray, radius: int) -> np.ndarray:
     h, w = lab.shape
     same = np.zeros((h, w))

@@ -77,3 +77,85 @@ def pulled_difference(prev: np.ndarray, cur: np.ndarray, flow: np.ndarray) -> np
         for c in range(w):
             out[r, c] = np.int64(cur[r, c]) - np.int64(src[_source(r, c, flow, h, w)])
     return out
+
+
+@njit(cache=True)
+def _select(a: np.ndarray, k: int) -> float:
+    """The ``k``-th smallest value of ``a`` (Hoare's quickselect, median-of-3 pivots); ``a`` is
+    reordered in place: ``a[:k]`` at or below it, ``a[k + 1:]`` at or above it."""
+    lo, hi = 0, a.size - 1
+    while hi > lo:
+        x, y, z = a[lo], a[(lo + hi) >> 1], a[hi]
+        piv = max(min(x, y), min(max(x, y), z))
+        i, j = lo, hi
+        while i <= j:
+            while a[i] < piv:
+                i += 1
+            while a[j] > piv:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            return a[k]
+    return a[k]
+
+
+@njit(cache=True)
+def _middle(a: np.ndarray, k: int, even: bool) -> float:
+    """``numpy.median`` of values whose middle ones are ``a``'s ``k``-th smallest (and, when
+    ``even``, its ``(k-1)``-th: their mean), ``a`` reordered."""
+    hi = _select(a, k)
+    if not even:
+        return hi
+    lo = a[0]
+    for i in range(1, k):
+        if a[i] > lo:
+            lo = a[i]
+    return (lo + hi) / 2.0
+
+
+@njit(cache=True)
+def median_of_two(x: np.ndarray, y: np.ndarray) -> float:
+    """``numpy.median(numpy.concatenate([x, y]))`` of two non-empty 1-D float64 arrays of
+    finite values, bit for bit: the middle values are found among those between two values
+    of a regular sample (about 2,000 values) around the middle rank, counted in one pass, and
+    among all values when the sample put them outside."""
+    n = x.size + y.size
+    k = n // 2
+    even = n % 2 == 0
+    step = max(n // 2048, 1)
+    sample = np.empty((x.size + step - 1) // step + (y.size + step - 1) // step)
+    m = 0
+    for i in range(0, x.size, step):
+        sample[m] = x[i]
+        m += 1
+    for i in range(0, y.size, step):
+        sample[m] = y[i]
+        m += 1
+    at = int(k / n * m)
+    margin = int(2.5 * np.sqrt(m)) + 1
+    r_lo, r_hi = max(at - margin, 0), min(at + margin, m - 1)
+    p_lo = _select(sample, r_lo)  # the sample's values above it now after it
+    p_hi = _select(sample[r_lo:], r_hi - r_lo)
+    below = 0
+    cand = np.empty(n + 1)
+    c = 0
+    for v in x:  # without branches: the comparisons are coin flips near the middle
+        below += v < p_lo
+        cand[c] = v
+        c += (v >= p_lo) & (v <= p_hi)
+    for v in y:
+        below += v < p_lo
+        cand[c] = v
+        c += (v >= p_lo) & (v <= p_hi)
+    if below <= k - (1 if even else 0) and k < below + c:  # both middle values in cand
+        return _middle(cand[:c], k - below, even)
+    cand[: x.size] = x
+    cand[x.size : n] = y
+    return _middle(cand[:n], k, even)

@@ -31,11 +31,13 @@ def tone_map_pair(prev: np.ndarray, cur: np.ndarray,
     itself did not change. ``luminances``: the frames' ``(H, W)`` luminance, when already
     computed.
     """
+    from ._flow_kernels import median_of_two, scale_to_u8
+
     lp, lc = luminances if luminances is not None else (luminance(prev), luminance(cur))
-    ref = max(float(np.median(np.concatenate([lp.ravel(), lc.ravel()]))), 1e-8)
+    # numpy.median of both frames' luminances, bit for bit
+    ref = max(float(median_of_two(lp.ravel(), lc.ravel())), 1e-8)
     top = np.log1p(max(float(lp.max()), float(lc.max())) / ref)
     scale = 255.0 / max(top, 1e-6)
-    from ._flow_kernels import scale_to_u8
 
     def enc(lum: np.ndarray) -> np.ndarray:
         level = np.divide(lum, ref)
