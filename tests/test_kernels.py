@@ -417,6 +417,18 @@ def test_region_sums_mismatch_rows_and_u8():
                                   np.clip(v * 91.3, 0, 255).astype(np.uint8))
 
 
+def test_zero_still_equals_numpy_where():
+    rng = np.random.default_rng(23)
+    flow = (rng.normal(size=(16, 32, 2)) * 0.8).astype(np.float32)
+    carry = flow - np.rint(flow)  # signed zeros and halves included
+    moving = np.hypot(flow[..., 0], flow[..., 1]) >= 0.6
+    assert moving.any() and not moving.all()
+    ref = np.where(moving[..., None], carry, 0.0)
+    spk.zero_still(carry, moving)
+    assert carry.dtype == ref.dtype
+    np.testing.assert_array_equal(carry.view(np.uint32), ref.view(np.uint32))
+
+
 def test_median_of_two_equals_numpy_median():
     # the tone map's reference level: numpy.median of two frames' luminances, bit for bit,
     # through the sampled candidates and through the fallback (a sample that misleads: every

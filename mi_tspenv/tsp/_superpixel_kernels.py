@@ -219,6 +219,18 @@ def adjacency_after_fill(pairs: np.ndarray, is_dead: np.ndarray, lab: np.ndarray
 
 
 @njit(cache=True)
+def zero_still(carry: np.ndarray, moving: np.ndarray) -> None:
+    """``carry[~moving] = 0.0`` of an ``(H, W, 2)`` array and an ``(H, W)`` mask, in place
+    (what ``numpy.where(moving[..., None], carry, 0.0)`` gives, without numpy's broadcast)."""
+    c = carry.reshape(-1, 2)
+    m = moving.ravel()
+    for i in range(m.size):
+        if not m[i]:
+            c[i, 0] = 0.0
+            c[i, 1] = 0.0
+
+
+@njit(cache=True)
 def first_argmax(score: np.ndarray, lab: np.ndarray, n: int) -> np.ndarray:
     """For each label ``0 .. n-1``, the first pixel (lowest index) of highest ``score``; -1 for
     a label with no pixel."""

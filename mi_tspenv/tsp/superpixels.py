@@ -339,7 +339,7 @@ class TemporalSuperpixels:
         ``lum``, the ``(H, W)`` luminance of the frame, is computed when not given. Stage
         timings (ms) of the call are left in :attr:`timings_ms` (``flow``, ``refine``).
         """
-        from ._superpixel_kernels import region_sums
+        from ._superpixel_kernels import region_sums, zero_still
 
         h = frame.shape[0]
         self._k_eff = min(int(self.params.n_superpixels), 2 * h * h)
@@ -375,12 +375,12 @@ class TemporalSuperpixels:
                 moving = None
                 if self.params.subpixel_flow_min > 0:
                     moving = (np.hypot(flow[..., 0], flow[..., 1])
-                              >= self.params.subpixel_flow_min)[..., None]
+                              >= self.params.subpixel_flow_min)
                 if self._carry is not None:
                     flow = flow + self._carry
                 self._carry = flow - np.rint(flow)
-                if moving is not None:
-                    self._carry = np.where(moving, self._carry, 0.0)
+                if moving is not None:  # numpy.where(moving[..., None], carry, 0.0), in place
+                    zero_still(self._carry, moving)
             ids_map = warp_labels(self._prev_ids_map, flow).ravel()
             self.last_flow = flow
             n_iter = self.params.n_iter
