@@ -97,8 +97,10 @@ numbers, so beyond the first sample only in expectation). The default stays ``po
 deterministic (the paper's 1-spp protocol), and at 1 spp the dither of texel lights raises
 E(t) (on all six cases measured, while at 16 spp texel lights lower it on all six:
 :data:`mi_tspenv.studies.coherence_study.DEFAULT_LIGHT_EXTENT`, which the coherence study
-renders with). Cost: 0.95-1.1x the CPU time of point lights per frame on
-``scenes/spheres.xml`` (256x192, 16 spp, ``flame``: default and ``light_set_only``).
+renders with). Cost: 1.10x the CPU time of a render with point lights (1.03x with
+``light_set_only``; ``scenes/spheres.xml``, 256x192, 16 spp, ``flame``'s 44-53 ``tsp``
+lights, medians of 64 interleaved renders each on Dec 23, under load): a third packet gather
+per light and sample, the shadow ray and BSDF call as before.
 
 The film's pixel-sample positions and the BSDF samples come from the render's sampler, so a
 render is deterministic for a fixed seed. In JIT variants the lights are visited by a symbolic
