@@ -145,10 +145,15 @@ def test_lights_at_pixel_centres_render_exactly_as_point_lights(tmp_path, jit):
         texel.close()
 
 
-def test_texel_lights_converge_to_the_four_tap_blend(tmp_path, jit):
+@pytest.mark.parametrize("degrees", [0.0, 37.0])
+def test_texel_lights_converge_to_the_four_tap_blend(tmp_path, jit, degrees):
     """Over many samples a texel light renders as the bilinear blend of its four pixel-centre
-    point lights (the ``bilinear`` light model of ``studies/flicker.py``)."""
+    point lights (the ``bilinear`` light model of ``studies/flicker.py``), also with the
+    environment turned by ``to_world`` (the taps are the map's pixel centres, turned)."""
     point, texel = session(tmp_path, "point"), session(tmp_path, "texel")
+    for s in (point, texel):
+        s.params[f"{s.env_id}.to_world"] = mi.ScalarTransform4f().rotate([0, 1, 0], degrees)
+        s.params.update()
     frame = point.env.sequence[1]
     fl = subpixel_lights(frame)
     blend = render(point, 1, blend_lights(fl, frame.shape[0]))
