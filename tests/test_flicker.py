@@ -265,6 +265,42 @@ def test_subpixel_flow_min_carries_only_flows_of_at_least_that_length():
     assert _label_shift(0.8, subpixel_flow=True, subpixel_flow_min=0.6) == 8
 
 
+def test_flow_gate_lets_content_that_moves_carry_its_labels():
+    assert SuperpixelParams().flow_gate == 0.5 and SuperpixelParams().flow_gate_min == 1.0
+    # a texture turning 1.2 pixels a frame: the flow explains the change, the labels follow it
+    assert _label_shift(1.2, subpixel_flow=True) == 12
+    assert _label_shift(1.2, subpixel_flow=True, flow_gate=None) == 12
+
+
+def _sky_label_changes(**params) -> list[float]:
+    """Per frame, the fraction of the pixels of ``sunsky`` (128x64, frames 2-7 of 24) whose
+    superpixel changed: the sky's brightness follows the sun, but no content in it moves."""
+    seq = mi_tspenv.load_sequence("sunsky", (128, 64), n_frames=24)
+    tsp = TemporalSuperpixels(SuperpixelParams(**params))
+    prev, out = None, []
+    for t in range(2, 8):
+        sp = tsp.step(np.asarray(seq[t]))
+        m = sp.ids[sp.labels]
+        if prev is not None:
+            out.append(float((m != prev).mean()))
+        prev = m
+    return out
+
+
+def test_flow_gate_holds_labels_where_the_flow_does_not_explain_the_change():
+    # DIS finds pixels of flow on the smooth sky; followed, the superpixels slide across it
+    assert min(_sky_label_changes(flow_gate=None)) > 0.3
+    # gated (the flow explains a small part of the change), only the refinement moves them
+    assert max(_sky_label_changes()) < 0.05
+
+
+def test_flow_gate_is_validated():
+    with pytest.raises(ValueError, match="flow_gate"):
+        SuperpixelParams(flow_gate=-0.1)
+    with pytest.raises(ValueError, match="flow_gate_min"):
+        SuperpixelParams(flow_gate_min=-1.0)
+
+
 def test_mean_and_anchor_kernel_matches_numpy():
     from mi_tspenv._light_kernels import mean_and_anchor
     from mi_tspenv.sphere import LUMINANCE, flat_solid_angles

@@ -219,14 +219,19 @@ def test_a_slowly_turning_real_map_keeps_most_ids():
 def test_the_count_does_not_run_away_at_dawn():
     # The sky brightening from night: literal Alg. 2 (steady_split=False) cascades towards a
     # stratum per pixel on these frames; the steady split mean keeps the count near its start.
+    # Measured with the superpixels following the flow everywhere (flow_gate=None): the flow
+    # gate alone holds most of the cascade off (literal: 250 -> 290 over these frames, against
+    # 250 -> 2202 without it), since the sliding superpixels are what kept re-cutting the sky.
     seq = mi_tspenv.load_sequence("sunsky", (256, 128), n_frames=120)
     frames = [seq[t] for t in range(5)]
     counts = {}
     for steady in (True, False):
-        _, results = run(frames, steady_split=steady, track_splits=False)
+        _, results = run(frames, steady_split=steady, track_splits=False, flow_gate=None)
         counts[steady] = [len(r.lights) for r in results]
     assert max(counts[True]) <= 1.5 * counts[True][0]
     assert max(counts[False]) > 5 * max(counts[True])  # the cascade it prevents is real
+    _, results = run(frames, steady_split=True, track_splits=False)  # with the flow gate
+    assert max(len(r.lights) for r in results) <= 1.5 * len(results[0].lights)
 
 
 def test_tracked_parts_keep_the_count_steady_on_a_flickering_fire():
@@ -422,13 +427,15 @@ def test_switch_count_swings_less_with_relit_merge_base():
 def test_steady_merge_holds_the_count_on_a_smooth_sky():
     # the sky over a day at 128x64: with the paper's Eq. 3 base (the previous frame's final
     # mean) every frame merges at a higher threshold than the last and the count ratchets down;
-    # the steady base (the default) and a floor of 3 % a frame hold it
+    # the steady base (the default) and a floor of 3 % a frame hold it. Measured with the
+    # superpixels following the flow everywhere (flow_gate=None); with the flow gate the
+    # paper's base ratchets less (356 -> 192 lights over these frames, against 331 -> 80)
     seq = mi_tspenv.load_sequence("sunsky", (128, 64), n_frames=30)
     frames = [seq[t] for t in range(16)]
     counts = {}
     for name, params in (("paper", {"steady_merge": False}), ("steady", {}),
                          ("floor", {"steady_merge": False, "max_count_drop": 0.03})):
-        _, results = run(frames, **params)
+        _, results = run(frames, flow_gate=None, **params)
         counts[name] = np.array([len(r.lights) for r in results])
     assert counts["paper"][-1] < 0.3 * counts["paper"].max()
     assert counts["steady"][-1] >= 0.6 * counts["steady"].max()

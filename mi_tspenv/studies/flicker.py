@@ -328,7 +328,8 @@ RUNS: dict[str, tuple[str, dict, str]] = {
     "tsp": ("tsp", {}, "own"),
     "tsp-before": ("tsp", {"subpixel_directions": False, "track_hysteresis": None,
                             "steady_generators": False, "subpixel_flow": False,
-                            "steady_merge": False, "reseed_local": None}, "own"),
+                            "steady_merge": False, "reseed_local": None,
+                            "flow_gate": None}, "own"),
     "tsp-paper": ("tsp", {"preset": "paper"}, "own"),
     "q2tree": ("q2tree", {}, "tsp"),
     "q2tree-const": ("q2tree", {}, "mean"),
@@ -574,8 +575,8 @@ def markdown(results: dict[str, dict[str, list[dict]]], command: str = "",
              "values: `flicker.csv`.", "",
              "Runs: `tsp` is the default sampler (every measured flicker remedy on), "
              "`tsp-before` the same with the remedies off (`subpixel_directions=False, "
-             "track_hysteresis=None, steady_generators=False, steady_merge=False, "
-             "reseed_local=None`: bit for bit "
+             "track_hysteresis=None, steady_generators=False, subpixel_flow=False, "
+             "steady_merge=False, reseed_local=None, flow_gate=None`: bit for bit "
              "the sampler before them), `tsp-paper` is `preset=\"paper\"`; `q2tree` and `sts` "
              "get tsp's light count of each frame, `-const` its mean over the sequence (both "
              f"budget modes of the fair comparison). Cases: {env_res[0]}x{env_res[1]} "

@@ -39,7 +39,7 @@ PRESETS: dict[str, dict] = {
               "eq8_whole_set": True, "subpixel_directions": False, "track_hysteresis": None,
               "steady_generators": False, "subpixel_flow": False, "steady_merge": False,
               "reseed_local": None, "relit_merge_base": False,
-              "merge_cap": False},
+              "merge_cap": False, "flow_gate": None},
 }
 
 
@@ -55,7 +55,7 @@ class TSPSampler:
         Any field of :class:`~mi_tspenv.tsp.superpixels.SuperpixelParams` (``n_superpixels``,
         ``compactness``, ``n_iter_first``, ``n_iter``, ``hysteresis``,
         ``track_hysteresis``, ``hysteresis_contrast``, ``subpixel_flow``,
-        ``subpixel_flow_min``, ``death_fraction``,
+        ``subpixel_flow_min``, ``flow_gate``, ``flow_gate_min``, ``death_fraction``,
         ``birth_fraction``, ``birth_contrast``, ``flow_preset``, ``flow_rows``,
         ``reseed_threshold``, ``reseed_local``, ``reseed_all``, ``reseed_sign``) or of
         :class:`~mi_tspenv.tsp.strata.StrataParams` (``a``, ``b``, ``alpha``, ``beta``,
@@ -76,7 +76,8 @@ class TSPSampler:
         (:mod:`~mi_tspenv.tsp.target`). The flicker remedies (``subpixel_directions``,
         ``track_hysteresis`` with ``hysteresis_contrast``, ``steady_generators``,
         ``steady_merge``, ``reseed_local``, ``relit_merge_base``, ``subpixel_flow`` with
-        ``subpixel_flow_min``, ``merge_cap``) are on by default and off in ``preset="paper"``;
+        ``subpixel_flow_min``, ``merge_cap``, ``flow_gate`` with ``flow_gate_min``) are on by
+        default and off in ``preset="paper"``;
         ``decision_hysteresis``, ``relative_importance``,
         ``max_count_drop``, ``direction_window`` and ``stable_recut`` are off (measured mixed
         or no better);

@@ -162,6 +162,28 @@ class SuperpixelParams:
         -> 4 of 15 frames; ``cut`` and ``pan_fast`` still re-seed everything, unchanged).
     reseed_all
         With ``reseed_local``: above this residual the whole sphere is re-seeded (a cut).
+    flow_gate
+        Flicker remedy: the labels follow the frame's flow vectors of at least
+        ``flow_gate_min`` pixels only when, over the pixels they move, they explain at least
+        this fraction of the frame's change: the sum of ``|cur - prev|`` on
+        :func:`~.flow.tone_map_pair`'s images falls by that fraction when ``prev`` is pulled
+        along the flow (:func:`~.flow.flow_difference`). Otherwise those vectors are zero (and
+        nothing of them is carried over by ``subpixel_flow``): the superpixels stay where they
+        were and the refinement alone moves their boundaries. On a smooth sky whose brightness
+        follows the sun (``sunsky``) DIS finds 2-12 pixels of flow a frame where nothing moved,
+        and the superpixels -- with their lights -- slid across the sky: 30 % of the power in
+        kept lights moved more than 5 degrees a frame, rendered E(t) against one light per pixel
+        3.7 times STS's. Explained there: 7-33 % of the change (one frame 95 %); a map turning 6
+        degrees a frame (2.1 pixels at 128x64): 90-93 %. 0.5 by default; None: the labels follow
+        every flow. Rendered (``coherence_study``, 128x64, 24 frames, texel lights) ``sunsky``
+        against one light per pixel: E(t) 0.0082 -> 0.0014 (STS 0.0024), RMSE 0.028 -> 0.030
+        (STS 0.022); unchanged
+        where every flow is shorter than ``flow_gate_min`` (the turntables at 0.5 and 2 degrees,
+        ``flame``).
+    flow_gate_min
+        With ``flow_gate``: the length (pixels) from which a flow vector is gated; shorter ones
+        move the labels by at most one pixel, through ``subpixel_flow``'s carry, and are always
+        followed.
     reseed_sign
         With ``reseed_local``: the re-seed is local only when the mismatch of the superpixels
         to re-seed is one-signed, ``sum_k |sum d| / sum_k sum |d| >= reseed_sign`` (``d``: the
@@ -189,6 +211,8 @@ class SuperpixelParams:
     reseed_local: float | None = 0.5
     reseed_all: float = 0.6
     reseed_sign: float = 0.95
+    flow_gate: float | None = 0.5
+    flow_gate_min: float = 1.0
 
     def __post_init__(self) -> None:
         if int(self.n_superpixels) < 1:
@@ -200,6 +224,10 @@ class SuperpixelParams:
         if self.hysteresis_contrast is not None and not self.hysteresis_contrast >= 0:
             raise ValueError("hysteresis_contrast: must be >= 0 or None, got "
                              f"{self.hysteresis_contrast}")
+        if self.flow_gate is not None and not self.flow_gate >= 0:
+            raise ValueError(f"flow_gate: must be >= 0 or None, got {self.flow_gate}")
+        if not self.flow_gate_min >= 0:
+            raise ValueError(f"flow_gate_min: must be >= 0, got {self.flow_gate_min}")
         if self.reseed_local is not None and not 0 <= self.reseed_local <= 1:
             raise ValueError(f"reseed_local: must be in [0, 1] or None, got {self.reseed_local}")
         if self.flow_rows is not None and int(self.flow_rows) < 1:
@@ -371,6 +399,8 @@ class TemporalSuperpixels:
             ids_map = self._seed(h)
             n_iter = self.params.n_iter_first
         else:
+            if self.params.flow_gate is not None:
+                flow = self._gate_flow(flow, images)
             if self.params.subpixel_flow:
                 moving = None
                 if self.params.subpixel_flow_min > 0:
@@ -454,6 +484,23 @@ class TemporalSuperpixels:
         if np.abs(sums[redo]).sum() < self.params.reseed_sign * size[redo].sum():
             return None
         return np.flatnonzero(redo[lab])
+
+    def _gate_flow(self, flow: np.ndarray, images: tuple[np.ndarray, np.ndarray]
+                   ) -> np.ndarray:
+        """``flow`` with its vectors of at least ``flow_gate_min`` pixels set to zero when, over
+        the pixels they move, they explain less than ``flow_gate`` of the frame's change: the
+        tone-mapped ``|cur - prev|`` summed there falls by less than that fraction when
+        ``prev`` is pulled along the flow (:func:`~.flow.flow_difference`)."""
+        gp, gc = images
+        length = np.hypot(flow[..., 0], flow[..., 1])
+        far = length >= self.params.flow_gate_min
+        if not far.any():
+            return flow
+        still = np.abs(gc.astype(np.int64) - gp.astype(np.int64))[far].sum()
+        moved = np.abs(flow_difference(flow, images))[far].sum()
+        if still - moved >= self.params.flow_gate * still:
+            return flow
+        return np.where(far[..., None], np.float32(0.0), flow)
 
     def _seed_pixels(self, ids_map: np.ndarray, pix: np.ndarray,
                      height: int) -> tuple[np.ndarray, int]:
