@@ -356,8 +356,15 @@ class _Regions:
         return np.where(self.alive, self.gamma(self.lum, self.sa), np.nan)
 
     def gamma_a(self) -> float:
-        """Mean importance of the live regions (Eq. 2)."""
-        return float(np.nanmean(self.gammas()))
+        """Mean importance of the live regions (Eq. 2): ``numpy.nanmean`` of :meth:`gammas`,
+        its steps without its Python overhead (the same sum, of the array with zeros for the
+        nans, over the same count)."""
+        g = self.gammas()
+        nan = np.isnan(g)
+        n = g.size - int(np.count_nonzero(nan))
+        if n == 0:
+            return float(np.nanmean(g))  # nan, with numpy's warning
+        return float(np.where(nan, 0.0, g).sum() / n)
 
     def intensity(self, r) -> np.ndarray:
         """Log mean intensity of regions, the quantity Eq. 5 compares."""
@@ -706,7 +713,7 @@ def build_strata(
 
     total = float(lum_pix.sum())
     gamma_prev = previous_mean(state, total, params)
-    reg = _Regions(spl.copy(), lum_pix, sa_pix, np.arange(k), params, mean_lum)
+    reg = _Regions(spl, lum_pix, sa_pix, np.arange(k), params, mean_lum)  # spl is its own
     get = state.singles.get
     reg.pid[:] = [get(s, -1) for s in sp_ids.tolist()]
     t0 = time.perf_counter()

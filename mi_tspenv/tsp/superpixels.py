@@ -582,10 +582,13 @@ class TemporalSuperpixels:
         if todo.size == 0:
             return lab, ids, 0
         x = pixel_directions(height).reshape(-1, 3)
-        order, bounds = group_by_label(lab, k)
+        is_todo = np.zeros(k, dtype=bool)
+        is_todo[todo] = True
+        cut = np.flatnonzero(is_todo[lab])  # the pixels of the superpixels to cut, in order
+        order, bounds = group_by_label(lab[cut], k)
         new_ids = []
         for s in todo.tolist():
-            pix = order[bounds[s] : bounds[s + 1]]
+            pix = cut[order[bounds[s] : bounds[s + 1]]]
             if mixed[s]:
                 bright = q[pix] > 0.5 * (q_max[s] + q_min[s])
                 # the part that looks like the superpixel did on the last frame keeps its label
@@ -605,7 +608,5 @@ class TemporalSuperpixels:
             self._next_id += 1
         ids = np.concatenate([ids, np.array(new_ids, dtype=np.int64)])
         # only the superpixels cut here can be in pieces
-        cut = np.zeros(lab.size, dtype=bool)
-        cut[np.concatenate([order[bounds[s] : bounds[s + 1]] for s in todo.tolist()])] = True
-        enforce_connectivity(lab, height, pixels=np.flatnonzero(cut))
+        enforce_connectivity(lab, height, pixels=cut)
         return lab, ids, len(new_ids)
