@@ -417,6 +417,25 @@ def test_region_sums_mismatch_rows_and_u8():
                                   np.clip(v * 91.3, 0, 255).astype(np.uint8))
 
 
+def test_flow_length_and_gate_sums_equal_the_numpy_code():
+    rng = np.random.default_rng(25)
+    h = 16
+    prev = rng.integers(0, 256, (h, 2 * h)).astype(np.uint8)
+    cur = rng.integers(0, 256, (h, 2 * h)).astype(np.uint8)
+    flow = (rng.normal(size=(h, 2 * h, 2)) * 3).astype(np.float32)
+    length = np.hypot(flow[..., 0], flow[..., 1])
+    for scale in (1.0, 1e-30, 1e20):  # hypot's under- and overflow guards
+        big = (flow * np.float32(scale)).astype(np.float32)
+        ref = np.hypot(big[..., 0], big[..., 1])
+        np.testing.assert_array_equal(fk.flow_length(big).view(np.uint32), ref.view(np.uint32))
+    far = length >= 1.0
+    assert far.any() and not far.all()
+    still = np.abs(cur.astype(np.int64) - prev.astype(np.int64))[far].sum()
+    moved = np.abs(fk.pulled_difference(prev, cur, flow))[far].sum()
+    assert fk.gate_sums(prev, cur, flow, far) == (still, moved)
+    assert moved != still
+
+
 def test_zero_still_equals_numpy_where():
     rng = np.random.default_rng(23)
     flow = (rng.normal(size=(16, 32, 2)) * 0.8).astype(np.float32)

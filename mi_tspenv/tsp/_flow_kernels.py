@@ -80,6 +80,36 @@ def pulled_difference(prev: np.ndarray, cur: np.ndarray, flow: np.ndarray) -> np
 
 
 @njit(cache=True)
+def flow_length(flow: np.ndarray) -> np.ndarray:
+    """``numpy.hypot(flow[..., 0], flow[..., 1])`` of an ``(H, W, 2)`` flow, in one pass
+    (the same libm ``hypot``, in the flow's precision)."""
+    h, w = flow.shape[:2]
+    out = np.empty((h, w), flow.dtype)
+    for r in range(h):
+        for c in range(w):
+            out[r, c] = np.hypot(flow[r, c, 0], flow[r, c, 1])
+    return out
+
+
+@njit(cache=True)
+def gate_sums(prev: np.ndarray, cur: np.ndarray, flow: np.ndarray,
+              far: np.ndarray) -> tuple[int, int]:
+    """Over the pixels ``far``: the sums of ``|cur - prev|`` and of ``|cur - prev pulled along
+    the backward flow|`` (as :func:`pulled_difference`), in one pass (integers: exact)."""
+    h, w = cur.shape
+    src = prev.ravel()
+    still = 0
+    moved = 0
+    for r in range(h):
+        for c in range(w):
+            if far[r, c]:
+                now = np.int64(cur[r, c])
+                still += abs(now - np.int64(prev[r, c]))
+                moved += abs(now - np.int64(src[_source(r, c, flow, h, w)]))
+    return still, moved
+
+
+@njit(cache=True)
 def _select(a: np.ndarray, k: int) -> float:
     """The ``k``-th smallest value of ``a`` (Hoare's quickselect, median-of-3 pivots); ``a`` is
     reordered in place: ``a[:k]`` at or below it, ``a[k + 1:]`` at or above it."""

@@ -367,6 +367,7 @@ class TemporalSuperpixels:
         ``lum``, the ``(H, W)`` luminance of the frame, is computed when not given. Stage
         timings (ms) of the call are left in :attr:`timings_ms` (``flow``, ``refine``).
         """
+        from ._flow_kernels import flow_length
         from ._superpixel_kernels import region_sums, zero_still
 
         h = frame.shape[0]
@@ -399,13 +400,15 @@ class TemporalSuperpixels:
             ids_map = self._seed(h)
             n_iter = self.params.n_iter_first
         else:
+            length = None  # numpy.hypot of the flow's vectors, when computed
             if self.params.flow_gate is not None:
-                flow = self._gate_flow(flow, images)
+                flow, length = self._gate_flow(flow, images)
             if self.params.subpixel_flow:
                 moving = None
                 if self.params.subpixel_flow_min > 0:
-                    moving = (np.hypot(flow[..., 0], flow[..., 1])
-                              >= self.params.subpixel_flow_min)
+                    if length is None:
+                        length = flow_length(flow)
+                    moving = length >= self.params.subpixel_flow_min
                 if self._carry is not None:
                     flow = flow + self._carry
                 self._carry = flow - np.rint(flow)
@@ -486,21 +489,29 @@ class TemporalSuperpixels:
         return np.flatnonzero(redo[lab])
 
     def _gate_flow(self, flow: np.ndarray, images: tuple[np.ndarray, np.ndarray]
-                   ) -> np.ndarray:
+                   ) -> tuple[np.ndarray, np.ndarray]:
         """``flow`` with its vectors of at least ``flow_gate_min`` pixels set to zero when, over
         the pixels they move, they explain less than ``flow_gate`` of the frame's change: the
         tone-mapped ``|cur - prev|`` summed there falls by less than that fraction when
-        ``prev`` is pulled along the flow (:func:`~.flow.flow_difference`)."""
+        ``prev`` is pulled along the flow (:func:`~.flow.flow_difference`); and the length of
+        its vectors (``numpy.hypot``)."""
+        from ._flow_kernels import flow_length, gate_sums
+        from ._superpixel_kernels import zero_still
+
         gp, gc = images
-        length = np.hypot(flow[..., 0], flow[..., 1])
+        length = flow_length(flow)
         far = length >= self.params.flow_gate_min
         if not far.any():
-            return flow
-        still = np.abs(gc.astype(np.int64) - gp.astype(np.int64))[far].sum()
-        moved = np.abs(flow_difference(flow, images))[far].sum()
+            return flow, length
+        # |cur - prev| and |cur - prev along the flow| (flow_difference) summed over far
+        still, moved = gate_sums(np.ascontiguousarray(gp), np.ascontiguousarray(gc),
+                                 np.ascontiguousarray(flow), far)
         if still - moved >= self.params.flow_gate * still:
-            return flow
-        return np.where(far[..., None], np.float32(0.0), flow)
+            return flow, length
+        # numpy.where(far[..., None], 0, flow); the length of a zero vector is 0
+        gated = flow.copy()
+        zero_still(gated, ~far)
+        return gated, np.where(far, np.float32(0.0), length)
 
     def _seed_pixels(self, ids_map: np.ndarray, pix: np.ndarray,
                      height: int) -> tuple[np.ndarray, int]:
