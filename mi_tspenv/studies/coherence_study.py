@@ -86,7 +86,13 @@ LIGHT_EXTENTS = ("point", "texel")
 #: centres and change a little); the targets met (both references) go from 6 of 36 to 22 of
 #: 36 (E(t) 0 -> 6 of 12). At 1 spp texel lights dither between their taps and E(t) rises on
 #: every case (5 of 36 met), at 4 spp 13 of 36: the extent pays with a few samples per pixel,
-#: hence 16. Point lights draw no numbers: their images are the same at every spp.
+#: hence 16. The other three default cases (``flame-grace_flame``, ``sun-spheres``,
+#: ``switch-spheres``, on main b6ca4fb): E(t) 0.00137 -> 0.00071 (q2-tree 0.00114),
+#: 0.00082 -> 0.00075, 0.00600 -> 0.00492; over all nine, 18 -> 40 targets met of 54 (E(t)
+#: 4 -> 12 of 18, RMSE 10 -> 16 of 18). At 64 spp ``hall`` meets E(t) too (0.5 degree
+#: 0.00082 / 0.00085, 2 degrees 0.00260 / 0.00261) and ``room`` falls to 0.00550, at about
+#: 4 times the render time. Point lights draw no numbers: their images are the same at every
+#: spp.
 DEFAULT_LIGHT_EXTENT = "texel"
 DEFAULT_SPP = 16
 
