@@ -92,6 +92,10 @@ def test_bad_frame_ranges(text):
     (["--exposure", "bright"], "--exposure: expected a number, got 'bright'"),
     (["--max-depth", "2.5"], "--max-depth: expected an integer, got '2.5'"),
     (["--frames", "0:4:0"], "--frames: the step of '0:4:0' must be >= 1"),
+    (["--light-extent", "disc"], "light_extent: unknown 'disc' (choose from point, texel)"),
+    (["--light-extent", "texel", "--integrator", "path"],
+     "light_extent: only the manylights integrator renders a light set with it (this run "
+     "uses path)"),
     (["--params", "bogus=1"], "(valid: a, alpha, b, beta, "),
     (["--method", "sis", "--params", "bogus=1"], "sis: unknown parameter(s) bogus (valid: a, "
                                                  "b, direction, n_layers)"),
@@ -112,6 +116,20 @@ def test_frame_step_renders_every_sth_frame(tmp_path, capsys):
     # a rerun with another step adds the missing frames, keeps the done ones
     assert _render(tmp_path, "--frames", "1:7", "-q") == 0
     assert "3 frames rendered, 3 already complete" in capsys.readouterr().out
+
+
+def test_light_extent_reaches_manylights_and_the_run_record(tmp_path, capsys):
+    from mi_tspenv.frameio import read_frame
+
+    args = ("--frames", "2:3", "--integrator", "manylights", "-q")
+    assert _render(tmp_path, *args, out="point") == 0
+    assert _render(tmp_path, *args, "--light-extent", "texel", out="texel") == 0
+    run = json.loads((tmp_path / "texel" / "run.json").read_text())
+    assert run["integrator_props"] == {"light_extent": "texel"}
+    assert "integrator_props" not in json.loads((tmp_path / "point" / "run.json").read_text())
+    # tsp's lights sit between pixel centres: texel lights shine from other directions
+    point, texel = (read_frame(tmp_path / d / "frame_0002.exr") for d in ("point", "texel"))
+    assert point.shape == texel.shape and not (point == texel).all()
 
 
 def test_overwrite_replaces_only_with_the_flag(tmp_path, capsys):

@@ -108,6 +108,11 @@ def build_parser() -> Parser:
                    "default: $MI_TSPENV_CACHE or ~/.cache/mi_tspenv)")
     p.add_argument("--max-depth", type=typed(_integer, "--max-depth"), metavar="N",
                    help="max_depth of path/volpath/manylights")
+    p.add_argument("--light-extent", metavar="point|texel",
+                   help="manylights' light_extent: point (the integrator's default: a light "
+                   "shines from its direction) or texel (from one of the four pixel centres "
+                   "around it, drawn per sample: flickers less at 16 spp and more, noisier at "
+                   "1 spp)")
     p.add_argument("--exposure", default="0", type=typed(_float, "--exposure"),
                    metavar="STOPS", help="PNG exposure in stops (default 0)")
     p.add_argument("--tonemap", default="reinhard", choices=TONEMAPS,
@@ -182,6 +187,8 @@ def config_from_args(argv: Sequence[str]):
         n_frames=args.n_frames,
         cache_dir=args.cache_dir,
         max_depth=args.max_depth,
+        integrator_props=({"light_extent": args.light_extent}
+                          if args.light_extent is not None else {}),
         exposure=args.exposure,
         tonemap=args.tonemap,
         mp4=bool(args.mp4),

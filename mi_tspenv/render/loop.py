@@ -228,6 +228,7 @@ def plan(cfg: RenderConfig) -> dict:
     integrator_props: dict = dict(cfg.integrator_props)
     if cfg.max_depth is not None and integrator in ("path", "volpath", "manylights"):
         integrator_props["max_depth"] = int(cfg.max_depth)
+    _check_light_extent(integrator, integrator_props)
     if integrator_props:
         override = integrator
     mi.file_resolver().prepend(str(scene.resolve().parent))
@@ -252,6 +253,28 @@ def plan(cfg: RenderConfig) -> dict:
             "integrator_override": override, "integrator_props": integrator_props,
             "sequence": seq,
             "frames": list(range(start, stop, step))}
+
+
+def _check_light_extent(integrator: str, integrator_props: dict) -> None:
+    """Refuse a ``light_extent`` the run cannot use, before anything is written.
+
+    Raises
+    ------
+    ValueError
+        When it is given for another integrator than ``manylights`` (only it renders a light
+        set) or names no extent of :data:`~mi_tspenv.render.integrator.LIGHT_EXTENTS`.
+    """
+    if "light_extent" not in integrator_props:
+        return
+    from .integrator import LIGHT_EXTENTS
+
+    value = integrator_props["light_extent"]
+    if integrator != "manylights":
+        raise ValueError(f"light_extent: only the manylights integrator renders a light set "
+                         f"with it (this run uses {integrator})")
+    if value not in LIGHT_EXTENTS:
+        raise ValueError(f"light_extent: unknown {value!r} (choose from "
+                         f"{', '.join(LIGHT_EXTENTS)})")
 
 
 def _run_record(cfg: RenderConfig, p: dict, scene, env) -> dict:
