@@ -177,16 +177,14 @@ def fill_unlabelled(lab: np.ndarray, nb: np.ndarray, group: np.ndarray, use_grou
 
 @njit(cache=True)
 def adjacency_after_fill(pairs: np.ndarray, is_dead: np.ndarray, lab: np.ndarray,
-                         pix: np.ndarray, height: int) -> np.ndarray:
+                         pix: np.ndarray, nb: np.ndarray) -> np.ndarray:
     """The label adjacency (:func:`mi_tspenv.sphere.label_adjacency`, ``(K, 2)`` sorted pairs
     ``a < b``) of the flat map ``lab`` whose pixels ``pix`` were relabelled (the pixels of the
     labels ``is_dead``, handed to their neighbours), from ``pairs``, the adjacency before:
     the pairs of two labels that kept their pixels are those of their unchanged pixels, and
-    every other pair touches a pixel of ``pix``, whose 4 neighbours on the sphere are looked
-    at (the seam and the poles as there)."""
+    every other pair touches a pixel of ``pix``, whose 4 neighbours on the sphere (``nb``,
+    :func:`mi_tspenv.sphere.neighbour_indices`) are looked at."""
     n = is_dead.size
-    w = 2 * height
-    half = w // 2
     keys = np.empty(pairs.shape[0] + 4 * pix.size, np.int64)
     m = 0
     for t in range(pairs.shape[0]):
@@ -195,18 +193,9 @@ def adjacency_after_fill(pairs: np.ndarray, is_dead: np.ndarray, lab: np.ndarray
             keys[m] = a * n + b
             m += 1
     for i in pix:
-        r, c = i // w, i % w
         a = lab[i]
         for d in range(4):
-            if d == 0:
-                j = r * w + (c + 1) % w
-            elif d == 1:
-                j = r * w + (c - 1) % w
-            elif d == 2:
-                j = (r + 1) * w + c if r + 1 < height else r * w + (c + half) % w
-            else:
-                j = (r - 1) * w + c if r > 0 else r * w + (c + half) % w
-            b = lab[j]
+            b = lab[nb[d, i]]
             if a != b:
                 keys[m] = min(a, b) * n + max(a, b)
                 m += 1
@@ -287,14 +276,14 @@ def drop_stray_pieces(lab: np.ndarray, comp: np.ndarray, n: int, sa: np.ndarray)
 
 
 @njit(cache=True)
-def drop_stray_pieces_of(lab: np.ndarray, pix: np.ndarray, height: int, sa: np.ndarray,
+def drop_stray_pieces_of(lab: np.ndarray, pix: np.ndarray, nb: np.ndarray, sa: np.ndarray,
                          n: int) -> int:
     """:func:`mi_tspenv._sphere_kernels.sphere_components` and :func:`drop_stray_pieces`
     restricted to the pixels ``pix`` (ascending), which must hold every pixel of their labels
     (``0 .. n-1``): pieces are numbered in raster order and sized in pixel order as over the
-    whole map, so the same pixels are set to -1, in place. Returns how many were set."""
-    w = 2 * height
-    half = w // 2
+    whole map, so the same pixels are set to -1, in place (``nb``: the 4 neighbours of every
+    pixel on the sphere, :func:`mi_tspenv.sphere.neighbour_indices`). Returns how many were
+    set."""
     m = pix.size
     pos = np.full(lab.size, -1, np.int64)
     for t in range(m):
@@ -302,17 +291,9 @@ def drop_stray_pieces_of(lab: np.ndarray, pix: np.ndarray, height: int, sa: np.n
     parent = np.arange(m)
     for t in range(m):
         i = pix[t]
-        r, c = i // w, i % w
         v = lab[i]
         for d in range(4):
-            if d == 0:
-                j = r * w + (c + 1) % w
-            elif d == 1:
-                j = r * w + (c - 1) % w
-            elif d == 2:
-                j = (r + 1) * w + c if r + 1 < height else r * w + (c + half) % w
-            else:
-                j = (r - 1) * w + c if r > 0 else r * w + (c + half) % w
+            j = nb[d, i]
             if lab[j] == v and pos[j] > t:
                 _union(parent, t, pos[j])
     comp = np.empty(m, np.int64)

@@ -318,7 +318,8 @@ def enforce_connectivity(lab: np.ndarray, height: int, group: np.ndarray | None 
     w = 2 * height
     sa = flat_solid_angles(height)
     if pixels is not None:
-        if not drop_stray_pieces_of(lab, pixels, height, sa, int(lab.max()) + 1):
+        if not drop_stray_pieces_of(lab, pixels, neighbour_indices(height), sa,
+                                    int(lab.max()) + 1):
             return
     else:
         comp, n = connected_components(lab.reshape(height, w))
@@ -572,9 +573,9 @@ class TemporalSuperpixels:
         is_dead[dead] = True
         gone = np.flatnonzero(is_dead[lab])
         lab[gone] = -1
-        fill_unlabelled(lab, neighbour_indices(height))
-        return (lab, ids, int(dead.size),
-                adjacency_after_fill(pairs, is_dead, lab, gone, height))
+        nb = neighbour_indices(height)
+        fill_unlabelled(lab, nb)
+        return (lab, ids, int(dead.size), adjacency_after_fill(pairs, is_dead, lab, gone, nb))
 
     def _give_birth(self, lab: np.ndarray, ids: np.ndarray, height: int, q: np.ndarray,
                     wq: np.ndarray):
