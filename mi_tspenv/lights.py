@@ -18,6 +18,25 @@ from .sphere import (
     row_solid_angles,
 )
 
+#: How a light of a set shines when rendered (``manylights``' ``light_extent``): ``point``, from
+#: its one direction; ``texel``, from one of the four pixel centres around it, with the extent of
+#: one texel (:func:`~mi_tspenv.sphere.texel_taps`, :mod:`mi_tspenv.render.integrator`).
+LIGHT_EXTENTS = ("point", "texel")
+
+
+def check_light_extent(value: str, prefix: str = "") -> str:
+    """``value`` when it is one of :data:`LIGHT_EXTENTS`.
+
+    Raises
+    ------
+    ValueError
+        ``"<prefix>light_extent: unknown ... (choose from point, texel)"`` for any other.
+    """
+    if value not in LIGHT_EXTENTS:
+        raise ValueError(f"{prefix}light_extent: unknown {value!r} (choose from "
+                         f"{', '.join(LIGHT_EXTENTS)})")
+    return value
+
 
 @dataclass
 class LightSet:

@@ -32,11 +32,11 @@ PROG = "coherence_study"
 
 def main_impl(argv: list[str]) -> int:
     """Parse ``argv``, run the study and write its results."""
+    from ..lights import LIGHT_EXTENTS
     from ..studies.coherence_study import (
         DATA,
         DEFAULT_LIGHT_EXTENT,
         DEFAULT_SPP,
-        LIGHT_EXTENTS,
         STS_BEFORE,
         STS_SWEEP,
         CoherenceConfig,

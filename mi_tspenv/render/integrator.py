@@ -115,6 +115,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
+from ..lights import check_light_extent
 from .jit import float_table, gather1, gather3, is_jit, lnot, matrix4, uint_table
 
 
@@ -277,8 +278,6 @@ def light_rows(env):
     return float_table(rows)
 
 
-#: How a light of the set lands on a surface (``light_extent``, see the module documentation).
-LIGHT_EXTENTS = ("point", "texel")
 #: ``texel``: a tap weight below this is dropped (the light is within ``1e-6`` pixel of a
 #: pixel centre's row or column), so a light at a pixel centre, up to the rounding of its
 #: ``(u, v)``, keeps its own direction with weight 1 and renders exactly as a point light.
@@ -358,8 +357,8 @@ def texel_tap(rows, i, u, active):
         one, zero = mi.UInt32(1), mi.UInt32(0)
         k = (dr.select(x >= q.x, one, zero) + dr.select(x >= q.y, one, zero)
              + dr.select(x >= q.z, one, zero))
-        return mi.Vector3f(_gather4(rows, 6 * i + 1 + k, active).xyz)
-    k = int(x >= q.x) + int(x >= q.y) + int(x >= q.z)
+    else:
+        k = int(x >= q.x) + int(x >= q.y) + int(x >= q.z)
     return mi.Vector3f(_gather4(rows, 6 * i + 1 + k, active).xyz)
 
 
@@ -439,10 +438,8 @@ class ManyLights:
         self.max_depth = int(props.get("max_depth", 2))
         self.rr_depth = int(props.get("rr_depth", 5))
         self.light_set_only = bool(props.get("light_set_only", False))
-        self.light_extent = str(props.get("light_extent", "point"))
-        if self.light_extent not in LIGHT_EXTENTS:
-            raise ValueError(f"manylights: light_extent: unknown {self.light_extent!r} "
-                             f"(choose from {', '.join(LIGHT_EXTENTS)})")
+        self.light_extent = check_light_extent(str(props.get("light_extent", "point")),
+                                               "manylights: ")
         if self.max_depth < -1:
             raise ValueError(f"manylights: max_depth must be -1 (unlimited) or >= 0, "
                              f"not {self.max_depth}")

@@ -29,6 +29,7 @@ import mitsuba as mi
 import numpy as np
 
 from ..frameio import write_exr
+from ..lights import check_light_extent
 from ..sequence import clean_frame, load_sequence
 from .options import parse_resolution
 from .outputs import write_frame, write_mp4
@@ -262,19 +263,14 @@ def _check_light_extent(integrator: str, integrator_props: dict) -> None:
     ------
     ValueError
         When it is given for another integrator than ``manylights`` (only it renders a light
-        set) or names no extent of :data:`~mi_tspenv.render.integrator.LIGHT_EXTENTS`.
+        set) or names no extent of :data:`~mi_tspenv.lights.LIGHT_EXTENTS`.
     """
     if "light_extent" not in integrator_props:
         return
-    from .integrator import LIGHT_EXTENTS
-
-    value = integrator_props["light_extent"]
     if integrator != "manylights":
         raise ValueError(f"light_extent: only the manylights integrator renders a light set "
                          f"with it (this run uses {integrator})")
-    if value not in LIGHT_EXTENTS:
-        raise ValueError(f"light_extent: unknown {value!r} (choose from "
-                         f"{', '.join(LIGHT_EXTENTS)})")
+    check_light_extent(integrator_props["light_extent"])
 
 
 def _run_record(cfg: RenderConfig, p: dict, scene, env) -> dict:

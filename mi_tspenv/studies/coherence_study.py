@@ -38,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..lights import check_light_extent
 from ..methods import LIGHTSET_KINDS, METHODS
 
 #: Where the shared real maps live, relative to a checkout.
@@ -71,8 +72,6 @@ COLUMNS = ("case", "reference", "run", "method", "mode", "variant", "frames", "l
            "E", "E_norm", "E_hot", "sts_cell_frames")
 FRAME_COLUMNS = ("case", "reference", "run", "frame", "lights", "rmse", "E", "E_norm")
 
-#: ``manylights``' light extents the study renders light sets with.
-LIGHT_EXTENTS = ("point", "texel")
 #: The default light extent and samples per pixel of the light-set renders: texel lights at
 #: 16 spp for every method. Measured on Dec 23 (main a29aec6 with this option) by
 #: ``python scripts/coherence_study.py --cases room-reading_room,sunsky-spheres,museum-0.5deg,
@@ -282,12 +281,9 @@ def light_kind(light_extent: str) -> str:
     Raises
     ------
     ValueError
-        For an extent not in :data:`LIGHT_EXTENTS`.
+        For an extent not in :data:`~mi_tspenv.lights.LIGHT_EXTENTS`.
     """
-    if light_extent not in LIGHT_EXTENTS:
-        raise ValueError(f"light_extent: unknown {light_extent!r} (choose from "
-                         f"{', '.join(LIGHT_EXTENTS)})")
-    return "lights" if light_extent == "point" else "texel"
+    return "lights" if check_light_extent(light_extent) == "point" else "texel"
 
 
 def render_case(case: Case, frames: Sequence[np.ndarray], runs: dict[str, dict],
