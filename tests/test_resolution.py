@@ -150,12 +150,37 @@ def test_resolution_study_reports_where_strata_differ_and_how_well_they_light(tm
             assert len(r[key]) == 2 and all(0.0 < a <= 1.0 + 1e-12 for a in r[key])
             assert not ref or r[key] == pytest.approx([1.0, 1.0])
         assert all(0.0 < e < 0.1 for e in r["irradiance_error"])
+        if ref:  # a frame against itself
+            assert r["content_l1"] == [0.0, 0.0] and r["content_share"] == [0.0, 0.0]
     rows = {(r["mode"], r["variant"], r["resolution"][1]): r for r in res["rows"]}
     for mode in ("generated", "stored"):  # 7 lights light worse than 50
         fine, coarse = rows[(mode, "work128", 64)], rows[(mode, "work16", 64)]
         assert max(coarse["counts"]) < min(fine["counts"])
         assert min(coarse["irradiance_error"]) > max(fine["irradiance_error"])
+    # stored: area averages of the same frames agree to rounding; generated: each grid sees
+    # the procedural scene differently
+    assert max(rows[("stored", "work128", 32)]["content_l1"]) < 1e-6
+    assert min(rows[("generated", "work128", 32)]["content_l1"]) > 1e-4
     resolution_study.write(res, tmp_path, "cmd")
     md = (tmp_path / "RESOLUTION.md").read_text()
-    assert "| strata agree | merged agree | superpixels agree | irradiance | power |" in md
+    assert ("| strata agree | merged agree | superpixels agree | content | irradiance | power |"
+            in md)
     assert md.count("| flame |") == 8
+
+
+def test_content_difference_weighs_by_solid_angle_and_compares_at_a_common_resolution():
+    from mi_tspenv.sphere import pixel_solid_angles
+    from mi_tspenv.studies.resolution_study import content_difference
+
+    ref = np.ones((16, 32, 3))
+    assert content_difference(ref, ref, 8) == (0.0, 0.0)
+    # the same constant at twice the resolution is the same content
+    assert content_difference(np.ones((32, 64, 3)), ref, 8) == pytest.approx((0.0, 0.0))
+    # 10 % brighter on the top quarter of the rows: weighted by those rows' solid angle
+    frame = ref.copy()
+    frame[:4] *= 1.1
+    w = pixel_solid_angles(8)
+    top = w[:2].sum() / w.sum()
+    l1, share = content_difference(frame, ref, 8)
+    assert l1 == pytest.approx(0.1 * top) and share == pytest.approx(top)
+    assert top < 0.25  # rows near the pole hold less than their share of the pixels

@@ -16,10 +16,12 @@ the agreement of the strata with those at 512x256 (the fraction of the sphere on
 coincide, :func:`~mi_tspenv.tsp.resolution.strata_agreement`), the same for the temporal
 superpixels the strata are made of and for the regions after the mapping and the first merge
 phase (where a disagreement of the strata comes from: the superpixels, the merges, or the
-splits after them), the relative irradiance error of the lights against their own frame
-(:func:`~mi_tspenv.tsp.target.light_set_error`: whether the strata, where they differ, light
-as well) and the largest relative error of the lights' total power against the frame's
-integral.
+splits after them), how much the frames themselves differ from those at 512x256 (both
+area-averaged to the smallest resolution, :func:`content_difference`: the stored frames agree
+to rounding, the generated ones by what each pixel grid sees), the relative irradiance error
+of the lights against their own frame (:func:`~mi_tspenv.tsp.target.light_set_error`: whether
+the strata, where they differ, light as well) and the largest relative error of the lights'
+total power against the frame's integral.
 
 Run it with ``python scripts/resolution_study.py`` (writes ``results/RESOLUTION.md`` and
 ``results/resolution_study.json``).
@@ -65,6 +67,39 @@ def _frames(name: str, heights, n_frames: int) -> dict[str, dict[int, list[np.nd
     return {"generated": gen, "stored": stored}
 
 
+def content_difference(frame: np.ndarray, ref: np.ndarray, rows: int) -> tuple[float, float]:
+    """How much two frames of the same content differ, at a common resolution.
+
+    Parameters
+    ----------
+    frame, ref
+        ``(H, 2H, 3)`` linear RGB frames, any heights of at least ``rows``.
+    rows
+        Height both are area-averaged to (``cv2.INTER_AREA``) before they are compared.
+
+    Returns
+    -------
+    l1 : float
+        Solid-angle weighted relative L1 difference of the luminance,
+        ``sum(w |L - L_ref|) / sum(w L_ref)``.
+    share : float
+        Fraction of the sphere's solid angle where the luminances differ by more than 1 % of
+        ``L_ref``.
+    """
+    import cv2
+
+    from ..sphere import luminance, pixel_solid_angles
+
+    lum = [luminance(np.ascontiguousarray(cv2.resize(f, (2 * rows, rows),
+                                                     interpolation=cv2.INTER_AREA)))
+           for f in (frame, ref)]
+    w = pixel_solid_angles(rows)
+    diff = np.abs(lum[0] - lum[1])
+    l1 = float(np.sum(w * diff) / max(float(np.sum(w * lum[1])), 1e-300))
+    share = float(np.sum(w[diff > 0.01 * lum[1]]) / np.sum(w))
+    return l1, share
+
+
 def _run(frames: list[np.ndarray], params: dict) -> dict:
     from ..methods import OnlineSampler
     from ..sphere import frame_power
@@ -91,6 +126,8 @@ def _run(frames: list[np.ndarray], params: dict) -> dict:
 def study(sequences=SEQUENCES, heights=HEIGHTS, n_frames: int = 10, variants=None,
           progress=print) -> dict:
     """Run the study; returns rows of ``sequence, mode, variant, height`` with ``counts``,
+    ``content_l1`` and ``content_share`` (per frame, :func:`content_difference` against the
+    frame at :data:`REF_HEIGHT` of the same mode),
     ``agreement``, ``merged_agreement`` and ``sp_agreement`` (per frame, of the strata, of the
     regions after the mapping and the first merge phase and of the superpixels with those at
     :data:`REF_HEIGHT` of the same mode and variant), ``irradiance_error`` (per
@@ -104,6 +141,9 @@ def study(sequences=SEQUENCES, heights=HEIGHTS, n_frames: int = 10, variants=Non
     for name in sequences:
         frames = _frames(name, heights, n_frames)
         for mode, per_height in frames.items():
+            content = {h: [content_difference(f, r, heights[0]) for f, r in
+                           zip(per_height[h], per_height[ref_h], strict=True)]
+                       for h in heights}
             for var, params in variants.items():
                 runs = {h: _run(per_height[h], params) for h in heights}
                 for h in heights:
@@ -114,6 +154,8 @@ def study(sequences=SEQUENCES, heights=HEIGHTS, n_frames: int = 10, variants=Non
                     rows.append({"sequence": name, "mode": mode, "variant": var,
                                  "params": params, "resolution": [2 * h, h],
                                  "counts": runs[h]["counts"], "agreement": agree,
+                                 "content_l1": [c[0] for c in content[h]],
+                                 "content_share": [c[1] for c in content[h]],
                                  "merged_agreement": merged_agree, "sp_agreement": sp_agree,
                                  "irradiance_error": runs[h]["irradiance_error"],
                                  "power_error": runs[h]["power_error"],
@@ -152,8 +194,9 @@ def markdown(result: dict, command: str) -> str:
         "measures speed).",
         "",
         f"| sequence | mode | variant | resolution | count | count vs {2 * ref}x{ref} | "
-        f"strata agree | merged agree | superpixels agree | irradiance | power | ms/frame |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        f"strata agree | merged agree | superpixels agree | content | irradiance | power | "
+        "ms/frame |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     refs = {(r["sequence"], r["mode"], r["variant"]): r for r in result["rows"]
             if r["resolution"][1] == ref}
@@ -167,6 +210,7 @@ def markdown(result: dict, command: str) -> str:
             f"{r['resolution'][0]}x{r['resolution'][1]} | {np.median(c):.0f} "
             f"({min(c)}-{max(c)}) | {100 * diff:.1f} % | {np.mean(r['agreement']):.3f} | "
             f"{np.mean(r['merged_agreement']):.3f} | {np.mean(r['sp_agreement']):.3f} | "
+            f"{np.mean(r['content_l1']):.4f} ({100 * np.mean(r['content_share']):.0f} %) | "
             f"{np.median(r['irradiance_error']):.5f} | "
             f"{r['power_error']:.1e} | {r['ms_median']:.0f} |")
     return "\n".join(lines) + "\n"
