@@ -174,6 +174,28 @@ def test_refine_equals_the_numpy_code(n_iter, contrast):
         assert (c != lab).sum() < (a != lab).sum()
 
 
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_refine_with_the_tracking_hysteresis_equals_the_numpy_code(dtype):
+    # hysteresis >= 1 (the tracking's 1.5): only a pixel whose colour term to its own label
+    # exceeds the contrast can move (the kernel skips the others' candidates); float32
+    # features (colour_features') and float64 give the numpy code's labels
+    h = 32
+    rng = np.random.default_rng(9)
+    lab = blobs(h, 40, 10).ravel()
+    feats = np.log1p(rng.random((lab.size, 3)) * 4).astype(dtype)
+    x = pixel_directions(h).reshape(-1, 3)
+    w = np.repeat(row_solid_angles(h), 2 * h)
+    args = (3, 1.5, 4.0, 1.0 / (4 * np.pi / 40), 1.0, 0.05)
+    a, b = lab.copy(), lab.copy()
+    spk.refine(a, feats, x, w, h, *args)
+    ref_refine(b, feats, x, w, neighbour_indices(h), *args)
+    np.testing.assert_array_equal(a, b)
+    assert 0 < (a != lab).sum()  # some moved: unlike their label
+    c = lab.copy()
+    spk.refine(c, feats, x, w, h, *args[:4])  # no contrast: nothing can move
+    np.testing.assert_array_equal(c, lab)
+
+
 def test_warp_equals_the_numpy_code():
     h = 32
     rng = np.random.default_rng(9)

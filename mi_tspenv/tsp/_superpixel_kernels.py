@@ -31,7 +31,9 @@ def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, hei
     when no pixel is on a boundary or none moves. After the first iteration a pixel none of
     whose 5 labels changed pixels in the last one is not looked at again: its labels are the
     same and so are their centres, so it stays, as it did (had it moved, its label would have
-    changed pixels).
+    changed pixels). With ``hysteresis >= 1`` (the tracking's) a pixel whose colour term does
+    not exceed ``contrast`` needs a distance below ``(1 - hysteresis) d0 <= 0`` to move, so it
+    stays without its candidates' distances being computed.
 
     Returns
     -------
@@ -45,6 +47,9 @@ def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, hei
     moved_lab = np.empty(p, np.int64)
     keep = 1.0 - hysteresis
     keep_free = 1.0 - free_hysteresis
+    # hysteresis >= 1 (tracking's 1.5): only a pixel whose colour term to its own label
+    # exceeds contrast can move, and the others' candidates need not be looked at
+    stuck = keep <= 0.0
     cand = np.empty(5, np.int64)
     k = 0  # labels only take labels already there: the largest cannot grow
     for i in range(p):
@@ -93,15 +98,22 @@ def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, hei
                 cand[0] = own
                 cand[1] = lab[i + 1 if col + 1 < width else row]
                 cand[2] = lab[i - 1 if col > 0 else row + width - 1]
-                across = row + (col + half) % width  # across the pole
-                cand[3] = lab[i + width if r + 1 < height else across]
-                cand[4] = lab[i - width if r > 0 else across]
+                # across the pole: half a turn away on the same row (the modulo only there)
+                cand[3] = lab[i + width] if r + 1 < height else lab[row + (col + half) % width]
+                cand[4] = lab[i - width] if r > 0 else lab[row + (col + half) % width]
                 if cand[1] == own and cand[2] == own and cand[3] == own and cand[4] == own:
                     continue
                 n_boundary += 1
                 if it > 0 and not (dirty[own] or dirty[cand[1]] or dirty[cand[2]]
                                    or dirty[cand[3]] or dirty[cand[4]]):
                     continue  # the same labels and centres as last time: it stays again
+                if stuck:  # a move needs a distance below keep * d0 <= 0: none is
+                    df = 0.0
+                    for c in range(3):
+                        e = feats[i, c] - cf[own, c]
+                        df += e * e
+                    if not df * inv_m2 > contrast:
+                        continue
                 best_d = 0.0
                 best_l = own
                 d0 = 0.0
