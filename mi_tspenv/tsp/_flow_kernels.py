@@ -34,7 +34,9 @@ def _source(r: int, c: int, flow: np.ndarray, h: int, w: int) -> int:
         rs = 2 * h - 1 - rs
         cs += w // 2
     rs = min(max(rs, 0), h - 1)
-    return rs * w + cs % w
+    if cs < 0 or cs >= w:  # the modulo (an integer division) only off the map
+        cs %= w
+    return rs * w + cs
 
 
 @njit(cache=True)
