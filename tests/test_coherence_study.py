@@ -124,15 +124,34 @@ def test_tsp_variants_run_with_their_own_counts_outside_the_targets():
     assert all(t["rival"] == "q2tree" for t in cs.check_targets(rows))
 
 
+def test_tsp_params_set_tsp_and_with_it_every_baselines_budget():
+    frames = moving_discs()
+    default = cs.sample_case(frames, baselines=("q2tree",), paper=False, tsp_variants={})
+    fewer = cs.sample_case(frames, baselines=("q2tree",), paper=False, tsp_variants={},
+                           tsp_params={"n_superpixels": 3})
+    counts = [len(r.lights) for r in fewer["tsp"]["results"]]
+    assert counts != [len(r.lights) for r in default["tsp"]["results"]]
+    assert [len(r.lights) for r in fewer["q2tree-frame"]["results"]] == counts
+    assert cs.CoherenceConfig(cases=()).tsp_params == {}
+    summary = {"config": {"tsp_params": {"n_superpixels": 280}}}
+    assert cs._tsp_line(summary["config"]["tsp_params"]) == \
+        "`{'n_superpixels': 280}` (the rest its defaults)"
+    assert cs._tsp_line({}) == "its defaults"
+
+
 def test_cli_bad_input(capsys):
     assert main(["--frames", "1"]) == 2
     assert main(["--env-res", "100x64"]) == 2
     assert main(["--cases", "nope"]) == 2
     assert main(["--light-extent", "area"]) == 2
     assert main(["--spp", "0"]) == 2
+    assert main(["--tsp-params", "n_superpixels"]) == 2
+    assert main(["--tsp-params", "bogus=3"]) == 2
+    assert main(["--tsp-params", "n_superpixels=0"]) == 2
     err = capsys.readouterr().err
     assert "--frames" in err and "--env-res" in err and "nope" in err
     assert "--light-extent" in err and "--spp" in err
+    assert err.count("--tsp-params") == 3 and "bogus" in err and "n_superpixels" in err
     assert "Traceback" not in err
 
 
@@ -141,8 +160,9 @@ def test_tiny_study_end_to_end(tmp_path, jit):
     out = tmp_path / "res"
     assert main(["--frames", "3", "--env-res", "32x16", "--res", "12x12", "--ref-spp", "4",
                  "--cases", "flame-grace_flame", "--data", str(tmp_path), "--out", str(out),
-                 "--quiet"]) == 0
+                 "--tsp-params", "n_superpixels=40", "--quiet"]) == 0
     summary = json.loads((out / "coherence.json").read_text())
+    assert summary["config"]["tsp_params"] == {"n_superpixels": 40}
     runs = {r["run"] for r in summary["rows"]}
     assert {"tsp", "tsp-paper", "tsp-no-contrast", "q2tree-frame", "q2tree-constant",
             "sts-constant", "sts-energy-0.05-frame"} <= runs
@@ -152,6 +172,7 @@ def test_tiny_study_end_to_end(tmp_path, jit):
         assert r["E_hot"] is None or 0.02 <= r["E_hot"] <= 1.0
     md = (out / "COHERENCE.md").read_text()
     assert "## Targets" in md and "flame-grace_flame" in md and "E(t) in 2 % of pixels" in md
+    assert "- `tsp`: `{'n_superpixels': 40}` (the rest its defaults)." in md
     for ref in ("envmap", "pixels"):
         svg = (out / "charts" / f"coherence_flame-grace_flame_{ref}.svg").read_text()
         assert svg.startswith("<svg") and "tsp (paper)" in svg and "q2-tree" in svg

@@ -4,7 +4,8 @@
 
     python scripts/coherence_study.py [--frames 24] [--env-res 128x64] [--res 48x48]
         [--ref-spp 1024] [--cases flame-grace_flame,...] [--data ../shared/data]
-        [--sts-sweep] [--light-extent texel|point] [--spp 16] [--out results]
+        [--sts-sweep] [--light-extent texel|point] [--spp 16] [--tsp-params k=v,...]
+        [--out results]
 
 Writes ``OUT/COHERENCE.md``, ``OUT/coherence.json``, ``OUT/coherence.csv`` and
 ``OUT/coherence_frames.csv`` (see :mod:`mi_tspenv.studies.coherence_study`).
@@ -62,12 +63,15 @@ def main_impl(argv: list[str]) -> int:
                    f"{DEFAULT_LIGHT_EXTENT})")
     p.add_argument("--spp", default=str(DEFAULT_SPP),
                    help=f"samples per pixel of the light-set renders (default {DEFAULT_SPP})")
+    p.add_argument("--tsp-params", help="parameters of tsp itself, k=v,k=v or a JSON object "
+                   "(default: its defaults); the baselines' budgets follow its counts")
     p.add_argument("--out", default="results", help="output folder (default results)")
     args = p.parse_args(argv)
     n = positive_int(args.frames, "--frames")
     if n < 2:
         raise UsageError(f"--frames: E(t) needs at least 2 frames, got {n}")
     env_res = parse_env_res(args.env_res)
+    tsp_params = _tsp_params(args.tsp_params)
     cases = default_cases(Path(args.data))
     if args.cases:
         names = name_list(args.cases, sorted(c.name for c in cases), "--cases")
@@ -75,13 +79,30 @@ def main_impl(argv: list[str]) -> int:
     cfg = CoherenceConfig(cases=cases, n_frames=n, film=parse_wxh(args.res, "--res"),
                           env_res=env_res, ref_spp=positive_int(args.ref_spp, "--ref-spp"),
                           sts_variants=dict(STS_SWEEP if args.sts_sweep else STS_BEFORE),
-                          light_extent=args.light_extent, spp=positive_int(args.spp, "--spp"))
+                          light_extent=args.light_extent, spp=positive_int(args.spp, "--spp"),
+                          tsp_params=tsp_params)
     command = ("python scripts/coherence_study.py " + " ".join(argv)).strip()
     log = info_lines(PROG)
     summary, frame_rows = study(cfg, log=log, command=command)
     md = write(summary, frame_rows, Path(args.out))
     print(f"{PROG}: wrote {md}", file=sys.stderr)
     return 0
+
+
+def _tsp_params(text: str | None) -> dict:
+    """``--tsp-params`` as checked ``tsp`` parameters (a bad name or value: UsageError)."""
+    from ..methods import OnlineSampler
+    from ..render.options import parse_params
+
+    try:
+        params = parse_params(text, "--tsp-params")
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    try:
+        OnlineSampler("tsp", **params)
+    except (TypeError, ValueError) as e:
+        raise UsageError(f"--tsp-params: {e}") from None
+    return params
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -159,6 +159,10 @@ class CoherenceConfig:
     tsp_variants
         Other ``tsp`` settings, name -> parameters, run with their own counts and reported
         outside the targets.
+    tsp_params
+        Parameters of ``tsp`` itself (empty: its defaults), whose counts set every baseline's
+        budget; e.g. ``{"n_superpixels": 280}`` to see how the verdicts depend on the seed
+        lattice.
     light_extent
         ``manylights``' ``light_extent`` for every light-set run: ``point`` or ``texel``.
     spp
@@ -178,6 +182,7 @@ class CoherenceConfig:
     paper: bool = True
     sts_variants: dict = field(default_factory=lambda: dict(STS_BEFORE))
     tsp_variants: dict = field(default_factory=lambda: dict(TSP_VARIANTS))
+    tsp_params: dict = field(default_factory=dict)
     light_extent: str = DEFAULT_LIGHT_EXTENT
     spp: int = DEFAULT_SPP
     sampler: str = "multijitter"
@@ -227,11 +232,13 @@ def load_case_frames(case: Case, n_frames: int, env_res: tuple[int, int]) -> lis
 
 def sample_case(frames: Sequence[np.ndarray], baselines: Sequence[str] = BASELINES,
                 paper: bool = True, sts_variants: dict | None = None,
-                tsp_variants: dict | None = None) -> dict[str, dict]:
+                tsp_variants: dict | None = None,
+                tsp_params: dict | None = None) -> dict[str, dict]:
     """Every light-set run of one case: run name -> ``{"method", "mode", "variant",
     "results"}``.
 
-    ``tsp`` and ``tsp-paper`` choose their own counts (mode ``own``), and so does each of
+    ``tsp`` (with ``tsp_params``) and ``tsp-paper`` choose their own counts (mode ``own``), and
+    so does each of
     ``tsp_variants`` (name -> ``tsp`` parameters, run ``<name>`` with ``variant`` True); each
     baseline is run as ``<method>-frame`` and ``<method>-constant``
     (:func:`~.experiment.mode_budgets` at ``k = 1`` of ``tsp``'s counts), and each of
@@ -242,7 +249,7 @@ def sample_case(frames: Sequence[np.ndarray], baselines: Sequence[str] = BASELIN
     from .experiment import BUDGET_MODES, mode_budgets
 
     frames = list(frames)
-    base = sample_sequence(frames, "tsp")
+    base = sample_sequence(frames, "tsp", **(tsp_params or {}))
     runs = {"tsp": {"method": "tsp", "mode": "own", "variant": False, "results": base}}
     if paper:
         runs["tsp-paper"] = {"method": "tsp-paper", "mode": "own", "variant": False,
@@ -533,6 +540,11 @@ def extent_line(cfg: dict) -> str:
             "baseline's but hsw's, renders as a point light).")
 
 
+def _tsp_line(params: dict | None) -> str:
+    """How ``COHERENCE.md`` names the parameters of ``tsp``."""
+    return f"`{params}` (the rest its defaults)" if params else "its defaults"
+
+
 def markdown(summary: dict) -> str:
     """``COHERENCE.md``."""
     cfg = summary["config"]
@@ -554,6 +566,7 @@ def markdown(summary: dict) -> str:
         f"environment {cfg['env_res'][0]}x{cfg['env_res'][1]}; light sets rendered with "
         "`manylights` with `light_set_only` (every light, one shadow ray each, no BSDF "
         "sampling) through pixel centres, " + extent_line(cfg),
+        f"- `tsp`: {_tsp_line(cfg.get('tsp_params'))}.",
         "- Budgets: `tsp` and `tsp (paper)` choose their own counts; every baseline runs with "
         "tsp's count of each frame (`frame`, the paper's protocol) and with a constant count, "
         "tsp's mean over the sequence (`constant`). A baseline's better mode is taken per "
@@ -665,7 +678,7 @@ def study(cfg: CoherenceConfig, log: Callable[[str], None] = _log,
         t0 = time.perf_counter()
         frames = load_case_frames(case, cfg.n_frames, cfg.env_res)
         runs = sample_case(frames, cfg.baselines, cfg.paper, cfg.sts_variants,
-                           cfg.tsp_variants)
+                           cfg.tsp_variants, cfg.tsp_params)
         log(f"{case.name}: sampled {len(runs)} runs ({time.perf_counter() - t0:.1f} s)")
         images, refs = render_case(case, frames, runs, cfg, log)
         r, fr = case_rows(case, runs, images, refs)
