@@ -38,6 +38,28 @@ def check_light_extent(value: str, prefix: str = "") -> str:
     return value
 
 
+#: How a ``texel`` light picks its tap per sample (``manylights``' ``tap_choice``):
+#: ``weight``, tap ``k`` with probability its bilinear weight ``w_k``; ``class``, the tap of
+#: one of four pixel classes (row and column parity) with probability 1/4 and ``4 w_k`` as a
+#: factor, so that which samples take a tap does not depend on the weights
+#: (:func:`mi_tspenv.render.integrator.texel_rows`).
+TAP_CHOICES = ("weight", "class")
+
+
+def check_tap_choice(value: str, prefix: str = "") -> str:
+    """``value`` when it is one of :data:`TAP_CHOICES`.
+
+    Raises
+    ------
+    ValueError
+        ``"<prefix>tap_choice: unknown ... (choose from weight, class)"`` for any other.
+    """
+    if value not in TAP_CHOICES:
+        raise ValueError(f"{prefix}tap_choice: unknown {value!r} (choose from "
+                         f"{', '.join(TAP_CHOICES)})")
+    return value
+
+
 @dataclass
 class LightSet:
     """A set of ``N`` lights in the emitter's local frame.

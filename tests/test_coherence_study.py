@@ -199,4 +199,11 @@ def test_texel_lights_change_only_the_runs_off_pixel_centres(jit):
     with pytest.raises(ValueError, match="light_extent: unknown 'area'"):
         cs.light_kind("area")
     md = cs.extent_line({"light_extent": "texel", "spp": 16})
-    assert "16 spp of `multijitter`" in md and "texel" in md
+    assert "16 spp of `multijitter`" in md and "texel" in md and "`weight`" in md
+    assert "`class`" in cs.extent_line({"light_extent": "texel", "spp": 16,
+                                        "tap_choice": "class"})
+    assert cs.light_kind("texel") == "texel" and cs.DEFAULT_TAP_CHOICE == "class"
+    assert cs.light_kind("texel", "weight") == "texel-weight"
+    assert cs.light_kind("point", "weight") == "lights"
+    with pytest.raises(ValueError, match="tap_choice: unknown 'parity'"):
+        cs.light_kind("texel", "parity")

@@ -4,7 +4,10 @@ What could go wrong and is checked here: the taps and weights (seam, poles, pixe
 tap drawn with its weight and the same on every frame for the same light, the image of a light
 set at pixel centres (every baseline's) unchanged, the expectation over many samples equal to
 the deterministic four-tap blend, one kernel for every frame and light count, and a bad value
-refused in one line naming the parameter.
+refused in one line naming the parameter. ``tap_choice="class"``: each tap in its pixel class
+with ``4 w`` as a factor, a light's samples keeping their classes as it moves, pixel-centre
+lights still exactly point lights, and through pixel centres at 4 and 16 spp of ``multijitter``
+the four-tap blend itself (where ``weight`` is not).
 """
 
 from __future__ import annotations
@@ -75,10 +78,12 @@ def test_weights_are_bilinear_in_the_maps_coordinates():
 
 # ------------------------------------------------------------------ rendering helpers
 
-def session(tmp_path, extent: str, spp: int = 1, only: bool = True, res=(24, 18)):
+def session(tmp_path, extent: str, spp: int = 1, only: bool = True, res=(24, 18),
+            tap_choice: str | None = None):
     from mi_tspenv.render.loop import RenderConfig, open_session
 
-    props = {"light_extent": extent, **({"light_set_only": True} if only else {})}
+    props = {"light_extent": extent, **({"light_set_only": True} if only else {}),
+             **({"tap_choice": tap_choice} if tap_choice else {})}
     cfg = RenderConfig(scene=str(SPHERES), out=None, sequence="flame", n_frames=3,
                        env_resolution=(32, 16), resolution=res, spp=spp,
                        cache_dir=str(tmp_path / "store"), integrator_props=props)
@@ -124,14 +129,17 @@ def blend_lights(fl: FrameLights, height: int) -> FrameLights:
 # ------------------------------------------------------------------ rendering
 
 
-def test_lights_at_pixel_centres_render_exactly_as_point_lights(tmp_path, jit):
+@pytest.mark.parametrize("tap_choice", ["weight", "class"])
+def test_lights_at_pixel_centres_render_exactly_as_point_lights(tmp_path, jit, tap_choice):
     """A baseline's light set (pixel centres) gives the same image, bit for bit, under both
-    extents: with the light set alone and in the path-traced default (where the tap's number is
-    the vertex's last draw, so every path is the point lights' own)."""
+    extents and either tap choice: with the light set alone and in the path-traced default
+    (where the tap's number is the vertex's last draw, so every path is the point lights'
+    own)."""
     from mi_tspenv.methods import sample_sequence
 
     for only in (True, False):
-        point, texel = session(tmp_path, "point", only=only), session(tmp_path, "texel", only=only)
+        point = session(tmp_path, "point", only=only)
+        texel = session(tmp_path, "texel", only=only, tap_choice=tap_choice)
         frame = point.env.sequence[1]
         lights = sample_sequence([frame], "mediancut", n_lights=24)[0]
         for spp in (1, 3):
@@ -194,7 +202,8 @@ def test_the_same_light_draws_the_same_tap_on_every_frame(jit):
         rows = texel_rows(Env(fl, h))
         out = []
         for i in range(len(ids)):
-            d = texel_tap(rows, mi.UInt32(i), mi.Float(u), dr.full(mi.Bool, True, len(u)))
+            d, factor = texel_tap(rows, mi.UInt32(i), mi.Float(u), dr.full(mi.Bool, True, len(u)))
+            assert np.all(np.array(factor) == 1.0)  # tap_choice="weight": no factor
             out.append(np.array(d).T)
         return out
 
@@ -217,6 +226,96 @@ def test_the_same_light_draws_the_same_tap_on_every_frame(jit):
     index, _ = texel_taps(d0[:1], h)
     share = [np.mean(np.all(np.isclose(first[0], dirs[k], atol=1e-6), axis=1)) for k in index[0]]
     assert np.allclose(share, w[0], atol=2.0 / len(u))
+
+
+class _Env:
+    """What :func:`~mi_tspenv.render.integrator.texel_rows` reads of the emitter."""
+
+    def __init__(self, fl, h):
+        self.frame_lights, self.height, self.n = fl, h, len(fl.lights)
+        self._rot = np.eye(3)
+        self.world_directions = fl.lights.directions
+
+
+def test_class_choice_puts_each_tap_in_its_pixel_class_with_four_times_its_weight(jit):
+    """``tap_choice="class"``: slot ``2 (row mod 2) + (column mod 2)`` holds the tap of that
+    class with factor ``4 w`` (also across the seam and at the poles); the slot a number picks
+    does not depend on the weights (a light moved within its cell keeps its samples' slots);
+    a light at a pixel centre holds its own direction with factor 1 in every slot."""
+    from mi_tspenv.render.integrator import texel_rows, texel_tap
+
+    h = 16
+    dirs = pixel_directions(h).reshape(-1, 3)
+    uv = np.array([[3.3, 5.6], [31.8, 7.2], [0.2, 7.9], [12.7, 0.1], [20.4, 15.8]])
+    d = uv_to_direction(uv[:, 0] / 32, uv[:, 1] / 16)
+    moved = uv_to_direction((uv[:, 0] + 0.03) / 32, (uv[:, 1] + 0.02) / 16)
+    n = len(d)
+    u = np.linspace(0.0, 1.0, 64, endpoint=False)
+
+    def slots(directions):
+        fl = FrameLights(LightSet(directions=directions, power=np.ones((n, 3)),
+                                  solid_angle=np.ones(n), ids=np.arange(n) + 3))
+        rows = texel_rows(_Env(fl, h), "class")
+        out = []
+        for i in range(n):
+            t, f = texel_tap(rows, mi.UInt32(i), mi.Float(u), dr.full(mi.Bool, True, len(u)))
+            out.append((np.array(t).T, np.array(f)))
+        return np.asarray(rows).reshape(-1, 6, 4), out
+
+    rows, taps = slots(d)
+    index, weight = texel_taps(d, h)
+    cls = 2 * ((index // 32) % 2) + (index % 32) % 2
+    for i in range(n):
+        assert sorted(cls[i]) == [0, 1, 2, 3]
+        for k in range(4):
+            assert np.allclose(rows[i, 1 + cls[i, k], :3], dirs[index[i, k]], atol=1e-6)
+            assert np.isclose(rows[i, 1 + cls[i, k], 3], 4 * weight[i, k], atol=1e-6)
+        # each slot taken by a quarter of the numbers
+        counts = [np.sum(np.isclose(taps[i][1], rows[i, 1 + j, 3])
+                         & np.all(np.isclose(taps[i][0], rows[i, 1 + j, :3]), axis=1))
+                  for j in range(4)]
+        assert counts == [16] * 4 or len({tuple(r) for r in rows[i, 1:5]}) < 4, counts
+    # moved within the cell: the same slot (class of pixel) for every number
+    _, again = slots(moved)
+    index2, _ = texel_taps(moved, h)
+    assert np.array_equal(index, index2)
+    for i in range(n):  # the same taps (pixel centres) for every number, other factors
+        assert np.array_equal(taps[i][0], again[i][0])
+        assert not np.array_equal(taps[i][1], again[i][1])
+    # a light at a pixel centre: its own direction, factor 1, in every slot
+    centre = dirs[[37, 200]]
+    fl = FrameLights(LightSet(directions=centre, power=np.ones((2, 3)), solid_angle=np.ones(2),
+                              ids=np.arange(2)))
+    r = np.asarray(texel_rows(_Env(fl, h), "class")).reshape(-1, 6, 4)
+    assert np.array_equal(r[:, 1:5, 3], np.ones((2, 4)))
+    assert np.allclose(r[:, 1:5, :3], centre[:, None, :].astype(np.float32), atol=0)
+
+
+@pytest.mark.parametrize("degrees", [0.0, 37.0])
+def test_class_choice_renders_the_blend_at_any_multiple_of_four_samples(tmp_path, jit, degrees):
+    """Through pixel centres with a stratified sampler (``multijitter``, a multiple of 4 spp)
+    each class gets a quarter of a pixel's samples, so texel lights with
+    ``tap_choice="class"`` render the four-tap blend itself (to float32 rounding), at 4 spp as
+    at 16, and the same for a fixed seed on every call; ``weight`` converges to it only as the
+    samples grow (a step of ``1/spp`` of a tap each time a weight crosses a sample's number:
+    the flicker of the hall turntables at 16 spp)."""
+    point = session(tmp_path, "point")
+    weight = session(tmp_path, "texel", tap_choice="weight")
+    cls = session(tmp_path, "texel", tap_choice="class")
+    for s in (point, weight, cls):
+        s.params[f"{s.env_id}.to_world"] = mi.ScalarTransform4f().rotate([0, 1, 0], degrees)
+        s.params.update()
+    frame = point.env.sequence[1]
+    fl = subpixel_lights(frame)
+    blend = render(point, 1, blend_lights(fl, frame.shape[0]))
+    scale = float(np.abs(blend).max())
+    for spp in (4, 16):
+        image = render(cls, 1, fl, spp)
+        assert np.abs(image - blend).max() < 1e-5 * scale, (spp, np.abs(image - blend).max())
+        assert np.array_equal(image, render(cls, 1, fl, spp))
+        assert np.abs(render(weight, 1, fl, spp) - blend).max() > 1e-2 * scale
+    for s in (point, weight, cls):
+        s.close()
 
 
 def test_texel_frames_and_light_counts_reuse_the_kernels(tmp_path, jit):
@@ -253,17 +352,18 @@ def test_scalar_variant_renders_texel_lights(tmp_path):
         except RuntimeError as e:
             pytest.skip(f"scalar_rgb unavailable: {e}")
         images = {}
-        for extent in ("point", "texel"):
-            s = session(tmp_path, extent, res=(4, 3))
+        for extent, choice in (("point", None), ("texel", "weight"), ("texel", "class")):
+            s = session(tmp_path, extent, res=(4, 3), tap_choice=choice)
             frame = s.env.sequence[1]
             for name, fl in (("centres", sample_sequence([frame], "mediancut", n_lights=8)[0]),
                              ("between", subpixel_lights(frame, n=6))):
                 s.env.set_frame_lights(1, fl)
-                images[extent, name] = np.array(mi.render(s.scene, seed=1, spp=1))
+                images[choice, name] = np.array(mi.render(s.scene, seed=1, spp=1))
             s.close()
-        assert images["point", "centres"].mean() > 0
-        assert np.array_equal(images["point", "centres"], images["texel", "centres"])
-        assert not np.array_equal(images["point", "between"], images["texel", "between"])
+        assert images[None, "centres"].mean() > 0
+        for choice in ("weight", "class"):
+            assert np.array_equal(images[None, "centres"], images[choice, "centres"])
+            assert not np.array_equal(images[None, "between"], images[choice, "between"])
     finally:
         mi_tspenv.set_variant(before)
 
@@ -276,3 +376,8 @@ def test_bad_light_extent_is_one_line_naming_the_parameter(jit):
     line = load_error_message(err.value)
     assert line.startswith("ValueError: manylights: light_extent: unknown 'area'"), line
     assert "point, texel" in line and "\n" not in line
+    with pytest.raises(Exception) as err:
+        mi.load_dict({"type": "manylights", "light_extent": "texel", "tap_choice": "parity"})
+    line = load_error_message(err.value)
+    assert line.startswith("ValueError: manylights: tap_choice: unknown 'parity'"), line
+    assert "weight, class" in line and "\n" not in line

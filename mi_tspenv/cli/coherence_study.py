@@ -4,8 +4,8 @@
 
     python scripts/coherence_study.py [--frames 24] [--env-res 128x64] [--res 48x48]
         [--ref-spp 1024] [--cases flame-grace_flame,...] [--data ../shared/data]
-        [--sts-sweep] [--light-extent texel|point] [--spp 16] [--tsp-params k=v,...]
-        [--out results]
+        [--sts-sweep] [--light-extent texel|point] [--tap-choice class|weight] [--spp 16]
+        [--tsp-params k=v,...] [--out results]
 
 Writes ``OUT/COHERENCE.md``, ``OUT/coherence.json``, ``OUT/coherence.csv`` and
 ``OUT/coherence_frames.csv`` (see :mod:`mi_tspenv.studies.coherence_study`).
@@ -33,11 +33,12 @@ PROG = "coherence_study"
 
 def main_impl(argv: list[str]) -> int:
     """Parse ``argv``, run the study and write its results."""
-    from ..lights import LIGHT_EXTENTS
+    from ..lights import LIGHT_EXTENTS, TAP_CHOICES
     from ..studies.coherence_study import (
         DATA,
         DEFAULT_LIGHT_EXTENT,
         DEFAULT_SPP,
+        DEFAULT_TAP_CHOICE,
         STS_BEFORE,
         STS_SWEEP,
         CoherenceConfig,
@@ -61,6 +62,9 @@ def main_impl(argv: list[str]) -> int:
     p.add_argument("--light-extent", default=DEFAULT_LIGHT_EXTENT, choices=LIGHT_EXTENTS,
                    help="manylights' light_extent of the light-set renders (default "
                    f"{DEFAULT_LIGHT_EXTENT})")
+    p.add_argument("--tap-choice", default=DEFAULT_TAP_CHOICE, choices=TAP_CHOICES,
+                   help="manylights' tap_choice of texel lights (default "
+                   f"{DEFAULT_TAP_CHOICE})")
     p.add_argument("--spp", default=str(DEFAULT_SPP),
                    help=f"samples per pixel of the light-set renders (default {DEFAULT_SPP})")
     p.add_argument("--tsp-params", help="parameters of tsp itself, k=v,k=v or a JSON object "
@@ -79,8 +83,8 @@ def main_impl(argv: list[str]) -> int:
     cfg = CoherenceConfig(cases=cases, n_frames=n, film=parse_wxh(args.res, "--res"),
                           env_res=env_res, ref_spp=positive_int(args.ref_spp, "--ref-spp"),
                           sts_variants=dict(STS_SWEEP if args.sts_sweep else STS_BEFORE),
-                          light_extent=args.light_extent, spp=positive_int(args.spp, "--spp"),
-                          tsp_params=tsp_params)
+                          light_extent=args.light_extent, tap_choice=args.tap_choice,
+                          spp=positive_int(args.spp, "--spp"), tsp_params=tsp_params)
     command = ("python scripts/coherence_study.py " + " ".join(argv)).strip()
     log = info_lines(PROG)
     summary, frame_rows = study(cfg, log=log, command=command)

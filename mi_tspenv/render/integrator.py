@@ -8,6 +8,7 @@
         <boolean name="hide_emitters" value="false"/>  <!-- camera rays see no emission -->
         <boolean name="light_set_only" value="false"/> <!-- the light set alone, direct only -->
         <string name="light_extent" value="point"/>    <!-- point | texel (see below) -->
+        <string name="tap_choice" value="weight"/>     <!-- texel: weight | class -->
     </integrator>
 
 It is Mitsuba's ``path`` (same depth convention, Russian roulette, next-event estimation of the
@@ -81,26 +82,52 @@ their content continuously (sub-pixel directions), so as point lights a compact 
 shadow *sweeps* across the scene, while the references *cross-fade* between fixed
 pixel-centre shadows; as texel lights they cross-fade too (``studies/flicker.py``'s
 ``bilinear`` light model is this light, evaluated in closed form). Still one shadow ray and one
-BSDF evaluation per light per sample. The tap's number is ``frac(h(id) + u)``: ``h`` a hash of
-the light's persistent id (:func:`light_hash`; ``tsp``'s ids persist from frame to frame), ``u``
-one number of the render's sampler per shading point, the same for every light (drawn after
-every other number of the vertex). With a fixed seed the same light so draws the same tap on
-every frame for the same sample, and between frames a tap changes only where one of the
-light's cumulative weights crossed its number; a stratified sampler (``multijitter``,
-``orthogonal``, ``ldsampler``) stratifies ``u`` over a pixel's samples (``independent``: one
-uniform number each). At 1 spp a light dithers between its taps (a pattern fixed in time where
-the light stands still, flipping where its weights move); with ``N`` spp the pixel converges
-to the blend. A light at a pixel centre, up to :data:`TAP_SNAP` (every baseline's but
-``hsw``'s), keeps its own direction with weight 1 and renders exactly as a point light; in JIT
-variants bit for bit at any spp (in ``scalar_rgb`` a pixel's samples share one stream of
+BSDF evaluation per light per sample. The tap is picked by the number ``frac(s + u)``: ``s``
+a shift of the light's own, from a hash ``h`` of its persistent id (:func:`light_hash`;
+``tsp``'s ids persist from frame to frame), ``u`` one number of the render's sampler per
+shading point, the same for every light (drawn after every other number of the vertex). With
+a fixed seed a light so gets the same number on every frame for the same sample; a stratified
+sampler (``multijitter``, ``orthogonal``, ``ldsampler``) stratifies ``u`` over a pixel's
+samples (``independent``: one uniform number each). How the number picks the tap
+(``tap_choice``):
+
+- ``weight`` (the default): ``s = h``, tap ``k`` with probability its weight ``w_k`` (the
+  number against the cumulative weights), the whole power. Between frames a tap changes only
+  where a cumulative weight crossed a sample's number, so over ``N`` samples a pixel's value
+  for a light moves in steps of ``1 / N`` of the taps' contrast: while a light moves less than
+  about ``1 / N`` pixel a frame its pixels step where the blend glides (``hall.hdr`` turning
+  0.5 degree a frame at 128x64, about 0.18 pixel: E(t) 13 % above the blend's at 16 spp, 2 %
+  at 64). At 1 spp a light dithers between its taps (a pattern fixed in time where the light
+  stands still, flipping where its weights move).
+- ``class``: slot ``j`` of the four holds the tap of pixel class ``j = 2 (row mod 2) +
+  (column mod 2)`` (the four taps have four classes), picked with probability 1/4
+  (``s = floor(4 h) / 4``) with its power times ``4 w_k``. Which samples take which pixel
+  does not depend on the weights, and a pixel keeps its class as a light crosses from one
+  cell of taps to the next (where its weight is 0), so a sample's value is continuous in the
+  light's direction: the image glides as the light moves. With a stratified sampler at a
+  multiple of 4 spp each class gets a quarter of a pixel's samples (``multijitter`` stratifies
+  each dimension over them), so where a pixel's samples share their shading point (rays
+  through pixel centres, as in the studies) a light renders exactly as its four-tap blend;
+  otherwise the factor adds noise where the weights are unequal (a light near a pixel centre
+  spends three quarters of the samples on taps of little weight), and at 1 spp the dither is
+  worse than ``weight``'s.
+
+A light at a pixel centre, up to :data:`TAP_SNAP` (every baseline's but ``hsw``'s), keeps its
+own direction with weight (factor) 1 under either choice and renders exactly as a point light;
+in JIT variants bit for bit at any spp (in ``scalar_rgb`` a pixel's samples share one stream of
 numbers, so beyond the first sample only in expectation). The default stays ``point``: it is
 deterministic (the paper's 1-spp protocol), and at 1 spp the dither of texel lights raises
 E(t) (on all six cases measured, while at 16 spp texel lights lower it on all six:
 :data:`mi_tspenv.studies.coherence_study.DEFAULT_LIGHT_EXTENT`, which the coherence study
 renders with). Cost: 1.10x the CPU time of a render with point lights (1.03x with
 ``light_set_only``; ``scenes/spheres.xml``, 256x192, 16 spp, ``flame``'s 44-53 ``tsp``
-lights, medians of 64 interleaved renders each on Dec 23, under load): a third packet gather
-per light and sample, the shadow ray and BSDF call as before.
+lights, medians of 64 interleaved renders each on Dec 23, under load, ``weight``): a third
+packet gather per light and sample, the shadow ray and BSDF call as before. ``class``: the
+same gathers and one multiply more, 1.006x ``weight``'s CPU time (1.012x with
+``light_set_only``; the same scene, ratio of medians of 32 interleaved renders each on
+Dec 24, under heavy load). Its factor costs noise where a pixel's samples see different
+points: on that scene at 96x72 (film samples jittered, ``flame`` frame 3) its RMSE against
+1024 spp is 1.26x ``weight``'s at 16 spp (1.33x with ``light_set_only``).
 
 The film's pixel-sample positions and the BSDF samples come from the render's sampler, so a
 render is deterministic for a fixed seed. In JIT variants the lights are visited by a symbolic
@@ -115,7 +142,7 @@ import drjit as dr
 import mitsuba as mi
 import numpy as np
 
-from ..lights import check_light_extent
+from ..lights import check_light_extent, check_tap_choice
 from .jit import float_table, gather1, gather3, is_jit, lnot, matrix4, uint_table
 
 
@@ -202,7 +229,8 @@ UNLIT = 1e30
 class _Tables:
     """Dr.Jit tables of one light set for the integrator (rebuilt when the light set changes)."""
 
-    def __init__(self, env, scene, light_extent: str = "point") -> None:
+    def __init__(self, env, scene, light_extent: str = "point",
+                 tap_choice: str = "weight") -> None:
         self.key = env.light_tables()[0]
         per_light, inverse_power = stratum_densities(env)
         self.light_density = float_table(per_light)
@@ -210,7 +238,7 @@ class _Tables:
         rot = matrix4(env.m_to_world)[:3, :3]
         self.to_local = float_table(np.linalg.inv(rot))
         self.texel = light_extent == "texel"
-        self.rows = texel_rows(env) if self.texel else light_rows(env)
+        self.rows = texel_rows(env, tap_choice) if self.texel else light_rows(env)
         self.width, self.height = env.width, env.height
         others = [e for e in scene.emitters() if e is not env]
         self.n_others = len(others)
@@ -314,24 +342,55 @@ def texel_taps_world(env) -> tuple[np.ndarray, np.ndarray]:
     return world, weight
 
 
-def texel_rows(env):
+def texel_rows(env, tap_choice: str = "weight"):
     """The light set as :data:`TEXEL_ROW` floats per light for ``light_extent="texel"``: the
-    cumulative tap weights ``c1, c2, c3`` and the id's hash (:func:`light_hash`), the four tap
-    directions (each padded to 4 floats) and the power (padded), so that a light costs three
-    4-float packet gathers (the thresholds, the drawn tap, the power). A threshold is exactly
-    0 where every weight before it is 0 and exactly 1 where every weight from it on is, so a
-    tap of weight 0 is never drawn and one of weight 1 always is. A flat float table in both
-    variants (numpy in scalar ones)."""
+    tap thresholds ``c1, c2, c3`` and the shift of the light's number, the four tap
+    directions (each with its factor as the 4th float) and the power (padded), so that a light
+    costs three 4-float packet gathers (the thresholds, the drawn tap, the power). A flat float
+    table in both variants (numpy in scalar ones).
+
+    ``tap_choice="weight"``: the thresholds are the cumulative tap weights, the shift the id's
+    hash (:func:`light_hash`), every factor 1. A threshold is exactly 0 where every weight
+    before it is 0 and exactly 1 where every weight from it on is, so a tap of weight 0 is
+    never drawn and one of weight 1 always is.
+
+    ``tap_choice="class"``: slot ``j`` holds the tap of pixel class ``j = 2 (row mod 2) +
+    (column mod 2)`` with factor ``4 w``; the thresholds are ``1/4, 1/2, 3/4`` and the shift
+    ``floor(4 h) / 4`` of the id's hash ``h``, so which samples take a tap does not depend on
+    the weights. A light with one tap of weight 1 (at a pixel centre) holds its own direction
+    with factor 1 in every slot.
+    """
+    from ..sphere import texel_taps
+
+    check_tap_choice(tap_choice)
     n = env.n
     rows = np.zeros((max(n, 1), TEXEL_ROW // 4, 4), np.float64)
     if n:
         taps, weight = texel_taps_world(env)
-        cum = np.cumsum(weight, axis=1)[:, :3]
-        head = cum > 0.0
-        tail = np.cumsum(weight[:, ::-1], axis=1)[:, ::-1][:, 1:] > 0.0  # weight from k+1 on
-        rows[:n, 0, :3] = np.where(tail, np.where(head, cum, 0.0), 1.0)
-        rows[:n, 0, 3] = light_hash(env.frame_lights.lights.ids)
-        rows[:n, 1:5, :3] = taps
+        h = light_hash(env.frame_lights.lights.ids)
+        if tap_choice == "weight":
+            cum = np.cumsum(weight, axis=1)[:, :3]
+            head = cum > 0.0
+            tail = np.cumsum(weight[:, ::-1], axis=1)[:, ::-1][:, 1:] > 0.0  # weight from k+1
+            rows[:n, 0, :3] = np.where(tail, np.where(head, cum, 0.0), 1.0)
+            rows[:n, 0, 3] = h
+            rows[:n, 1:5, :3] = taps
+            rows[:n, 1:5, 3] = 1.0
+        else:
+            rows[:n, 0, :3] = (0.25, 0.5, 0.75)
+            rows[:n, 0, 3] = np.floor(4.0 * h.astype(np.float64)) / 4.0
+            # texel_taps' order (r0, c0), (r0, c1), (r1, c0), (r1, c1): r1 = r0 + 1 and
+            # c1 = c0 + 1 (mod the even width), so the four taps have four distinct classes
+            index, _ = texel_taps(env.frame_lights.lights.directions, env.height)
+            width = 2 * env.height
+            cls = 2 * ((index // width) % 2) + (index % width) % 2
+            slot = np.empty_like(cls)
+            np.put_along_axis(slot, cls, np.arange(4)[None, :].repeat(n, 0), axis=1)
+            rows[:n, 1:5, :3] = np.take_along_axis(taps, slot[:, :, None], axis=1)
+            rows[:n, 1:5, 3] = 4.0 * np.take_along_axis(weight, slot, axis=1)
+            whole = (weight == 1.0).any(axis=1)
+            rows[:n, 1:5, :3][whole] = env.world_directions[whole][:, None, :]
+            rows[:n, 1:5, 3][whole] = 1.0
         rows[:n, 5, :3] = env.frame_lights.lights.power
     return float_table(rows)
 
@@ -348,8 +407,9 @@ def _gather4(table, index, active):
 
 def texel_tap(rows, i, u, active):
     """Light ``i``'s tap of :func:`texel_rows` for the sample number ``u`` in ``[0, 1)``: the
-    number ``frac(hash(id) + u)``, compared with the light's cumulative weights, picks tap
-    ``k`` with probability ``w_k``; its world direction."""
+    number ``frac(shift + u)``, compared with the light's thresholds, picks slot ``k``; its
+    world direction and factor (``tap_choice="weight"``: tap ``k`` with probability ``w_k``,
+    factor 1; ``"class"``: each class with probability 1/4, factor ``4 w_k``)."""
     q = _gather4(rows, 6 * i, active)
     x = q.w + u
     x = x - dr.floor(x)
@@ -359,7 +419,8 @@ def texel_tap(rows, i, u, active):
              + dr.select(x >= q.z, one, zero))
     else:
         k = int(x >= q.x) + int(x >= q.y) + int(x >= q.z)
-    return mi.Vector3f(_gather4(rows, 6 * i + 1 + k, active).xyz)
+    tap = _gather4(rows, 6 * i + 1 + k, active)
+    return mi.Vector3f(tap.xyz), tap.w
 
 
 def light_loop(scene, si, bsdf, env, active, glossy=False, light_density=None, rows=None,
@@ -387,7 +448,7 @@ def light_loop(scene, si, bsdf, env, active, glossy=False, light_density=None, r
 
     def body(i, acc):
         if texel:
-            d = texel_tap(rows, i, u, active)
+            d, factor = texel_tap(rows, i, u, active)
         elif rows is None:
             d = gather3(mi.Vector3f, dirs, i, active)
         else:
@@ -406,9 +467,11 @@ def light_loop(scene, si, bsdf, env, active, glossy=False, light_density=None, r
                 fo = mi.Color3f(fo)
             f = dr.select(other, fo, f)
         lit = active & dr.any(f != 0.0)
+        if texel:
+            lit &= factor > 0.0
         occluded = scene.ray_test(si.spawn_ray(d), lit)
         if texel:
-            e = mi.Color3f(_gather4(rows, 6 * i + 5, lit).xyz)
+            e = mi.Color3f(_gather4(rows, 6 * i + 5, lit).xyz) * factor
         elif rows is None:
             e = gather3(mi.Color3f, power, i, lit)
         else:
@@ -440,6 +503,8 @@ class ManyLights:
         self.light_set_only = bool(props.get("light_set_only", False))
         self.light_extent = check_light_extent(str(props.get("light_extent", "point")),
                                                "manylights: ")
+        self.tap_choice = check_tap_choice(str(props.get("tap_choice", "weight")),
+                                           "manylights: ")
         if self.max_depth < -1:
             raise ValueError(f"manylights: max_depth must be -1 (unlimited) or >= 0, "
                              f"not {self.max_depth}")
@@ -451,7 +516,7 @@ class ManyLights:
         """The light set's tables, rebuilt when ``env`` has a new light set or transform."""
         key = env.light_tables()[0]
         if self._tables is None or self._tables.key is not key:
-            self._tables = _Tables(env, scene, self.light_extent)
+            self._tables = _Tables(env, scene, self.light_extent, self.tap_choice)
         return self._tables
 
     def sample(self, scene, sampler, ray, medium=None, active=True):
@@ -642,7 +707,7 @@ class ManyLights:
         """Short description."""
         return (f"ManyLights[max_depth={self.max_depth}, rr_depth={self.rr_depth}, "
                 f"hide_emitters={self.hide_background}, light_set_only={self.light_set_only}, "
-                f"light_extent={self.light_extent}]")
+                f"light_extent={self.light_extent}, tap_choice={self.tap_choice}]")
 
 
 _CLASSES: dict[str, type] = {}

@@ -12,8 +12,9 @@ sequences ``sun`` and ``switch``) it
 2. renders every light set with ``manylights`` (``light_set_only``: every light, one shadow ray
    each, no BSDF sampling) through pixel centres, as point lights (deterministic) or, with
    ``light_extent="texel"``, as lights of one texel's extent (each light one of its four pixel
-   centres, drawn per sample: :mod:`~mi_tspenv.render.integrator`), every method at the same
-   ``spp`` and with the same sample numbers, and the two references:
+   centres per sample, by default the one of a pixel class with its weight as a factor,
+   ``tap_choice="class"``: :mod:`~mi_tspenv.render.integrator`, :data:`DEFAULT_TAP_CHOICE`),
+   every method at the same ``spp`` and with the same sample numbers, and the two references:
    Mitsuba's ``envmap`` with ``direct`` at ``ref_spp`` samples per pixel (one seed for every
    frame) and one light per environment pixel;
 3. reports, per case, reference and run, the mean RMSE, E(t) (Eq. 9) and E(t) normalised by the
@@ -38,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..lights import check_light_extent
+from ..lights import check_light_extent, check_tap_choice
 from ..methods import LIGHTSET_KINDS, METHODS
 
 #: Where the shared real maps live, relative to a checkout.
@@ -94,6 +95,28 @@ FRAME_COLUMNS = ("case", "reference", "run", "frame", "lights", "rmse", "E", "E_
 #: spp.
 DEFAULT_LIGHT_EXTENT = "texel"
 DEFAULT_SPP = 16
+#: How the study's ``texel`` lights pick their tap (``manylights``' ``tap_choice``): ``class``,
+#: the tap of one of four pixel classes with ``4 w`` as a factor. Through pixel centres (every
+#: sample of a pixel at one shading point) with ``multijitter``'s stratified numbers at a
+#: multiple of 4 spp every class gets a quarter of a pixel's samples, so a light renders as
+#: the exact bilinear blend of its four taps, and its image changes continuously as it moves;
+#: with ``weight`` (tap ``k`` with probability ``w_k``) a pixel's value moves in steps of
+#: ``1 / spp`` of the taps' contrast, one each time a cumulative weight crosses one of its
+#: numbers, which is what lights moving less than ``1 / spp`` pixel a frame flicker with.
+#: Measured on Dec 24 (main 4bb8faa, same run window) by ``python scripts/coherence_study.py
+#: --data ../shared/data --cases hall-0.5deg,hall-2deg,museum-0.5deg,museum-2deg,
+#: flame-grace_flame,room-reading_room`` with ``--tap-choice weight`` (then the only choice)
+#: and ``class``: tsp's E(t) against one light per pixel, ``hall.hdr`` 0.5 degree
+#: 0.000903 -> 0.000802 (STS 0.000848), 2 degrees 0.002635 -> 0.002600 (0.002610), against
+#: ``envmap`` 0.001244 -> 0.001164 (0.001204) and 0.002925 -> 0.002896 (0.002907); lower on
+#: every other case too (``museum.exr`` 0.000466 -> 0.000427 and 0.001072 -> 0.001050,
+#: ``flame`` 0.000705 -> 0.000682, ``room`` 0.00528 -> 0.00490); targets met on these six
+#: cases 28 -> 34 of 36 (E(t) 8 -> 12 of 12; E(t) / mean on the 2-degree ``hall`` still
+#: missed, 0.006848 against 0.006792 and 0.007527 against 0.00748: the blend's own, the same
+#: as at 64 spp of ``weight``). tsp's RMSE rises a little on ``hall`` (0.0174 -> 0.0179,
+#: 0.0195 -> 0.0196), still the lowest. Lights at pixel centres render as before; ``hsw``'s
+#: (off centre) change a little. At 4 spp ``class`` gives these images too.
+DEFAULT_TAP_CHOICE = "class"
 
 
 @dataclass(frozen=True)
@@ -167,6 +190,8 @@ class CoherenceConfig:
         ``manylights``' ``light_extent`` for every light-set run: ``point`` or ``texel``.
     spp
         Samples per pixel of every light-set run (one seed for every frame).
+    tap_choice
+        ``manylights``' ``tap_choice`` of ``texel`` lights (:data:`DEFAULT_TAP_CHOICE`).
     sampler
         Mitsuba sampler of their sample numbers (``texel`` draws one per light and sample;
         ``multijitter`` stratifies them over a pixel's samples). Point lights draw none: their
@@ -185,6 +210,7 @@ class CoherenceConfig:
     tsp_params: dict = field(default_factory=dict)
     light_extent: str = DEFAULT_LIGHT_EXTENT
     spp: int = DEFAULT_SPP
+    tap_choice: str = DEFAULT_TAP_CHOICE
     sampler: str = "multijitter"
 
 
@@ -282,15 +308,19 @@ def cell_frames(results: Sequence) -> float | None:
 
 
 
-def light_kind(light_extent: str) -> str:
-    """The :data:`~mi_tspenv.studies.experiment.KINDS` scene of a light extent.
+def light_kind(light_extent: str, tap_choice: str = "class") -> str:
+    """The :data:`~mi_tspenv.studies.experiment.KINDS` scene of a light extent (and, for
+    ``texel`` lights, of a tap choice).
 
     Raises
     ------
     ValueError
-        For an extent not in :data:`~mi_tspenv.lights.LIGHT_EXTENTS`.
+        For an extent not in :data:`~mi_tspenv.lights.LIGHT_EXTENTS` or a tap choice not in
+        :data:`~mi_tspenv.lights.TAP_CHOICES`.
     """
-    return "lights" if check_light_extent(light_extent) == "point" else "texel"
+    if check_light_extent(light_extent) == "point":
+        return "lights"
+    return "texel" if check_tap_choice(tap_choice) == "class" else "texel-weight"
 
 
 def render_case(case: Case, frames: Sequence[np.ndarray], runs: dict[str, dict],
@@ -306,7 +336,7 @@ def render_case(case: Case, frames: Sequence[np.ndarray], runs: dict[str, dict],
     images: dict[str, list[np.ndarray]] = {}
     refs: dict[str, list[np.ndarray]] = {}
     scenes = StudyScenes(scene_path(case.scene), "flame", scfg)
-    kind = light_kind(cfg.light_extent)
+    kind = light_kind(cfg.light_extent, cfg.tap_choice)
     try:
         for name, run in runs.items():
             t0 = time.perf_counter()
@@ -533,9 +563,14 @@ def extent_line(cfg: dict) -> str:
     extent, spp = cfg.get("light_extent", "point"), int(cfg.get("spp", 1))
     if extent == "point":
         return f"as point lights (`light_extent` `point`: deterministic), {spp} spp."
+    if cfg.get("tap_choice", "weight") == "class":
+        tap = ("the pixel centre of one of four pixel classes, row and column parity, per "
+               "sample, its bilinear weight times 4 as a factor: `tap_choice` `class`")
+    else:
+        tap = "drawn with their bilinear weights per sample: `tap_choice` `weight`"
     return (f"as lights of one texel's extent (`light_extent` `texel`: each light shines from "
-            f"one of the four pixel centres around it, drawn with their bilinear weights per "
-            f"sample), {spp} spp of `{cfg.get('sampler', 'multijitter')}`, one seed for every "
+            f"one of the four pixel centres around it, {tap}), "
+            f"{spp} spp of `{cfg.get('sampler', 'multijitter')}`, one seed for every "
             "frame, every method with the same sample numbers (a light at a pixel centre, every "
             "baseline's but hsw's, renders as a point light).")
 

@@ -347,15 +347,20 @@ def pixel_lights(frame: np.ndarray, block: int = 1) -> FrameLights:
 #: properties)``. Light sets alone (``light_set_only``: every light, one shadow ray each, no
 #: BSDF sampling mixed in on glossy lobes), deterministic, as the paper's protocol compares
 #: them (``texel``: the same with ``manylights``' ``light_extent="texel"``, each light one tap
-#: of its four pixel centres drawn per sample); ``tsp`` in ``strata`` mode and Mitsuba's
-#: ``envmap`` with ``direct``.
+#: of its four pixel centres per sample, the tap of a pixel class with its weight as a factor,
+#: ``tap_choice="class"``; ``texel-weight``: drawn with its weight as the probability,
+#: ``tap_choice="weight"``); ``tsp`` in ``strata`` mode and Mitsuba's ``envmap`` with
+#: ``direct``.
 KINDS = {"lights": ("tsp", "lights", "manylights", {"light_set_only": True}),
          "texel": ("tsp", "lights", "manylights",
-                   {"light_set_only": True, "light_extent": "texel"}),
+                   {"light_set_only": True, "light_extent": "texel", "tap_choice": "class"}),
+         "texel-weight": ("tsp", "lights", "manylights",
+                          {"light_set_only": True, "light_extent": "texel",
+                           "tap_choice": "weight"}),
          "strata": ("tsp", "strata", "direct", {}),
          "envmap": ("envmap", None, "direct", {})}
 #: Samples per pixel of the untimed first render of each kind (the JIT compiles there).
-WARM_SPP = {"lights": 1, "texel": 1, "strata": 4, "envmap": 4}
+WARM_SPP = {"lights": 1, "texel": 1, "texel-weight": 1, "strata": 4, "envmap": 4}
 
 
 class StudyScenes:
