@@ -144,6 +144,7 @@ def test_cli_bad_input(capsys):
     assert main(["--env-res", "100x64"]) == 2
     assert main(["--cases", "nope"]) == 2
     assert main(["--light-extent", "area"]) == 2
+    assert main(["--tap-choice", "parity"]) == 2
     assert main(["--spp", "0"]) == 2
     assert main(["--tsp-params", "n_superpixels"]) == 2
     assert main(["--tsp-params", "bogus=3"]) == 2
@@ -151,6 +152,7 @@ def test_cli_bad_input(capsys):
     err = capsys.readouterr().err
     assert "--frames" in err and "--env-res" in err and "nope" in err
     assert "--light-extent" in err and "--spp" in err
+    assert "--tap-choice: unknown 'parity' (choose from weight, class)" in err
     assert err.count("--tsp-params") == 3 and "bogus" in err and "n_superpixels" in err
     assert "Traceback" not in err
 
