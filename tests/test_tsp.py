@@ -14,7 +14,7 @@ from mi_tspenv.sphere import (
     luminance,
     pixel_solid_angles,
 )
-from mi_tspenv.tsp.flow import backward_flow, warp_labels
+from mi_tspenv.tsp.flow import backward_flow, log_level, warp_labels
 from mi_tspenv.tsp.strata import StrataParams, _Regions, merge_phase
 from mi_tspenv.tsp.superpixels import TemporalSuperpixels
 
@@ -441,3 +441,16 @@ def test_steady_merge_holds_the_count_on_a_smooth_sky():
     assert counts["steady"][-1] >= 0.6 * counts["steady"].max()
     assert counts["floor"][-1] >= 0.5 * counts["floor"].max()
     assert counts["floor"][-1] > 1.5 * counts["paper"][-1]
+
+
+def test_log_level_is_log1p_in_float32_and_stays_finite():
+    # the float32 log(1 + x / ref) of the colour features, q and the tone map: within 1e-6 of
+    # float64's log1p over 20 decades of ratios, and finite (no warning) where the ratio is
+    # beyond float32's range
+    values = np.concatenate([[0.0], np.logspace(-10, 10, 2001)])
+    got = log_level(values, 0.5)
+    assert got.dtype == np.float32 and got.shape == values.shape
+    np.testing.assert_allclose(got, np.log1p(values / 0.5), rtol=1e-6, atol=1e-6)
+    with np.errstate(all="raise"):
+        huge = log_level(np.array([3.4e38, 1.0]), 1e-8)
+    assert np.isfinite(huge).all() and huge[0] == pytest.approx(np.log(3e38), rel=1e-6)

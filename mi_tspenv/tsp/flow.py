@@ -22,6 +22,26 @@ FLOW_ROWS = 32
 RESIDUAL_LEVELS = 32
 
 
+def log_level(values: np.ndarray, ref: float) -> np.ndarray:
+    """``log(1 + values / ref)`` in float32, with numpy's vectorised float32 ``log``.
+
+    A new array of ``values``' shape. float32's ``log`` of ``1 + x`` instead of float64's
+    ``log1p``: 0.2 against 0.6 ms for the 98k colour values of a 256x128 frame (``log1p``
+    has no vectorised loop; float32's is no faster than float64's). The error, at most
+    9.5e-7 absolute against float64's ``log1p`` on the colour values of the flame, room and
+    sunsky frames at 256x128, is far below what the values are compared with: the tone map's
+    255 levels (:func:`tone_map_pair`; 0-7 of 458,752 levels differ on those frames), the
+    SLIC distance, the birth and death contrasts (:mod:`.superpixels`).
+    """
+    # a ratio beyond float32's range (only where ref is tiny next to values near float32's
+    # largest) would be inf: log(1 + 3e38) = 88.6 instead of float64's log1p
+    with np.errstate(over="ignore"):
+        level = np.divide(values, np.float32(ref), dtype=np.float32)
+    np.minimum(level, np.float32(3e38), out=level)
+    level += np.float32(1.0)
+    return np.log(level, out=level)
+
+
 def tone_map_pair(prev: np.ndarray, cur: np.ndarray,
                   luminances: tuple[np.ndarray, np.ndarray] | None = None
                   ) -> tuple[np.ndarray, np.ndarray]:
@@ -36,13 +56,9 @@ def tone_map_pair(prev: np.ndarray, cur: np.ndarray,
     lp, lc = luminances if luminances is not None else (luminance(prev), luminance(cur))
     # numpy.median of both frames' luminances, bit for bit
     ref = max(float(median_of_two(lp.ravel(), lc.ravel())), 1e-8)
-    top = np.log1p(max(float(lp.max()), float(lc.max())) / ref)
+    top = float(log_level(np.array([max(float(lp.max()), float(lc.max()))]), ref)[0])
     scale = 255.0 / max(top, 1e-6)
-
-    def enc(lum: np.ndarray) -> np.ndarray:
-        level = np.divide(lum, ref)
-        return scale_to_u8(np.log1p(level, out=level), scale)
-    return enc(lp), enc(lc)
+    return scale_to_u8(log_level(lp, ref), scale), scale_to_u8(log_level(lc, ref), scale)
 
 
 def _dis(preset: str, height: int, flow_rows: int | None):

@@ -47,6 +47,7 @@ from .flow import (
     backward_flow,
     flow_difference,
     flow_residual,
+    log_level,
     tone_map_pair,
     warp_labels,
 )
@@ -274,14 +275,14 @@ def fibonacci_directions(n: int) -> np.ndarray:
 
 
 def colour_features(frame: np.ndarray, mean_lum: float | None = None) -> np.ndarray:
-    """Per-pixel colour features ``log(1 + rgb / mean luminance)``, ``(P, 3)`` float64.
+    """Per-pixel colour features ``log(1 + rgb / mean luminance)``, ``(P, 3)`` float32
+    (:func:`~.flow.log_level`).
 
     ``mean_lum``, the frame's mean luminance, is computed when not given.
     """
     if mean_lum is None:
         mean_lum = float(luminance(frame).mean())
-    feats = np.divide(frame.reshape(-1, 3), max(mean_lum, 1e-12), dtype=np.float64)
-    return np.log1p(feats, out=feats)
+    return log_level(frame.reshape(-1, 3), max(mean_lum, 1e-12))
 
 
 def fill_unlabelled(lab: np.ndarray, nb: np.ndarray, group: np.ndarray | None = None) -> None:
@@ -430,7 +431,7 @@ class TemporalSuperpixels:
         mean_lum = float(lum.mean())
         self._refine(lab, colour_features(frame, mean_lum), h, n_iter, hysteresis, contrast)
         enforce_connectivity(lab, h)
-        q = np.log1p(lum.ravel() / max(mean_lum, 1e-12))
+        q = log_level(lum.ravel(), max(mean_lum, 1e-12))
         sa_pix = flat_solid_angles(h)
         wq = sa_pix * q
         lab, ids, births = self._give_birth(lab, ids, h, q, wq)
