@@ -439,7 +439,7 @@ def test_region_sums_mismatch_rows_and_u8():
                                   np.clip(v * 91.3, 0, 255).astype(np.uint8))
 
 
-def test_flow_length_and_gate_sums_equal_the_numpy_code():
+def test_flow_length_and_flow_checks_equal_the_numpy_code():
     rng = np.random.default_rng(25)
     h = 16
     prev = rng.integers(0, 256, (h, 2 * h)).astype(np.uint8)
@@ -450,12 +450,20 @@ def test_flow_length_and_gate_sums_equal_the_numpy_code():
         big = (flow * np.float32(scale)).astype(np.float32)
         ref = np.hypot(big[..., 0], big[..., 1])
         np.testing.assert_array_equal(fk.flow_length(big).view(np.uint32), ref.view(np.uint32))
-    far = length >= 1.0
-    assert far.any() and not far.all()
-    still = np.abs(cur.astype(np.int64) - prev.astype(np.int64))[far].sum()
-    moved = np.abs(fk.pulled_difference(prev, cur, flow))[far].sum()
-    assert fk.gate_sums(prev, cur, flow, far) == (still, moved)
-    assert moved != still
+        _, got, _, _ = fk.flow_checks(prev, cur, big, 32, np.float32(1.0))
+        np.testing.assert_array_equal(got.view(np.uint32), ref.view(np.uint32))
+    # the flow gate's sums over the vectors of at least gate_min pixels, compared in float32
+    # as numpy compares a float32 array with a Python float (0.6 is not a float32)
+    for gate_min in (1.0, 0.6):
+        far = length >= gate_min
+        assert far.any() and not far.all()
+        still = np.abs(cur.astype(np.int64) - prev.astype(np.int64))[far].sum()
+        moved = np.abs(fk.pulled_difference(prev, cur, flow))[far].sum()
+        bad, got, s, m = fk.flow_checks(prev, cur, flow, 32, np.float32(gate_min))
+        assert (s, m) == (still, moved) and moved != still
+        np.testing.assert_array_equal(bad, fk.mismatch_rows(prev, cur, flow, 32))
+        np.testing.assert_array_equal(got.view(np.uint32), length.view(np.uint32))
+    assert fk.flow_checks(prev, cur, flow, 32, np.float32(np.inf))[2:] == (0, 0)
 
 
 def test_zero_still_equals_numpy_where():

@@ -94,21 +94,30 @@ def flow_length(flow: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
-def gate_sums(prev: np.ndarray, cur: np.ndarray, flow: np.ndarray,
-              far: np.ndarray) -> tuple[int, int]:
-    """Over the pixels ``far``: the sums of ``|cur - prev|`` and of ``|cur - prev pulled along
-    the backward flow|`` (as :func:`pulled_difference`), in one pass (integers: exact)."""
+def flow_checks(prev: np.ndarray, cur: np.ndarray, flow: np.ndarray, levels: int,
+                gate_min: float) -> tuple[np.ndarray, np.ndarray, int, int]:
+    """In one pass: :func:`mismatch_rows`, :func:`flow_length` and, over the pixels whose
+    vector is at least ``gate_min`` long, the sums of ``|cur - prev|`` and of ``|cur - prev
+    pulled along the backward flow|`` (integers: exact). ``gate_min``: a scalar of the
+    flow's dtype."""
     h, w = cur.shape
     src = prev.ravel()
+    bad = np.zeros(h, np.int64)
+    length = np.empty((h, w), flow.dtype)
     still = 0
     moved = 0
     for r in range(h):
         for c in range(w):
-            if far[r, c]:
-                now = np.int64(cur[r, c])
+            now = np.int64(cur[r, c])
+            pulled = np.int64(src[_source(r, c, flow, h, w)])
+            if abs(pulled - now) > levels:
+                bad[r] += 1
+            ln = np.hypot(flow[r, c, 0], flow[r, c, 1])
+            length[r, c] = ln
+            if ln >= gate_min:
                 still += abs(now - np.int64(prev[r, c]))
-                moved += abs(now - np.int64(src[_source(r, c, flow, h, w)]))
-    return still, moved
+                moved += abs(now - pulled)
+    return bad, length, still, moved
 
 
 @njit(cache=True)

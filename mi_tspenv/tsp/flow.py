@@ -146,8 +146,31 @@ def flow_residual(prev: np.ndarray, cur: np.ndarray, flow: np.ndarray,
 
     bad = mismatch_rows(np.ascontiguousarray(gp), np.ascontiguousarray(gc),
                         np.ascontiguousarray(flow), int(levels))
-    sa = row_solid_angles(gc.shape[0])
-    return float((bad * sa).sum() / (sa.sum() * gc.shape[1]))
+    return _mismatched_fraction(bad, gc.shape[1])
+
+
+def _mismatched_fraction(bad: np.ndarray, width: int) -> float:
+    """Solid-angle weighted fraction of the sphere of ``bad`` mismatched pixels per row."""
+    sa = row_solid_angles(bad.size)
+    return float((bad * sa).sum() / (sa.sum() * width))
+
+
+def flow_checks(flow: np.ndarray, tone_mapped: tuple[np.ndarray, np.ndarray],
+                gate_min: float, levels: int = RESIDUAL_LEVELS
+                ) -> tuple[float, np.ndarray, int, int]:
+    """What the superpixels check of a backward flow, in one pass over it
+    (:func:`~mi_tspenv.tsp._flow_kernels.flow_checks`): :func:`flow_residual`, the length of
+    every vector (``numpy.hypot``) and, over the vectors of at least ``gate_min`` pixels, the
+    sums of ``|cur - prev|`` and of ``|cur - prev along the flow|`` on the
+    :func:`tone_map_pair` images (``SuperpixelParams.flow_gate``; 0 and 0 where there is no
+    such vector). Returns ``(residual, length, still, moved)``."""
+    from ._flow_kernels import flow_checks as checks
+
+    gp, gc = tone_mapped
+    flow = np.ascontiguousarray(flow)
+    bad, length, still, moved = checks(np.ascontiguousarray(gp), np.ascontiguousarray(gc),
+                                       flow, int(levels), flow.dtype.type(gate_min))
+    return _mismatched_fraction(bad, gc.shape[1]), length, int(still), int(moved)
 
 
 def flow_difference(flow: np.ndarray, tone_mapped: tuple[np.ndarray, np.ndarray]) -> np.ndarray:

@@ -45,8 +45,8 @@ from .flow import (
     FLOW_ROWS,
     RESIDUAL_LEVELS,
     backward_flow,
+    flow_checks,
     flow_difference,
-    flow_residual,
     log_level,
     tone_map_pair,
     warp_labels,
@@ -369,7 +369,6 @@ class TemporalSuperpixels:
         ``lum``, the ``(H, W)`` luminance of the frame, is computed when not given. Stage
         timings (ms) of the call are left in :attr:`timings_ms` (``flow``, ``refine``).
         """
-        from ._flow_kernels import flow_length
         from ._superpixel_kernels import region_sums, zero_still
 
         h = frame.shape[0]
@@ -386,8 +385,10 @@ class TemporalSuperpixels:
             images = tone_map_pair(self._prev_frame, frame, (self._prev_lum, lum))
             flow = backward_flow(self._prev_frame, frame, self.params.flow_preset, images,
                                  self.params.flow_rows)
-            self.flow_residual = flow_residual(self._prev_frame, frame, flow,
-                                               tone_mapped=images)
+            gate_min = (self.params.flow_gate_min if self.params.flow_gate is not None
+                        else np.inf)
+            # the residual, the vectors' lengths and the flow gate's sums in one pass
+            self.flow_residual, length, still, moved = flow_checks(flow, images, gate_min)
             if self.flow_residual > self.params.reseed_threshold:
                 if (self.params.reseed_local is not None
                         and self.flow_residual <= self.params.reseed_all):
@@ -402,14 +403,11 @@ class TemporalSuperpixels:
             ids_map = self._seed(h)
             n_iter = self.params.n_iter_first
         else:
-            length = None  # numpy.hypot of the flow's vectors, when computed
             if self.params.flow_gate is not None:
-                flow, length = self._gate_flow(flow, images)
+                flow, length = self._gate_flow(flow, length, still, moved)
             if self.params.subpixel_flow:
                 moving = None
                 if self.params.subpixel_flow_min > 0:
-                    if length is None:
-                        length = flow_length(flow)
                     moving = length >= self.params.subpixel_flow_min
                 if self._carry is not None:
                     flow = flow + self._carry
@@ -490,24 +488,18 @@ class TemporalSuperpixels:
             return None
         return np.flatnonzero(redo[lab])
 
-    def _gate_flow(self, flow: np.ndarray, images: tuple[np.ndarray, np.ndarray]
+    def _gate_flow(self, flow: np.ndarray, length: np.ndarray, still: int, moved: int
                    ) -> tuple[np.ndarray, np.ndarray]:
         """``flow`` with its vectors of at least ``flow_gate_min`` pixels set to zero when, over
         the pixels they move, they explain less than ``flow_gate`` of the frame's change: the
-        tone-mapped ``|cur - prev|`` summed there falls by less than that fraction when
-        ``prev`` is pulled along the flow (:func:`~.flow.flow_difference`); and the length of
-        its vectors (``numpy.hypot``)."""
-        from ._flow_kernels import flow_length, gate_sums
+        tone-mapped ``|cur - prev|`` summed there (``still``) falls by less than that fraction
+        when ``prev`` is pulled along the flow (``moved``; :func:`~.flow.flow_checks`); and the
+        length of its vectors (``length``, ``numpy.hypot``)."""
         from ._superpixel_kernels import zero_still
 
-        gp, gc = images
-        length = flow_length(flow)
         far = length >= self.params.flow_gate_min
         if not far.any():
             return flow, length
-        # |cur - prev| and |cur - prev along the flow| (flow_difference) summed over far
-        still, moved = gate_sums(np.ascontiguousarray(gp), np.ascontiguousarray(gc),
-                                 np.ascontiguousarray(flow), far)
         if still - moved >= self.params.flow_gate * still:
             return flow, length
         # numpy.where(far[..., None], 0, flow); the length of a zero vector is 0
