@@ -738,3 +738,14 @@ def test_rotated_points_equal_the_numpy_code():
         seg = pts[bounds[q] : bounds[q + 1]]
         np.testing.assert_array_equal(got[bounds[q] : bounds[q + 1]],
                                       seg @ ref_rotation(a[q], b[q]).T)
+
+
+def test_part_map_equals_numpy_where():
+    rng = np.random.default_rng(5)
+    labels = rng.integers(0, 40, 3000)
+    split = rng.random(40) < 0.4
+    ids = rng.integers(0, 10**6, 40)
+    out = stk.part_map(labels, split, ids)
+    assert out.dtype == np.int64
+    np.testing.assert_array_equal(out, np.where(split[labels], ids[labels], -1))
+    assert (out == -1).any() and (out >= 0).any()

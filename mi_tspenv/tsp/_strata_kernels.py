@@ -361,3 +361,15 @@ def rotated(a: np.ndarray, b: np.ndarray, points: np.ndarray, bounds: np.ndarray
         elif s1 > s0:
             out[s0:s1] = np.dot(np.ascontiguousarray(points[s0:s1]), rot.T)
     return out
+
+
+@njit(cache=True)
+def part_map(labels: np.ndarray, split: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """``numpy.where(split[labels], ids[labels], -1)`` as int64, in one pass: the id of the
+    split part holding each pixel, -1 outside split parts (``labels``: ``(P,)`` stratum of
+    every pixel; ``split``, ``ids``: per stratum)."""
+    out = np.empty(labels.size, np.int64)
+    for i in range(labels.size):
+        lb = labels[i]
+        out[i] = ids[lb] if split[lb] else -1
+    return out

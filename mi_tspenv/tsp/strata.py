@@ -923,7 +923,7 @@ def _map_groups(reg: _Regions, state: StrataState, gamma_prev: float | None,
 
 def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.ndarray,
                 sp_ids: np.ndarray, centroids: np.ndarray, gamma_a: float) -> StrataState:
-    from ._strata_kernels import weighted_label_sums
+    from ._strata_kernels import part_map, weighted_label_sums
 
     n = live.size
     dirs = pixel_directions(int(np.sqrt(labels.size / 2))).reshape(-1, 3)
@@ -944,7 +944,7 @@ def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.nda
     for i in np.flatnonzero(split & ~merged).tolist():
         parts.setdefault(sp_of[i], []).append(i)
     if reg.p.stable_recut and reg.p.track_splits:
-        state.part_map = np.where(split[labels], ids[labels], -1).astype(np.int64)
+        state.part_map = part_map(labels, split, ids)
     single = np.flatnonzero(~merged & ~split).tolist()
     state.singles = dict(zip([sp_of[i] for i in single], [ids_list[i] for i in single],
                              strict=True))
