@@ -229,11 +229,17 @@ def test_per_label_sums_selections_and_groups():
     arg = spk.first_argmax(score, lab, 50)
     np.testing.assert_array_equal(arg[lab[order[first]]], order[first])
     assert arg[13] == -1
-    lo, hi = spk.label_min_max(score, lab, 50)
-    ref_hi = np.full(50, -np.inf)
-    np.maximum.at(ref_hi, lab, score)
-    np.testing.assert_array_equal(hi, ref_hi)
-    assert lo[13] == np.inf
+    q = score.astype(np.float32)
+    for labels in (lab, np.sort(lab)):
+        sa, lo, hi = spk.sums_min_max(labels, w, q, 50)
+        np.testing.assert_array_equal(sa, np.bincount(labels, w, minlength=50))
+        np.testing.assert_array_equal(sa, spk.region_sums(labels, w, w, 50)[1])
+        ref_lo, ref_hi = np.full(50, np.inf), np.full(50, -np.inf)
+        np.minimum.at(ref_lo, labels, q)
+        np.maximum.at(ref_hi, labels, q)
+        np.testing.assert_array_equal(lo, ref_lo)
+        np.testing.assert_array_equal(hi, ref_hi)
+        assert lo[13] == np.inf and hi[13] == -np.inf
     order, bounds = spk.group_by_label(lab, 50)
     ref = np.argsort(lab, kind="stable")
     np.testing.assert_array_equal(order, ref)

@@ -246,19 +246,33 @@ def first_argmax(score: np.ndarray, lab: np.ndarray, n: int) -> np.ndarray:
 
 
 @njit(cache=True)
-def label_min_max(values: np.ndarray, lab: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Smallest and largest value of each label ``0 .. n-1`` (``inf`` / ``-inf`` for a label
-    with no pixel)."""
+def sums_min_max(lab: np.ndarray, sa: np.ndarray, values: np.ndarray,
+                 n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per label ``0 .. n-1``, in one pass: the sum of ``sa`` (in pixel order, as
+    ``numpy.bincount`` and :func:`region_sums`: a run of pixels of one label summed in
+    registers) and the smallest and largest of ``values`` (``inf`` / ``-inf`` for a label with
+    no pixel)."""
+    out_sa = np.zeros(n)
     lo = np.full(n, np.inf)
     hi = np.full(n, -np.inf)
+    if lab.size == 0:
+        return out_sa, lo, hi
+    cur = lab[0]
+    s_sa, v_lo, v_hi = 0.0, np.inf, -np.inf
     for i in range(lab.size):
         lb = lab[i]
+        if lb != cur:
+            out_sa[cur], lo[cur], hi[cur] = s_sa, v_lo, v_hi
+            cur = lb
+            s_sa, v_lo, v_hi = out_sa[cur], lo[cur], hi[cur]
+        s_sa += sa[i]
         v = values[i]
-        if v < lo[lb]:
-            lo[lb] = v
-        if v > hi[lb]:
-            hi[lb] = v
-    return lo, hi
+        if v < v_lo:
+            v_lo = v
+        if v > v_hi:
+            v_hi = v
+    out_sa[cur], lo[cur], hi[cur] = s_sa, v_lo, v_hi
+    return out_sa, lo, hi
 
 
 @njit(cache=True)

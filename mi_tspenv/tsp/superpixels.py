@@ -432,7 +432,7 @@ class TemporalSuperpixels:
         q = log_level(lum.ravel(), max(mean_lum, 1e-12))
         sa_pix = flat_solid_angles(h)
         wq = sa_pix * q
-        lab, ids, births = self._give_birth(lab, ids, h, q, wq)
+        lab, ids, births = self._give_birth(lab, ids, h, q)
         lab, ids, deaths, pairs = self._retire(lab, ids, h, q, wq)
         used, lab = unique_inverse(lab)
         if pairs is not None and used.size < ids.size:  # renumbered: so are the pairs
@@ -570,17 +570,13 @@ class TemporalSuperpixels:
         fill_unlabelled(lab, nb)
         return (lab, ids, int(dead.size), adjacency_after_fill(pairs, is_dead, lab, gone, nb))
 
-    def _give_birth(self, lab: np.ndarray, ids: np.ndarray, height: int, q: np.ndarray,
-                    wq: np.ndarray):
+    def _give_birth(self, lab: np.ndarray, ids: np.ndarray, height: int, q: np.ndarray):
         """New superpixels where one has grown too large (the flow stretched it or left a gap)
-        or holds two intensity levels (a light appeared inside it).
-
-        ``wq`` is ``q`` times the pixel solid angles."""
-        from ._superpixel_kernels import group_by_label, label_min_max, region_sums
+        or holds two intensity levels (a light appeared inside it)."""
+        from ._superpixel_kernels import group_by_label, sums_min_max
 
         k = ids.size
-        _, sa, _ = region_sums(lab, wq, flat_solid_angles(height), k)
-        q_min, q_max = label_min_max(q, lab, k)
+        sa, q_min, q_max = sums_min_max(lab, flat_solid_angles(height), q, k)
         big = sa > self.params.birth_fraction * self._target_sa()
         mixed = (q_max - q_min) > self.params.birth_contrast
         todo = np.flatnonzero(big | mixed)
