@@ -240,6 +240,12 @@ def test_per_label_sums_selections_and_groups():
         np.testing.assert_array_equal(lo, ref_lo)
         np.testing.assert_array_equal(hi, ref_hi)
         assert lo[13] == np.inf and hi[13] == -np.inf
+    mask = rng.random(50) < 0.3
+    mask[13] = True  # marked, with no pixel
+    got = spk.pixels_of(lab, mask)
+    assert got.dtype == np.int64 and got.size
+    np.testing.assert_array_equal(got, np.flatnonzero(mask[lab]))
+    assert spk.pixels_of(lab, np.zeros(50, bool)).size == 0
     order, bounds = spk.group_by_label(lab, 50)
     ref = np.argsort(lab, kind="stable")
     np.testing.assert_array_equal(order, ref)

@@ -350,6 +350,19 @@ def drop_stray_pieces_of(lab: np.ndarray, pix: np.ndarray, nb: np.ndarray, sa: n
 
 
 @njit(cache=True)
+def pixels_of(lab: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """``numpy.flatnonzero(mask[lab])``: the pixels, ascending, whose label is one of those
+    marked in ``mask`` (per label), in one pass."""
+    out = np.empty(lab.size, np.int64)
+    count = 0
+    for i in range(lab.size):
+        if mask[lab[i]]:
+            out[count] = i
+            count += 1
+    return out[:count].copy()
+
+
+@njit(cache=True)
 def group_by_label(lab: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Pixels grouped by label: what ``argsort(lab, kind="stable")`` and the bounds of each
     label in it give, by counting sort.

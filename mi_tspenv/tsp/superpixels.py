@@ -544,7 +544,7 @@ class TemporalSuperpixels:
         ``wq`` is ``q`` times the pixel solid angles. Returns the labels, ids, the number
         retired and the label adjacency of the labels returned when it was computed (None
         when not)."""
-        from ._superpixel_kernels import adjacency_after_fill, region_sums
+        from ._superpixel_kernels import adjacency_after_fill, pixels_of, region_sums
 
         wq_sum, sa, _ = region_sums(lab, wq, flat_solid_angles(height), ids.size)
         small = np.flatnonzero(sa < self.params.death_fraction * self._target_sa())
@@ -564,7 +564,7 @@ class TemporalSuperpixels:
             return lab, ids, 0, pairs
         is_dead = np.zeros(ids.size, dtype=bool)
         is_dead[dead] = True
-        gone = np.flatnonzero(is_dead[lab])
+        gone = pixels_of(lab, is_dead)
         lab[gone] = -1
         nb = neighbour_indices(height)
         fill_unlabelled(lab, nb)
@@ -573,7 +573,7 @@ class TemporalSuperpixels:
     def _give_birth(self, lab: np.ndarray, ids: np.ndarray, height: int, q: np.ndarray):
         """New superpixels where one has grown too large (the flow stretched it or left a gap)
         or holds two intensity levels (a light appeared inside it)."""
-        from ._superpixel_kernels import group_by_label, sums_min_max
+        from ._superpixel_kernels import group_by_label, pixels_of, sums_min_max
 
         k = ids.size
         sa, q_min, q_max = sums_min_max(lab, flat_solid_angles(height), q, k)
@@ -585,7 +585,7 @@ class TemporalSuperpixels:
         x = pixel_directions(height).reshape(-1, 3)
         is_todo = np.zeros(k, dtype=bool)
         is_todo[todo] = True
-        cut = np.flatnonzero(is_todo[lab])  # the pixels of the superpixels to cut, in order
+        cut = pixels_of(lab, is_todo)  # the pixels of the superpixels to cut, in order
         order, bounds = group_by_label(lab[cut], k)
         new_ids = []
         for s in todo.tolist():
