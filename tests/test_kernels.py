@@ -761,3 +761,20 @@ def test_part_map_equals_numpy_where():
     assert out.dtype == np.int64
     np.testing.assert_array_equal(out, np.where(split[labels], ids[labels], -1))
     assert (out == -1).any() and (out >= 0).any()
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_log_argument_equals_the_numpy_passes(dtype):
+    rng = np.random.default_rng(29)
+    values = (rng.lognormal(0.0, 3.0, (64, 96)) * rng.integers(0, 2, (64, 96))).astype(dtype)
+    values[0, :4] = [np.finfo(np.float32).max, 1e38, np.nan, 0.0]  # saturated, nan, zero
+    if dtype == np.float64:
+        values[1, 0] = 1e300  # beyond float32: inf after the cast, then saturated
+    for ref in (0.37, 1e-30):
+        with np.errstate(over="ignore"):
+            want = np.divide(values, np.float32(ref), dtype=np.float32)
+        np.minimum(want, np.float32(3e38), out=want)
+        want += np.float32(1.0)
+        got = fk.log_argument(values, np.float32(ref))
+        assert got.dtype == np.float32 and got.shape == (values.size,)
+        np.testing.assert_array_equal(got.view(np.uint32), want.ravel().view(np.uint32))

@@ -21,6 +21,24 @@ def scale_to_u8(values: np.ndarray, scale: float) -> np.ndarray:
     return out
 
 
+@njit(cache=True)
+def log_argument(values: np.ndarray, ref: np.float32) -> np.ndarray:
+    """``1 + min(values / ref, 3e38)`` in float32 (``values`` cast to float32 first, as
+    ``numpy.divide(values, ref, dtype=numpy.float32)`` does; a nan stays nan, as under
+    ``numpy.minimum``), in one pass: the argument of :func:`mi_tspenv.tsp.flow.log_level`'s
+    ``log``, which stays numpy's vectorised one."""
+    flat = values.ravel()
+    out = np.empty(flat.size, np.float32)
+    big = np.float32(3e38)
+    one = np.float32(1.0)
+    for i in range(flat.size):
+        x = np.float32(flat[i]) / ref
+        if x > big:
+            x = big
+        out[i] = x + one
+    return out
+
+
 @njit(cache=True, inline="always")
 def _source(r: int, c: int, flow: np.ndarray, h: int, w: int) -> int:
     """Flat index of the previous frame's pixel that pixel ``(r, c)`` came from, along a

@@ -25,20 +25,21 @@ RESIDUAL_LEVELS = 32
 def log_level(values: np.ndarray, ref: float) -> np.ndarray:
     """``log(1 + values / ref)`` in float32, with numpy's vectorised float32 ``log``.
 
-    A new array of ``values``' shape. float32's ``log`` of ``1 + x`` instead of float64's
-    ``log1p``: 0.2 against 0.6 ms for the 98k colour values of a 256x128 frame (``log1p``
-    has no vectorised loop; float32's is no faster than float64's). The error, at most
+    A new array of ``values``' shape, its argument ``1 + values / ref`` computed in one pass
+    (:func:`~mi_tspenv.tsp._flow_kernels.log_argument`). float32's ``log`` of ``1 + x``
+    instead of float64's ``log1p``: 0.2 against 0.6 ms for the 98k colour values of a 256x128
+    frame (``log1p`` has no vectorised loop; float32's is no faster than float64's). The
+    error, at most
     9.5e-7 absolute against float64's ``log1p`` on the colour values of the flame, room and
     sunsky frames at 256x128, is far below what the values are compared with: the tone map's
     255 levels (:func:`tone_map_pair`; 0-7 of 458,752 levels differ on those frames), the
     SLIC distance, the birth and death contrasts (:mod:`.superpixels`).
     """
+    from ._flow_kernels import log_argument
+
     # a ratio beyond float32's range (only where ref is tiny next to values near float32's
     # largest) would be inf: log(1 + 3e38) = 88.6 instead of float64's log1p
-    with np.errstate(over="ignore"):
-        level = np.divide(values, np.float32(ref), dtype=np.float32)
-    np.minimum(level, np.float32(3e38), out=level)
-    level += np.float32(1.0)
+    level = log_argument(np.ascontiguousarray(values), np.float32(ref)).reshape(np.shape(values))
     return np.log(level, out=level)
 
 
