@@ -778,3 +778,18 @@ def test_log_argument_equals_the_numpy_passes(dtype):
         got = fk.log_argument(values, np.float32(ref))
         assert got.dtype == np.float32 and got.shape == (values.size,)
         np.testing.assert_array_equal(got.view(np.uint32), want.ravel().view(np.uint32))
+
+
+def test_superpixel_sums_equal_the_two_kernels():
+    rng = np.random.default_rng(31)
+    lab = np.sort(rng.integers(0, 60, 4000))  # in runs, as in label maps
+    lab[::7] = rng.integers(0, 60, lab[::7].size)  # and not
+    lab[lab == 17] = 18  # a label with no pixel
+    lum, sa = rng.random(lab.size), rng.random(lab.size)
+    dirs = rng.normal(size=(lab.size, 3))
+    weighted, s_lum, s_sa, count = stk.superpixel_sums(lab, lum, sa, dirs, 62)
+    np.testing.assert_array_equal(weighted, stk.weighted_label_sums(lab, sa, dirs, 62))
+    for got, want in zip((s_lum, s_sa, count), spk.region_sums(lab, lum, sa, 62), strict=True):
+        assert got.dtype == want.dtype
+        np.testing.assert_array_equal(got, want)
+    assert count[17] == 0 and count[61] == 0

@@ -46,6 +46,51 @@ def weighted_label_sums(lab: np.ndarray, w: np.ndarray, vals: np.ndarray,
 
 
 @njit(cache=True)
+def superpixel_sums(lab: np.ndarray, lum: np.ndarray, sa: np.ndarray, dirs: np.ndarray,
+                    n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`weighted_label_sums` of ``sa`` and ``dirs`` and
+    :func:`~mi_tspenv.tsp._superpixel_kernels.region_sums` of ``lum`` and ``sa`` in one pass
+    (each sum's additions those of the two, in their order).
+
+    Returns
+    -------
+    weighted : ndarray
+        ``(n, 3)`` sums of ``sa * dirs[:, j]`` per label.
+    lum, solid_angle : ndarray
+        ``(n,)`` sums of ``lum`` and of ``sa`` per label.
+    count : ndarray
+        ``(n,)`` int64 pixel count per label.
+    """
+    out = np.zeros((n, 3))
+    out_lum = np.zeros(n)
+    out_sa = np.zeros(n)
+    count = np.zeros(n, np.int64)
+    if lab.size == 0:
+        return out, out_lum, out_sa, count
+    cur = lab[0]
+    s0 = s1 = s2 = s_lum = s_sa = 0.0
+    c = 0
+    for i in range(lab.size):
+        lb = lab[i]
+        if lb != cur:
+            out[cur, 0], out[cur, 1], out[cur, 2] = s0, s1, s2
+            out_lum[cur], out_sa[cur], count[cur] = s_lum, s_sa, c
+            cur = lb
+            s0, s1, s2 = out[cur, 0], out[cur, 1], out[cur, 2]
+            s_lum, s_sa, c = out_lum[cur], out_sa[cur], count[cur]
+        wi = sa[i]
+        s0 += wi * dirs[i, 0]
+        s1 += wi * dirs[i, 1]
+        s2 += wi * dirs[i, 2]
+        s_lum += lum[i]
+        s_sa += wi
+        c += 1
+    out[cur, 0], out[cur, 1], out[cur, 2] = s0, s1, s2
+    out_lum[cur], out_sa[cur], count[cur] = s_lum, s_sa, c
+    return out, out_lum, out_sa, count
+
+
+@njit(cache=True)
 def neighbour_lists(pairs: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """The symmetric adjacency of ``n`` nodes from their pairs ``(K, 2)`` (``a < b``, sorted,
     as :func:`mi_tspenv.sphere.label_adjacency` gives them), as lists: the neighbours of node

@@ -311,7 +311,10 @@ class _Regions:
     """Regions of one frame during merge-and-split: per-region sums and a pixel map."""
 
     def __init__(self, rl: np.ndarray, lum_pix: np.ndarray, sa_pix: np.ndarray, sp: np.ndarray,
-                 params: StrataParams, mean_lum: float) -> None:
+                 params: StrataParams, mean_lum: float,
+                 sums: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
+        """``sums``: every region's integrated luminance, solid angle and pixel count, when
+        already computed (what :meth:`recount` gives); else counted here."""
         self.rl = rl
         self.lum_pix, self.sa_pix = lum_pix, sa_pix
         self.p = params
@@ -325,7 +328,10 @@ class _Regions:
         self.gen: dict[int, np.ndarray] = {}  # region -> k-center generator of a split part
         self.members: list[list[int]] = [[s] for s in self.sp.tolist()]
         self.spl = rl.copy()  # superpixel of every pixel
-        self.recount()
+        if sums is None:
+            self.recount()
+        else:
+            self.lum, self.sa, self.npix = sums
 
     # -- bookkeeping -------------------------------------------------------------------------
 
@@ -700,7 +706,7 @@ def build_strata(
     state : StrataState
         For the next frame.
     """
-    from ._strata_kernels import weighted_label_sums
+    from ._strata_kernels import superpixel_sums
 
     h, w = sp_labels.shape
     spl = sp_labels.ravel().astype(np.int64)
@@ -708,12 +714,14 @@ def build_strata(
     lum_pix = frame_lum * sa_pix
     mean_lum = max(float(lum_pix.sum() / sa_pix.sum()), 1e-300)
     dirs = pixel_directions(h).reshape(-1, 3)
-    centroids = weighted_label_sums(spl, sa_pix, dirs, k)
+    # the superpixels' centroids and (for the regions) sums, in one pass
+    centroids, sp_lum, sp_sa, sp_npix = superpixel_sums(spl, lum_pix, sa_pix, dirs, k)
     centroids /= np.maximum(np.linalg.norm(centroids, axis=1, keepdims=True), 1e-300)
 
     total = float(lum_pix.sum())
     gamma_prev = previous_mean(state, total, params)
-    reg = _Regions(spl, lum_pix, sa_pix, np.arange(k), params, mean_lum)  # spl is its own
+    reg = _Regions(spl, lum_pix, sa_pix, np.arange(k), params, mean_lum,
+                   (sp_lum, sp_sa, sp_npix))  # spl is its own
     get = state.singles.get
     reg.pid[:] = [get(s, -1) for s in sp_ids.tolist()]
     t0 = time.perf_counter()
