@@ -32,10 +32,7 @@ def check_light_extent(value: str, prefix: str = "") -> str:
     ValueError
         ``"<prefix>light_extent: unknown ... (choose from point, texel)"`` for any other.
     """
-    if value not in LIGHT_EXTENTS:
-        raise ValueError(f"{prefix}light_extent: unknown {value!r} (choose from "
-                         f"{', '.join(LIGHT_EXTENTS)})")
-    return value
+    return _check_choice(value, LIGHT_EXTENTS, f"{prefix}light_extent")
 
 
 #: How a ``texel`` light picks its tap per sample (``manylights``' ``tap_choice``):
@@ -54,9 +51,13 @@ def check_tap_choice(value: str, prefix: str = "") -> str:
     ValueError
         ``"<prefix>tap_choice: unknown ... (choose from weight, class)"`` for any other.
     """
-    if value not in TAP_CHOICES:
-        raise ValueError(f"{prefix}tap_choice: unknown {value!r} (choose from "
-                         f"{', '.join(TAP_CHOICES)})")
+    return _check_choice(value, TAP_CHOICES, f"{prefix}tap_choice")
+
+
+def _check_choice(value: str, choices: tuple[str, ...], name: str) -> str:
+    """``value`` when it is one of ``choices``, else a ValueError naming ``name``."""
+    if value not in choices:
+        raise ValueError(f"{name}: unknown {value!r} (choose from {', '.join(choices)})")
     return value
 
 
