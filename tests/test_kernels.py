@@ -451,7 +451,7 @@ def test_region_sums_mismatch_rows_and_u8():
                                   np.clip(v * 91.3, 0, 255).astype(np.uint8))
 
 
-def test_flow_length_and_flow_checks_equal_the_numpy_code():
+def test_flow_checks_equal_the_numpy_code():
     rng = np.random.default_rng(25)
     h = 16
     prev = rng.integers(0, 256, (h, 2 * h)).astype(np.uint8)
@@ -461,7 +461,6 @@ def test_flow_length_and_flow_checks_equal_the_numpy_code():
     for scale in (1.0, 1e-30, 1e20):  # hypot's under- and overflow guards
         big = (flow * np.float32(scale)).astype(np.float32)
         ref = np.hypot(big[..., 0], big[..., 1])
-        np.testing.assert_array_equal(fk.flow_length(big).view(np.uint32), ref.view(np.uint32))
         _, got, _, _ = fk.flow_checks(prev, cur, big, 32, np.float32(1.0))
         np.testing.assert_array_equal(got.view(np.uint32), ref.view(np.uint32))
     # the flow gate's sums over the vectors of at least gate_min pixels, compared in float32

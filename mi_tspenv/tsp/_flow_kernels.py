@@ -100,21 +100,10 @@ def pulled_difference(prev: np.ndarray, cur: np.ndarray, flow: np.ndarray) -> np
 
 
 @njit(cache=True)
-def flow_length(flow: np.ndarray) -> np.ndarray:
-    """``numpy.hypot(flow[..., 0], flow[..., 1])`` of an ``(H, W, 2)`` flow, in one pass
-    (the same libm ``hypot``, in the flow's precision)."""
-    h, w = flow.shape[:2]
-    out = np.empty((h, w), flow.dtype)
-    for r in range(h):
-        for c in range(w):
-            out[r, c] = np.hypot(flow[r, c, 0], flow[r, c, 1])
-    return out
-
-
-@njit(cache=True)
 def flow_checks(prev: np.ndarray, cur: np.ndarray, flow: np.ndarray, levels: int,
                 gate_min: float) -> tuple[np.ndarray, np.ndarray, int, int]:
-    """In one pass: :func:`mismatch_rows`, :func:`flow_length` and, over the pixels whose
+    """In one pass: :func:`mismatch_rows`, the length of every vector (``numpy.hypot``: the
+    same libm ``hypot``, in the flow's precision) and, over the pixels whose
     vector is at least ``gate_min`` long, the sums of ``|cur - prev|`` and of ``|cur - prev
     pulled along the backward flow|`` (integers: exact). ``gate_min``: a scalar of the
     flow's dtype."""
