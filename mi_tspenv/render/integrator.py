@@ -324,11 +324,12 @@ def light_hash(ids: np.ndarray) -> np.ndarray:
     return ((z >> np.uint64(40)).astype(np.float64) / float(1 << 24)).astype(np.float32)
 
 
-def texel_taps_world(env) -> tuple[np.ndarray, np.ndarray]:
-    """The ``texel`` lights of ``env``'s light set: per light its four taps' world directions
-    ``(N, 4, 3)`` and weights ``(N, 4)`` (:func:`~mi_tspenv.sphere.texel_taps` on the frame's
-    map, weights below :data:`TAP_SNAP` dropped and the rest renormalised; a tap of weight 1
-    is the light's own direction, any other a pixel centre)."""
+def texel_taps_world(env) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ``texel`` lights of ``env``'s light set: per light its four taps' flat pixel indices
+    ``(N, 4)``, world directions ``(N, 4, 3)`` and weights ``(N, 4)``
+    (:func:`~mi_tspenv.sphere.texel_taps` on the frame's map, weights below :data:`TAP_SNAP`
+    dropped and the rest renormalised; a tap of weight 1 is the light's own direction, any
+    other a pixel centre)."""
     from ..sphere import pixel_directions, texel_taps
 
     ls = env.frame_lights.lights
@@ -339,7 +340,7 @@ def texel_taps_world(env) -> tuple[np.ndarray, np.ndarray]:
     world /= np.linalg.norm(world, axis=2, keepdims=True)
     whole = weight == 1.0
     world[whole] = np.broadcast_to(env.world_directions[:, None, :], world.shape)[whole]
-    return world, weight
+    return index, world, weight
 
 
 def texel_rows(env, tap_choice: str = "weight"):
@@ -360,13 +361,11 @@ def texel_rows(env, tap_choice: str = "weight"):
     the weights. A light with one tap of weight 1 (at a pixel centre) holds its own direction
     with factor 1 in every slot.
     """
-    from ..sphere import texel_taps
-
     check_tap_choice(tap_choice)
     n = env.n
     rows = np.zeros((max(n, 1), TEXEL_ROW // 4, 4), np.float64)
     if n:
-        taps, weight = texel_taps_world(env)
+        index, taps, weight = texel_taps_world(env)
         h = light_hash(env.frame_lights.lights.ids)
         if tap_choice == "weight":
             cum = np.cumsum(weight, axis=1)[:, :3]
@@ -381,7 +380,6 @@ def texel_rows(env, tap_choice: str = "weight"):
             rows[:n, 0, 3] = np.floor(4.0 * h.astype(np.float64)) / 4.0
             # texel_taps' order (r0, c0), (r0, c1), (r1, c0), (r1, c1): r1 = r0 + 1 and
             # c1 = c0 + 1 (mod the even width), so the four taps have four distinct classes
-            index, _ = texel_taps(env.frame_lights.lights.directions, env.height)
             width = 2 * env.height
             cls = 2 * ((index // width) % 2) + (index % width) % 2
             slot = np.empty_like(cls)
