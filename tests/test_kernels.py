@@ -661,6 +661,54 @@ def test_map_groups_equals_the_python_code(seed, whole):
     _same_regions(reg, ref)
 
 
+def _merge_status(reg, threshold, min_live, cap) -> int:
+    """Status of :func:`~mi_tspenv.tsp._strata_kernels.merge_regions` on copies of ``reg``'s
+    arrays, with the neighbours: 0 done, 2 stopped at a tie."""
+    offs, nbrs = reg.neighbours()
+    arrays = [x.copy() for x in (reg.lum, reg.sa, reg.npix, reg.pid, reg.sp, reg.merged,
+                                 reg.alive)]
+    p = reg.p
+    return stk.merge_regions(offs, nbrs, *arrays, reg.split, np.arange(reg.sp.size),
+                             threshold, 1.0 + p.decision_hysteresis, min_live, cap,
+                             float(p.a), float(p.b), float(p.intensity_eps),
+                             float(reg.mean_lum))[0]
+
+
+@pytest.mark.parametrize("ties", [False, True])
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_merge_phase_equals_the_python_sets(seed, ties):
+    """The merges of ``merge_regions`` (Eqs. 3-5, the cap, the count floor, hysteresis, split
+    and merged regions, regions merged again) are those of the Python code contracting
+    neighbour sets: the same regions, sums, ids, flags, members and pixel map. With black
+    regions side by side (equal minima of Eq. 4, which only the sets' order breaks) the kernel
+    stops and ``merge_phase`` leaves the phase to the sets."""
+    import copy
+
+    from mi_tspenv.tsp.strata import _merge_phase_sets, merge_phase
+
+    reg, _, rng = _regions(32, 150, seed, decision_hysteresis=(0.0, 0.5)[seed % 2],
+                           intensity_eps=(1.0, 3.0)[seed // 2])
+    n = reg.sp.size
+    if ties:
+        reg.lum[rng.random(n) < 0.4] = 0.0
+    else:  # no two regions alike
+        reg.lum += (1.0 + rng.random(n)) * 1e-6 * reg.lum.max()
+    reg.split[rng.random(n) < 0.1] = True
+    reg.merged[rng.random(n) < 0.1] = True
+    g = reg.gammas()
+    threshold = float(np.median(g[g > 0])) * (1.0, 2.0)[seed % 2]
+    cap = (np.inf, 0.7 * float(np.mean(g[g > 0])))[seed % 2]
+    min_live = (0, n - 25)[seed == 2]
+    ref = copy.deepcopy(reg)
+    assert _merge_status(reg, threshold, min_live, cap) == (2 if ties else 0)
+    n_ref = _merge_phase_sets(ref, threshold, min_live, cap)
+    assert merge_phase(reg, threshold, min_live, cap) == n_ref > 10
+    _same_regions(reg, ref)
+    assert merge_phase(reg, threshold, min_live, cap) == _merge_phase_sets(ref, threshold,
+                                                                           min_live, cap)
+    _same_regions(reg, ref)
+
+
 def ref_split_region(reg, k, pix, n_parts, dirs, seed_ids=None, seed_dirs=None) -> None:
     """``strata.split_region`` as it was, with the numpy k-center of :func:`ref_kcenter`."""
     if seed_dirs is not None and len(seed_dirs):

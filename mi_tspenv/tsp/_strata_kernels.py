@@ -204,6 +204,124 @@ def map_groups(offs: np.ndarray, nbrs: np.ndarray, members: np.ndarray, bounds: 
 
 
 @njit(cache=True)
+def _intensity(lum: float, sa: float, mean_lum: float) -> float:
+    """``_Regions.intensity`` of one region: ``log1p(lum / max(sa, 1e-300) / mean_lum)``."""
+    return np.log1p(lum / max(sa, 1e-300) / mean_lum)
+
+
+@njit(cache=True)
+def merge_regions(offs: np.ndarray, nbrs: np.ndarray, lum: np.ndarray, sa: np.ndarray,
+                  npix: np.ndarray, pid: np.ndarray, sp: np.ndarray, merged: np.ndarray,
+                  alive: np.ndarray, split: np.ndarray, redirect: np.ndarray, threshold: float,
+                  slack: float, min_live: int, cap: float, a: float, b: float,
+                  intensity_eps: float, mean_lum: float) -> tuple[int, np.ndarray]:
+    """The merges of :func:`~mi_tspenv.tsp.strata.merge_phase` (Eqs. 3-5), in its order, on
+    the regions' arrays (the steps of ``_Regions.merge_into``, in place).
+
+    The neighbours of a region are those of its members in the graph of
+    :func:`neighbour_lists` (``offs``, ``nbrs``: the regions before any merge), each taken to
+    the region it was merged into -- the sets ``merge_phase`` contracts, as sets. Eq. 4's
+    ``numpy.argmin`` takes the first of equal minima in the order the Python set iterates in,
+    which only the set knows: at a tie (or a nan) the kernel stops.
+
+    Returns
+    -------
+    status : int
+        0: done; 1: the neighbours are needed (``offs`` empty) -- nothing changed yet; 2: a tie
+        at Eq. 4's minimum -- the arrays are part-way, the caller starts again from copies.
+    merges : ndarray
+        ``(M, 2)`` int64: region ``merges[m, 0]`` merged into ``merges[m, 1]``, in order.
+    """
+    n = lum.size
+    merges = np.empty((max(n - 1, 0), 2), np.int64)
+    count = 0
+    live = 0
+    for x in range(n):
+        live += alive[x]
+    thr_kept = threshold / slack
+    g = np.empty(n)
+    thr = np.empty(n)
+    root = np.arange(n)  # the region each region of the graph is in now
+    nxt = np.full(n, -1, np.int64)  # each region's members, as a chain from the region
+    tail = np.arange(n)
+    seen = np.full(n, -1, np.int64)  # the last search that met each region
+    search = 0
+    while live > min_live:
+        nb = 0
+        for x in range(n):
+            g[x] = lum[x] ** a * sa[x] ** b if alive[x] else np.nan
+            thr[x] = thr_kept if pid[x] >= 0 and not merged[x] else threshold
+            if alive[x] and not split[x] and g[x] < thr[x]:
+                nb += 1
+        below = np.empty(nb, np.int64)
+        nb = 0
+        for x in range(n):
+            if alive[x] and not split[x] and g[x] < thr[x]:
+                below[nb] = x
+                nb += 1
+        merged_now = 0
+        for i in below[np.argsort(g[below], kind="mergesort")]:
+            if live <= min_live:
+                break
+            if not alive[i] or not lum[i] ** a * sa[i] ** b < thr[i]:
+                continue
+            if offs.size == 0:
+                return 1, merges[:0]
+            # Eq. 4 among the neighbours within Eq. 5 (and the cap)
+            ii = _intensity(lum[i], sa[i], mean_lum)
+            best, best_g, ties = -1, np.inf, 0
+            search += 1
+            m = i
+            while m >= 0:
+                for t in range(offs[m], offs[m + 1]):
+                    j = root[nbrs[t]]
+                    if j == i or seen[j] == search:
+                        continue
+                    seen[j] = search
+                    if not alive[j] or split[j]:
+                        continue
+                    if not abs(_intensity(lum[j], sa[j], mean_lum) - ii) < intensity_eps:
+                        continue
+                    gj = (lum[i] + lum[j]) ** a * (sa[i] + sa[j]) ** b
+                    if cap < np.inf and not gj <= cap:
+                        continue
+                    if np.isnan(gj):
+                        return 2, merges[:count]
+                    if best < 0 or gj < best_g:
+                        best, best_g, ties = j, gj, 1
+                    elif gj == best_g:
+                        ties += 1
+                m = nxt[m]
+            if best < 0:
+                continue
+            if ties > 1:
+                return 2, merges[:count]
+            j = best
+            lum[j] += lum[i]
+            sa[j] += sa[i]
+            npix[j] += npix[i]
+            if pid[i] >= 0 and (pid[j] < 0 or sa[i] > sa[j] - sa[i]):
+                pid[j] = pid[i]
+            sp[j] = -1
+            merged[j] = True
+            alive[i] = False
+            redirect[i] = j
+            m = i
+            while m >= 0:
+                root[m] = j
+                m = nxt[m]
+            nxt[tail[j]] = i
+            tail[j] = tail[i]
+            merges[count, 0], merges[count, 1] = i, j
+            count += 1
+            merged_now += 1
+            live -= 1
+        if merged_now == 0:
+            break
+    return 0, merges[:count]
+
+
+@njit(cache=True)
 def kcenter_cuts(rl: np.ndarray, regions: np.ndarray, n_parts: np.ndarray, seeds: np.ndarray,
                  seed_bounds: np.ndarray, seed_ids: np.ndarray, dirs: np.ndarray,
                  lum_pix: np.ndarray, weighted: bool, start: int) -> tuple:

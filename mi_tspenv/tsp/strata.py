@@ -452,7 +452,39 @@ def merge_phase(reg: _Regions, threshold: float, min_live: int = 0,
     it is merged again, until no region below it has a partner (so the operation is idempotent:
     an unchanged frame gives unchanged strata). A merge whose importance would exceed ``cap``
     is not a partner (``StrataParams.merge_cap``).
+
+    The merges are made by :func:`~mi_tspenv.tsp._strata_kernels.merge_regions`; at a tie at
+    Eq. 4's minimum, which the order of Python's neighbour sets breaks, the phase is made
+    from the start by :func:`_merge_phase_sets`.
     """
+    from ._strata_kernels import merge_regions
+
+    p = reg.p
+    arrays = [reg.lum, reg.sa, reg.npix, reg.pid, reg.sp, reg.merged, reg.alive]
+    redirect = np.arange(reg.sp.size)
+    args = (threshold, 1.0 + p.decision_hysteresis, min_live, cap, float(p.a), float(p.b),
+            float(p.intensity_eps), float(reg.mean_lum))
+    none = np.empty(0, np.int64)
+    status, merges = merge_regions(none, none, *arrays, reg.split, redirect, *args)
+    if status == 1:  # a region to merge: with the neighbours, on copies
+        offs, nbrs = reg.neighbours()
+        arrays = [x.copy() for x in arrays]
+        status, merges = merge_regions(offs, nbrs, *arrays, reg.split, redirect, *args)
+        if status == 2:
+            return _merge_phase_sets(reg, threshold, min_live, cap)
+        reg.lum, reg.sa, reg.npix, reg.pid, reg.sp, reg.merged, reg.alive = arrays
+    members = reg.members
+    for i, j in merges.tolist():
+        members[j] = members[j] + members[i]
+    if merges.size:
+        reg.apply_redirect(redirect)
+    return len(merges)
+
+
+def _merge_phase_sets(reg: _Regions, threshold: float, min_live: int = 0,
+                      cap: float = np.inf) -> int:
+    """:func:`merge_phase` over Python neighbour sets (contracted as regions merge), whose
+    order of iteration breaks ties of Eq. 4."""
     adj = None  # computed when first needed, from the regions before any merge
     redirect = np.arange(reg.sp.size)
     n = 0
