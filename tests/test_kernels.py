@@ -554,13 +554,20 @@ def _regions(h: int, n: int, seed: int, **params):
     return reg, sp_ids, rng
 
 
+def _generators(reg) -> dict[int, np.ndarray]:
+    """Region -> generator of its part, the last cut's (``_Regions.gen``, cut after cut)."""
+    return {r: g for regions, gens in reg.gen for r, g in zip(regions.tolist(), gens,
+                                                             strict=True)}
+
+
 def _same_regions(a, b) -> None:
     for name in ("rl", "lum", "sa", "npix", "pid", "sp", "merged", "split", "alive"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     assert a.members == b.members
-    assert sorted(a.gen) == sorted(b.gen)
-    for r in a.gen:
-        np.testing.assert_array_equal(a.gen[r], b.gen[r])
+    ga, gb = _generators(a), _generators(b)
+    assert sorted(ga) == sorted(gb)
+    for r in ga:
+        np.testing.assert_array_equal(ga[r], gb[r])
 
 
 def ref_adjacency_sets(reg) -> list[set[int]]:
@@ -725,8 +732,7 @@ def ref_split_region(reg, k, pix, n_parts, dirs, seed_ids=None, seed_dirs=None) 
     start = reg.sp.size
     reg.append_parts(np.full(len(pids) - 1, k, np.int64), np.array(pids[1:], np.int64))
     index = np.concatenate([[k], np.arange(start, start + used.size - 1)])
-    for r, part in zip(index.tolist(), used.tolist(), strict=True):
-        reg.gen[r] = dirs[pix[centers[part]]]
+    reg.gen.append((index, dirs[pix[centers[used]]]))
     reg.rl[pix] = index[np.searchsorted(used, assign)]
 
 

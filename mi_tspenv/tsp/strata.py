@@ -214,12 +214,14 @@ class StrataState:
         Final mean importance ``Gamma_a^{t-1}``.
     groups
         Stratum id -> persistent superpixel labels of each merged region.
-    singles
-        Persistent superpixel label -> stratum id of each superpixel that was a stratum alone.
+    single_labels, single_ids
+        ``(S,)`` int64: the persistent labels of the superpixels that were a stratum alone,
+        increasing, and the id of each one's stratum.
     parts
         Persistent superpixel label -> ``(ids, centroids)`` of the parts it was split into.
-    centroids
-        Persistent superpixel label -> mean direction of the superpixel.
+    centroid_labels, centroids
+        ``(K,)`` int64 persistent labels of the superpixels, increasing, and ``(K, 3)`` the
+        mean direction of each.
     part_map
         ``(P,)`` int64: the id of the split part holding each pixel, -1 outside split parts
         (for ``stable_recut``).
@@ -232,10 +234,33 @@ class StrataState:
     n_strata: int | None = None
     merge_base: float | None = None
     groups: dict[int, np.ndarray] = field(default_factory=dict)
-    singles: dict[int, int] = field(default_factory=dict)
+    single_labels: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
+    single_ids: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
     parts: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
-    centroids: dict[int, np.ndarray] = field(default_factory=dict)
+    centroid_labels: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
+    centroids: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
     part_map: np.ndarray | None = None
+
+
+def _table(keys: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``keys`` increasing, each once, and the values of their last occurrences: the lookup
+    table of ``dict(zip(keys, values))`` (for :func:`_look_up`)."""
+    order = np.argsort(keys, kind="stable")
+    k = keys[order]
+    last = np.ones(k.size, bool)
+    last[:-1] = k[1:] != k[:-1]
+    return k[last], values[order[last]]
+
+
+def _look_up(keys: np.ndarray, values: np.ndarray, query: np.ndarray,
+             missing: np.ndarray | int) -> np.ndarray:
+    """The values of ``query``'s keys in the table ``keys``, ``values`` (:func:`_table`);
+    ``missing`` (broadcast along ``values``' rows) where a key is not in it."""
+    if keys.size == 0:
+        return np.broadcast_to(missing, (query.size, *values.shape[1:])).copy()
+    pos = np.minimum(np.searchsorted(keys, query), keys.size - 1)
+    hit = (keys[pos] == query).reshape(-1, *[1] * (values.ndim - 1))
+    return np.where(hit, values[pos], missing)
 
 
 def previous_mean(state: StrataState, total: float, params: StrataParams) -> float | None:
@@ -325,7 +350,8 @@ class _Regions:
         self.split = np.zeros(n, bool)
         self.alive = np.ones(n, bool)
         self.pid = np.full(n, -1, np.int64)
-        self.gen: dict[int, np.ndarray] = {}  # region -> k-center generator of a split part
+        # the regions cut into parts and each part's k-center generator, cut after cut
+        self.gen: list[tuple[np.ndarray, np.ndarray]] = []
         self.members: list[list[int]] = [[s] for s in self.sp.tolist()]
         self.spl = rl.copy()  # superpixel of every pixel
         if sums is None:
@@ -556,7 +582,7 @@ def split_regions(reg: _Regions, cuts: list[tuple], dirs: np.ndarray,
     rest = np.ones(part_region.size, bool)
     rest[firsts] = False
     reg.append_parts(np.repeat(regions, np.diff(part_bounds) - 1), part_pid[rest])
-    reg.gen.update(zip(part_region.tolist(), part_gen, strict=True))
+    reg.gen.append((part_region, part_gen))
     return cut
 
 
@@ -754,8 +780,7 @@ def build_strata(
     gamma_prev = previous_mean(state, total, params)
     reg = _Regions(spl, lum_pix, sa_pix, np.arange(k), params, mean_lum,
                    (sp_lum, sp_sa, sp_npix))  # spl is its own
-    get = state.singles.get
-    reg.pid[:] = [get(s, -1) for s in sp_ids.tolist()]
+    reg.pid[:] = _look_up(state.single_labels, state.single_ids, sp_ids, -1)
     t0 = time.perf_counter()
     n_mapped = (_map_groups(reg, state, gamma_prev, sp_ids, params, adjacency)
                 if params.map_merged else 0)
@@ -778,8 +803,9 @@ def build_strata(
         if not found:
             return out
         prev = [state.parts[sid] for _, sid in found.values()]
-        a = np.array([state.centroids.get(sid, centroids[s]) for s, sid in found.values()])
         b = centroids[[s for s, _ in found.values()]]
+        a = _look_up(state.centroid_labels, state.centroids,
+                     np.array([sid for _, sid in found.values()], np.int64), b)
         bounds = np.zeros(len(prev) + 1, np.int64)
         np.cumsum([len(c) for _, c in prev], out=bounds[1:])
         moved = rotated(a, b, np.concatenate([c for _, c in prev]), bounds)
@@ -966,13 +992,11 @@ def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.nda
     from ._strata_kernels import part_map, weighted_label_sums
 
     n = live.size
-    dirs = pixel_directions(int(np.sqrt(labels.size / 2))).reshape(-1, 3)
-    pc = weighted_label_sums(labels, reg.sa_pix, dirs, n)
-    pc /= np.maximum(np.linalg.norm(pc, axis=1, keepdims=True), 1e-300)
-    state = StrataState(gamma_a=gamma_a,
-                        centroids=dict(zip(sp_ids.tolist(), centroids, strict=True)))
+    state = StrataState(gamma_a=gamma_a)
+    state.centroid_labels, state.centroids = _table(sp_ids, centroids)
     merged, split = reg.merged[live], reg.split[live]
-    sp_of = sp_ids[reg.sp[live]].tolist()  # persistent superpixel of each (not merged) stratum
+    sp_of = sp_ids[reg.sp[live]]  # persistent superpixel of each (not merged) stratum
+    sp_list = sp_of.tolist()
     ids_list = ids.tolist()
     groups = np.flatnonzero(merged).tolist()
     members = [reg.members[r] for r in live[groups].tolist()]
@@ -982,19 +1006,31 @@ def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.nda
         state.groups[ids_list[i]] = labels_of[bounds[t] : bounds[t + 1]]
     parts: dict[int, list[int]] = {}
     for i in np.flatnonzero(split & ~merged).tolist():
-        parts.setdefault(sp_of[i], []).append(i)
+        parts.setdefault(sp_list[i], []).append(i)
     if reg.p.stable_recut and reg.p.track_splits:
         state.part_map = part_map(labels, split, ids)
-    single = np.flatnonzero(~merged & ~split).tolist()
-    state.singles = dict(zip([sp_of[i] for i in single], [ids_list[i] for i in single],
-                             strict=True))
-    if reg.p.steady_generators and reg.gen:  # the k-center generators, else the centroids
+    single = ~merged & ~split
+    state.single_labels, state.single_ids = _table(sp_of[single], ids[single])
+    # each part's generator (the last cut's of a region cut again), else its centroid
+    regions, gens = np.empty(0, np.int64), np.empty((0, 3))
+    if reg.p.steady_generators and reg.gen:
+        regions = np.concatenate([r for r, _ in reg.gen])
+        gens = np.concatenate([g for _, g in reg.gen])
+        last = regions.size - 1 - np.unique(regions[::-1], return_index=True)[1]
         at = np.full(reg.sp.size, -1, np.int64)
         at[live] = np.arange(n)
-        regions = np.fromiter(reg.gen, np.int64, len(reg.gen))
-        gens = np.array(list(reg.gen.values()))
-        keep = at[regions] >= 0
-        pc[at[regions[keep]]] = gens[keep]
+        regions, gens = at[regions[last]], gens[last]
+        gens = gens[regions >= 0]
+        regions = regions[regions >= 0]
+    no_gen = split & ~merged
+    no_gen[regions] = False
+    if no_gen.any():
+        dirs = pixel_directions(int(np.sqrt(labels.size / 2))).reshape(-1, 3)
+        pc = weighted_label_sums(labels, reg.sa_pix, dirs, n)
+        pc /= np.maximum(np.linalg.norm(pc, axis=1, keepdims=True), 1e-300)
+    else:
+        pc = np.empty((n, 3))
+    pc[regions] = gens
     for s, idx in parts.items():
         state.parts[s] = (ids[idx], pc[idx])
     return state
