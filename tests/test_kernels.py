@@ -196,6 +196,48 @@ def test_refine_with_the_tracking_hysteresis_equals_the_numpy_code(dtype):
     np.testing.assert_array_equal(c, lab)
 
 
+@pytest.mark.parametrize("h", [1, 2, 32])
+def test_boundary_pixels_equal_the_numpy_code(h):
+    lab = blobs(h, 5, 11).ravel()
+    idx = np.full(lab.size + 1, -1, np.int64)
+    rows = np.full(lab.size + 1, -1, np.int64)
+    n = spk.boundary_pixels(lab, h, idx, rows)
+    ref = np.flatnonzero((lab[neighbour_indices(h)] != lab).any(axis=0))
+    assert h < 32 or 0 < ref.size < lab.size // 2
+    np.testing.assert_array_equal(idx[:n], ref)
+    np.testing.assert_array_equal(rows[:n], ref // (2 * h))
+
+
+@pytest.mark.parametrize("seed", [12, 13])
+def test_refine_tracking_a_changed_frame_equals_the_numpy_code(seed):
+    # the steady frames' case: settled superpixels (the first frame's refinement), then new
+    # content in a few small caps, tracking hysteresis and contrast: after the first iteration
+    # few labels change, and only their pixels and neighbours are looked at
+    h, k = 64, 300
+    rng = np.random.default_rng(seed)
+    x = pixel_directions(h).reshape(-1, 3)
+    w = np.repeat(row_solid_angles(h), 2 * h)
+    lab = blobs(h, k, seed).ravel()
+    feats = np.log1p(rng.random((lab.size, 3)) * 4).astype(np.float32)
+    first = (100, 0.05, 4.0, 1.0 / (4 * np.pi / k))
+    spk.refine(lab, feats, x, w, h, *first)
+    caps = rng.normal(size=(3, 3))
+    caps /= np.linalg.norm(caps, axis=1, keepdims=True)
+    changed = (x @ caps.T > np.cos(0.1)).any(axis=1)
+    feats[changed] += np.float32(3.0)
+    for n_iter in (1, 3, 20):
+        args = (n_iter, 1.5, 4.0, 1.0 / (4 * np.pi / k), 10.0, 0.05)
+        a, b = lab.copy(), lab.copy()
+        its = spk.refine(a, feats, x, w, h, *args)
+        ref_refine(b, feats, x, w, neighbour_indices(h), *args)
+        np.testing.assert_array_equal(a, b)
+        moved = a != lab
+        assert moved.any()
+        if n_iter <= 3:  # few labels changed (a few around each cap): the listed path ran
+            assert np.unique(np.concatenate([a[moved], lab[moved]])).size < k // 6
+        assert n_iter == 1 or its > 1  # iterations after the first ran
+
+
 def test_warp_equals_the_numpy_code():
     h = 32
     rng = np.random.default_rng(9)

@@ -14,6 +14,82 @@ from numba import njit
 from .._sphere_kernels import _root, _union
 
 
+@njit(inline="always")
+def _neighbours(lab: np.ndarray, i: int, r: int, col: int, row: int, width: int, height: int,
+                half: int) -> tuple[int, int, int, int]:
+    """The labels east, west, south and north of pixel ``i`` (row ``r``, column ``col``, first
+    pixel of its row ``row``) on the sphere, as :func:`mi_tspenv.sphere.neighbour_indices`."""
+    opp = row + (col + half if col < half else col - half)  # across the pole
+    return (lab[i + 1 if col + 1 < width else row], lab[i - 1 if col > 0 else row + width - 1],
+            lab[i + width if r + 1 < height else opp], lab[i - width if r > 0 else opp])
+
+
+@njit(inline="always")
+def _distance(feats: np.ndarray, x: np.ndarray, cf: np.ndarray, cx: np.ndarray, i: int,
+              lb: int, inv_m2: float, inv_s2: float) -> float:
+    """The SLIC distance of pixel ``i`` to the centre of label ``lb``."""
+    df = 0.0
+    dx = 0.0
+    for c in range(3):
+        e = feats[i, c] - cf[lb, c]
+        df += e * e
+    for c in range(3):
+        e = x[i, c] - cx[lb, c]
+        dx += e * e
+    return df * inv_m2 + dx * inv_s2
+
+
+@njit(inline="always")
+def _new_label(feats: np.ndarray, x: np.ndarray, cf: np.ndarray, cx: np.ndarray, i: int,
+               own: int, east: int, west: int, south: int, north: int, df0: float,
+               inv_m2: float, inv_s2: float, contrast: float, keep: float,
+               keep_free: float) -> int:
+    """The label boundary pixel ``i`` of label ``own`` moves to, -1 to stay: the first of its
+    neighbours' labels (east, west, south, north) at the smallest distance, when that is below
+    ``keep`` (``keep_free`` when ``df0``, the squared colour difference to its own centre,
+    times ``inv_m2`` exceeds ``contrast``) times its distance to its own. A label met before
+    (its own included) has the same distance, so it cannot win and needs no test."""
+    dx0 = 0.0
+    for c in range(3):
+        e = x[i, c] - cx[own, c]
+        dx0 += e * e
+    d0 = df0 * inv_m2 + dx0 * inv_s2
+    best_d = d0
+    best_l = own
+    for lb in (east, west, south, north):
+        dist = _distance(feats, x, cf, cx, i, lb, inv_m2, inv_s2)
+        if dist < best_d:
+            best_d = dist
+            best_l = lb
+    if best_d < (keep_free if df0 * inv_m2 > contrast else keep) * d0:
+        return best_l
+    return -1
+
+
+@njit(cache=True)
+def boundary_pixels(lab: np.ndarray, height: int, out: np.ndarray, out_row: np.ndarray) -> int:
+    """The boundary pixels (a 4-neighbour on the sphere of another label) of the flat
+    ``height x 2 height`` map ``lab``, ascending, into ``out`` and their rows into ``out_row``;
+    returns how many (one pass, without a branch per pixel)."""
+    width = 2 * height
+    half = width // 2
+    n = 0
+    for r in range(height):
+        row = r * width
+        inner = 0 < r < height - 1
+        for col in range(width):
+            i = row + col
+            own = lab[i]
+            if inner and 0 < col < width - 1:
+                east, west, south, north = lab[i + 1], lab[i - 1], lab[i + width], lab[i - width]
+            else:
+                east, west, south, north = _neighbours(lab, i, r, col, row, width, height, half)
+            out[n] = i
+            out_row[n] = r
+            n += (east != own) | (west != own) | (south != own) | (north != own)
+    return n
+
+
 @njit(cache=True)
 def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, height: int,
            n_iter: int, hysteresis: float, inv_m2: float, inv_s2: float,
@@ -28,12 +104,13 @@ def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, hei
     ``(1 - hysteresis)`` times the distance to its own -- ``(1 - free_hysteresis)`` for a
     pixel whose colour term to its own label, ``|f - f_own|^2 inv_m2``, exceeds ``contrast``
     (inf: never); all moves of an iteration are decided on the labels before it. Stops early
-    when no pixel is on a boundary or none moves. After the first iteration a pixel none of
-    whose 5 labels changed pixels in the last one is not looked at again: its labels are the
-    same and so are their centres, so it stays, as it did (had it moved, its label would have
-    changed pixels). With ``hysteresis >= 1`` (the tracking's) a pixel whose colour term does
-    not exceed ``contrast`` needs a distance below ``(1 - hysteresis) d0 <= 0`` to move, so it
-    stays without its candidates' distances being computed.
+    when none moves. After the first iteration a pixel none of whose 5 labels changed pixels
+    in the last one is not looked at again: its labels are the same and so are their centres,
+    so it stays, as it did (had it moved, its label would have changed pixels); when few
+    labels changed, only their pixels and those pixels' neighbours are looked at (the others
+    have none of those labels). With ``hysteresis >= 1`` (the tracking's) a pixel whose colour
+    term does not exceed ``contrast`` needs a distance below ``(1 - hysteresis) d0 <= 0`` to
+    move, so it stays without its candidates' distances being computed.
 
     Returns
     -------
@@ -41,6 +118,8 @@ def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, hei
         Iterations run.
     """
     p = lab.size
+    if p == 0:  # no pixel on a boundary: the first iteration stops
+        return min(n_iter, 1)
     width = 2 * height
     half = width // 2
     moved_idx = np.empty(p, np.int64)
@@ -50,7 +129,6 @@ def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, hei
     # hysteresis >= 1 (tracking's 1.5): only a pixel whose colour term to its own label
     # exceeds contrast can move, and the others' candidates need not be looked at
     stuck = keep <= 0.0
-    cand = np.empty(5, np.int64)
     k = 0  # labels only take labels already there: the largest cannot grow
     for i in range(p):
         if lab[i] + 1 > k:
@@ -61,6 +139,9 @@ def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, hei
     # Centres are summed again only for the labels whose pixels changed (all at first): the
     # others have the same pixels, so the same sums in the same order.
     dirty = np.ones(k, np.bool_)
+    look = np.empty(p, np.int64)  # the pixels to look at
+    listed = np.zeros(p, np.bool_)
+    look_row = np.empty(p, np.int64)
     for it in range(n_iter):
         for j in range(k):
             if dirty[j]:
@@ -68,15 +149,42 @@ def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, hei
                 for c in range(3):
                     cx[j, c] = 0.0
                     cf[j, c] = 0.0
-        for i in range(p):
-            lb = lab[i]
-            if not dirty[lb]:
-                continue
-            wi = w[i]
-            wsum[lb] += wi
-            for c in range(3):
-                cx[lb, c] += wi * x[i, c]
-                cf[lb, c] += wi * feats[i, c]
+        n_own = 0  # after the first iteration: the dirty labels' pixels, listed in look
+        if it == 0:  # every label: a run of pixels of one label summed in registers
+            cur = lab[0]
+            s = x0 = x1 = x2 = f0 = f1 = f2 = 0.0
+            for i in range(p):
+                lb = lab[i]
+                if lb != cur:
+                    wsum[cur] = s
+                    cx[cur, 0], cx[cur, 1], cx[cur, 2] = x0, x1, x2
+                    cf[cur, 0], cf[cur, 1], cf[cur, 2] = f0, f1, f2
+                    cur = lb
+                    s, x0, x1, x2 = wsum[cur], cx[cur, 0], cx[cur, 1], cx[cur, 2]
+                    f0, f1, f2 = cf[cur, 0], cf[cur, 1], cf[cur, 2]
+                wi = w[i]
+                s += wi
+                x0 += wi * x[i, 0]
+                x1 += wi * x[i, 1]
+                x2 += wi * x[i, 2]
+                f0 += wi * feats[i, 0]
+                f1 += wi * feats[i, 1]
+                f2 += wi * feats[i, 2]
+            wsum[cur] = s
+            cx[cur, 0], cx[cur, 1], cx[cur, 2] = x0, x1, x2
+            cf[cur, 0], cf[cur, 1], cf[cur, 2] = f0, f1, f2
+        else:
+            for i in range(p):
+                lb = lab[i]
+                if not dirty[lb]:
+                    continue
+                wi = w[i]
+                wsum[lb] += wi
+                for c in range(3):
+                    cx[lb, c] += wi * x[i, c]
+                    cf[lb, c] += wi * feats[i, c]
+                look[n_own] = i
+                n_own += 1
         for j in range(k):
             if not dirty[j]:
                 continue
@@ -88,65 +196,81 @@ def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, hei
             for c in range(3):
                 cx[j, c] /= norm
                 cf[j, c] /= wsum[j]
-        n_boundary = 0
+        # Moves are decided on the labels before them, each pixel at most once: the order in
+        # which pixels are looked at does not change them.
         n_moved = 0
-        for r in range(height):
-            row = r * width
-            for col in range(width):
-                i = row + col
+        if it == 0:  # every boundary pixel
+            for t in range(boundary_pixels(lab, height, look, look_row)):
+                i = look[t]
                 own = lab[i]
-                cand[0] = own
-                cand[1] = lab[i + 1 if col + 1 < width else row]
-                cand[2] = lab[i - 1 if col > 0 else row + width - 1]
-                # across the pole: half a turn away on the same row (the modulo only there)
-                cand[3] = lab[i + width] if r + 1 < height else lab[row + (col + half) % width]
-                cand[4] = lab[i - width] if r > 0 else lab[row + (col + half) % width]
-                if cand[1] == own and cand[2] == own and cand[3] == own and cand[4] == own:
-                    continue
-                n_boundary += 1
-                if it > 0 and not (dirty[own] or dirty[cand[1]] or dirty[cand[2]]
-                                   or dirty[cand[3]] or dirty[cand[4]]):
-                    continue  # the same labels and centres as last time: it stays again
-                if stuck:  # a move needs a distance below keep * d0 <= 0: none is
-                    df = 0.0
-                    for c in range(3):
-                        e = feats[i, c] - cf[own, c]
-                        df += e * e
-                    if not df * inv_m2 > contrast:
-                        continue
-                best_d = 0.0
-                best_l = own
-                d0 = 0.0
                 df0 = 0.0
-                for d in range(5):
-                    lb = cand[d]
-                    seen = False  # a label met before has the same distance: it cannot win
-                    for q in range(d):
-                        if cand[q] == lb:
-                            seen = True
-                    if seen:
-                        continue
-                    df = 0.0
-                    dx = 0.0
-                    for c in range(3):
-                        e = feats[i, c] - cf[lb, c]
-                        df += e * e
-                    for c in range(3):
-                        e = x[i, c] - cx[lb, c]
-                        dx += e * e
-                    dist = df * inv_m2 + dx * inv_s2
-                    if d == 0:
-                        d0 = dist
-                        df0 = df * inv_m2
-                        best_d = dist
-                    elif dist < best_d:
-                        best_d = dist
-                        best_l = lb
-                if best_d < (keep_free if df0 > contrast else keep) * d0:
+                for c in range(3):
+                    e = feats[i, c] - cf[own, c]
+                    df0 += e * e
+                if stuck and not df0 * inv_m2 > contrast:
+                    continue  # a move needs a distance below keep * d0 <= 0: none is
+                r = look_row[t]
+                row = r * width
+                east, west, south, north = _neighbours(lab, i, r, i - row, row, width, height,
+                                                       half)
+                b = _new_label(feats, x, cf, cx, i, own, east, west, south, north, df0,
+                               inv_m2, inv_s2, contrast, keep, keep_free)
+                if b >= 0:
                     moved_idx[n_moved] = i
-                    moved_lab[n_moved] = best_l
+                    moved_lab[n_moved] = b
                     n_moved += 1
-        if n_boundary == 0 or n_moved == 0:
+        else:
+            if 4 * n_own > p:  # many labels changed: every boundary pixel
+                n_look = boundary_pixels(lab, height, look, look_row)
+            else:  # the dirty labels' pixels and their neighbours, each once
+                n_look = n_own
+                for t in range(n_own):
+                    i = look[t]
+                    listed[i] = True
+                    look_row[t] = i // width
+                for t in range(n_own):
+                    i = look[t]
+                    r = look_row[t]
+                    row = r * width
+                    col = i - row
+                    opp = row + (col + half if col < half else col - half)
+                    for j, rj in ((i + 1 if col + 1 < width else row, r),
+                                  (i - 1 if col > 0 else row + width - 1, r),
+                                  (i + width if r + 1 < height else opp,
+                                   r + 1 if r + 1 < height else r),
+                                  (i - width if r > 0 else opp, r - 1 if r > 0 else r)):
+                        if not listed[j]:
+                            listed[j] = True
+                            look[n_look] = j
+                            look_row[n_look] = rj
+                            n_look += 1
+                for t in range(n_look):
+                    listed[look[t]] = False
+            for t in range(n_look):
+                i = look[t]
+                r = look_row[t]
+                row = r * width
+                own = lab[i]
+                east, west, south, north = _neighbours(lab, i, r, i - row, row, width, height,
+                                                       half)
+                if east == own and west == own and south == own and north == own:
+                    continue
+                if not (dirty[own] or dirty[east] or dirty[west] or dirty[south]
+                        or dirty[north]):
+                    continue  # the same labels and centres as last time: it stays again
+                df0 = 0.0
+                for c in range(3):
+                    e = feats[i, c] - cf[own, c]
+                    df0 += e * e
+                if stuck and not df0 * inv_m2 > contrast:
+                    continue
+                b = _new_label(feats, x, cf, cx, i, own, east, west, south, north, df0,
+                               inv_m2, inv_s2, contrast, keep, keep_free)
+                if b >= 0:
+                    moved_idx[n_moved] = i
+                    moved_lab[n_moved] = b
+                    n_moved += 1
+        if n_moved == 0:
             return it + 1
         dirty[:] = False
         for t in range(n_moved):
