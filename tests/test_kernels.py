@@ -138,6 +138,33 @@ def test_adjacency_of_many_labels_uses_the_sorted_path():
     np.testing.assert_array_equal(label_adjacency(lab), ref_adjacency(lab))
 
 
+@pytest.mark.parametrize("h,n,seed", [(16, 5, 14), (32, 40, 15), (64, 300, 16)])
+def test_drop_stray_pieces_equals_the_numpy_code(h, n, seed):
+    lab = blobs(h, n, seed)
+    comp, n_comp = connected_components(lab)
+    lab, comp = lab.ravel(), comp.ravel()
+    sa = np.repeat(row_solid_angles(h), 2 * h)
+    size = np.bincount(comp, sa, minlength=n_comp)  # in pixel order
+    comp_label = np.zeros(n_comp, np.int64)
+    comp_label[comp] = lab
+    main = np.zeros(n_comp, bool)
+    for v in np.unique(lab):
+        pieces = np.flatnonzero(comp_label == v)
+        main[pieces[np.argmax(size[pieces])]] = True  # ties: the piece numbered first
+    ref = np.where(main[comp], lab, -1)
+    a = lab.copy()
+    stray = spk.drop_stray_pieces(a, comp, n_comp, sa)
+    assert 0 < stray.size
+    np.testing.assert_array_equal(a, ref)
+    np.testing.assert_array_equal(stray, np.flatnonzero(ref < 0))
+    b = lab.copy()  # over the pixels of some labels only: those labels' stray pieces
+    some = np.isin(lab, np.unique(lab)[::2])
+    stray_of = spk.drop_stray_pieces_of(b, np.flatnonzero(some), neighbour_indices(h), sa,
+                                        n)
+    np.testing.assert_array_equal(b, np.where(some, ref, lab))
+    np.testing.assert_array_equal(stray_of, np.flatnonzero(some & (ref < 0)))
+
+
 @pytest.mark.parametrize("grouped", [False, True])
 def test_fill_unlabelled_equals_the_numpy_code(grouped):
     h = 32
@@ -146,10 +173,12 @@ def test_fill_unlabelled_equals_the_numpy_code(grouped):
     lab[rng.random(lab.size) < 0.3] = -1
     lab[(lab == 7)] = -1
     group = (blobs(h, 4, 6).ravel() if grouped else None)
-    a, b = lab.copy(), lab.copy()
+    a, b, c = lab.copy(), lab.copy(), lab.copy()
     fill_unlabelled(a, neighbour_indices(h), group)
     ref_fill(b, neighbour_indices(h), group)
     np.testing.assert_array_equal(a, b)
+    fill_unlabelled(c, neighbour_indices(h), group, np.flatnonzero(lab < 0))  # the holes given
+    np.testing.assert_array_equal(c, b)
 
 
 @pytest.mark.parametrize("n_iter", [1, 3, 50])

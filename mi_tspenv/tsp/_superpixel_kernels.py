@@ -281,11 +281,12 @@ def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, hei
 
 
 @njit(cache=True)
-def fill_unlabelled(lab: np.ndarray, nb: np.ndarray, group: np.ndarray, use_group: bool) -> None:
-    """Give every pixel labelled -1 the largest label among its labelled 4-neighbours (of its
-    own group with ``use_group``), one ring at a time, in place; pixels no labelled region
-    reaches stay -1."""
-    todo = np.flatnonzero(lab < 0)
+def fill_unlabelled(lab: np.ndarray, nb: np.ndarray, group: np.ndarray, use_group: bool,
+                    pixels: np.ndarray) -> None:
+    """Give every pixel of ``pixels`` (those labelled -1) the largest label among its labelled
+    4-neighbours (of its own group with ``use_group``), one ring at a time, in place; pixels no
+    labelled region reaches stay -1."""
+    todo = pixels.copy()
     best = np.empty(todo.size, np.int64)
     m = todo.size
     while m > 0:
@@ -400,40 +401,62 @@ def sums_min_max(lab: np.ndarray, sa: np.ndarray, values: np.ndarray,
 
 
 @njit(cache=True)
-def drop_stray_pieces(lab: np.ndarray, comp: np.ndarray, n: int, sa: np.ndarray) -> int:
-    """Set to -1, in place, every pixel outside the largest (by solid angle ``sa``) of the
-    ``n`` connected pieces ``comp`` of its label (ties: the piece numbered first); returns
-    how many were set."""
+def drop_stray_pieces(lab: np.ndarray, comp: np.ndarray, n: int, sa: np.ndarray) -> np.ndarray:
+    """Set to -1, in place, every pixel outside the largest (by solid angle ``sa``, summed in
+    pixel order) of the ``n`` connected pieces ``comp`` of its label (ties: the piece numbered
+    first; pieces numbered in the raster order of their first pixel, as
+    :func:`mi_tspenv.sphere.connected_components`); returns those pixels, ascending."""
     size = np.zeros(n)
     comp_label = np.zeros(n, np.int64)
+    first = np.full(n, lab.size)  # a piece's first and last pixel
+    last = np.full(n, -1)
     n_lab = 0
-    for i in range(lab.size):
-        size[comp[i]] += sa[i]
-        comp_label[comp[i]] = lab[i]
-        if lab[i] + 1 > n_lab:
-            n_lab = lab[i] + 1
+    cur = -1
+    s = 0.0
+    for i in range(lab.size):  # a run of pixels of one piece summed in registers
+        c = comp[i]
+        if c != cur:
+            if cur >= 0:
+                size[cur] = s
+                last[cur] = i - 1
+            cur = c
+            s = size[cur]
+            first[cur] = min(first[cur], i)
+            comp_label[cur] = lab[i]  # one label a piece
+            n_lab = max(n_lab, lab[i] + 1)
+        s += sa[i]
+    if cur >= 0:
+        size[cur] = s
+        last[cur] = lab.size - 1
     best = first_argmax(size, comp_label, n_lab)
-    main = np.zeros(n, np.bool_)
+    drop = np.ones(n, np.bool_)
     for b in best:
         if b >= 0:
-            main[b] = True
+            drop[b] = False
+    lo, hi = lab.size, -1
+    for c in range(n):
+        if drop[c]:
+            lo = min(lo, first[c])
+            hi = max(hi, last[c])
+    out = np.empty(max(hi + 1 - lo, 0), np.int64)
     count = 0
-    for i in range(lab.size):
-        if not main[comp[i]]:
+    for i in range(lo, hi + 1):
+        if drop[comp[i]]:
             lab[i] = -1
+            out[count] = i
             count += 1
-    return count
+    return out[:count].copy()
 
 
 @njit(cache=True)
 def drop_stray_pieces_of(lab: np.ndarray, pix: np.ndarray, nb: np.ndarray, sa: np.ndarray,
-                         n: int) -> int:
+                         n: int) -> np.ndarray:
     """:func:`mi_tspenv._sphere_kernels.sphere_components` and :func:`drop_stray_pieces`
     restricted to the pixels ``pix`` (ascending), which must hold every pixel of their labels
     (``0 .. n-1``): pieces are numbered in raster order and sized in pixel order as over the
     whole map, so the same pixels are set to -1, in place (``nb``: the 4 neighbours of every
-    pixel on the sphere, :func:`mi_tspenv.sphere.neighbour_indices`). Returns how many were
-    set."""
+    pixel on the sphere, :func:`mi_tspenv.sphere.neighbour_indices`). Returns those pixels,
+    ascending."""
     m = pix.size
     pos = np.full(lab.size, -1, np.int64)
     for t in range(m):
@@ -465,12 +488,14 @@ def drop_stray_pieces_of(lab: np.ndarray, pix: np.ndarray, nb: np.ndarray, sa: n
     for b in best:
         if b >= 0:
             main[b] = True
+    out = np.empty(m, np.int64)
     count = 0
     for t in range(m):
         if not main[comp[t]]:
             lab[pix[t]] = -1
+            out[count] = pix[t]
             count += 1
-    return count
+    return out[:count].copy()
 
 
 @njit(cache=True)

@@ -285,15 +285,19 @@ def colour_features(frame: np.ndarray, mean_lum: float | None = None) -> np.ndar
     return log_level(frame.reshape(-1, 3), max(mean_lum, 1e-12))
 
 
-def fill_unlabelled(lab: np.ndarray, nb: np.ndarray, group: np.ndarray | None = None) -> None:
+def fill_unlabelled(lab: np.ndarray, nb: np.ndarray, group: np.ndarray | None = None,
+                    pixels: np.ndarray | None = None) -> None:
     """Give every pixel labelled -1 the label of a labelled 4-neighbour, in place.
 
     Grows the labelled regions into the holes one ring at a time, so a connected region stays
     connected. With ``group``, a pixel only takes labels from neighbours of its own group.
+    ``pixels``: the flat indices of every pixel labelled -1, when known (else found).
     """
     from ._superpixel_kernels import fill_unlabelled as fill
 
-    fill(lab, nb, np.empty(0, np.int64) if group is None else group, group is not None)
+    if pixels is None:
+        pixels = np.flatnonzero(lab < 0)
+    fill(lab, nb, np.empty(0, np.int64) if group is None else group, group is not None, pixels)
 
 
 def enforce_connectivity(lab: np.ndarray, height: int, group: np.ndarray | None = None,
@@ -319,14 +323,13 @@ def enforce_connectivity(lab: np.ndarray, height: int, group: np.ndarray | None 
     w = 2 * height
     sa = flat_solid_angles(height)
     if pixels is not None:
-        if not drop_stray_pieces_of(lab, pixels, neighbour_indices(height), sa,
-                                    int(lab.max()) + 1):
-            return
+        stray = drop_stray_pieces_of(lab, pixels, neighbour_indices(height), sa,
+                                     int(lab.max()) + 1)
     else:
         comp, n = connected_components(lab.reshape(height, w))
-        if not drop_stray_pieces(lab, comp.ravel(), n, sa):
-            return
-    fill_unlabelled(lab, neighbour_indices(height), group)
+        stray = drop_stray_pieces(lab, comp.ravel(), n, sa)
+    if stray.size:
+        fill_unlabelled(lab, neighbour_indices(height), group, stray)
 
 
 class TemporalSuperpixels:
@@ -567,7 +570,7 @@ class TemporalSuperpixels:
         gone = pixels_of(lab, is_dead)
         lab[gone] = -1
         nb = neighbour_indices(height)
-        fill_unlabelled(lab, nb)
+        fill_unlabelled(lab, nb, pixels=gone)
         return (lab, ids, int(dead.size), adjacency_after_fill(pairs, is_dead, lab, gone, nb))
 
     def _give_birth(self, lab: np.ndarray, ids: np.ndarray, height: int, q: np.ndarray):
