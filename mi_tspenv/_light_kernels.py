@@ -12,14 +12,15 @@ from numba import njit
 
 
 @njit(cache=True)
-def light_sums(lab: np.ndarray, rgb: np.ndarray, sa: np.ndarray,
-               n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def light_sums(lab: np.ndarray, rgb: np.ndarray, sa: np.ndarray, n: int,
+               keep_weighted: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Solid-angle-weighted radiance and its sums per label, in one pass.
 
     Returns
     -------
     weighted : ndarray
-        ``(P, 3)`` ``numpy.multiply(rgb, sa[:, None], dtype=numpy.float64)``.
+        ``(P, 3)`` ``numpy.multiply(rgb, sa[:, None], dtype=numpy.float64)`` (``(0, 3)``
+        without ``keep_weighted``: the sums only).
     power : ndarray
         ``(n, 3)`` ``numpy.bincount(lab, weighted[:, j], minlength=n)`` for every column ``j``.
     solid_angle : ndarray
@@ -28,7 +29,7 @@ def light_sums(lab: np.ndarray, rgb: np.ndarray, sa: np.ndarray,
     A run of pixels of one label is summed in registers, as in
     :func:`mi_tspenv.tsp._strata_kernels.weighted_label_sums`.
     """
-    weighted = np.empty((lab.size, 3))
+    weighted = np.empty((lab.size if keep_weighted else 0, 3))
     power = np.zeros((n, 3))
     solid_angle = np.zeros(n)
     if lab.size == 0:
@@ -45,7 +46,8 @@ def light_sums(lab: np.ndarray, rgb: np.ndarray, sa: np.ndarray,
         v0 = np.float64(rgb[i, 0]) * si
         v1 = np.float64(rgb[i, 1]) * si
         v2 = np.float64(rgb[i, 2]) * si
-        weighted[i, 0], weighted[i, 1], weighted[i, 2] = v0, v1, v2
+        if keep_weighted:
+            weighted[i, 0], weighted[i, 1], weighted[i, 2] = v0, v1, v2
         p0 += v0
         p1 += v1
         p2 += v2

@@ -182,10 +182,12 @@ def lights_from_labels(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray,
     n = int(np.asarray(ids).size)
     lab = labels.ravel().astype(np.int64)
     sa = flat_solid_angles(h)
-    rgb, power, solid_angle = light_sums(lab, frame.reshape(-1, 3), sa, n)
+    # the weighted radiance only for the representative directions' weights
+    centres = directions is None and not subpixel
+    rgb, power, solid_angle = light_sums(lab, frame.reshape(-1, 3), sa, n, centres)
     if directions is None and subpixel:
         directions = subpixel_directions(frame, labels, n, window)
-    elif directions is None:
+    elif centres:
         dirs = pixel_directions(h).reshape(-1, 3)
         directions = representative_directions(dirs, lab, np.maximum(rgb @ LUMINANCE, 0.0), sa,
                                                n)

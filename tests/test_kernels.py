@@ -287,6 +287,10 @@ def test_per_label_sums_selections_and_groups():
     for labels in (lab, np.sort(lab)):  # the second in runs of one label, as in label maps
         weighted, power, solid_angle = lk.light_sums(labels, rgb, w, 50)
         np.testing.assert_array_equal(weighted, ref)
+        sums_only = lk.light_sums(labels, rgb, w, 50, False)
+        assert sums_only[0].shape == (0, 3)
+        np.testing.assert_array_equal(sums_only[1], power)
+        np.testing.assert_array_equal(sums_only[2], solid_angle)
         np.testing.assert_array_equal(solid_angle, np.bincount(labels, w, minlength=50))
         for c in range(3):
             np.testing.assert_array_equal(power[:, c],
