@@ -267,6 +267,20 @@ def test_refine_tracking_a_changed_frame_equals_the_numpy_code(seed):
         assert n_iter == 1 or its > 1  # iterations after the first ran
 
 
+def test_renumber_equals_numpy_indexing():
+    rng = np.random.default_rng(17)
+    lab = rng.integers(0, 40, 3000)
+    lab[lab == 7] = 8  # a label left empty: numbered out
+    used = np.unique(lab)
+    index = np.full(40, -1, np.int64)
+    index[used] = np.arange(used.size)
+    ids = np.sort(rng.choice(10**6, used.size, replace=False)).astype(np.int64)
+    labels, pid = spk.renumber(lab, index, ids)
+    assert labels.dtype == np.int32 and pid.dtype == np.int64
+    np.testing.assert_array_equal(labels, np.unique(lab, return_inverse=True)[1])
+    np.testing.assert_array_equal(pid, ids[index[lab]])
+
+
 def test_warp_equals_the_numpy_code():
     h = 32
     rng = np.random.default_rng(9)

@@ -512,6 +512,20 @@ def pixels_of(lab: np.ndarray, mask: np.ndarray) -> np.ndarray:
 
 
 @njit(cache=True)
+def renumber(lab: np.ndarray, index: np.ndarray, ids: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """``index[lab].astype(numpy.int32)`` and ``ids[index[lab]]`` in one pass: labels numbered
+    again (``index``: old label -> new) and their persistent labels ``ids``."""
+    out = np.empty(lab.size, np.int32)
+    pid = np.empty(lab.size, np.int64)
+    for i in range(lab.size):
+        j = index[lab[i]]
+        out[i] = j
+        pid[i] = ids[j]
+    return out, pid
+
+
+@njit(cache=True)
 def group_by_label(lab: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Pixels grouped by label: what ``argsort(lab, kind="stable")`` and the bounds of each
     label in it give, by counting sort.

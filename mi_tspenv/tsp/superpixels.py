@@ -346,7 +346,9 @@ class TemporalSuperpixels:
         self._prev_frame: np.ndarray | None = None
         self._prev_lum: np.ndarray | None = None
         self._prev_ids_map: np.ndarray | None = None  # (H, W) persistent labels
-        self._q_mean: dict[int, float] = {}  # persistent label -> mean log intensity
+        # the last frame's persistent labels (ascending) and their mean log intensities
+        self._q_ids = np.empty(0, np.int64)
+        self._q_mean = np.empty(0)
         self._carry: np.ndarray | None = None  # (H, W, 2) flow the rounding left out
         self._next_id = 0
         self.timings_ms: dict[str, float] = {}
@@ -363,7 +365,8 @@ class TemporalSuperpixels:
         self._prev_frame = None
         self._prev_lum = None
         self._prev_ids_map = None
-        self._q_mean = {}
+        self._q_ids = np.empty(0, np.int64)
+        self._q_mean = np.empty(0)
         self._carry = None
 
     def step(self, frame: np.ndarray, lum: np.ndarray | None = None) -> Superpixels:
@@ -372,7 +375,7 @@ class TemporalSuperpixels:
         ``lum``, the ``(H, W)`` luminance of the frame, is computed when not given. Stage
         timings (ms) of the call are left in :attr:`timings_ms` (``flow``, ``refine``).
         """
-        from ._superpixel_kernels import region_sums, zero_still
+        from ._superpixel_kernels import region_sums, renumber, zero_still
 
         h = frame.shape[0]
         self._k_eff = min(int(self.params.n_superpixels), 2 * h * h)
@@ -437,22 +440,30 @@ class TemporalSuperpixels:
         wq = sa_pix * q
         lab, ids, births = self._give_birth(lab, ids, h, q)
         lab, ids, deaths, pairs = self._retire(lab, ids, h, q, wq)
-        used, lab = unique_inverse(lab)
+        # the superpixels' sums before they are numbered again without the labels left empty
+        wq_sum, sa, count = region_sums(lab, wq, sa_pix, ids.size)
+        used = np.flatnonzero(count)
+        index = np.full(ids.size, -1, np.int64)
+        index[used] = np.arange(used.size)
         if pairs is not None and used.size < ids.size:  # renumbered: so are the pairs
-            index = np.full(ids.size, -1, np.int64)
-            index[used] = np.arange(used.size)
             pairs = index[pairs]  # in order: the new numbers keep the order of the old
         ids = ids[used]
+        labels, ids_map = renumber(lab, index, ids)
         self._prev_frame, self._prev_lum = frame, lum
-        self._prev_ids_map = ids[lab].reshape(h, 2 * h)
-        wq_sum, sa, _ = region_sums(lab, wq, sa_pix, ids.size)
-        q_mean = wq_sum / sa
-        self._q_mean = dict(zip(ids.tolist(), q_mean.tolist(), strict=True))
+        self._prev_ids_map = ids_map.reshape(h, 2 * h)
+        self._q_ids, self._q_mean = ids, wq_sum[used] / sa[used]
         self.timings_ms = {"flow": (t1 - t0) * 1e3, "refine": (time.perf_counter() - t1) * 1e3}
-        return Superpixels(lab.reshape(h, 2 * h).astype(np.int32), ids, births, deaths,
-                           n_local, pairs)
+        return Superpixels(labels.reshape(h, 2 * h), ids, births, deaths, n_local, pairs)
 
     # -- stages ------------------------------------------------------------------------------
+
+    def _last_q_mean(self, pid: int) -> float | None:
+        """The last frame's mean log intensity of the superpixel of persistent label ``pid``
+        (None: it was not there)."""
+        j = int(np.searchsorted(self._q_ids, pid))
+        if j < self._q_ids.size and self._q_ids[j] == pid:
+            return float(self._q_mean[j])
+        return None
 
     def _target_sa(self) -> float:
         # K is at most the pixel count (a tiny frame: one pixel per superpixel)
@@ -596,7 +607,7 @@ class TemporalSuperpixels:
             if mixed[s]:
                 bright = q[pix] > 0.5 * (q_max[s] + q_min[s])
                 # the part that looks like the superpixel did on the last frame keeps its label
-                before = self._q_mean.get(int(ids[s]))
+                before = self._last_q_mean(int(ids[s]))
                 if before is None:
                     keep_bright = bright.sum() * 2 > bright.size
                 else:
