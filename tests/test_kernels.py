@@ -922,7 +922,7 @@ def test_log_argument_equals_the_numpy_passes(dtype):
         np.testing.assert_array_equal(got.view(np.uint32), want.ravel().view(np.uint32))
 
 
-def test_superpixel_sums_equal_the_two_kernels():
+def test_superpixel_sums_equal_the_two_kernels_and_numpy_norm():
     rng = np.random.default_rng(31)
     lab = np.sort(rng.integers(0, 60, 4000))  # in runs, as in label maps
     lab[::7] = rng.integers(0, 60, lab[::7].size)  # and not
@@ -930,7 +930,9 @@ def test_superpixel_sums_equal_the_two_kernels():
     lum, sa = rng.random(lab.size), rng.random(lab.size)
     dirs = rng.normal(size=(lab.size, 3))
     weighted, s_lum, s_sa, count = stk.superpixel_sums(lab, lum, sa, dirs, 62)
-    np.testing.assert_array_equal(weighted, stk.weighted_label_sums(lab, sa, dirs, 62))
+    want = stk.weighted_label_sums(lab, sa, dirs, 62)
+    want /= np.maximum(np.linalg.norm(want, axis=1, keepdims=True), 1e-300)
+    np.testing.assert_array_equal(weighted, want)
     for got, want in zip((s_lum, s_sa, count), spk.region_sums(lab, lum, sa, 62), strict=True):
         assert got.dtype == want.dtype
         np.testing.assert_array_equal(got, want)

@@ -50,12 +50,14 @@ def superpixel_sums(lab: np.ndarray, lum: np.ndarray, sa: np.ndarray, dirs: np.n
                     n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """:func:`weighted_label_sums` of ``sa`` and ``dirs`` and
     :func:`~mi_tspenv.tsp._superpixel_kernels.region_sums` of ``lum`` and ``sa`` in one pass
-    (each sum's additions those of the two, in their order).
+    (each sum's additions those of the two, in their order); the weighted sums normalised as
+    ``w / numpy.maximum(numpy.linalg.norm(w, axis=1, keepdims=True), 1e-300)`` (the norm
+    ``sqrt((x^2 + y^2) + z^2)``, numpy's order of the row's additions).
 
     Returns
     -------
-    weighted : ndarray
-        ``(n, 3)`` sums of ``sa * dirs[:, j]`` per label.
+    centroids : ndarray
+        ``(n, 3)`` sums of ``sa * dirs[:, j]`` per label, normalised.
     lum, solid_angle : ndarray
         ``(n,)`` sums of ``lum`` and of ``sa`` per label.
     count : ndarray
@@ -87,6 +89,13 @@ def superpixel_sums(lab: np.ndarray, lum: np.ndarray, sa: np.ndarray, dirs: np.n
         c += 1
     out[cur, 0], out[cur, 1], out[cur, 2] = s0, s1, s2
     out_lum[cur], out_sa[cur], count[cur] = s_lum, s_sa, c
+    for x in range(n):
+        norm = np.sqrt((out[x, 0] * out[x, 0] + out[x, 1] * out[x, 1]) + out[x, 2] * out[x, 2])
+        if not norm >= 1e-300 and not np.isnan(norm):  # numpy.maximum(norm, 1e-300)
+            norm = 1e-300
+        out[x, 0] /= norm
+        out[x, 1] /= norm
+        out[x, 2] /= norm
     return out, out_lum, out_sa, count
 
 
@@ -354,24 +363,25 @@ def kcenter_cuts(rl: np.ndarray, regions: np.ndarray, n_parts: np.ndarray, seeds
     slot = np.full(start, -1, np.int64)
     for q in range(n_reg):
         slot[regions[q]] = q
+    # the regions' pixels in one pass over the map, then grouped by region
     pix_bounds = np.zeros(n_reg + 1, np.int64)
-    for i in range(rl.size):
-        q = slot[rl[i]]
-        if q >= 0:
-            pix_bounds[q + 1] += 1
-    for q in range(n_reg):
-        pix_bounds[q + 1] += pix_bounds[q]
-    fill = pix_bounds[:-1].copy()
-    pixels = np.empty(pix_bounds[n_reg], np.int64)
-    cut = np.empty(pix_bounds[n_reg], np.int64)
+    cut = np.empty(rl.size, np.int64)
     n_cut = 0
     for i in range(rl.size):
         q = slot[rl[i]]
         if q >= 0:
-            pixels[fill[q]] = i
-            fill[q] += 1
+            pix_bounds[q + 1] += 1
             cut[n_cut] = i
             n_cut += 1
+    cut = cut[:n_cut]
+    for q in range(n_reg):
+        pix_bounds[q + 1] += pix_bounds[q]
+    fill = pix_bounds[:-1].copy()
+    pixels = np.empty(n_cut, np.int64)
+    for i in cut:
+        q = slot[rl[i]]
+        pixels[fill[q]] = i
+        fill[q] += 1
     assign = np.empty(pixels.size, np.int64)
     center_bounds = np.zeros(n_reg + 1, np.int64)
     id_bounds = np.zeros(n_reg + 1, np.int64)

@@ -774,7 +774,6 @@ def build_strata(
     dirs = pixel_directions(h).reshape(-1, 3)
     # the superpixels' centroids and (for the regions) sums, in one pass
     centroids, sp_lum, sp_sa, sp_npix = superpixel_sums(spl, lum_pix, sa_pix, dirs, k)
-    centroids /= np.maximum(np.linalg.norm(centroids, axis=1, keepdims=True), 1e-300)
 
     total = float(lum_pix.sum())
     gamma_prev = previous_mean(state, total, params)
