@@ -377,7 +377,8 @@ class _Regions:
         self.split = np.concatenate([self.split, np.ones(n, bool)])
         self.alive = np.concatenate([self.alive, np.ones(n, bool)])
         self.pid = np.concatenate([self.pid, pids])
-        self.members.extend(list(self.members[k]) for k in of.tolist())
+        members = self.members  # (lists replaced on a merge, never changed: shared)
+        members.extend([members[k] for k in of.tolist()])
 
     def gamma(self, lum, sa):
         """Importance of Eq. 1."""
@@ -791,27 +792,28 @@ def build_strata(
         Only a whole superpixel is seeded: parts already cut on this frame are cut afresh."""
         from ._strata_kernels import rotated
 
-        found = {}
-        for q, r in enumerate(rs):
-            s = int(reg.sp[r])
-            if params.track_splits and s >= 0 and not reg.split[r]:
-                sid = int(sp_ids[s])
-                if sid in state.parts:
-                    found[q] = (s, sid)
         out = [(None, None)] * len(rs)
-        if not found:
+        if not params.track_splits or not rs or tracked.size == 0:
             return out
-        prev = [state.parts[sid] for _, sid in found.values()]
-        b = centroids[[s for s, _ in found.values()]]
-        a = _look_up(state.centroid_labels, state.centroids,
-                     np.array([sid for _, sid in found.values()], np.int64), b)
+        r = np.array(rs, np.int64)
+        s = reg.sp[r]
+        sid = sp_ids[s]  # (of no superpixel where s is -1)
+        pos = np.minimum(np.searchsorted(tracked, sid), tracked.size - 1)
+        found = np.flatnonzero((s >= 0) & ~reg.split[r] & (tracked[pos] == sid))
+        if found.size == 0:
+            return out
+        s, sid = s[found], sid[found]
+        prev = [state.parts[x] for x in sid.tolist()]
+        b = centroids[s]
+        a = _look_up(state.centroid_labels, state.centroids, sid, b)
         bounds = np.zeros(len(prev) + 1, np.int64)
         np.cumsum([len(c) for _, c in prev], out=bounds[1:])
         moved = rotated(a, b, np.concatenate([c for _, c in prev]), bounds)
-        for t, q in enumerate(found):
+        for t, q in enumerate(found.tolist()):
             out[q] = (prev[t][0], moved[bounds[t] : bounds[t + 1]])
         return out
 
+    tracked = np.sort(np.fromiter(state.parts, np.int64, len(state.parts)))
     carried = None
     if state.part_map is not None and state.part_map.size == spl.size:
         carried = state.part_map
@@ -867,10 +869,11 @@ def build_strata(
     live, labels = unique_inverse(reg.rl)
     ids = _unique_ids(reg.pid[live], reg.sa[live], new_id)
     g = reg.gamma(reg.lum[live], reg.sa[live])
+    g_mean = g.mean() if g.size else 0.0
     stats.update(
         n_strata=int(live.size),
-        gamma_a=float(g.mean()) if g.size else 0.0,
-        gamma_cv=float(g.std() / g.mean()) if g.size and g.mean() > 0 else 0.0,
+        gamma_a=float(g_mean),
+        gamma_cv=float(g.std() / g_mean) if g.size and g_mean > 0 else 0.0,
     )
     strata = Strata(
         labels=labels.reshape(h, w).astype(np.int32),
