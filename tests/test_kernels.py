@@ -696,7 +696,9 @@ def ref_map_groups(reg, state, gamma_prev, index_of, params) -> int:
     whole = params.eq8_whole_set
     passes = (reg.gamma(reg.lum, reg.sa) <= gamma_prev).tolist()
     n = 0
-    for gid, members in state.groups.items():
+    b = state.group_bounds.tolist()
+    for g, gid in enumerate(state.group_ids.tolist()):
+        members = state.group_labels[b[g]:b[g + 1]]
         present = [index_of[s] for s in members.tolist() if s in index_of]
         present = [p for p in present if (whole or passes[p]) and reg.alive[p]
                    and not reg.merged[p]]
@@ -749,7 +751,9 @@ def test_map_groups_equals_the_python_code(seed, whole):
         groups[int(gid)] = np.array(labels, np.int64)
     first = next(iter(groups))
     groups[first] = np.concatenate([groups[first], groups[first][:1]])
-    state = StrataState(groups=groups)
+    state = StrataState(group_ids=np.array(list(groups), np.int64),
+                        group_labels=np.concatenate(list(groups.values())),
+                        group_bounds=np.cumsum([0] + [len(m) for m in groups.values()]))
     gamma_prev = float(np.median(reg.gamma(reg.lum, reg.sa))) * (4.0 if whole else 1.5)
     index_of = {int(s): i for i, s in enumerate(sp_ids.tolist())}
     n_ref = ref_map_groups(ref, state, gamma_prev, index_of, ref.p)

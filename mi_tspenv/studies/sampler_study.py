@@ -59,7 +59,7 @@ def run_sequence(seq, **params) -> dict:
     prev = None
     for t in range(len(seq)):
         frame = seq[t]
-        n_groups = len(sampler._impl.state.groups)  # merged regions the frame can map
+        n_groups = sampler._impl.state.group_ids.size  # merged regions the frame can map
         tic = time.perf_counter()
         res = sampler.step(frame)
         ms.append((time.perf_counter() - tic) * 1e3)

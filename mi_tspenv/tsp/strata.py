@@ -212,8 +212,9 @@ class StrataState:
     ----------
     gamma_a
         Final mean importance ``Gamma_a^{t-1}``.
-    groups
-        Stratum id -> persistent superpixel labels of each merged region.
+    group_ids, group_labels, group_bounds
+        The merged regions: ``(G,)`` int64 stratum id of each, and the persistent superpixel
+        labels of region ``g``, ``group_labels[group_bounds[g]:group_bounds[g + 1]]``.
     single_labels, single_ids
         ``(S,)`` int64: the persistent labels of the superpixels that were a stratum alone,
         increasing, and the id of each one's stratum.
@@ -233,7 +234,9 @@ class StrataState:
     total: float | None = None
     n_strata: int | None = None
     merge_base: float | None = None
-    groups: dict[int, np.ndarray] = field(default_factory=dict)
+    group_ids: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
+    group_labels: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
+    group_bounds: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int64))
     single_labels: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
     single_ids: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
     parts: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
@@ -830,7 +833,7 @@ def build_strata(
     t1 = time.perf_counter()
 
     stats = {"merges": 0, "splits": 0, "iterations": 0, "mapped": n_mapped,
-             "groups_prev": len(state.groups), "mapped_splits": stats_parts}
+             "groups_prev": state.group_ids.size, "mapped_splits": stats_parts}
     merged_labels = None
     split_floor = 0.0
     min_live = 0
@@ -939,23 +942,21 @@ def _map_groups(reg: _Regions, state: StrataState, gamma_prev: float | None,
                 pairs: np.ndarray | None = None) -> int:
     """Merge again, on this frame, the superpixels merged together on the previous frame.
 
-    Each group, in the order of ``state.groups``, merges the largest connected set of its
+    Each group, in the order of ``state.group_ids``, merges the largest connected set of its
     superpixels present on this frame that are candidates (Eq. 8, not merged yet), when of
     two or more (:func:`~mi_tspenv.tsp._strata_kernels.map_groups`). The adjacency is that of
     the superpixels before any merge: two candidates are never merged ones, and merging
     others changes no edge between them. ``pairs``: the label adjacency of the superpixels,
     when known."""
-    if not state.groups:
+    if state.group_ids.size == 0:
         return 0
     from ._strata_kernels import largest_part, map_groups, merge_part
 
     offs, nbrs = reg.neighbours(pairs)
     redirect = np.arange(reg.sp.size)
     gamma_prev = gamma_prev if gamma_prev is not None else np.inf
-    gids = np.fromiter(state.groups, np.int64, len(state.groups))
-    members = np.concatenate(list(state.groups.values())).astype(np.int64)
-    bounds = np.zeros(gids.size + 1, np.int64)
-    np.cumsum([len(m) for m in state.groups.values()], out=bounds[1:])
+    gids, bounds = state.group_ids, state.group_bounds
+    members = state.group_labels.astype(np.int64)
     order = np.argsort(sp_ids, kind="stable")
     pos = np.minimum(np.searchsorted(sp_ids[order], members), sp_ids.size - 1)
     members = np.where(sp_ids[order[pos]] == members, order[pos], -1)  # index on this frame
@@ -999,13 +1000,12 @@ def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.nda
     merged, split = reg.merged[live], reg.split[live]
     sp_of = sp_ids[reg.sp[live]]  # persistent superpixel of each (not merged) stratum
     sp_list = sp_of.tolist()
-    ids_list = ids.tolist()
-    groups = np.flatnonzero(merged).tolist()
+    groups = np.flatnonzero(merged)
     members = [reg.members[r] for r in live[groups].tolist()]
-    bounds = np.cumsum([0] + [len(m) for m in members]).tolist()
-    labels_of = sp_ids[[s for m in members for s in m]]  # persistent labels, group after group
-    for t, i in enumerate(groups):
-        state.groups[ids_list[i]] = labels_of[bounds[t] : bounds[t + 1]]
+    state.group_ids = ids[groups]
+    state.group_bounds = np.zeros(groups.size + 1, np.int64)
+    np.cumsum([len(m) for m in members], out=state.group_bounds[1:])
+    state.group_labels = sp_ids[[s for m in members for s in m]]  # group after group
     parts: dict[int, list[int]] = {}
     for i in np.flatnonzero(split & ~merged).tolist():
         parts.setdefault(sp_list[i], []).append(i)
