@@ -774,6 +774,30 @@ def _merge_status(reg, threshold, min_live, cap) -> int:
                              float(reg.mean_lum))[0]
 
 
+def test_redirected_equals_pointer_jumping():
+    """Chains of merges (a region merged into one merged later), roots and untouched regions:
+    the pixel map numpy's pointer jumping and take gave."""
+    rng = np.random.default_rng(5)
+    n = 300
+    redirect = np.arange(n)
+    for i in rng.permutation(n)[:200].tolist():  # merge i into a live region, in turn
+        live = np.flatnonzero(redirect == np.arange(n))
+        live = live[live != i]
+        if redirect[i] == i and live.size:
+            redirect[i] = rng.choice(live)
+    rl = rng.integers(0, n, 5000)
+    root = redirect.copy()
+    while True:
+        nxt = root[root]
+        if np.array_equal(nxt, root):
+            break
+        root = nxt
+    assert np.count_nonzero(root != redirect) > 20  # chains longer than one step
+    got = stk.redirected(rl, redirect)
+    assert got.dtype == np.int64
+    np.testing.assert_array_equal(got, root[rl])
+
+
 @pytest.mark.parametrize("ties", [False, True])
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_merge_phase_equals_the_python_sets(seed, ties):

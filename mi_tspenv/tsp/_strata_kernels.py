@@ -213,6 +213,23 @@ def map_groups(offs: np.ndarray, nbrs: np.ndarray, members: np.ndarray, bounds: 
 
 
 @njit(cache=True)
+def redirected(rl: np.ndarray, redirect: np.ndarray) -> np.ndarray:
+    """``root[rl]``, ``root`` the region at the end of each region's chain of ``redirect``
+    (``redirect[x] == x`` there), what pointer jumping with numpy (``root = root[root]`` until
+    it stays) and a take gave."""
+    root = np.empty(redirect.size, np.int64)
+    for x in range(redirect.size):
+        r = x
+        while redirect[r] != r:
+            r = redirect[r]
+        root[x] = r
+    out = np.empty(rl.size, np.int64)
+    for i in range(rl.size):
+        out[i] = root[rl[i]]
+    return out
+
+
+@njit(cache=True)
 def _intensity(lum: float, sa: float, mean_lum: float) -> float:
     """``_Regions.intensity`` of one region: ``log1p(lum / max(sa, 1e-300) / mean_lum)``."""
     return np.log1p(lum / max(sa, 1e-300) / mean_lum)

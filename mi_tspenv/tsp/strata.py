@@ -464,14 +464,11 @@ class _Regions:
         return int(cand[np.argmin(g)])
 
     def apply_redirect(self, redirect: np.ndarray) -> None:
-        """Point every pixel at the region it was merged into."""
-        root = redirect.copy()
-        while True:
-            nxt = root[root]
-            if np.array_equal(nxt, root):
-                break
-            root = nxt
-        self.rl = root[self.rl]
+        """Point every pixel at the region it was merged into
+        (:func:`~mi_tspenv.tsp._strata_kernels.redirected`)."""
+        from ._strata_kernels import redirected
+
+        self.rl = redirected(self.rl, redirect)
 
 
 def merge_phase(reg: _Regions, threshold: float, min_live: int = 0,
