@@ -458,17 +458,27 @@ def drop_stray_pieces_of(lab: np.ndarray, pix: np.ndarray, nb: np.ndarray, sa: n
     pixel on the sphere, :func:`mi_tspenv.sphere.neighbour_indices`). Returns those pixels,
     ascending."""
     m = pix.size
-    pos = np.full(lab.size, -1, np.int64)
-    for t in range(m):
-        pos[pix[t]] = t
+    width = 2 * int(np.sqrt(lab.size // 2) + 0.5)
+    # A neighbour of the same label is one of pix (which holds every pixel of its label):
+    # the one after a pixel east of it, and the pixels a row below, found by a pointer moving
+    # forward as they do; the others across the seam or a pole are searched for.
+    below = 0
     parent = np.arange(m)
     for t in range(m):
         i = pix[t]
         v = lab[i]
         for d in range(4):
             j = nb[d, i]
-            if lab[j] == v and pos[j] > t:
-                _union(parent, t, pos[j])
+            if j <= i or lab[j] != v:
+                continue  # a pair is joined from its first pixel
+            if j == i + 1:
+                _union(parent, t, t + 1)
+            elif j == i + width:
+                while pix[below] < j:
+                    below += 1
+                _union(parent, t, below)
+            else:
+                _union(parent, t, np.searchsorted(pix, j))
     comp = np.empty(m, np.int64)
     n_comp = 0
     for t in range(m):
