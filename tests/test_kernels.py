@@ -281,6 +281,21 @@ def test_renumber_equals_numpy_indexing():
     np.testing.assert_array_equal(pid, ids[index[lab]])
 
 
+def test_neighbour_means_equal_the_numpy_code():
+    lab = blobs(32, 60, 19)
+    pairs = label_adjacency(lab)
+    rng = np.random.default_rng(19)
+    value, weight = rng.random(61), rng.random(61)  # label 60: no pixel, no neighbour
+    to = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    frm = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    around = np.bincount(to, value[frm] * weight[frm], minlength=61)
+    total = np.bincount(to, weight[frm], minlength=61)
+    ref = around / np.maximum(total, 1e-300)
+    got = spk.neighbour_means(pairs, value, weight)
+    np.testing.assert_array_equal(got, ref)
+    assert got[60] == 0.0 and (got[:60] > 0).all()
+
+
 def test_warp_equals_the_numpy_code():
     h = 32
     rng = np.random.default_rng(9)

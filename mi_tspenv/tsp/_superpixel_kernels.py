@@ -345,6 +345,24 @@ def adjacency_after_fill(pairs: np.ndarray, is_dead: np.ndarray, lab: np.ndarray
 
 
 @njit(cache=True)
+def neighbour_means(pairs: np.ndarray, value: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """Per label, the ``weight``-weighted mean of ``value`` over its neighbours (``pairs``:
+    the ``(K, 2)`` label adjacency), summed pair by pair and then over the reversed pairs, as
+    ``numpy.bincount`` over the two directions concatenated (a label with no neighbour: 0)."""
+    n = value.size
+    around = np.zeros(n)
+    total = np.zeros(n)
+    for d in range(2):
+        for t in range(pairs.shape[0]):
+            to, frm = pairs[t, d], pairs[t, 1 - d]
+            around[to] += value[frm] * weight[frm]
+            total[to] += weight[frm]
+    for k in range(n):
+        around[k] /= max(total[k], 1e-300)
+    return around
+
+
+@njit(cache=True)
 def zero_still(carry: np.ndarray, moving: np.ndarray) -> None:
     """``carry[~moving] = 0.0`` of an ``(H, W, 2)`` array and an ``(H, W)`` mask, in place
     (what ``numpy.where(moving[..., None], carry, 0.0)`` gives, without numpy's broadcast)."""

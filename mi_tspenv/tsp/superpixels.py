@@ -558,7 +558,12 @@ class TemporalSuperpixels:
         ``wq`` is ``q`` times the pixel solid angles. Returns the labels, ids, the number
         retired and the label adjacency of the labels returned when it was computed (None
         when not)."""
-        from ._superpixel_kernels import adjacency_after_fill, pixels_of, region_sums
+        from ._superpixel_kernels import (
+            adjacency_after_fill,
+            neighbour_means,
+            pixels_of,
+            region_sums,
+        )
 
         wq_sum, sa, _ = region_sums(lab, wq, flat_solid_angles(height), ids.size)
         small = np.flatnonzero(sa < self.params.death_fraction * self._target_sa())
@@ -566,13 +571,7 @@ class TemporalSuperpixels:
             return lab, ids, 0, None
         q_mean = wq_sum / np.maximum(sa, 1e-300)
         pairs = label_adjacency(lab.reshape(height, 2 * height))
-        # both directions of every pair, summed in this order (as numpy.add.at over the
-        # pairs and then the reversed pairs)
-        to, frm = np.concatenate([pairs[:, 0], pairs[:, 1]]), np.concatenate([pairs[:, 1],
-                                                                             pairs[:, 0]])
-        around = np.bincount(to, q_mean[frm] * sa[frm], minlength=ids.size)
-        weight = np.bincount(to, sa[frm], minlength=ids.size)
-        contrast = np.abs(q_mean - around / np.maximum(weight, 1e-300))
+        contrast = np.abs(q_mean - neighbour_means(pairs, q_mean, sa))
         dead = small[contrast[small] < 0.5 * self.params.birth_contrast]
         if dead.size == 0:
             return lab, ids, 0, pairs
