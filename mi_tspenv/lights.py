@@ -195,7 +195,8 @@ def lights_from_labels(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray,
 
 
 def subpixel_directions(frame: np.ndarray, labels: np.ndarray, n: int,
-                        window: int = 0) -> np.ndarray:
+                        window: int = 0, window_min: float = 0.0,
+                        window_gain: float = 1.0) -> np.ndarray:
     """A direction inside each stratum, as close as possible to its weighted mean direction.
 
     The stratum's pixel closest to its luminance-weighted mean direction (solid-angle-weighted
@@ -218,6 +219,14 @@ def subpixel_directions(frame: np.ndarray, labels: np.ndarray, n: int,
         (:func:`~mi_tspenv._light_kernels.window_share`), so a boundary pixel counts less and
         a pixel changing stratum moves the two lights' directions by a fraction of what it
         would move them at full weight (powers are not affected).
+    window_min
+        With ``window``: only a stratum of at least ``window_min (2r + 1)^2`` pixels is
+        weighed by the window; the pixels of a smaller one weigh their power (0, default: every
+        stratum is weighed).
+    window_gain
+        With ``window``: how much of the window's factor a pixel takes, ``0 .. 1``: it weighs
+        its power times ``1 - window_gain (1 - share)`` (1, default: the whole factor; 0: the
+        directions without the window).
 
     Returns
     -------
@@ -228,11 +237,17 @@ def subpixel_directions(frame: np.ndarray, labels: np.ndarray, n: int,
     from .sphere import direction_to_uv, uv_to_direction
 
     height = labels.shape[0]
-    if window > 0:
+    if window > 0 and window_gain > 0:
         from ._light_kernels import mean_and_anchor, window_share
 
-        sa = flat_solid_angles(height) * window_share(np.ascontiguousarray(labels),
-                                                      int(window)).ravel()
+        share = window_share(np.ascontiguousarray(labels), int(window)).ravel()
+        if window_min > 0:
+            lab = labels.ravel()
+            small = np.bincount(lab, minlength=int(n)) < window_min * (2 * window + 1) ** 2
+            share[small[lab]] = 1.0
+        if window_gain < 1:
+            share = 1.0 - window_gain * (1.0 - share)
+        sa = flat_solid_angles(height) * share
         mean, best = mean_and_anchor(np.ascontiguousarray(frame.reshape(-1, 3)),
                                      labels.ravel().astype(np.int64), sa,
                                      pixel_directions(height).reshape(-1, 3), LUMINANCE, int(n))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from synthetic import disc_frame, real_map
+from synthetic import disc_frame, real_map, turned
 
 import mi_tspenv
 from mi_tspenv.lights import lights_from_labels
@@ -86,6 +86,57 @@ def test_subpixel_directions_move_continuously_and_stay_inside():
     assert np.count_nonzero(snapped) <= 1  # a pixel centre: still, or a whole-pixel jump
     assert np.all(sub > 0)  # the sub-pixel direction follows every step
     np.testing.assert_allclose(sub, 0.1 / w, rtol=0.35)
+
+
+def test_direction_window_min_and_gain():
+    """``window_min``: a stratum smaller than ``window_min (2r + 1)^2`` pixels keeps the plain
+    mean direction, a larger one gets the window's; ``window_gain`` 0 is the plain direction,
+    1 the window's, and :func:`window_flow_gain` ramps from 0 at ``scale`` to 1 at 2 ``scale``."""
+    from mi_tspenv.lights import subpixel_directions
+    from mi_tspenv.tsp.sampler import window_flow_gain
+
+    w = 2 * H
+    rng = np.random.default_rng(3)
+    frame = rng.uniform(0.1, 4.0, (H, w, 3)).astype(np.float32)
+    labels = np.zeros((H, w), np.int32)
+    labels[8:12, 20:23] = 1  # 12 pixels: small for r = 2, min 1 (25)
+    labels[16:26, 30:40] = 2  # 100 pixels: large
+    plain = subpixel_directions(frame, labels, 3)
+    full = subpixel_directions(frame, labels, 3, 2)
+    assert np.all(np.abs(full - plain).max(axis=1) > 1e-6)  # the window moves all three
+    gated = subpixel_directions(frame, labels, 3, 2, window_min=1.0)
+    np.testing.assert_array_equal(gated[1], plain[1])
+    np.testing.assert_array_equal(gated[[0, 2]], full[[0, 2]])
+    np.testing.assert_array_equal(subpixel_directions(frame, labels, 3, 2, window_gain=0.0),
+                                  plain)
+    half = subpixel_directions(frame, labels, 3, 2, window_gain=0.5)
+    for k in range(3):  # halfway: strictly between the two, not either of them
+        d = np.degrees(np.arccos(np.clip(plain[k] @ full[k], -1, 1)))
+        a = np.degrees(np.arccos(np.clip(plain[k] @ half[k], -1, 1)))
+        assert 0.1 * d < a < 0.9 * d
+    flow = np.zeros((H, w, 2))
+    assert window_flow_gain(None, 0.2) == 0.0
+    assert window_flow_gain(flow, 0.2) == 0.0
+    flow[..., 0] = 0.3
+    assert window_flow_gain(flow, 0.2) == pytest.approx(0.5)
+    flow[..., 1] = 1.0
+    assert window_flow_gain(flow, 0.2) == 1.0
+    # in the sampler, a map turning 6 deg (a pixel at 64x32) a frame: the first frame (no
+    # flow yet) and a scale far above the flow keep the plain directions, a scale far below
+    # it gives the window's from the second frame on; powers never change
+    hall = real_map("hall.hdr", (w, H))
+    frames = [turned(hall, 6.0 * t) for t in range(3)]
+    win = {"direction_window": 2, "direction_window_min": 1.0}
+    plain = mi_tspenv.sample_sequence(frames, "tsp")
+    full = mi_tspenv.sample_sequence(frames, "tsp", **win)
+    off = mi_tspenv.sample_sequence(frames, "tsp", **win, direction_window_flow=1e3)
+    on = mi_tspenv.sample_sequence(frames, "tsp", **win, direction_window_flow=1e-3)
+    for t in range(3):
+        np.testing.assert_array_equal(off[t].lights.directions, plain[t].lights.directions)
+        np.testing.assert_array_equal(on[t].lights.directions,
+                                      (plain if t == 0 else full)[t].lights.directions)
+        np.testing.assert_array_equal(on[t].lights.power, plain[t].lights.power)
+    assert not np.array_equal(full[1].lights.directions, plain[1].lights.directions)
 
 
 def test_subpixel_direction_outside_its_cell_is_clamped_into_it():

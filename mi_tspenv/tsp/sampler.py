@@ -64,7 +64,8 @@ class TSPSampler:
         ``subpixel_directions``, ``decision_hysteresis``, ``steady_generators``,
         ``steady_merge``, ``relit_merge_base``, ``merge_cap``, ``stable_recut``,
         ``relative_importance``,
-        ``max_count_drop``, ``direction_window``),
+        ``max_count_drop``, ``direction_window``, ``direction_window_min``,
+        ``direction_window_flow``),
         with the paper's values as defaults (``hysteresis``, ``birth_contrast``, ``track_splits``,
         ``weighted_split`` and ``steady_split`` go beyond the paper; each field's docstring
         says how), or of :class:`~mi_tspenv.tsp.resolution.ResolutionParams` (``work_rows``,
@@ -164,14 +165,20 @@ class TSPSampler:
                                               self.superpixels.last_flow, sp.adjacency)
             t2 = time.perf_counter()
             sub, win = params.subpixel_directions, params.direction_window
+            wmin, gain = params.direction_window_min, 1.0
+            if win > 0 and params.direction_window_flow > 0:
+                gain = window_flow_gain(self.superpixels.last_flow, params.direction_window_flow)
 
             def make(lab: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, LightSet]:
                 if work is frame:
-                    return lab, lights_from_labels(frame, lab, ids, subpixel=sub, window=win)
+                    dirs = (subpixel_directions(frame, lab, len(ids), win, wmin, gain)
+                            if sub and win > 0 else None)
+                    return lab, lights_from_labels(frame, lab, ids, dirs, subpixel=sub)
                 full, ls = full_resolution_lights(lab, ids, work, frame,
                                                   self.res_params.refine_boundaries)
                 if sub:  # the sub-pixel directions of the strata at the input resolution
-                    ls.directions = subpixel_directions(frame, full, len(ls.ids), win)
+                    ls.directions = subpixel_directions(frame, full, len(ls.ids), win, wmin,
+                                                        gain)
                 return full, ls
 
             target_stats = {}
@@ -234,3 +241,14 @@ def _same_frame(a: np.ndarray, b: np.ndarray) -> bool:
     if a.shape != b.shape:
         return False
     return bool(np.array_equal(a.ravel()[::61], b.ravel()[::61]) and np.array_equal(a, b))
+
+
+def window_flow_gain(flow: np.ndarray | None, scale: float) -> float:
+    """The share of :func:`~mi_tspenv.lights.subpixel_directions`' window a frame's directions
+    take (``StrataParams.direction_window_flow``): 0 while the median length of the flow the
+    superpixels were carried with is at most ``scale`` pixels (and with no flow: the first
+    frame, a reseed), rising linearly to 1 at ``2 scale``."""
+    if flow is None:
+        return 0.0
+    length = float(np.median(np.hypot(flow[..., 0], flow[..., 1])))
+    return min(max(length / scale - 1.0, 0.0), 1.0)
