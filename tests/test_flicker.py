@@ -127,8 +127,8 @@ def test_direction_window_min_and_gain():
     hall = real_map("hall.hdr", (w, H))
     frames = [turned(hall, 6.0 * t) for t in range(3)]
     win = {"direction_window": 2, "direction_window_min": 1.0}
-    plain = mi_tspenv.sample_sequence(frames, "tsp", direction_window=0)
-    full = mi_tspenv.sample_sequence(frames, "tsp", **win, direction_window_flow=0.0)
+    plain = mi_tspenv.sample_sequence(frames, "tsp")
+    full = mi_tspenv.sample_sequence(frames, "tsp", **win)
     off = mi_tspenv.sample_sequence(frames, "tsp", **win, direction_window_flow=1e3)
     on = mi_tspenv.sample_sequence(frames, "tsp", **win, direction_window_flow=1e-3)
     for t in range(3):

@@ -80,8 +80,8 @@ class TSPSampler:
         ``subpixel_flow_min``, ``merge_cap``, ``flow_gate`` with ``flow_gate_min``) are on by
         default and off in ``preset="paper"``;
         ``decision_hysteresis``, ``relative_importance``,
-        ``max_count_drop`` and ``stable_recut`` are off (measured mixed or no better;
-        ``direction_window`` is on only for frames whose median flow is above 0.2 pixel);
+        ``max_count_drop``, ``direction_window`` and ``stable_recut`` are off (measured mixed
+        or no better);
         ``results/FLICKER.md`` has what each one measurably does.
 
     Notes

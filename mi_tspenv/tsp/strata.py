@@ -175,42 +175,32 @@ class StrataParams:
     direction_window
         With ``subpixel_directions``: each pixel weighs the light's mean direction by the
         share of its ``(2r + 1)^2`` window in its own stratum
-        (:func:`~mi_tspenv.lights.subpixel_directions`); 0: off; default 2, with
-        ``direction_window_min`` 1 and ``direction_window_flow`` 0.2 (below). Alone measured
-        not to help (``room`` E(t) 0.00536 -> 0.00530, ``museum`` 2 deg 0.00271 -> 0.00273).
-        Coherence probe (the study's four-tap blend of tsp's lights against one light per pixel,
-        128x64, 24 frames), E(t) off -> 2: ``hall.hdr`` 2 deg 0.002600 -> 0.002528 (E(t)/mean
-        0.006848 -> 0.006643), ``flame`` 0.000682 -> 0.000648, ``room`` 0.004895 -> 0.004774, but
-        ``museum.exr`` 0.5 deg 0.000427 -> 0.000450, ``sun`` 0.000674 -> 0.000702, ``museum`` 2 deg
-        0.001050 -> 0.001067. What it trades: the plain mean is the one direction that keeps a
-        stratum's first moment (power times mean direction) whatever its boundary, so a pixel
-        changing stratum leaves the light set's first moment unchanged; the window smooths each
-        light's path but breaks that (the set's first moment's frame-to-frame error, relative:
-        ``museum`` 0.5 deg 4.2e-4 -> 6.4e-4, ``hall`` 2 deg 4.9e-4 -> 7.7e-4, ``sun`` 1.1e-4 ->
-        1.9e-4); which wins depends on the map and its motion more than on the strata: by size, the
-        gain on ``hall`` 2 deg and the loss on ``museum`` 0.5 deg both sit in strata of 25-50
-        pixels, and gating by how peaked a stratum's luminance is keeps neither apart.
+        (:func:`~mi_tspenv.lights.subpixel_directions`); 0 (default): off. Measured not to help
+        (``room`` E(t) 0.00536 -> 0.00530, ``museum`` 2 deg 0.00271 -> 0.00273). Coherence
+        probe (the study's four-tap blend of tsp's lights against one light per pixel, 128x64,
+        24 frames), E(t) off -> 2: ``hall.hdr`` 2 deg 0.002600 -> 0.002528 (E(t)/mean 0.006848
+        -> 0.006643), ``flame`` 0.000682 -> 0.000648, ``room`` 0.004895 -> 0.004774, but
+        ``museum.exr`` 0.5 deg 0.000427 -> 0.000450, ``sun`` 0.000674 -> 0.000702, ``museum``
+        2 deg 0.001050 -> 0.001067. What it trades: the plain mean is the one direction that
+        keeps a stratum's first moment (power times mean direction) whatever its boundary, so
+        a pixel changing stratum leaves the light set's first moment unchanged; the window
+        smooths each light's path but breaks that (the set's first moment's frame-to-frame
+        error, relative: ``museum`` 0.5 deg 4.2e-4 -> 6.4e-4, ``hall`` 2 deg 4.9e-4 -> 7.7e-4,
+        ``sun`` 1.1e-4 -> 1.9e-4), and which wins depends on the map, not on the strata's sizes
+        or how peaked they are (gating by either moves the gain and the loss together).
     direction_window_min
         With ``direction_window``: a stratum of fewer than ``direction_window_min (2r + 1)^2``
-        pixels keeps the plain mean direction; 0: every stratum takes the window (default 1).
+        pixels keeps the plain mean direction; 0 (default): every stratum takes the window.
         Probe at 1 (r = 2): ``hall`` 2 deg E(t) 0.002551 (E(t)/mean 0.006734), ``museum`` 2 deg
         0.001050 (= off), ``sun`` 0.000689, ``museum`` 0.5 deg 0.000447 (still +4.7 %).
     direction_window_flow
         With ``direction_window``: the window's factor is scaled by
         :func:`~mi_tspenv.tsp.sampler.window_flow_gain` of the flow the superpixels were carried
         with: none while the frame's median flow is at most this many pixels, all of it from
-        twice that; 0: always all of it (default 0.2). At 0.2 with ``direction_window_min`` 1 the
+        twice that; 0 (default): always all of it. At 0.2 with ``direction_window_min`` 1 the
         window acts on the fast turntables only (median flow 0.44-1.0 px a frame at 2 deg,
         0.15-0.20 at 0.5 deg, below 0.19 on ``flame``, ``sun``): probe E(t) (E(t)/mean)
         ``hall`` 2 deg 0.002563 (0.006761), ``museum`` 2 deg 0.001053, the slow cases as off.
-        Rendered coherence study, all nine cases (``python scripts/coherence_study.py --data
-        ../shared/data --tsp-params direction_window=2,direction_window_min=1,
-        direction_window_flow=0.2``, main 6502412, against results/COHERENCE.md of 831dd3a):
-        targets 50 -> 52 of 54, ``hall`` 2 deg E(t)/mean 0.006848 -> 0.006761 (STS 0.006792)
-        and against ``envmap`` 0.007528 -> 0.00745 (0.00748); the largest loss anywhere
-        ``room``'s RMSE against one light per pixel 0.03543 -> 0.03557 (+0.4 %), ``museum`` 2
-        deg E(t) 0.00105 -> 0.001053. The threshold was chosen on these cases' probe (no
-        held-out set): the margins on ``hall`` 2 deg are 0.4-0.5 %.
     """
 
     a: float = 1.0
@@ -232,9 +222,9 @@ class StrataParams:
     relative_importance: bool = False
     max_count_drop: float | None = None
     steady_merge: bool = True
-    direction_window: int = 2
-    direction_window_min: float = 1.0
-    direction_window_flow: float = 0.2
+    direction_window: int = 0
+    direction_window_min: float = 0.0
+    direction_window_flow: float = 0.0
     relit_merge_base: bool = True
     merge_cap: bool = True
     stable_recut: bool = False
