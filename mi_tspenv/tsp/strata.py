@@ -201,6 +201,15 @@ class StrataParams:
         window acts on the fast turntables only (median flow 0.44-1.0 px a frame at 2 deg,
         0.15-0.20 at 0.5 deg, below 0.19 on ``flame``, ``sun``): probe E(t) (E(t)/mean)
         ``hall`` 2 deg 0.002563 (0.006761), ``museum`` 2 deg 0.001053, the slow cases as off.
+        Rendered coherence study, all nine cases (``python scripts/coherence_study.py --data
+        ../shared/data --tsp-params direction_window=2,direction_window_min=1,
+        direction_window_flow=0.2``): targets 50 -> 52 of 54, ``hall`` 2 deg E(t)/mean 0.006848
+        -> 0.006761 (STS 0.006792), against ``envmap`` 0.007528 -> 0.00745 (0.00748); at most
+        0.4 % worse anywhere (``room``'s RMSE against one light per pixel 0.03543 -> 0.03557).
+        Left off: the threshold was chosen on those same cases, and above ``work_rows`` the
+        window runs at the input resolution while the flow's pixels are the working
+        resolution's (at 1024x512 tsp's CPU time per frame 2.5x on ``hall`` 2 deg, 1.5x on
+        ``flame``, most of it :func:`~mi_tspenv._light_kernels.window_share`).
     """
 
     a: float = 1.0
