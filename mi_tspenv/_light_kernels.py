@@ -216,22 +216,32 @@ def mean_and_anchor_grid(rgb: np.ndarray, lab: np.ndarray, sa_rows: np.ndarray,
 def window_share(lab: np.ndarray, radius: int) -> np.ndarray:
     """``(H, W)`` per pixel, the fraction of the ``(2 radius + 1)^2`` window around it (wrapping
     in ``u``, rows clipped at the poles) whose label is the pixel's own. See
-    :func:`mi_tspenv.lights.subpixel_directions`."""
+    :func:`mi_tspenv.lights.subpixel_directions`. Along a run of one label in a row the count
+    slides: the column leaving the window is taken off, the one entering it added (integer
+    counts, so the same values as counting every window)."""
     h, w = lab.shape
     out = np.empty((h, w))
     for r in range(h):
-        for c in range(w):
+        r0, r1 = max(r - radius, 0), min(r + radius, h - 1)
+        total = (r1 - r0 + 1) * (2 * radius + 1)
+        c = 0
+        while c < w:
             own = lab[r, c]
             same = 0
-            total = 0
-            for dr in range(-radius, radius + 1):
-                rr = r + dr
-                if rr < 0 or rr >= h:
-                    continue
-                for dc in range(-radius, radius + 1):
-                    cc = (c + dc) % w
-                    total += 1
+            for dc in range(-radius, radius + 1):
+                cc = (c + dc) % w
+                for rr in range(r0, r1 + 1):
                     if lab[rr, cc] == own:
                         same += 1
             out[r, c] = same / total
+            c += 1
+            while c < w and lab[r, c] == own:
+                c_out, c_in = (c - radius - 1) % w, (c + radius) % w
+                for rr in range(r0, r1 + 1):
+                    if lab[rr, c_in] == own:
+                        same += 1
+                    if lab[rr, c_out] == own:
+                        same -= 1
+                out[r, c] = same / total
+                c += 1
     return out

@@ -636,6 +636,18 @@ def test_window_share_equals_the_numpy_code(radius):
     assert got.min() > 0 and got.max() == 1.0 and (got < 1).any()
 
 
+@pytest.mark.parametrize("radius", [1, 2, 3, 5])
+def test_window_share_slides_along_runs_exactly(radius):
+    # the count slid along a run of one label (a column off, a column on) equals the count of
+    # every window: short runs, runs across the seam, a map narrower than the window (columns
+    # counted more than once)
+    rng = np.random.default_rng(22)
+    runs = np.repeat(rng.integers(0, 4, (9, 10)), 3, axis=1)[:, 1:]
+    for lab in (runs, np.roll(runs, 2, axis=1), rng.integers(0, 3, (3, 4))):
+        lab = np.ascontiguousarray(lab, dtype=np.int32)
+        np.testing.assert_array_equal(lk.window_share(lab, radius), ref_window_share(lab, radius))
+
+
 # -- strata: the mapping of merged groups, the adjacency sets, the splits ----------------------
 
 
