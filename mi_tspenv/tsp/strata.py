@@ -208,8 +208,9 @@ class StrataParams:
         0.4 % worse anywhere (``room``'s RMSE against one light per pixel 0.03543 -> 0.03557).
         Left off: the threshold was chosen on those same cases, and above ``work_rows`` the
         window runs at the input resolution while the flow's pixels are the working
-        resolution's (at 1024x512 tsp's CPU time per frame 2.5x on ``hall`` 2 deg, 1.5x on
-        ``flame``, most of it :func:`~mi_tspenv._light_kernels.window_share`).
+        resolution's (at 1024x512 tsp's CPU time per frame 1.5x on ``hall`` 2 deg, 1.3x on
+        ``flame``: :func:`~mi_tspenv._light_kernels.window_share`, the per-pixel mean kernel
+        instead of the grid one, the flow's median).
     """
 
     a: float = 1.0
