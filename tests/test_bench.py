@@ -77,8 +77,10 @@ def test_growth_exponent():
 def test_bad_input_is_one_line(capsys):
     assert main(["--resolutions", "30x16"]) == 2
     assert main(["--methods", "mediancut"]) == 2
+    assert main(["--cold-start", "--sequences", "nope"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 2 and all(line.startswith("bench: error:") for line in err)
+    assert len(err) == 3 and all(line.startswith("bench: error:") for line in err)
+    assert "--sequences" in err[2]
 
 
 def test_flow_rows_change_compares_the_two_flows():
@@ -157,7 +159,7 @@ def test_warm_up_loads_every_kernel_the_timed_frames_use():
     from mi_tspenv.methods import OnlineSampler
 
     methods = ["tsp", "q2tree"]
-    bench._warm_up(methods)
+    bench.warm_up(methods)
     before = _kernel_signatures()
     for res, work in (((64, 32), None), ((128, 64), 16)):
         seq = load_sequence("room", resolution=res, n_frames=3)
@@ -195,3 +197,29 @@ def test_first_frame_above_the_working_resolution_builds_no_input_sized_directio
     for f in frames:
         assert len(s.step(f).lights) > 0
     assert heights and set(heights) == {32}
+
+
+def test_first_frames_times_the_import_and_each_frame():
+    """In this process (kernels cached): the import, then one figure per frame, each a
+    positive number of seconds."""
+    times = bench.first_frames("room", (64, 32), 2)
+    assert len(times) == 3
+    assert all(t >= 0 for t in times) and times[1] > 0 and times[2] > 0
+
+
+def test_cold_start_compiles_into_its_own_cache_and_reads_it_back():
+    """A fresh process with an empty kernel cache compiles every kernel: its first frame is
+    many times the first frame of the second process, which reads the kernels the first one
+    cached (in a temporary folder, not the package's: the package's cache files are left as
+    they were)."""
+    import mi_tspenv
+
+    root = Path(mi_tspenv.__file__).parent
+    before = sorted(p.name for p in root.rglob("*.nbi"))
+    res = bench.cold_start("flame", (64, 32), 2)
+    assert res.sequence == "flame" and res.resolution == [64, 32]
+    assert len(res.cold_s) == len(res.warm_s) == 3
+    assert res.cold_s[1] > 5 * res.warm_s[1]
+    assert sorted(p.name for p in root.rglob("*.nbi")) == before
+    text = bench.format_cold_start(res)
+    assert "empty" in text and "filled" in text and "frame 1" in text

@@ -10,6 +10,9 @@
         --memory tsp --no-render --out DIR/bench.json
     python scripts/bench.py --manylights    # manylights ns per light per sample, envmap at
                                             #   equal error -> results/bench_manylights.json
+    python scripts/bench.py --cold-start    # tsp's first frames in a fresh process, numba's
+                                            #   kernel cache empty, then filled
+                                            #   -> results/bench_cold_start.json
 
 Prints a table (ms per frame per stage and method, ratios against the paper's Table 1 and
 between methods, peak memory, growth exponent, the targets) and saves the JSON and the chart.
@@ -60,7 +63,29 @@ def _parser() -> Parser:
                         "(24 frames, 256x256, 16 spp; --quick 8 frames, 64x64, 4 spp) -> "
                         "results/farm_bench.json")
     p.add_argument("--repeats", default="1", help="--farm: runs per worker count (default 1)")
+    p.add_argument("--cold-start", action="store_true",
+                   help="instead: tsp's import and first frames in a fresh process with "
+                        "numba's kernel cache empty (every kernel compiled, the first run on a "
+                        "machine) and then filled; the first of --sequences and --resolutions "
+                        "(default flame, 256x128), --frames (default 3) -> "
+                        "results/bench_cold_start.json")
     return p
+
+
+def _cold_start(args) -> int:
+    sequence = args.sequences.split(",")[0].strip() if args.sequences else "flame"
+    if sequence not in bench.SEQUENCES:
+        raise UsageError(f"--sequences: {sequence!r} is not one of {', '.join(bench.SEQUENCES)}")
+    resolution = (parse_wxh(args.resolutions.split(",")[0].strip(), "--resolutions")
+                  if args.resolutions else (256, 128))
+    n_frames = positive_int(args.frames, "--frames") if args.frames else 3
+    out = Path(args.out) if args.out else Path("results") / "bench_cold_start.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    result = bench.cold_start(sequence, resolution, n_frames)
+    write_json(out, bench.to_plain(result))
+    print(bench.format_cold_start(result))
+    print(f"\nwrote {out}")
+    return 0
 
 
 def _manylights(args) -> int:
@@ -78,6 +103,8 @@ def _main(argv: list[str]) -> int:
     args = _parser().parse_args(argv)
     if args.manylights:
         return _manylights(args)
+    if args.cold_start:
+        return _cold_start(args)
     quick = args.quick
     if args.farm:
         from ..studies import farm_bench

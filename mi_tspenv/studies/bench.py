@@ -390,6 +390,19 @@ class ManylightsSpeed:
 # -- measuring (runs in a worker process) ------------------------------------------------------
 
 
+@dataclass
+class ColdStart:
+    """Seconds a fresh process takes to import ``tsp``'s sampler and run its first frames
+    (:func:`cold_start`): ``cold_s`` with numba's kernel cache empty, as on the first run on a
+    machine (every kernel compiled), ``warm_s`` with the cache that run filled (every later
+    run); each list is the import, then frame after frame."""
+
+    sequence: str
+    resolution: list[int]
+    cold_s: list[float]
+    warm_s: list[float]
+
+
 def _frames(spec: str, resolution: tuple[int, int], n: int) -> np.ndarray:
     from ..sequence import load_sequence
 
@@ -490,7 +503,7 @@ def time_methods(frames: np.ndarray, methods: list[str]) -> dict[str, MethodTime
     return out
 
 
-def _warm_up(methods: list[str]) -> None:
+def warm_up(methods: list[str]) -> None:
     """Run every method on three small frames of a built-in sequence: imports done, compiled
     kernels loaded, so no method's first timed frame pays numba's loading of them from the
     cache (20-40 ms a kernel). For ``tsp`` also at a working resolution below the frames'
@@ -506,6 +519,51 @@ def _warm_up(methods: list[str]) -> None:
         sample_sequence(small, m, n_lights=None if m == "tsp" else 8)
         if m == "tsp":
             sample_sequence(small, m, work_rows=16)
+
+
+def first_frames(sequence: str, resolution: tuple[int, int], n_frames: int) -> list[float]:
+    """Seconds, in this process, to import ``tsp``'s sampler (after the package), then to
+    sample each of the first ``n_frames`` frames of a built-in sequence (the frames are made
+    before their clock runs)."""
+    t0 = time.perf_counter()
+    from ..tsp.sampler import TSPSampler
+
+    out = [time.perf_counter() - t0]
+    from ..sequence import load_sequence
+
+    seq = load_sequence(sequence, resolution=resolution, n_frames=n_frames)
+    frames = [np.array(seq[i]) for i in range(n_frames)]
+    sampler = TSPSampler()
+    for frame in frames:
+        tic = time.perf_counter()
+        sampler.step(frame)
+        out.append(time.perf_counter() - tic)
+    return out
+
+
+def cold_start(sequence: str = "flame", resolution: tuple[int, int] = (256, 128),
+               n_frames: int = 3, timeout: float = 1800.0) -> ColdStart:
+    """:func:`first_frames` in a fresh process with numba's kernel cache empty (a new
+    temporary ``NUMBA_CACHE_DIR``: every kernel is compiled), then in a second one with the
+    cache the first filled; the package's own cache is neither read nor changed."""
+    job = {"kind": "first_frames", "sequence": sequence, "resolution": list(resolution),
+           "frames": n_frames}
+    with tempfile.TemporaryDirectory(prefix="mi_tspenv_cold_") as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        cold = _run_worker(job, timeout, env)
+        warm = _run_worker(job, timeout, env)
+    return ColdStart(sequence, list(resolution), cold, warm)
+
+
+def format_cold_start(result: ColdStart) -> str:
+    """The table :func:`cold_start`'s figures print as."""
+    w, h = result.resolution
+    lines = [f"tsp in a fresh process, {result.sequence} {w}x{h} (seconds)",
+             "  kernel cache   import  " + "  ".join(f"frame {i}" for i in
+                                                      range(len(result.cold_s) - 1))]
+    for name, row in (("empty", result.cold_s), ("filled", result.warm_s)):
+        lines.append(f"  {name:<12} " + "  ".join(f"{x:7.2f}" for x in row))
+    return "\n".join(lines)
 
 
 def peak_memory(frames: np.ndarray, method: str, n_lights: int | None) -> PeakMemory:
@@ -876,10 +934,13 @@ def flow_rows_change(sequences=SEQUENCES, resolution: tuple[int, int] = (512, 25
 
 
 def worker(job: dict):
-    """One measurement in this process: ``job["kind"]`` is ``time``, ``memory`` or
-    ``render`` or ``flow_rows`` (see :func:`time_methods`, :func:`peak_memory`,
-    :func:`render_times`, :func:`flow_rows_change`); their result, to print as JSON
+    """One measurement in this process: ``job["kind"]`` is ``time``, ``memory``,
+    ``render``, ``flow_rows`` or ``first_frames`` (see :func:`time_methods`,
+    :func:`peak_memory`, :func:`render_times`, :func:`flow_rows_change`,
+    :func:`first_frames`); their result, to print as JSON
     (:func:`to_plain`)."""
+    if job["kind"] == "first_frames":  # the sampler alone: no Mitsuba
+        return first_frames(job["sequence"], tuple(job["resolution"]), int(job["frames"]))
     import mi_tspenv  # noqa: F401 - variant and plugins, before any Dr.Jit use
 
     if job["kind"] == "flow_rows":
@@ -889,16 +950,17 @@ def worker(job: dict):
                             int(job["frames"]), Path(job["scene"]))
     frames = np.load(job["frames_file"])
     methods = list(job["methods"])
-    _warm_up(methods)
+    warm_up(methods)
     if job["kind"] == "time":
         return time_methods(frames, methods)
     return peak_memory(frames, methods[0], job.get("n_lights"))
 
 
-def _run_worker(job: dict, timeout: float):
-    """Run :func:`worker` in a fresh Python process and return its result as JSON data."""
+def _run_worker(job: dict, timeout: float, env: dict[str, str] | None = None):
+    """Run :func:`worker` in a fresh Python process (environment ``env``, default this
+    process's) and return its result as JSON data."""
     cmd = [sys.executable, "-m", "mi_tspenv.studies.bench", json.dumps(job)]
-    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
     if proc.returncode != 0:
         tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["(no output)"]
         raise RuntimeError(f"bench worker {job['kind']} failed: {tail[0]}")

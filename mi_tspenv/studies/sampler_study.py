@@ -114,7 +114,12 @@ def sequences(n_frames: int, resolution: tuple[int, int], data: Path = DATA) -> 
 
 def study(n_frames: int = 120, resolutions=((256, 128), (512, 256)), progress=print,
           data: Path = DATA) -> dict:
-    """The whole study: every sequence, every mode of :func:`modes`, each resolution."""
+    """The whole study: every sequence, every mode of :func:`modes`, each resolution (after
+    the benchmark's warm-up, so that no first frame pays numba's compiling or loading of the
+    kernels: :func:`~mi_tspenv.studies.bench.warm_up`)."""
+    from .bench import warm_up
+
+    warm_up(["tsp"])
     out: dict = {"n_frames": n_frames, "modes": modes(), "runs": []}
     for res in resolutions:
         for name, seq in sequences(n_frames, res, data).items():
@@ -142,7 +147,10 @@ def markdown(result: dict, command: str) -> str:
         "(the default); `untracked`, parts renewed every frame (`track_splits=False`) with "
         "Eq. 8 tested on each superpixel alone; `paper`, the paper read literally (parts "
         "renewed, Eq. 8 on the whole mapped set, the literal split mean, the plain k-center: "
-        f"`{result.get('modes', {}).get('paper', '')}`).",
+        f"`{result.get('modes', {}).get('paper', '')}`). `ms/frame`: wall clock, median over "
+        "the frames after the first; `first frame ms`: the first frame's, after a warm-up on "
+        "small frames (kernels compiled and loaded; the first run on a machine compiles them: "
+        "`python scripts/bench.py --cold-start`).",
         "",
         "| sequence | res | mode | lights (median, min-max) | kept | kept (power) | mapped | "
         "CV | CV grid | ms/frame | first frame ms |",
