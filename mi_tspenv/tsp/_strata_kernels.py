@@ -166,17 +166,26 @@ def merge_part(part: np.ndarray, lum: np.ndarray, sa: np.ndarray, npix: np.ndarr
     j = part[0]
     for t in range(1, part.size):
         i = part[t]
-        lum[j] += lum[i]
-        sa[j] += sa[i]
-        npix[j] += npix[i]
-        if pid[i] >= 0 and (pid[j] < 0 or sa[i] > sa[j] - sa[i]):
-            pid[j] = pid[i]
-        sp[j] = -1
-        merged[j] = True
-        alive[i] = False
-        redirect[i] = j
+        _merge_into(i, j, lum, sa, npix, pid, sp, merged, alive, redirect)
         ok[i] = False
     ok[j] = False
+
+
+@njit(cache=True)
+def _merge_into(i: int, j: int, lum: np.ndarray, sa: np.ndarray, npix: np.ndarray,
+                pid: np.ndarray, sp: np.ndarray, merged: np.ndarray, alive: np.ndarray,
+                redirect: np.ndarray) -> None:
+    """Region ``i`` merged into region ``j``: its sums added, the tracked id of the larger
+    part kept (``_Regions.merge_into``), ``j`` marked merged, ``i`` dead and redirected."""
+    lum[j] += lum[i]
+    sa[j] += sa[i]
+    npix[j] += npix[i]
+    if pid[i] >= 0 and (pid[j] < 0 or sa[i] > sa[j] - sa[i]):
+        pid[j] = pid[i]
+    sp[j] = -1
+    merged[j] = True
+    alive[i] = False
+    redirect[i] = j
 
 
 @njit(cache=True)
@@ -323,15 +332,7 @@ def merge_regions(offs: np.ndarray, nbrs: np.ndarray, lum: np.ndarray, sa: np.nd
             if ties > 1:
                 return 2, merges[:count]
             j = best
-            lum[j] += lum[i]
-            sa[j] += sa[i]
-            npix[j] += npix[i]
-            if pid[i] >= 0 and (pid[j] < 0 or sa[i] > sa[j] - sa[i]):
-                pid[j] = pid[i]
-            sp[j] = -1
-            merged[j] = True
-            alive[i] = False
-            redirect[i] = j
+            _merge_into(i, j, lum, sa, npix, pid, sp, merged, alive, redirect)
             m = i
             while m >= 0:
                 root[m] = j
