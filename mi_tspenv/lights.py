@@ -146,7 +146,7 @@ class FrameLights:
 
 def lights_from_labels(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray,
                        directions: np.ndarray | None = None,
-                       subpixel: bool = False, window: int = 0) -> LightSet:
+                       subpixel: bool = False) -> LightSet:
     """One light per stratum of a labelling: exact power, solid angle, a direction inside it.
 
     Parameters
@@ -165,8 +165,6 @@ def lights_from_labels(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray,
         mean (the mean itself when that pixel holds it): still inside the stratum, but moving
         continuously when the stratum's content moves by a fraction of a pixel
         (:func:`subpixel_directions`).
-    window
-        With ``subpixel``: the ``window`` of :func:`subpixel_directions`.
 
     Returns
     -------
@@ -186,7 +184,7 @@ def lights_from_labels(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray,
     centres = directions is None and not subpixel
     rgb, power, solid_angle = light_sums(lab, frame.reshape(-1, 3), sa, n, centres)
     if directions is None and subpixel:
-        directions = subpixel_directions(frame, labels, n, window)
+        directions = subpixel_directions(frame, labels, n)
     elif centres:
         dirs = pixel_directions(h).reshape(-1, 3)
         directions = representative_directions(dirs, lab, np.maximum(rgb @ LUMINANCE, 0.0), sa,

@@ -172,8 +172,8 @@ class TSPSampler:
             def make(lab: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, LightSet]:
                 if work is frame:
                     dirs = (subpixel_directions(frame, lab, len(ids), win, wmin, gain)
-                            if sub and win > 0 else None)
-                    return lab, lights_from_labels(frame, lab, ids, dirs, subpixel=sub)
+                            if sub else None)
+                    return lab, lights_from_labels(frame, lab, ids, dirs)
                 full, ls = full_resolution_lights(lab, ids, work, frame,
                                                   self.res_params.refine_boundaries)
                 if sub:  # the sub-pixel directions of the strata at the input resolution
