@@ -183,6 +183,17 @@ def mean_and_anchor_grid(rgb: np.ndarray, lab: np.ndarray, sa_rows: np.ndarray,
                 c += 1
             acc[lb, 0], acc[lb, 1], acc[lb, 2], acc[lb, 3] = a0, a1, a2, a3
             acc[lb, 4], acc[lb, 5], acc[lb, 6] = a4, a5, a6
+    return _normalised_mean_and_anchor(acc, lab, st, ct, sphi, cphi, n)
+
+
+@njit(cache=True)
+def _normalised_mean_and_anchor(acc: np.ndarray, lab: np.ndarray, st: np.ndarray,
+                                ct: np.ndarray, sphi: np.ndarray, cphi: np.ndarray, n: int
+                                ) -> tuple[np.ndarray, np.ndarray]:
+    """The second half of :func:`mean_and_anchor_grid`: each label's mean direction from its
+    sums ``acc`` (the weighted one, or the solid-angle one when the weights sum to 0),
+    normalised, and its first pixel of highest ``dirs . mean``."""
+    h, w = lab.shape
     mean = np.zeros((n, 3))
     for j in range(n):
         off = 1 if acc[j, 0] > 0.0 else 4
@@ -216,32 +227,93 @@ def mean_and_anchor_grid(rgb: np.ndarray, lab: np.ndarray, sa_rows: np.ndarray,
 def window_share(lab: np.ndarray, radius: int) -> np.ndarray:
     """``(H, W)`` per pixel, the fraction of the ``(2 radius + 1)^2`` window around it (wrapping
     in ``u``, rows clipped at the poles) whose label is the pixel's own. See
-    :func:`mi_tspenv.lights.subpixel_directions`. Along a run of one label in a row the count
-    slides: the column leaving the window is taken off, the one entering it added (integer
-    counts, so the same values as counting every window)."""
+    :func:`mi_tspenv.lights.subpixel_directions`. Counted one offset of the window at a time
+    over whole rows, a row against a row of a copy padded by ``radius`` columns on both sides
+    (the wrap), in loops without a branch, which the compiler vectorises; integer counts, so
+    the same values as counting window by window."""
     h, w = lab.shape
+    width = w + 2 * radius
+    pad = np.empty((h, width), lab.dtype)
+    for r in range(h):
+        for c in range(width):
+            pad[r, c] = lab[r, (c - radius) % w]
     out = np.empty((h, w))
+    same = np.empty(w, np.int32)
     for r in range(h):
         r0, r1 = max(r - radius, 0), min(r + radius, h - 1)
         total = (r1 - r0 + 1) * (2 * radius + 1)
+        own = lab[r]
+        same[:] = 0
+        for rr in range(r0, r1 + 1):
+            other = pad[rr]
+            for k in range(2 * radius + 1):  # column c sees column c + k - radius
+                for c in range(w):
+                    same[c] += own[c] == other[c + k]
+        for c in range(w):
+            out[r, c] = same[c] / total
+    return out
+
+
+@njit(cache=True)
+def mean_and_anchor_window(rgb: np.ndarray, lab: np.ndarray, sa_rows: np.ndarray,
+                           st: np.ndarray, ct: np.ndarray, sphi: np.ndarray, cphi: np.ndarray,
+                           lum_w: np.ndarray, n: int, share: np.ndarray, wlab: np.ndarray,
+                           rows: np.ndarray, cols: np.ndarray, radius: int, small: np.ndarray,
+                           gain: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`mean_and_anchor_grid` with each pixel's solid angle times its window factor
+    ``f``, bit for bit :func:`mean_and_anchor` of ``sa = flat solid angles * f``: pixel
+    ``(r, c)`` of label ``l`` lies in pixel ``(rows[r], cols[c])`` of the window's label map
+    ``wlab`` (the same map, or the working resolution's); its share ``s`` is ``share`` there
+    (:func:`window_share` of ``wlab``) when ``wlab`` holds ``l`` there, else the fraction of
+    that pixel's window in ``wlab`` that is ``l`` (counted, as :func:`window_share` counts);
+    ``f = 1`` for a label with ``small[l]``, ``s`` with ``gain >= 1``, else
+    ``1 - gain (1 - s)``. See :func:`mi_tspenv.lights.subpixel_directions`."""
+    h, w = lab.shape
+    hw, ww = wlab.shape
+    acc = np.zeros((n, 7))  # weight sum, weighted mean (3), solid-angle mean (3)
+    for r in range(h):
+        sa_r = sa_rows[r]
+        s, dy = st[r], ct[r]
+        wr = rows[r]
+        r0, r1 = max(wr - radius, 0), min(wr + radius, hw - 1)
+        total = (r1 - r0 + 1) * (2 * radius + 1)
+        last_wc, last_lb, last_sh = -1, -1, 0.0
         c = 0
         while c < w:
-            own = lab[r, c]
-            same = 0
-            for dc in range(-radius, radius + 1):
-                cc = (c + dc) % w
-                for rr in range(r0, r1 + 1):
-                    if lab[rr, cc] == own:
-                        same += 1
-            out[r, c] = same / total
-            c += 1
-            while c < w and lab[r, c] == own:
-                c_out, c_in = (c - radius - 1) % w, (c + radius) % w
-                for rr in range(r0, r1 + 1):
-                    if lab[rr, c_in] == own:
-                        same += 1
-                    if lab[rr, c_out] == own:
-                        same -= 1
-                out[r, c] = same / total
+            lb = lab[r, c]
+            keep = small[lb]
+            a0, a1, a2, a3 = acc[lb, 0], acc[lb, 1], acc[lb, 2], acc[lb, 3]
+            a4, a5, a6 = acc[lb, 4], acc[lb, 5], acc[lb, 6]
+            while c < w and lab[r, c] == lb:
+                f = 1.0
+                if not keep:
+                    wc = cols[c]
+                    if wlab[wr, wc] == lb:
+                        sh = share[wr, wc]
+                    elif wc == last_wc and lb == last_lb:  # the input pixel before's count
+                        sh = last_sh
+                    else:
+                        same = 0
+                        for dc in range(-radius, radius + 1):
+                            cc = (wc + dc) % ww
+                            for rr in range(r0, r1 + 1):
+                                if wlab[rr, cc] == lb:
+                                    same += 1
+                        sh = same / total
+                        last_wc, last_lb, last_sh = wc, lb, sh
+                    f = sh if gain >= 1.0 else 1.0 - gain * (1.0 - sh)
+                sa = sa_r * f
+                dx, dz = s * sphi[c], -s * cphi[c]
+                y = rgb[r, c, 0] * lum_w[0] + rgb[r, c, 1] * lum_w[1] + rgb[r, c, 2] * lum_w[2]
+                wi = max(y, 0.0) * sa
+                a0 += wi
+                a1 += wi * dx
+                a2 += wi * dy
+                a3 += wi * dz
+                a4 += sa * dx
+                a5 += sa * dy
+                a6 += sa * dz
                 c += 1
-    return out
+            acc[lb, 0], acc[lb, 1], acc[lb, 2], acc[lb, 3] = a0, a1, a2, a3
+            acc[lb, 4], acc[lb, 5], acc[lb, 6] = a4, a5, a6
+    return _normalised_mean_and_anchor(acc, lab, st, ct, sphi, cphi, n)

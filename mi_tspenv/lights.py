@@ -194,7 +194,8 @@ def lights_from_labels(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray,
 
 def subpixel_directions(frame: np.ndarray, labels: np.ndarray, n: int,
                         window: int = 0, window_min: float = 0.0,
-                        window_gain: float = 1.0) -> np.ndarray:
+                        window_gain: float = 1.0,
+                        window_labels: np.ndarray | None = None) -> np.ndarray:
     """A direction inside each stratum, as close as possible to its weighted mean direction.
 
     The stratum's pixel closest to its luminance-weighted mean direction (solid-angle-weighted
@@ -213,18 +214,24 @@ def subpixel_directions(frame: np.ndarray, labels: np.ndarray, n: int,
         Number of labels.
     window
         0 (default): every pixel of a stratum weighs its power. ``r > 0``: a pixel weighs its
-        power times the share of the ``(2r + 1)^2`` pixels around it that are in its stratum
-        (:func:`~mi_tspenv._light_kernels.window_share`), so a boundary pixel counts less and
-        a pixel changing stratum moves the two lights' directions by a fraction of what it
-        would move them at full weight (powers are not affected).
+        power times the share of the ``(2r + 1)^2`` pixels of ``window_labels`` around it that
+        are in its stratum (:func:`~mi_tspenv._light_kernels.window_share`), so a boundary
+        pixel counts less and a pixel changing stratum moves the two lights' directions by a
+        fraction of what it would move them at full weight (powers are not affected).
     window_min
-        With ``window``: only a stratum of at least ``window_min (2r + 1)^2`` pixels is
-        weighed by the window; the pixels of a smaller one weigh their power (0, default: every
-        stratum is weighed).
+        With ``window``: only a stratum of at least ``window_min`` pixels of
+        ``window_labels`` is weighed by the window; the pixels of a smaller one weigh their
+        power (0, default: every stratum is weighed).
     window_gain
         With ``window``: how much of the window's factor a pixel takes, ``0 .. 1``: it weighs
         its power times ``1 - window_gain (1 - share)`` (1, default: the whole factor; 0: the
-        directions without the window).
+        directions without the window, computed as without ``window``).
+    window_labels
+        With ``window``: the ``(h, 2h)`` map the window counts on, ``h <= H``, numbered as
+        ``labels`` (None, default: ``labels``): the working resolution's strata of a frame
+        sampled there (:mod:`~mi_tspenv.tsp.resolution`). An input pixel's window is that of
+        the pixel of ``window_labels`` it lies in (nearest centre), counting the input pixel's
+        own stratum, so the window's radius and ``window_min`` are in that map's pixels.
 
     Returns
     -------
@@ -236,19 +243,8 @@ def subpixel_directions(frame: np.ndarray, labels: np.ndarray, n: int,
 
     height = labels.shape[0]
     if window > 0 and window_gain > 0:
-        from ._light_kernels import mean_and_anchor, window_share
-
-        share = window_share(np.ascontiguousarray(labels), int(window)).ravel()
-        if window_min > 0:
-            lab = labels.ravel()
-            small = np.bincount(lab, minlength=int(n)) < window_min * (2 * window + 1) ** 2
-            share[small[lab]] = 1.0
-        if window_gain < 1:
-            share = 1.0 - window_gain * (1.0 - share)
-        sa = flat_solid_angles(height) * share
-        mean, best = mean_and_anchor(np.ascontiguousarray(frame.reshape(-1, 3)),
-                                     labels.ravel().astype(np.int64), sa,
-                                     pixel_directions(height).reshape(-1, 3), LUMINANCE, int(n))
+        mean, best = _window_mean_and_anchor(frame, labels, int(n), int(window), window_min,
+                                             float(window_gain), window_labels)
     else:
         mean, best = _mean_and_anchor(frame, labels, int(n))
     out = np.zeros((int(n), 3))
@@ -285,6 +281,32 @@ def _mean_and_anchor(frame: np.ndarray, labels: np.ndarray, n: int
     return mean_and_anchor(np.ascontiguousarray(frame.reshape(-1, 3)),
                            labels.ravel().astype(np.int64), flat_solid_angles(height),
                            pixel_directions(height).reshape(-1, 3), LUMINANCE, n)
+
+
+def _window_mean_and_anchor(frame: np.ndarray, labels: np.ndarray, n: int, window: int,
+                            window_min: float, window_gain: float,
+                            window_labels: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_mean_and_anchor` with each pixel's solid angle times its window factor
+    (:func:`subpixel_directions`), in one pass over the frame
+    (:func:`~mi_tspenv._light_kernels.mean_and_anchor_window`): the window's shares are
+    counted on ``window_labels`` (:func:`~mi_tspenv._light_kernels.window_share`)."""
+    from ._light_kernels import mean_and_anchor_window, window_share
+
+    height = labels.shape[0]
+    wlab = np.ascontiguousarray(labels if window_labels is None else window_labels)
+    h = wlab.shape[0]
+    if wlab.shape != (h, 2 * h) or labels.shape != (height, 2 * height) or h > height:
+        raise ValueError(f"window_labels: {wlab.shape} is not a lat-long map of at most "
+                         f"{labels.shape}")
+    small = (np.bincount(wlab.ravel(), minlength=n) < window_min if window_min > 0
+             else np.zeros(n, bool))
+    rows = np.minimum(((np.arange(height) + 0.5) * h / height).astype(np.int64), h - 1)
+    cols = np.minimum(((np.arange(2 * height) + 0.5) * h / height).astype(np.int64),
+                      2 * h - 1)
+    return mean_and_anchor_window(np.ascontiguousarray(frame), np.ascontiguousarray(labels),
+                                  row_solid_angles(height), *direction_factors(height),
+                                  LUMINANCE, n, window_share(wlab, window), wlab, rows, cols,
+                                  window, small, window_gain)
 
 
 def representative_directions(

@@ -89,8 +89,8 @@ def test_subpixel_directions_move_continuously_and_stay_inside():
 
 
 def test_direction_window_min_and_gain():
-    """``window_min``: a stratum smaller than ``window_min (2r + 1)^2`` pixels keeps the plain
-    mean direction, a larger one gets the window's; ``window_gain`` 0 is the plain direction,
+    """``window_min``: a stratum smaller than ``window_min`` pixels keeps the plain mean
+    direction, a larger one gets the window's; ``window_gain`` 0 is the plain direction,
     1 the window's, and :func:`window_flow_gain` ramps from 0 at ``scale`` to 1 at 2 ``scale``."""
     from mi_tspenv.lights import subpixel_directions
     from mi_tspenv.tsp.sampler import window_flow_gain
@@ -104,7 +104,7 @@ def test_direction_window_min_and_gain():
     plain = subpixel_directions(frame, labels, 3)
     full = subpixel_directions(frame, labels, 3, 2)
     assert np.all(np.abs(full - plain).max(axis=1) > 1e-6)  # the window moves all three
-    gated = subpixel_directions(frame, labels, 3, 2, window_min=1.0)
+    gated = subpixel_directions(frame, labels, 3, 2, window_min=25.0)
     np.testing.assert_array_equal(gated[1], plain[1])
     np.testing.assert_array_equal(gated[[0, 2]], full[[0, 2]])
     np.testing.assert_array_equal(subpixel_directions(frame, labels, 3, 2, window_gain=0.0),
@@ -541,3 +541,33 @@ def test_cli_rejects_an_unknown_light_model(capsys):
     assert main(["--light-models", "point,disc", "--out", "/nonexistent"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "--light-models" in err[0] and "disc" in err[0]
+
+
+def test_direction_window_is_resolution_independent():
+    """The window's radius, its least stratum and its flow threshold are in pixels of a
+    ``WINDOW_ROWS``-row map, so the same turning map at 64, 128 and 256 rows (the last sampled
+    at the 128-row working resolution) gets a window of the same angle and the same gate: shut
+    at 0.4 degrees a frame (0.14 pixels at 64 rows, where the coherence study chose 0.2; in
+    each map's own pixels the gate opened at 128 and 256 rows), fully open at 2 degrees."""
+    from mi_tspenv.tsp.sampler import TSPSampler, window_in_pixels
+    from mi_tspenv.tsp.strata import WINDOW_ROWS, StrataParams
+
+    v = {"direction_window": 2, "direction_window_min": 1.0, "direction_window_flow": 0.2}
+    params = StrataParams(**v)
+    assert window_in_pixels(params, WINDOW_ROWS) == (2, 25.0)
+    for rows in (32, 64, 128, 256):
+        radius, least = window_in_pixels(params, rows)
+        assert radius * 180.0 / rows == 2 * 180.0 / WINDOW_ROWS  # the same angle
+        assert least * (180.0 / rows) ** 2 == pytest.approx(25 * (180.0 / WINDOW_ROWS) ** 2)
+    for rows in (64, 128, 256):
+        hall = real_map("hall.hdr", (2 * rows, rows))
+        for degrees, gain in ((0.4, 0.0), (2.0, 1.0)):
+            frames = [turned(hall, degrees * t) for t in range(4)]
+            window, plain = TSPSampler(**v), TSPSampler()
+            for t, frame in enumerate(frames):
+                on, off = window.step(frame), plain.step(frame)
+                assert on.stats["window_gain"] == (0.0 if t == 0 else gain), (rows, degrees, t)
+                assert "window_gain" not in off.stats
+                same = np.array_equal(on.lights.directions, off.lights.directions)
+                assert same == (t == 0 or gain == 0.0), (rows, degrees, t)
+                np.testing.assert_array_equal(on.lights.power, off.lights.power)

@@ -648,6 +648,67 @@ def test_window_share_slides_along_runs_exactly(radius):
         np.testing.assert_array_equal(lk.window_share(lab, radius), ref_window_share(lab, radius))
 
 
+def ref_window_factor(lab, wlab, radius, small, gain):
+    """The window factor of every pixel of ``lab`` as numpy: the share of ``wlab``'s window
+    around the pixel of ``wlab`` it lies in (nearest centre) in the pixel's own label, 1 for a
+    small label, ``1 - gain (1 - share)`` below gain 1 (what ``subpixel_directions`` had)."""
+    height, h = lab.shape[0], wlab.shape[0]
+    rows = np.minimum(((np.arange(height) + 0.5) * h / height).astype(np.int64), h - 1)
+    cols = np.minimum(((np.arange(2 * height) + 0.5) * h / height).astype(np.int64), 2 * h - 1)
+    share = np.empty(lab.shape)
+    for r in range(height):
+        wr = rows[r]
+        win_rows = np.arange(max(wr - radius, 0), min(wr + radius, h - 1) + 1)
+        for c in range(2 * height):
+            win_cols = (cols[c] + np.arange(-radius, radius + 1)) % (2 * h)
+            window = wlab[win_rows[:, None], win_cols[None, :]]
+            share[r, c] = np.count_nonzero(window == lab[r, c]) / window.size
+    share[small[lab]] = 1.0
+    return share if gain >= 1 else 1.0 - gain * (1.0 - share)
+
+
+@pytest.mark.parametrize("h, wh, radius, gain", [(16, 16, 2, 1.0), (48, 48, 1, 0.4),
+                                                 (32, 8, 2, 1.0), (24, 12, 3, 0.7)])
+def test_mean_and_anchor_window_equals_the_per_pixel_kernel(h, wh, radius, gain):
+    """The window's one-pass kernel gives the per-pixel kernel's means and anchors, bit for bit,
+    with the solid angles times the window factor (numpy, from the shares of the window's map:
+    the same map, or a coarser one with input pixels in other labels than the coarse pixel they
+    lie in), small labels and gains below 1 included; at the same resolution that is
+    ``window_share``'s factor, the code ``subpixel_directions`` had before the kernel."""
+    from mi_tspenv.sphere import LUMINANCE, direction_factors
+
+    wlab = blobs(wh, 12, wh).astype(np.int32)
+    if wh == h:
+        lab = wlab
+    else:  # the coarse labels, nearest, with the pixels of a band taking a neighbour's label
+        k = h // wh
+        lab = np.repeat(np.repeat(wlab, k, axis=0), k, axis=1)
+        band = np.zeros(lab.shape, bool)
+        band[:, ::5] = True
+        lab = np.where(band, np.roll(lab, 3, axis=1), lab).astype(np.int32)
+    rng = np.random.default_rng(h + wh)
+    frame = (rng.random((h, 2 * h, 3)) ** 6 * 40).astype(np.float32)
+    frame[lab == 3] = 0.0  # a black stratum: solid-angle weighted
+    small = np.bincount(wlab.ravel(), minlength=13) < 0.4 * wlab.size / 12
+    assert small.any() and not small.all()
+    factor = ref_window_factor(lab, wlab, radius, small, gain)
+    assert (factor < 1).any() and (factor[small[lab]] == 1).all()
+    sa = np.repeat(row_solid_angles(h), 2 * h) * factor.ravel()
+    expect = lk.mean_and_anchor(frame.reshape(-1, 3), lab.ravel().astype(np.int64), sa,
+                                pixel_directions(h).reshape(-1, 3), LUMINANCE, 13)
+    rows = np.minimum(((np.arange(h) + 0.5) * wh / h).astype(np.int64), wh - 1)
+    cols = np.minimum(((np.arange(2 * h) + 0.5) * wh / h).astype(np.int64), 2 * wh - 1)
+    got = lk.mean_and_anchor_window(frame, lab, row_solid_angles(h), *direction_factors(h),
+                                    LUMINANCE, 13, lk.window_share(wlab, radius), wlab, rows,
+                                    cols, radius, small, gain)
+    for a, b in zip(got, expect, strict=True):
+        np.testing.assert_array_equal(a, b)
+    if wh == h:
+        np.testing.assert_array_equal(factor, np.where(
+            small[lab], 1.0, 1.0 - gain * (1.0 - lk.window_share(lab, radius))
+            if gain < 1 else lk.window_share(lab, radius)))
+
+
 # -- strata: the mapping of merged groups, the adjacency sets, the splits ----------------------
 
 

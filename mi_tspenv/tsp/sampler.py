@@ -25,7 +25,7 @@ from .resolution import (
     nearest_labels,
     working_frame,
 )
-from .strata import Strata, StrataParams, StrataState, build_strata
+from .strata import WINDOW_ROWS, Strata, StrataParams, StrataState, build_strata
 from .superpixels import SuperpixelParams, TemporalSuperpixels
 from .target import TargetParams, TargetState, apply_target
 
@@ -164,10 +164,11 @@ class TSPSampler:
                                               params, self._new_id, sp.reseeded > 0,
                                               self.superpixels.last_flow, sp.adjacency)
             t2 = time.perf_counter()
-            sub, win = params.subpixel_directions, params.direction_window
-            wmin, gain = params.direction_window_min, 1.0
+            sub, gain = params.subpixel_directions, 1.0
+            win, wmin = window_in_pixels(params, work.shape[0]) if sub else (0, 0.0)
             if win > 0 and params.direction_window_flow > 0:
-                gain = window_flow_gain(self.superpixels.last_flow, params.direction_window_flow)
+                gain = window_flow_gain(self.superpixels.last_flow, params.direction_window_flow
+                                        * work.shape[0] / WINDOW_ROWS)
 
             def make(lab: np.ndarray, ids: np.ndarray) -> tuple[np.ndarray, LightSet]:
                 if work is frame:
@@ -178,7 +179,7 @@ class TSPSampler:
                                                   self.res_params.refine_boundaries)
                 if sub:  # the sub-pixel directions of the strata at the input resolution
                     ls.directions = subpixel_directions(frame, full, len(ls.ids), win, wmin,
-                                                        gain)
+                                                        gain, window_labels=lab)
                 return full, ls
 
             target_stats = {}
@@ -197,6 +198,8 @@ class TSPSampler:
             self._pictures = (sp, strata, h)
             stats = dict(strata.stats, n_superpixels=int(sp.ids.size), births=sp.births,
                          deaths=sp.deaths, **reseed, **target_stats)
+            if win > 0:  # the share of the window the directions took (window_flow_gain)
+                stats["window_gain"] = gain
             res = FrameLights(lights, labels, stats, timings)
         self._last, self._last_params = res, params
         if self._last_frame is not None and self._last_frame.shape == frame.shape \
@@ -243,12 +246,37 @@ def _same_frame(a: np.ndarray, b: np.ndarray) -> bool:
     return bool(np.array_equal(a.ravel()[::61], b.ravel()[::61]) and np.array_equal(a, b))
 
 
+def window_in_pixels(params: StrataParams, rows: int) -> tuple[int, float]:
+    """``direction_window`` and ``direction_window_min`` (in pixels of a map of
+    :data:`~mi_tspenv.tsp.strata.WINDOW_ROWS` rows) in pixels of a map of ``rows`` rows, the
+    working resolution: the radius ``round(r rows / WINDOW_ROWS)`` (0: no window) and the least
+    stratum ``direction_window_min (2r + 1)^2 (rows / WINDOW_ROWS)^2`` pixels, the arguments of
+    :func:`~mi_tspenv.lights.subpixel_directions`. At ``WINDOW_ROWS`` rows they are
+    ``r`` and ``direction_window_min (2r + 1)^2``."""
+    scale = rows / WINDOW_ROWS
+    radius = int(round(params.direction_window * scale))
+    least = params.direction_window_min * (2 * params.direction_window + 1) ** 2 * scale ** 2
+    return radius, least
+
+
 def window_flow_gain(flow: np.ndarray | None, scale: float) -> float:
     """The share of :func:`~mi_tspenv.lights.subpixel_directions`' window a frame's directions
     take (``StrataParams.direction_window_flow``): 0 while the median length of the flow the
     superpixels were carried with is at most ``scale`` pixels (and with no flow: the first
-    frame, a reseed), rising linearly to 1 at ``2 scale``."""
+    frame, a reseed), rising linearly to 1 at ``2 scale``.
+
+    The median is computed only on the ramp: when more than half of the vectors are shorter
+    than ``scale`` by a margin (``1e-5`` relative, far above the rounding of their squared
+    lengths and of ``numpy.hypot``), so are the two middle lengths and their mean, and the gain
+    is 0; when more than half are longer than ``2 scale`` by that margin, it is 1."""
     if flow is None:
         return 0.0
-    length = float(np.median(np.hypot(flow[..., 0], flow[..., 1])))
+    fx, fy = flow[..., 0], flow[..., 1]
+    square = fx * fx + fy * fy
+    half = fx.size // 2
+    if np.count_nonzero(square <= (scale * (1.0 - 1e-5)) ** 2) > half:
+        return 0.0
+    if np.count_nonzero(square >= (2.0 * scale * (1.0 + 1e-5)) ** 2) > half:
+        return 1.0
+    length = float(np.median(np.hypot(fx, fy)))
     return min(max(length / scale - 1.0, 0.0), 1.0)

@@ -55,6 +55,12 @@ import numpy as np
 from ..sphere import label_adjacency, pixel_directions, unique_inverse
 from .superpixels import enforce_connectivity
 
+#: The map height (rows) whose pixels are the unit of ``StrataParams.direction_window``,
+#: ``direction_window_min`` and ``direction_window_flow``: 180 / 64 = 2.8125 degrees, a pixel
+#: of the 128x64 maps the coherence study chose them on; at any other working resolution
+#: :mod:`~mi_tspenv.tsp.sampler` converts them, so the window covers the same angle there.
+WINDOW_ROWS = 64
+
 
 @dataclass
 class StrataParams:
@@ -175,7 +181,11 @@ class StrataParams:
     direction_window
         With ``subpixel_directions``: each pixel weighs the light's mean direction by the
         share of its ``(2r + 1)^2`` window in its own stratum
-        (:func:`~mi_tspenv.lights.subpixel_directions`); 0 (default): off. Measured not to help
+        (:func:`~mi_tspenv.lights.subpixel_directions`); 0 (default): off. ``r`` is in pixels
+        of a :data:`WINDOW_ROWS`-row map (2.8125 degrees), so the window covers the same angle
+        at every resolution: ``round(r rows / 64)`` pixels of the working resolution, where the
+        window is counted (:func:`~mi_tspenv.tsp.sampler.window_in_pixels`; above ``work_rows``
+        an input pixel takes the window of the working pixel it lies in). Measured not to help
         (``room`` E(t) 0.00536 -> 0.00530, ``museum`` 2 deg 0.00271 -> 0.00273). Coherence
         probe (the study's four-tap blend of tsp's lights against one light per pixel, 128x64,
         24 frames), E(t) off -> 2: ``hall.hdr`` 2 deg 0.002600 -> 0.002528 (E(t)/mean 0.006848
@@ -190,16 +200,19 @@ class StrataParams:
         or how peaked they are (gating by either moves the gain and the loss together).
     direction_window_min
         With ``direction_window``: a stratum of fewer than ``direction_window_min (2r + 1)^2``
-        pixels keeps the plain mean direction; 0 (default): every stratum takes the window.
+        pixels (of a :data:`WINDOW_ROWS`-row map: that times ``(rows / 64)^2`` working pixels)
+        keeps the plain mean direction; 0 (default): every stratum takes the window.
         Probe at 1 (r = 2): ``hall`` 2 deg E(t) 0.002551 (E(t)/mean 0.006734), ``museum`` 2 deg
         0.001050 (= off), ``sun`` 0.000689, ``museum`` 0.5 deg 0.000447 (still +4.7 %).
     direction_window_flow
         With ``direction_window``: the window's factor is scaled by
         :func:`~mi_tspenv.tsp.sampler.window_flow_gain` of the flow the superpixels were carried
-        with: none while the frame's median flow is at most this many pixels, all of it from
-        twice that; 0 (default): always all of it. At 0.2 with ``direction_window_min`` 1 the
-        window acts on the fast turntables only (median flow 0.44-1.0 px a frame at 2 deg,
-        0.15-0.20 at 0.5 deg, below 0.19 on ``flame``, ``sun``): probe E(t) (E(t)/mean)
+        with: none while the frame's median flow is at most this many pixels of a
+        :data:`WINDOW_ROWS`-row map a frame (``rows / 64`` times as many working pixels), all
+        of it from twice that; 0 (default): always all of it. At 0.2 with
+        ``direction_window_min`` 1 the window acts on the fast turntables only (median flow
+        at 128x64 0.44-1.0 px a frame at 2 deg, 0.15-0.20 at 0.5 deg, below 0.19 on
+        ``flame``, ``sun``): probe E(t) (E(t)/mean)
         ``hall`` 2 deg 0.002563 (0.006761), ``museum`` 2 deg 0.001053, the slow cases as off.
         Rendered coherence study, all nine cases (``python scripts/coherence_study.py --data
         ../shared/data --tsp-params direction_window=2,direction_window_min=1,
