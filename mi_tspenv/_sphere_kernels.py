@@ -91,11 +91,12 @@ def sphere_components(lab: np.ndarray) -> tuple[np.ndarray, int]:
 
 
 @njit(cache=True)
-def label_pair_keys(lab: np.ndarray, n: int) -> np.ndarray:
-    """Keys ``lo * n + hi`` of the pairs of different labels that touch on the sphere, sorted
-    and unique (neighbours as in :func:`sphere_components`; labels ``0 .. n-1``): one pass over
-    the pixels, each with its east (the seam included) and south neighbour, then the pixels
-    across the poles."""
+def label_pairs(lab: np.ndarray, n: int) -> np.ndarray:
+    """``(K, 2)`` pairs ``(lo, hi)``, ``lo < hi``, of the different labels that touch on the
+    sphere, sorted and unique (neighbours as in :func:`sphere_components`; labels
+    ``0 .. n-1``): their keys ``lo * n + hi`` from one pass over the pixels, each with its
+    east (the seam included) and south neighbour, then the pixels across the poles; sorted,
+    then split into the two labels."""
     h, w = lab.shape
     flat = lab.ravel()
     half = w // 2
@@ -142,14 +143,53 @@ def label_pair_keys(lab: np.ndarray, n: int) -> np.ndarray:
                         seen[key] = True
                     keys[m] = key
                     m += 1
-    return np.unique(keys[:m])
+    key = np.unique(keys[:m]) if not dense else _sorted_distinct(keys[:m], n)
+    pairs = np.empty((key.size, 2), np.int64)
+    for i in range(key.size):
+        pairs[i, 0] = key[i] // n
+        pairs[i, 1] = key[i] % n
+    return pairs
 
 
 @njit(cache=True)
-def dense_unique_inverse(values: np.ndarray, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray]:
-    """``numpy.unique(values, return_inverse=True)`` of integers in ``[lo, hi]``, through a
-    table of that range."""
-    span = hi - lo + 1
+def _sorted_distinct(keys: np.ndarray, n: int) -> np.ndarray:
+    """``numpy.sort`` of distinct keys ``lo * n + hi`` (``0 <= lo, hi < n``): a counting sort
+    on ``lo``, then an insertion sort among the few keys of each ``lo`` (a label's
+    neighbours), in O(keys + n) instead of a sort's O(keys log keys)."""
+    start = np.zeros(n + 1, np.int64)
+    for key in keys:
+        start[key // n + 1] += 1
+    for x in range(n):
+        start[x + 1] += start[x]
+    fill = start[:n].copy()
+    out = np.empty(keys.size, np.int64)
+    for key in keys:
+        x = key // n
+        q = fill[x]
+        fill[x] = q + 1
+        while q > start[x] and out[q - 1] > key:
+            out[q] = out[q - 1]
+            q -= 1
+        out[q] = key
+    return out
+
+
+@njit(cache=True)
+def dense_unique_inverse(values: np.ndarray, max_span: int
+                         ) -> tuple[bool, np.ndarray, np.ndarray]:
+    """``numpy.unique(values, return_inverse=True)`` of non-empty integers, through a table of
+    their range ``[lo, hi]`` (found in a first pass), as ``(True, unique, inverse)``; when
+    ``hi - lo`` exceeds ``max_span``, ``(False, ...)`` with empty arrays instead."""
+    lo = hi = values[0]
+    for v in values:
+        if v < lo:
+            lo = v
+        elif v > hi:
+            hi = v
+    d = hi - lo  # negative where it overflowed
+    if d < 0 or d > max_span:
+        return False, values[:0].copy(), np.empty(0, np.int64)
+    span = d + 1
     index = np.full(span, -1, np.int64)
     for v in values:
         index[v - lo] = 0
@@ -165,4 +205,4 @@ def dense_unique_inverse(values: np.ndarray, lo: int, hi: int) -> tuple[np.ndarr
     inverse = np.empty(values.size, np.int64)
     for i in range(values.size):
         inverse[i] = index[values[i] - lo]
-    return uniq, inverse
+    return True, uniq, inverse

@@ -187,12 +187,10 @@ def label_adjacency(labels: np.ndarray) -> np.ndarray:
     other through the pole, and so do those of the bottom row; we connect each polar pixel to the
     one half a turn away, which is its true neighbour across the pole.
     """
-    from ._sphere_kernels import label_pair_keys
+    from ._sphere_kernels import label_pairs
 
     lab = np.ascontiguousarray(labels, dtype=np.int64)
-    n = int(lab.max()) + 1 if lab.size else 0
-    key = label_pair_keys(lab, n)
-    return np.stack([key // n, key % n], axis=1)
+    return label_pairs(lab, int(lab.max()) + 1 if lab.size else 0)
 
 
 @lru_cache(maxsize=8)
@@ -252,10 +250,10 @@ def unique_inverse(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     values = np.asarray(values).ravel()
     if values.size == 0:
         return np.unique(values, return_inverse=True)
-    lo, hi = int(values.min()), int(values.max())
-    if hi - lo > 4 * values.size + 4096:
-        uniq, inv = np.unique(values, return_inverse=True)
-        return uniq, inv.astype(np.int64)
     from ._sphere_kernels import dense_unique_inverse
 
-    return dense_unique_inverse(values, lo, hi)
+    dense, uniq, inv = dense_unique_inverse(values, 4 * values.size + 4096)
+    if dense:
+        return uniq, inv
+    uniq, inv = np.unique(values, return_inverse=True)
+    return uniq, inv.astype(np.int64)

@@ -358,7 +358,9 @@ def test_per_label_sums_selections_and_groups():
 
 def test_unique_inverse_equals_numpy_unique():
     rng = np.random.default_rng(12)
-    for values in (rng.integers(5, 900, 4000), rng.integers(0, 10**12, 300), np.array([3])):
+    top = np.iinfo(np.int64)  # a range whose span overflows int64: the sorting path
+    for values in (rng.integers(5, 900, 4000), rng.integers(0, 10**12, 300), np.array([3]),
+                   np.array([top.max, 0, top.min, 0])):
         u, inv = unique_inverse(values)
         ru, rinv = np.unique(values, return_inverse=True)
         np.testing.assert_array_equal(u, ru)
@@ -593,10 +595,10 @@ def test_zero_still_equals_numpy_where():
     np.testing.assert_array_equal(carry.view(np.uint32), ref.view(np.uint32))
 
 
-def test_median_of_two_equals_numpy_median():
-    # the tone map's reference level: numpy.median of two frames' luminances, bit for bit,
-    # through the sampled candidates and through the fallback (a sample that misleads: every
-    # sampled value far above the others)
+def test_median_and_max_equal_numpy():
+    # the tone map's reference level: numpy.median of two frames' luminances, bit for bit, and
+    # their largest, through the sampled candidates and through the fallback (a sample that
+    # misleads: every sampled value far above the others)
     rng = np.random.default_rng(21)
     cases = [(np.array([3.0]), np.array([1.0])), (np.array([2.0]), np.array([5.0, 1.0])),
              (np.zeros(7), np.ones(6))]
@@ -608,7 +610,8 @@ def test_median_of_two_equals_numpy_median():
     x[:: 40009 // 2048] = 1e6  # the values sampled (every 19th of the 40009) all outliers
     cases.append((x, rng.random(9)))
     for a, b in cases:
-        assert fk.median_of_two(a, b) == np.median(np.concatenate([a, b]))
+        both = np.concatenate([a, b])
+        assert fk.median_and_max(a, b) == (np.median(both), both.max())
 
 
 def ref_window_share(lab: np.ndarray, radius: int) -> np.ndarray:

@@ -328,6 +328,22 @@ def test_flow_follows_content_across_the_seam():
     assert (warped[bright] == expect[bright]).mean() > 0.8
 
 
+def test_the_kept_dis_instance_gives_a_new_instances_flow():
+    # backward_flow keeps one DIS instance per thread and size (flow._dis): its flow must be
+    # that of a new instance, bit for bit, whatever it computed before
+    from mi_tspenv.tsp import flow as fl
+
+    frames = [lights_frame(t) for t in range(4)]
+    pairs = [(frames[0], frames[1]), (frames[3], frames[1]), (frames[2], frames[3]),
+             (frames[0], frames[1])]
+    kept = [backward_flow(a, b) for a, b in pairs]
+    assert fl._dis("medium", H, fl.FLOW_ROWS) is fl._dis("medium", H, fl.FLOW_ROWS)
+    for (a, b), flow in zip(pairs, kept, strict=True):
+        fl._DIS_INSTANCES.__dict__.clear()  # a new instance for this pair alone
+        assert np.array_equal(backward_flow(a, b), flow)
+    assert np.abs(kept[0]).max() > 0.5  # the lights moved: a flow, not zeros
+
+
 def test_superpixels_are_connected_and_persist():
     sp = TemporalSuperpixels()
     a = sp.step(lights_frame(0))

@@ -169,11 +169,12 @@ def _middle(a: np.ndarray, k: int, even: bool) -> float:
 
 
 @njit(cache=True)
-def median_of_two(x: np.ndarray, y: np.ndarray) -> float:
+def median_and_max(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     """``numpy.median(numpy.concatenate([x, y]))`` of two non-empty 1-D float64 arrays of
-    finite values, bit for bit: the middle values are found among those between two values
-    of a regular sample (about 2,000 values) around the middle rank, counted in one pass, and
-    among all values when the sample put them outside."""
+    finite values, bit for bit, and their largest value: the middle values are found among
+    those between two values of a regular sample (about 2,000 values) around the middle rank,
+    counted in one pass (which also finds the largest), and among all values when the sample
+    put them outside."""
     n = x.size + y.size
     k = n // 2
     even = n % 2 == 0
@@ -194,16 +195,19 @@ def median_of_two(x: np.ndarray, y: np.ndarray) -> float:
     below = 0
     cand = np.empty(n + 1)
     c = 0
+    top = x[0]
     for v in x:  # without branches: the comparisons are coin flips near the middle
         below += v < p_lo
         cand[c] = v
         c += (v >= p_lo) & (v <= p_hi)
+        top = max(top, v)
     for v in y:
         below += v < p_lo
         cand[c] = v
         c += (v >= p_lo) & (v <= p_hi)
+        top = max(top, v)
     if below <= k - (1 if even else 0) and k < below + c:  # both middle values in cand
-        return _middle(cand[:c], k - below, even)
+        return _middle(cand[:c], k - below, even), top
     cand[: x.size] = x
     cand[x.size : n] = y
-    return _middle(cand[:n], k, even)
+    return _middle(cand[:n], k, even), top

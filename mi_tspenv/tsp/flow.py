@@ -7,6 +7,8 @@ is computed and the padding is cropped afterwards: content crossing u = 0 is fol
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from ..sphere import luminance, row_solid_angles
@@ -52,19 +54,37 @@ def tone_map_pair(prev: np.ndarray, cur: np.ndarray,
     itself did not change. ``luminances``: the frames' ``(H, W)`` luminance, when already
     computed.
     """
-    from ._flow_kernels import median_of_two, scale_to_u8
+    from ._flow_kernels import median_and_max, scale_to_u8
 
     lp, lc = luminances if luminances is not None else (luminance(prev), luminance(cur))
-    # numpy.median of both frames' luminances, bit for bit
-    ref = max(float(median_of_two(lp.ravel(), lc.ravel())), 1e-8)
-    top = float(log_level(np.array([max(float(lp.max()), float(lc.max()))]), ref)[0])
+    # numpy.median of both frames' luminances, bit for bit, and their largest
+    median, largest = median_and_max(lp.ravel(), lc.ravel())
+    ref = max(float(median), 1e-8)
+    top = float(log_level(np.array([largest]), ref)[0])
     scale = 255.0 / max(top, 1e-6)
     return scale_to_u8(log_level(lp, ref), scale), scale_to_u8(log_level(lc, ref), scale)
 
 
+#: This thread's DIS instances, by (preset, height, flow_rows): see :func:`_dis`.
+_DIS_INSTANCES = threading.local()
+
+
 def _dis(preset: str, height: int, flow_rows: int | None):
     """A DIS instance of the preset, its finest level coarsened to about ``flow_rows`` rows
-    of an image ``height`` rows high (never finer than the preset's own)."""
+    of an image ``height`` rows high (never finer than the preset's own).
+
+    Made once per thread and kept: a DIS instance holds no state from one ``calc`` to the next
+    (without an initial flow, as here), so a kept one gives the flow a new one would, bit for
+    bit, without the new instance and its buffers on every frame (``tests/test_tsp.py``)."""
+    key = (preset, height, flow_rows)
+    kept = vars(_DIS_INSTANCES)
+    if key not in kept:
+        kept[key] = _new_dis(preset, height, flow_rows)
+    return kept[key]
+
+
+def _new_dis(preset: str, height: int, flow_rows: int | None):
+    """A new DIS instance (see :func:`_dis`)."""
     import cv2
 
     presets = {
