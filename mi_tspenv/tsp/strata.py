@@ -49,6 +49,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from functools import cached_property
+from itertools import chain
 
 import numpy as np
 
@@ -296,7 +297,10 @@ class StrataState:
 
 def _table(keys: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``keys`` increasing, each once, and the values of their last occurrences: the lookup
-    table of ``dict(zip(keys, values))`` (for :func:`_look_up`)."""
+    table of ``dict(zip(keys, values))`` (for :func:`_look_up`); ``keys`` and ``values``
+    themselves when the keys already increase (the superpixels' labels always do)."""
+    if keys.size < 2 or bool((keys[1:] > keys[:-1]).all()):
+        return keys, values
     order = np.argsort(keys, kind="stable")
     k = keys[order]
     last = np.ones(k.size, bool)
@@ -820,12 +824,13 @@ def build_strata(
     spl = sp_labels.ravel().astype(np.int64)
     k = sp_ids.size
     lum_pix = frame_lum * sa_pix
-    mean_lum = max(float(lum_pix.sum() / sa_pix.sum()), 1e-300)
+    lum_sum = lum_pix.sum()
+    mean_lum = max(float(lum_sum / sa_pix.sum()), 1e-300)
     dirs = pixel_directions(h).reshape(-1, 3)
     # the superpixels' centroids and (for the regions) sums, in one pass
     centroids, sp_lum, sp_sa, sp_npix = superpixel_sums(spl, lum_pix, sa_pix, dirs, k)
 
-    total = float(lum_pix.sum())
+    total = float(lum_sum)
     gamma_prev = previous_mean(state, total, params)
     reg = _Regions(spl, lum_pix, sa_pix, np.arange(k), params, mean_lum,
                    (sp_lum, sp_sa, sp_npix))  # spl is its own
@@ -1041,33 +1046,36 @@ def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.nda
     from ._strata_kernels import part_map, weighted_label_sums
 
     n = live.size
-    state = StrataState(gamma_a=gamma_a)
-    state.centroid_labels, state.centroids = _table(sp_ids, centroids)
     merged, split = reg.merged[live], reg.split[live]
     sp_of = sp_ids[reg.sp[live]]  # persistent superpixel of each (not merged) stratum
     sp_list = sp_of.tolist()
     groups = np.flatnonzero(merged)
     members = [reg.members[r] for r in live[groups].tolist()]
-    state.group_ids = ids[groups]
-    state.group_bounds = np.zeros(groups.size + 1, np.int64)
-    np.cumsum([len(m) for m in members], out=state.group_bounds[1:])
-    state.group_labels = sp_ids[[s for m in members for s in m]]  # group after group
+    group_bounds = np.zeros(groups.size + 1, np.int64)
+    np.cumsum(np.fromiter(map(len, members), np.int64, len(members)), out=group_bounds[1:])
+    single = ~merged & ~split
+    single_labels, single_ids = _table(sp_of[single], ids[single])
+    centroid_labels, centroid_dirs = _table(sp_ids, centroids)
+    state = StrataState(
+        gamma_a=gamma_a, group_ids=ids[groups], group_bounds=group_bounds,
+        group_labels=sp_ids[np.fromiter(chain.from_iterable(members), np.int64,
+                                        int(group_bounds[-1]))],  # group after group
+        single_labels=single_labels, single_ids=single_ids, centroid_labels=centroid_labels,
+        centroids=centroid_dirs)
     parts: dict[int, list[int]] = {}
     for i in np.flatnonzero(split & ~merged).tolist():
         parts.setdefault(sp_list[i], []).append(i)
     if reg.p.stable_recut and reg.p.track_splits:
         state.part_map = part_map(labels, split, ids)
-    single = ~merged & ~split
-    state.single_labels, state.single_ids = _table(sp_of[single], ids[single])
     # each part's generator (the last cut's of a region cut again), else its centroid
     regions, gens = np.empty(0, np.int64), np.empty((0, 3))
     if reg.p.steady_generators and reg.gen:
         regions = np.concatenate([r for r, _ in reg.gen])
         gens = np.concatenate([g for _, g in reg.gen])
-        last = regions.size - 1 - np.unique(regions[::-1], return_index=True)[1]
+        regions, gens = _table(regions, gens)  # each region's last cut
         at = np.full(reg.sp.size, -1, np.int64)
         at[live] = np.arange(n)
-        regions, gens = at[regions[last]], gens[last]
+        regions = at[regions]
         gens = gens[regions >= 0]
         regions = regions[regions >= 0]
     no_gen = split & ~merged
