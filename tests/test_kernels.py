@@ -1056,3 +1056,20 @@ def test_superpixel_sums_equal_the_two_kernels_and_numpy_norm():
         assert got.dtype == want.dtype
         np.testing.assert_array_equal(got, want)
     assert count[17] == 0 and count[61] == 0
+
+
+def test_mean_and_std_without_numpys_python_equal_numpys():
+    # superpixels._mean and strata._mean_std repeat numpy's own steps: bit for bit its mean
+    # (float32 and float64, 1-D and 2-D) and its mean and std
+    from mi_tspenv.tsp.strata import _mean_std
+    from mi_tspenv.tsp.superpixels import _mean
+
+    rng = np.random.default_rng(5)
+    for _ in range(400):
+        n = int(rng.integers(2, 3000))
+        x = rng.random(n) * 10.0 ** rng.uniform(-6, 6)
+        for v in (x, x.astype(np.float32), x[: n - n % 2].reshape(-1, 2)):
+            got, ref = _mean(v), v.mean()
+            assert got.dtype == ref.dtype and got.tobytes() == ref.tobytes()
+        mean, std = _mean_std(x)
+        assert mean.tobytes() == x.mean().tobytes() and std.tobytes() == x.std().tobytes()

@@ -923,11 +923,11 @@ def build_strata(
     live, labels = unique_inverse(reg.rl)
     ids = _unique_ids(reg.pid[live], reg.sa[live], new_id)
     g = reg.gamma(reg.lum[live], reg.sa[live])
-    g_mean = g.mean() if g.size else 0.0
+    g_mean, g_std = _mean_std(g) if g.size else (0.0, 0.0)
     stats.update(
         n_strata=int(live.size),
         gamma_a=float(g_mean),
-        gamma_cv=float(g.std() / g_mean) if g.size and g_mean > 0 else 0.0,
+        gamma_cv=float(g_std / g_mean) if g.size and g_mean > 0 else 0.0,
     )
     strata = Strata(
         labels=labels.reshape(h, w).astype(np.int32),
@@ -974,6 +974,16 @@ def _map_parts(reg: _Regions, gamma_prev: float, height: int, seeds_of,
     if cuts:
         finish_splits(reg, height, split_regions(reg, cuts, dirs, carried, keep))
     return len(cuts)
+
+
+def _mean_std(g: np.ndarray) -> tuple[np.float64, np.float64]:
+    """``g.mean()`` and ``g.std()`` of a non-empty float64 array, bit for bit: numpy's own
+    steps (``numpy._core._methods._mean`` and ``_var``: the pairwise sum divided by the count
+    as ``intp``, the squared deviations from that mean summed and divided, the root) without
+    the Python around them."""
+    n = np.intp(g.size)
+    mean = np.float64(np.add.reduce(g) / n)
+    return mean, np.sqrt(np.float64(np.add.reduce(np.square(g - mean)) / n))
 
 
 def _unique_ids(pid: np.ndarray, sa: np.ndarray, new_id) -> np.ndarray:

@@ -274,6 +274,15 @@ def fibonacci_directions(n: int) -> np.ndarray:
     return np.stack([r * np.sin(phi), y, -r * np.cos(phi)], axis=1)
 
 
+def _mean(values: np.ndarray) -> np.floating:
+    """``values.mean()`` of a non-empty float32 or float64 array (all its axes), bit for bit:
+    numpy's own steps (``numpy._core._methods._mean``), the pairwise ``add.reduce`` and the
+    division by the count as ``intp``, cast back to the sum's type, without the Python
+    around them (several microseconds a call)."""
+    total = np.add.reduce(values, axis=None)
+    return total.dtype.type(total / np.intp(values.size))
+
+
 def colour_features(frame: np.ndarray, mean_lum: float | None = None) -> np.ndarray:
     """Per-pixel colour features ``log(1 + rgb / mean luminance)``, ``(P, 3)`` float32
     (:func:`~.flow.log_level`).
@@ -432,7 +441,7 @@ class TemporalSuperpixels:
                     contrast = float(self.params.hysteresis_contrast)
         t1 = time.perf_counter()
         ids, lab = unique_inverse(ids_map)
-        mean_lum = float(lum.mean())
+        mean_lum = float(_mean(lum))
         self._refine(lab, colour_features(frame, mean_lum), h, n_iter, hysteresis, contrast)
         enforce_connectivity(lab, h)
         q = log_level(lum.ravel(), max(mean_lum, 1e-12))
@@ -604,14 +613,15 @@ class TemporalSuperpixels:
         for s in todo.tolist():
             pix = cut[order[bounds[s] : bounds[s + 1]]]
             if mixed[s]:
-                bright = q[pix] > 0.5 * (q_max[s] + q_min[s])
+                qp = q[pix]
+                bright = qp > 0.5 * (q_max[s] + q_min[s])
                 # the part that looks like the superpixel did on the last frame keeps its label
                 before = self._last_q_mean(int(ids[s]))
                 if before is None:
                     keep_bright = bright.sum() * 2 > bright.size
                 else:
-                    keep_bright = (abs(q[pix][bright].mean() - before)
-                                   < abs(q[pix][~bright].mean() - before))
+                    keep_bright = (abs(_mean(qp[bright]) - before)
+                                   < abs(_mean(qp[~bright]) - before))
                 born = pix[~bright] if keep_bright else pix[bright]
             else:
                 a = pix[np.argmin(x[pix] @ x[pix].mean(axis=0))]
