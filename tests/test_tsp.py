@@ -344,6 +344,30 @@ def test_the_kept_dis_instance_gives_a_new_instances_flow():
     assert np.abs(kept[0]).max() > 0.5  # the lights moved: a flow, not zeros
 
 
+def test_the_flow_on_one_thread_is_the_flow_on_several():
+    # backward_flow runs DIS with OpenCV's thread count at 1 (flow._serial_calc): the flow
+    # must be the one several threads compute, and the caller's thread count is left as it was
+    import cv2
+
+    from mi_tspenv.tsp import flow as fl
+
+    frames = [lights_frame(t) for t in range(3)]
+    threads = cv2.getNumThreads()
+    try:
+        cv2.setNumThreads(3)
+        for a, b in ((frames[0], frames[1]), (frames[2], frames[1])):
+            flow = backward_flow(a, b)
+            assert cv2.getNumThreads() == 3
+            gp, gc = fl.tone_map_pair(a, b)
+            pad = max(gc.shape[1] // 8, 4)
+            wrap = [np.ascontiguousarray(np.concatenate([g[:, -pad:], g, g[:, :pad]], axis=1))
+                    for g in (gc, gp)]
+            several = fl._new_dis("medium", H, fl.FLOW_ROWS).calc(*wrap, None)
+            assert np.array_equal(flow, several[:, pad:-pad])
+    finally:
+        cv2.setNumThreads(threads)
+
+
 def test_superpixels_are_connected_and_persist():
     sp = TemporalSuperpixels()
     a = sp.step(lights_frame(0))

@@ -100,6 +100,24 @@ def _new_dis(preset: str, height: int, flow_rows: int | None):
     return dis
 
 
+def _serial_calc(dis, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``dis.calc(a, b, None)`` on this thread alone: OpenCV's thread count is 1 during the
+    call and restored after it. DIS's stripes do not depend on the thread count (the same flow
+    on 1, 2 or 3 threads); OpenCV's workers, like numba's OpenMP ones
+    (``docs/architecture.md``), spin after each parallel region, which on the shared 2-core
+    machine cost more than they gave (flame's DIS at 256x128: 2.7 ms CPU and 2.1 ms wall on
+    2 threads, 1.7 and 1.7 on 1, at load 4.5). Threads calling this at once may leave the
+    count at 1 (each restores what it found): no result depends on it."""
+    import cv2
+
+    threads = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        return dis.calc(a, b, None)
+    finally:
+        cv2.setNumThreads(threads)
+
+
 def backward_flow(prev: np.ndarray, cur: np.ndarray, preset: str = "medium",
                   tone_mapped: tuple[np.ndarray, np.ndarray] | None = None,
                   flow_rows: int | None = FLOW_ROWS) -> np.ndarray:
@@ -138,7 +156,7 @@ def backward_flow(prev: np.ndarray, cur: np.ndarray, preset: str = "medium",
     pad = max(w // 8, 4)
     def wrap(img: np.ndarray) -> np.ndarray:
         return np.ascontiguousarray(np.concatenate([img[:, -pad:], img, img[:, :pad]], axis=1))
-    flow = _dis(preset, gc.shape[0], flow_rows).calc(wrap(gc), wrap(gp), None)
+    flow = _serial_calc(_dis(preset, gc.shape[0], flow_rows), wrap(gc), wrap(gp))
     flow = flow[:, pad : pad + w]
     if up > 1:
         flow = flow.reshape(h0, up, w // up, up, 2).mean(axis=(1, 3)) / up
