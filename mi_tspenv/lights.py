@@ -7,6 +7,7 @@ everything downstream -- the emitter, the integrator, the metrics -- treats all 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cache
 
 import numpy as np
 
@@ -22,6 +23,15 @@ from .sphere import (
 #: its one direction; ``texel``, from one of the four pixel centres around it, with the extent of
 #: one texel (:func:`~mi_tspenv.sphere.texel_taps`, :mod:`mi_tspenv.render.integrator`).
 LIGHT_EXTENTS = ("point", "texel")
+
+
+@cache
+def _kernels():
+    """:mod:`._light_kernels`, imported on the first call (numba loads lazily) and kept: an import
+    statement in each function that uses a kernel cost 2-4 us a call, tens of calls a frame."""
+    from . import _light_kernels
+
+    return _light_kernels
 
 
 def check_light_extent(value: str, prefix: str = "") -> str:
@@ -174,7 +184,7 @@ def lights_from_labels(frame: np.ndarray, labels: np.ndarray, ids: np.ndarray,
         of label ``i`` closest to the stratum's luminance-weighted mean direction (its
         solid-angle-weighted mean when the stratum is black), so it lies inside the stratum.
     """
-    from ._light_kernels import light_sums
+    light_sums = _kernels().light_sums
 
     h = labels.shape[0]
     n = int(np.asarray(ids).size)
@@ -332,7 +342,7 @@ def representative_directions(
     ndarray
         ``(n, 3)`` unit directions, each the centre of a pixel of its stratum.
     """
-    from ._light_kernels import representative_pixels
+    representative_pixels = _kernels().representative_pixels
 
     best = representative_pixels(dirs, lab, weight, sa, n)
     out = np.zeros((n, 3))

@@ -8,12 +8,21 @@ Row 0 is the top (+y). Longitude wraps: column ``W - 1`` is a neighbour of colum
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache, lru_cache
 
 import numpy as np
 
 #: Rec. 709 / sRGB luminance weights (linear RGB), the ones Mitsuba uses.
 LUMINANCE = np.array([0.212671, 0.715160, 0.072169])
+
+
+@cache
+def _kernels():
+    """:mod:`._sphere_kernels`, imported on the first call (numba loads lazily) and kept: an import
+    statement in each function that uses a kernel cost 2-4 us a call, tens of calls a frame."""
+    from . import _sphere_kernels
+
+    return _sphere_kernels
 
 
 def luminance(rgb: np.ndarray) -> np.ndarray:
@@ -187,7 +196,7 @@ def label_adjacency(labels: np.ndarray) -> np.ndarray:
     other through the pole, and so do those of the bottom row; we connect each polar pixel to the
     one half a turn away, which is its true neighbour across the pole.
     """
-    from ._sphere_kernels import label_pairs
+    label_pairs = _kernels().label_pairs
 
     lab = np.ascontiguousarray(labels, dtype=np.int64)
     return label_pairs(lab, int(lab.max()) + 1 if lab.size else 0)
@@ -230,7 +239,7 @@ def connected_components(labels: np.ndarray) -> tuple[np.ndarray, int]:
     n : int
         Number of components.
     """
-    from ._sphere_kernels import sphere_components
+    sphere_components = _kernels().sphere_components
 
     comp, n = sphere_components(np.ascontiguousarray(labels, dtype=np.int64))
     return comp, int(n)
@@ -250,7 +259,7 @@ def unique_inverse(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     values = np.asarray(values).ravel()
     if values.size == 0:
         return np.unique(values, return_inverse=True)
-    from ._sphere_kernels import dense_unique_inverse
+    dense_unique_inverse = _kernels().dense_unique_inverse
 
     dense, uniq, inv = dense_unique_inverse(values, 4 * values.size + 4096)
     if dense:

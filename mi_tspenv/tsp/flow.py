@@ -8,6 +8,7 @@ is computed and the padding is cropped afterwards: content crossing u = 0 is fol
 from __future__ import annotations
 
 import threading
+from functools import cache
 
 import numpy as np
 
@@ -24,6 +25,15 @@ FLOW_ROWS = 32
 RESIDUAL_LEVELS = 32
 
 
+@cache
+def _kernels():
+    """:mod:`._flow_kernels`, imported on the first call (numba loads lazily) and kept: an import
+    statement in each function that uses a kernel cost 2-4 us a call, tens of calls a frame."""
+    from . import _flow_kernels
+
+    return _flow_kernels
+
+
 def log_level(values: np.ndarray, ref: float) -> np.ndarray:
     """``log(1 + values / ref)`` in float32, with numpy's vectorised float32 ``log``.
 
@@ -37,7 +47,7 @@ def log_level(values: np.ndarray, ref: float) -> np.ndarray:
     255 levels (:func:`tone_map_pair`; 0-7 of 458,752 levels differ on those frames), the
     SLIC distance, the birth and death contrasts (:mod:`.superpixels`).
     """
-    from ._flow_kernels import log_argument
+    log_argument = _kernels().log_argument
 
     # a ratio beyond float32's range (only where ref is tiny next to values near float32's
     # largest) would be inf: log(1 + 3e38) = 88.6 instead of float64's log1p
@@ -54,7 +64,9 @@ def tone_map_pair(prev: np.ndarray, cur: np.ndarray,
     itself did not change. ``luminances``: the frames' ``(H, W)`` luminance, when already
     computed.
     """
-    from ._flow_kernels import median_and_max, scale_to_u8
+    kernels = _kernels()
+    median_and_max = kernels.median_and_max
+    scale_to_u8 = kernels.scale_to_u8
 
     lp, lc = luminances if luminances is not None else (luminance(prev), luminance(cur))
     # numpy.median of both frames' luminances, bit for bit, and their largest
@@ -181,7 +193,7 @@ def flow_residual(prev: np.ndarray, cur: np.ndarray, flow: np.ndarray,
         Solid-angle weighted fraction of mismatched pixels, in ``[0, 1]``.
     """
     gp, gc = tone_mapped if tone_mapped is not None else tone_map_pair(prev, cur)
-    from ._flow_kernels import mismatch_rows
+    mismatch_rows = _kernels().mismatch_rows
 
     bad = mismatch_rows(np.ascontiguousarray(gp), np.ascontiguousarray(gc),
                         np.ascontiguousarray(flow), int(levels))
@@ -203,7 +215,7 @@ def flow_checks(flow: np.ndarray, tone_mapped: tuple[np.ndarray, np.ndarray],
     sums of ``|cur - prev|`` and of ``|cur - prev along the flow|`` on the
     :func:`tone_map_pair` images (``SuperpixelParams.flow_gate``; 0 and 0 where there is no
     such vector). Returns ``(residual, length, still, moved)``."""
-    from ._flow_kernels import flow_checks as checks
+    checks = _kernels().flow_checks
 
     gp, gc = tone_mapped
     flow = np.ascontiguousarray(flow)
@@ -216,7 +228,7 @@ def flow_difference(flow: np.ndarray, tone_mapped: tuple[np.ndarray, np.ndarray]
     """``(H, W)`` int64: the current tone-mapped image minus the previous one pulled along the
     backward flow; :func:`flow_residual` counts the pixels where it exceeds ``levels`` in
     magnitude. ``tone_mapped``: :func:`tone_map_pair` of the two frames."""
-    from ._flow_kernels import pulled_difference
+    pulled_difference = _kernels().pulled_difference
 
     gp, gc = tone_mapped
     return pulled_difference(np.ascontiguousarray(gp), np.ascontiguousarray(gc),
@@ -230,6 +242,6 @@ def warp_labels(labels: np.ndarray, flow: np.ndarray) -> np.ndarray:
     came from (nearest). Columns wrap at the seam; a row beyond a pole continues on the other
     side of the pole, half a turn away.
     """
-    from ._flow_kernels import warp_nearest
+    warp_nearest = _kernels().warp_nearest
 
     return warp_nearest(np.ascontiguousarray(labels), np.ascontiguousarray(flow))

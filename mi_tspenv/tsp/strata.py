@@ -48,7 +48,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cache, cached_property
 from itertools import chain
 
 import numpy as np
@@ -61,6 +61,23 @@ from .superpixels import enforce_connectivity
 #: of the 128x64 maps the coherence study chose them on; at any other working resolution
 #: :mod:`~mi_tspenv.tsp.sampler` converts them, so the window covers the same angle there.
 WINDOW_ROWS = 64
+
+
+@cache
+def _kernels():
+    """:mod:`._strata_kernels`, imported on the first call (numba loads lazily) and kept: an import
+    statement in each function that uses a kernel cost 2-4 us a call, tens of calls a frame."""
+    from . import _strata_kernels
+
+    return _strata_kernels
+
+
+@cache
+def _superpixel_kernels():
+    """:mod:`._superpixel_kernels` (its ``region_sums``), as :func:`_kernels`."""
+    from . import _superpixel_kernels
+
+    return _superpixel_kernels
 
 
 @dataclass
@@ -419,7 +436,7 @@ class _Regions:
 
     def recount(self) -> None:
         """Recompute every region's integrated luminance, solid angle and pixel count."""
-        from ._superpixel_kernels import region_sums
+        region_sums = _superpixel_kernels().region_sums
 
         self.lum, self.sa, self.npix = region_sums(self.rl, self.lum_pix, self.sa_pix,
                                                    self.sp.size)
@@ -464,7 +481,7 @@ class _Regions:
         (:func:`~mi_tspenv.tsp._strata_kernels.neighbour_lists`: region ``x``'s are
         ``nbrs[offs[x]:offs[x + 1]]``, increasing); ``pairs``: the
         :func:`~mi_tspenv.sphere.label_adjacency` of the region map, when known."""
-        from ._strata_kernels import neighbour_lists
+        neighbour_lists = _kernels().neighbour_lists
 
         if pairs is None:
             h = int(np.sqrt(self.rl.size / 2))
@@ -519,7 +536,7 @@ class _Regions:
     def apply_redirect(self, redirect: np.ndarray) -> None:
         """Point every pixel at the region it was merged into
         (:func:`~mi_tspenv.tsp._strata_kernels.redirected`)."""
-        from ._strata_kernels import redirected
+        redirected = _kernels().redirected
 
         self.rl = redirected(self.rl, redirect)
 
@@ -537,7 +554,7 @@ def merge_phase(reg: _Regions, threshold: float, min_live: int = 0,
     Eq. 4's minimum, which the order of Python's neighbour sets breaks, the phase is made
     from the start by :func:`_merge_phase_sets`.
     """
-    from ._strata_kernels import merge_regions
+    merge_regions = _kernels().merge_regions
 
     p = reg.p
     arrays = [reg.lum, reg.sa, reg.npix, reg.pid, reg.sp, reg.merged, reg.alive]
@@ -612,7 +629,9 @@ def split_regions(reg: _Regions, cuts: list[tuple], dirs: np.ndarray,
     split test's threshold) or than the fresh cut's most important part. Returns the pixels of
     the regions cut, in index order; connectivity is restored by the caller.
     """
-    from ._strata_kernels import apply_cuts, kcenter_cuts
+    kernels = _kernels()
+    apply_cuts = kernels.apply_cuts
+    kcenter_cuts = kernels.kcenter_cuts
 
     regions = np.array([c[0] for c in cuts], np.int64)
     seeded = [c for c in cuts if c[3] is not None and len(c[3])]
@@ -818,7 +837,7 @@ def build_strata(
     state : StrataState
         For the next frame.
     """
-    from ._strata_kernels import superpixel_sums
+    superpixel_sums = _kernels().superpixel_sums
 
     h, w = sp_labels.shape
     spl = sp_labels.ravel().astype(np.int64)
@@ -844,7 +863,7 @@ def build_strata(
         ``(None, None)`` (:func:`~mi_tspenv.tsp._strata_kernels.rotated`).
 
         Only a whole superpixel is seeded: parts already cut on this frame are cut afresh."""
-        from ._strata_kernels import rotated
+        rotated = _kernels().rotated
 
         out = [(None, None)] * len(rs)
         if not params.track_splits or not rs or tracked.size == 0:
@@ -1011,7 +1030,10 @@ def _map_groups(reg: _Regions, state: StrataState, gamma_prev: float | None,
     when known."""
     if state.group_ids.size == 0:
         return 0
-    from ._strata_kernels import largest_part, map_groups, merge_part
+    kernels = _kernels()
+    largest_part = kernels.largest_part
+    map_groups = kernels.map_groups
+    merge_part = kernels.merge_part
 
     offs, nbrs = reg.neighbours(pairs)
     redirect = np.arange(reg.sp.size)
@@ -1053,7 +1075,9 @@ def _map_groups(reg: _Regions, state: StrataState, gamma_prev: float | None,
 
 def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.ndarray,
                 sp_ids: np.ndarray, centroids: np.ndarray, gamma_a: float) -> StrataState:
-    from ._strata_kernels import part_map, weighted_label_sums
+    kernels = _kernels()
+    part_map = kernels.part_map
+    weighted_label_sums = kernels.weighted_label_sums
 
     n = live.size
     merged, split = reg.merged[live], reg.split[live]

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
@@ -51,6 +52,16 @@ from .flow import (
     tone_map_pair,
     warp_labels,
 )
+
+
+@cache
+def _kernels():
+    """:mod:`._superpixel_kernels`, imported on the first call (numba loads lazily) and kept:
+    an import statement in each function that uses a kernel cost 2-4 us a call, tens of calls
+    a frame."""
+    from . import _superpixel_kernels
+
+    return _superpixel_kernels
 
 
 @dataclass
@@ -302,7 +313,7 @@ def fill_unlabelled(lab: np.ndarray, nb: np.ndarray, group: np.ndarray | None = 
     connected. With ``group``, a pixel only takes labels from neighbours of its own group.
     ``pixels``: the flat indices of every pixel labelled -1, when known (else found).
     """
-    from ._superpixel_kernels import fill_unlabelled as fill
+    fill = _kernels().fill_unlabelled
 
     if pixels is None:
         pixels = np.flatnonzero(lab < 0)
@@ -327,7 +338,9 @@ def enforce_connectivity(lab: np.ndarray, height: int, group: np.ndarray | None 
         must hold every pixel of those labels): the work is then in proportion to them, with
         the same result.
     """
-    from ._superpixel_kernels import drop_stray_pieces, drop_stray_pieces_of
+    kernels = _kernels()
+    drop_stray_pieces = kernels.drop_stray_pieces
+    drop_stray_pieces_of = kernels.drop_stray_pieces_of
 
     w = 2 * height
     sa = flat_solid_angles(height)
@@ -384,7 +397,10 @@ class TemporalSuperpixels:
         ``lum``, the ``(H, W)`` luminance of the frame, is computed when not given. Stage
         timings (ms) of the call are left in :attr:`timings_ms` (``flow``, ``refine``).
         """
-        from ._superpixel_kernels import region_sums, renumber, zero_still
+        kernels = _kernels()
+        region_sums = kernels.region_sums
+        renumber = kernels.renumber
+        zero_still = kernels.zero_still
 
         h = frame.shape[0]
         self._k_eff = min(int(self.params.n_superpixels), 2 * h * h)
@@ -495,7 +511,7 @@ class TemporalSuperpixels:
         ``RESIDUAL_LEVELS``) on more than ``reseed_local`` of their solid angle; None (re-seed
         everything) when their mismatch is not one-signed (``reseed_sign``): content the flow
         lost, not light switched on or off."""
-        from ._superpixel_kernels import region_sums
+        region_sums = _kernels().region_sums
 
         sa = flat_solid_angles(height)
         ids, lab = unique_inverse(ids_map)
@@ -518,7 +534,7 @@ class TemporalSuperpixels:
         tone-mapped ``|cur - prev|`` summed there (``still``) falls by less than that fraction
         when ``prev`` is pulled along the flow (``moved``; :func:`~.flow.flow_checks`); and the
         length of its vectors (``length``, ``numpy.hypot``)."""
-        from ._superpixel_kernels import zero_still
+        zero_still = _kernels().zero_still
 
         far = length >= self.params.flow_gate_min
         if not far.any():
@@ -552,7 +568,7 @@ class TemporalSuperpixels:
         current distance, so that an unchanged frame leaves the superpixels unchanged; one
         whose colour term exceeds ``contrast`` with ``1 - params.hysteresis``.
         """
-        from ._superpixel_kernels import refine
+        refine = _kernels().refine
 
         refine(lab, feats, pixel_directions(height).reshape(-1, 3),
                flat_solid_angles(height), height, int(n_iter),
@@ -567,12 +583,11 @@ class TemporalSuperpixels:
         ``wq`` is ``q`` times the pixel solid angles. Returns the labels, ids, the number
         retired and the label adjacency of the labels returned when it was computed (None
         when not)."""
-        from ._superpixel_kernels import (
-            adjacency_after_fill,
-            neighbour_means,
-            pixels_of,
-            region_sums,
-        )
+        kernels = _kernels()
+        adjacency_after_fill = kernels.adjacency_after_fill
+        neighbour_means = kernels.neighbour_means
+        pixels_of = kernels.pixels_of
+        region_sums = kernels.region_sums
 
         wq_sum, sa, _ = region_sums(lab, wq, flat_solid_angles(height), ids.size)
         small = np.flatnonzero(sa < self.params.death_fraction * self._target_sa())
@@ -595,7 +610,10 @@ class TemporalSuperpixels:
     def _give_birth(self, lab: np.ndarray, ids: np.ndarray, height: int, q: np.ndarray):
         """New superpixels where one has grown too large (the flow stretched it or left a gap)
         or holds two intensity levels (a light appeared inside it)."""
-        from ._superpixel_kernels import group_by_label, pixels_of, sums_min_max
+        kernels = _kernels()
+        group_by_label = kernels.group_by_label
+        pixels_of = kernels.pixels_of
+        sums_min_max = kernels.sums_min_max
 
         k = ids.size
         sa, q_min, q_max = sums_min_max(lab, flat_solid_angles(height), q, k)
