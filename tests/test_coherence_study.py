@@ -149,6 +149,8 @@ def test_cli_bad_input(capsys):
     assert main(["--tsp-params", "n_superpixels"]) == 2
     assert main(["--tsp-params", "bogus=3"]) == 2
     assert main(["--tsp-params", "n_superpixels=0"]) == 2
+    for bad in ("0", "-1", "x", "1,1", "nan", ""):
+        assert main(["--turntable-degrees", bad]) == 2
     err = capsys.readouterr().err
     assert "--frames" in err and "--env-res" in err and "nope" in err
     assert "--light-extent" in err and "--spp" in err
@@ -209,3 +211,17 @@ def test_texel_lights_change_only_the_runs_off_pixel_centres(jit):
     assert cs.light_kind("point", "weight") == "lights"
     with pytest.raises(ValueError, match="tap_choice: unknown 'parity'"):
         cs.light_kind("texel", "parity")
+
+
+def test_turntable_degrees_make_the_turntable_cases(tmp_path):
+    """One ``<map>-<d>deg`` case per speed for each map the folder holds, turning that much."""
+    from mi_tspenv.studies.coherence_study import default_cases
+
+    (tmp_path / "hall.hdr").write_bytes(b"")
+    names = [c.name for c in default_cases(tmp_path)]
+    assert [n for n in names if n.startswith("hall")] == ["hall-0.5deg", "hall-2deg"]
+    assert not any(n.startswith("museum") for n in names)
+    cases = [c for c in default_cases(tmp_path, (1.0, 4.5)) if c.spec == "turntable"]
+    assert [(c.name, c.params["degrees_per_frame"]) for c in cases] == [("hall-1deg", 1.0),
+                                                                        ("hall-4.5deg", 4.5)]
+    assert cases[0].params["source"] == str(tmp_path / "hall.hdr")

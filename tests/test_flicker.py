@@ -127,8 +127,8 @@ def test_direction_window_min_and_gain():
     hall = real_map("hall.hdr", (w, H))
     frames = [turned(hall, 6.0 * t) for t in range(3)]
     win = {"direction_window": 2, "direction_window_min": 1.0}
-    plain = mi_tspenv.sample_sequence(frames, "tsp")
-    full = mi_tspenv.sample_sequence(frames, "tsp", **win)
+    plain = mi_tspenv.sample_sequence(frames, "tsp", direction_window=0)
+    full = mi_tspenv.sample_sequence(frames, "tsp", **win, direction_window_flow=0.0)
     off = mi_tspenv.sample_sequence(frames, "tsp", **win, direction_window_flow=1e3)
     on = mi_tspenv.sample_sequence(frames, "tsp", **win, direction_window_flow=1e-3)
     for t in range(3):
@@ -563,7 +563,7 @@ def test_direction_window_is_resolution_independent():
         hall = real_map("hall.hdr", (2 * rows, rows))
         for degrees, gain in ((0.4, 0.0), (2.0, 1.0)):
             frames = [turned(hall, degrees * t) for t in range(4)]
-            window, plain = TSPSampler(**v), TSPSampler()
+            window, plain = TSPSampler(**v), TSPSampler(direction_window=0)
             for t, frame in enumerate(frames):
                 on, off = window.step(frame), plain.step(frame)
                 assert on.stats["window_gain"] == (0.0 if t == 0 else gain), (rows, degrees, t)

@@ -5,7 +5,7 @@
     python scripts/coherence_study.py [--frames 24] [--env-res 128x64] [--res 48x48]
         [--ref-spp 1024] [--cases flame-grace_flame,...] [--data ../shared/data]
         [--sts-sweep] [--light-extent texel|point] [--tap-choice class|weight] [--spp 16]
-        [--tsp-params k=v,...] [--out results]
+        [--tsp-params k=v,...] [--turntable-degrees 0.5,2] [--out results]
 
 Writes ``OUT/COHERENCE.md``, ``OUT/coherence.json``, ``OUT/coherence.csv`` and
 ``OUT/coherence_frames.csv`` (see :mod:`mi_tspenv.studies.coherence_study`).
@@ -41,6 +41,7 @@ def main_impl(argv: list[str]) -> int:
         DEFAULT_TAP_CHOICE,
         STS_BEFORE,
         STS_SWEEP,
+        TURNTABLE_DEGREES,
         CoherenceConfig,
         default_cases,
         study,
@@ -69,6 +70,10 @@ def main_impl(argv: list[str]) -> int:
                    help=f"samples per pixel of the light-set renders (default {DEFAULT_SPP})")
     p.add_argument("--tsp-params", help="parameters of tsp itself, k=v,k=v or a JSON object "
                    "(default: its defaults); the baselines' budgets follow its counts")
+    p.add_argument("--turntable-degrees",
+                   default=",".join(f"{d:g}" for d in TURNTABLE_DEGREES),
+                   help="degrees a frame of the museum and hall turntables, comma-separated "
+                   "(default %(default)s): a case <map>-<d>deg for each")
     p.add_argument("--out", default="results", help="output folder (default results)")
     args = p.parse_args(argv)
     n = positive_int(args.frames, "--frames")
@@ -76,7 +81,7 @@ def main_impl(argv: list[str]) -> int:
         raise UsageError(f"--frames: E(t) needs at least 2 frames, got {n}")
     env_res = parse_env_res(args.env_res)
     tsp_params = _tsp_params(args.tsp_params)
-    cases = default_cases(Path(args.data))
+    cases = default_cases(Path(args.data), _degrees(args.turntable_degrees))
     if args.cases:
         names = name_list(args.cases, sorted(c.name for c in cases), "--cases")
         cases = tuple(c for c in cases if c.name in names)
@@ -91,6 +96,17 @@ def main_impl(argv: list[str]) -> int:
     md = write(summary, frame_rows, Path(args.out))
     print(f"{PROG}: wrote {md}", file=sys.stderr)
     return 0
+
+
+def _degrees(text: str) -> tuple[float, ...]:
+    """``--turntable-degrees``: positive, finite, distinct numbers."""
+    try:
+        out = tuple(float(t) for t in text.split(","))
+    except ValueError:
+        raise UsageError(f"--turntable-degrees: not numbers: {text!r}") from None
+    if not all(0 < d < float("inf") for d in out) or len(set(out)) < len(out):
+        raise UsageError(f"--turntable-degrees: positive, distinct numbers, got {text!r}")
+    return out
 
 
 def _tsp_params(text: str | None) -> dict:

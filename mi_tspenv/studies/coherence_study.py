@@ -141,14 +141,21 @@ class Case:
     params: dict = field(default_factory=dict)
 
 
-def default_cases(data: Path = DATA) -> tuple[Case, ...]:
-    """The cases of the issue; the turntables only where ``data`` holds the maps."""
+#: Degrees a frame of the ``museum`` and ``hall`` turntables of the issue's cases.
+TURNTABLE_DEGREES = (0.5, 2.0)
+
+
+def default_cases(data: Path = DATA,
+                  degrees: Sequence[float] = TURNTABLE_DEGREES) -> tuple[Case, ...]:
+    """The cases of the issue; the turntables only where ``data`` holds the maps, one case
+    ``<map>-<d>deg`` for each of ``degrees`` (other speeds: settings the issue's cases did not
+    choose anything on)."""
     cases = [Case("flame-grace_flame", "flame", "grace_flame.xml"),
              Case("room-reading_room", "room", "reading_room.xml"),
              Case("sunsky-spheres", "sunsky", "spheres.xml")]
     for name in ("museum.exr", "hall.hdr"):
         if (data / name).is_file():
-            for deg in (0.5, 2.0):
+            for deg in degrees:
                 cases.append(Case(f"{Path(name).stem}-{deg:g}deg", "turntable", "spheres.xml",
                                   {"source": str(data / name), "degrees_per_frame": deg}))
     cases += [Case("sun-spheres", "sun", "spheres.xml"),

@@ -237,11 +237,15 @@ class StrataParams:
         direction_window_flow=0.2``): targets 50 -> 52 of 54, ``hall`` 2 deg E(t)/mean 0.006848
         -> 0.006761 (STS 0.006792), against ``envmap`` 0.007528 -> 0.00745 (0.00748); at most
         0.4 % worse anywhere (``room``'s RMSE against one light per pixel 0.03543 -> 0.03557).
-        Left off: the threshold was chosen on those same cases, and above ``work_rows`` the
-        window runs at the input resolution while the flow's pixels are the working
-        resolution's (at 1024x512 tsp's CPU time per frame 1.5x on ``hall`` 2 deg, 1.3x on
-        ``flame``: :func:`~mi_tspenv._light_kernels.window_share`, the per-pixel mean kernel
-        instead of the grid one, the flow's median).
+        Cost (V = window 2, min 1, flow 0.2 against the default, tsp's CPU per frame,
+        interleaved): 1.01-1.03x at 128x64, 0.97-1.06x at 256x128, 1.00-1.07x at 1024x512
+        (``hall`` 2 deg, ``flame``). Left off: on settings it was not chosen on (the same
+        study with ``--turntable-degrees 1``, and with ``--env-res 256x128``, with and without
+        those ``--tsp-params``) it is better on ``museum`` 1 deg (E(t) against one light per
+        pixel 0.0006381 -> 0.0006299) and on both 2 deg turntables at 256x128 (``hall``
+        0.002551 -> 0.002534, ``museum`` 0.001179 -> 0.001166), but worse on ``hall`` 1 deg
+        (0.001132 -> 0.001144, RMSE 0.01706 -> 0.01716): about 1 % of either sign by map;
+        and at 256x128 ``hall`` 2 deg misses its E(t) targets by 4-6 % with or without it.
     """
 
     a: float = 1.0
