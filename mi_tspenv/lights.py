@@ -281,16 +281,15 @@ def _mean_and_anchor(frame: np.ndarray, labels: np.ndarray, n: int
     rows' and columns' direction factors (:func:`~mi_tspenv.sphere.direction_factors`, of
     which :func:`~mi_tspenv.sphere.pixel_directions` is made: the same directions bit for bit,
     without reading, or computing, the map of directions)."""
-    from ._light_kernels import mean_and_anchor, mean_and_anchor_grid
-
     height = labels.shape[0]
+    k = _kernels()
     if labels.shape == (height, 2 * height):
-        return mean_and_anchor_grid(np.ascontiguousarray(frame), np.ascontiguousarray(labels),
-                                    row_solid_angles(height), *direction_factors(height),
-                                    LUMINANCE, n)
-    return mean_and_anchor(np.ascontiguousarray(frame.reshape(-1, 3)),
-                           labels.ravel().astype(np.int64), flat_solid_angles(height),
-                           pixel_directions(height).reshape(-1, 3), LUMINANCE, n)
+        return k.mean_and_anchor_grid(np.ascontiguousarray(frame),
+                                      np.ascontiguousarray(labels), row_solid_angles(height),
+                                      *direction_factors(height), LUMINANCE, n)
+    return k.mean_and_anchor(np.ascontiguousarray(frame.reshape(-1, 3)),
+                             labels.ravel().astype(np.int64), flat_solid_angles(height),
+                             pixel_directions(height).reshape(-1, 3), LUMINANCE, n)
 
 
 def _window_mean_and_anchor(frame: np.ndarray, labels: np.ndarray, n: int, window: int,
@@ -300,8 +299,7 @@ def _window_mean_and_anchor(frame: np.ndarray, labels: np.ndarray, n: int, windo
     (:func:`subpixel_directions`), in one pass over the frame
     (:func:`~mi_tspenv._light_kernels.mean_and_anchor_window`): the window's shares are
     counted on ``window_labels`` (:func:`~mi_tspenv._light_kernels.window_share`)."""
-    from ._light_kernels import mean_and_anchor_window, window_share
-
+    k = _kernels()
     height = labels.shape[0]
     wlab = np.ascontiguousarray(labels if window_labels is None else window_labels)
     h = wlab.shape[0]
@@ -313,10 +311,10 @@ def _window_mean_and_anchor(frame: np.ndarray, labels: np.ndarray, n: int, windo
     rows = np.minimum(((np.arange(height) + 0.5) * h / height).astype(np.int64), h - 1)
     cols = np.minimum(((np.arange(2 * height) + 0.5) * h / height).astype(np.int64),
                       2 * h - 1)
-    return mean_and_anchor_window(np.ascontiguousarray(frame), np.ascontiguousarray(labels),
-                                  row_solid_angles(height), *direction_factors(height),
-                                  LUMINANCE, n, window_share(wlab, window), wlab, rows, cols,
-                                  window, small, window_gain)
+    return k.mean_and_anchor_window(np.ascontiguousarray(frame), np.ascontiguousarray(labels),
+                                    row_solid_angles(height), *direction_factors(height),
+                                    LUMINANCE, n, k.window_share(wlab, window), wlab, rows,
+                                    cols, window, small, window_gain)
 
 
 def representative_directions(
