@@ -245,6 +245,25 @@ def connected_components(labels: np.ndarray) -> tuple[np.ndarray, int]:
     return comp, int(n)
 
 
+def find_sorted(keys: np.ndarray, query: np.ndarray | int) -> tuple[np.ndarray, np.ndarray]:
+    """Where each of ``query``'s values is in ``keys`` (1-D, increasing, each value once).
+
+    Returns
+    -------
+    pos : ndarray
+        ``query``'s shape, intp: the index in ``keys`` of the value where it is there (``hit``);
+        elsewhere some index in range (``keys[pos]`` can always be read when ``keys`` is not
+        empty), 0 when it is.
+    hit : ndarray
+        ``query``'s shape, bool: whether ``keys[pos] == query``.
+    """
+    if keys.size == 0:
+        shape = np.shape(query)
+        return np.zeros(shape, np.intp), np.zeros(shape, bool)
+    pos = np.minimum(np.searchsorted(keys, query), keys.size - 1)
+    return pos, keys[pos] == query
+
+
 def unique_inverse(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``numpy.unique(values, return_inverse=True)`` of 1-D integers, in O(P) when the values
     span a range not much larger than their count (labels, ids), by a table instead of a sort.

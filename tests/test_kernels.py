@@ -8,6 +8,7 @@ import pytest
 from mi_tspenv import _light_kernels as lk
 from mi_tspenv.sphere import (
     connected_components,
+    find_sorted,
     label_adjacency,
     neighbour_indices,
     pixel_directions,
@@ -366,6 +367,21 @@ def test_unique_inverse_equals_numpy_unique():
         np.testing.assert_array_equal(u, ru)
         np.testing.assert_array_equal(inv, rinv)
         assert inv.dtype == np.int64
+
+
+def test_find_sorted_answers_as_a_dict():
+    rng = np.random.default_rng(13)
+    for keys in (np.unique(rng.integers(-50, 50, 40)), np.array([7]), np.array([], np.int64)):
+        table = {int(k): i for i, k in enumerate(keys)}
+        query = rng.integers(-60, 60, 500)
+        pos, hit = find_sorted(keys, query)
+        assert pos.shape == hit.shape == query.shape
+        np.testing.assert_array_equal(hit, [int(q) in table for q in query])
+        np.testing.assert_array_equal(pos[hit], [table[int(q)] for q in query[hit]])
+        assert ((pos >= 0) & (pos < max(keys.size, 1))).all()
+        for q in (-60, int(keys[0]) if keys.size else 0, 60):  # a scalar query
+            j, h = find_sorted(keys, q)
+            assert bool(h) == (q in table) and (not h or int(j) == table[q])
 
 
 def ref_representative(dirs, lab, weight, sa, n):

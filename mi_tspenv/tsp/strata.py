@@ -53,7 +53,7 @@ from itertools import chain
 
 import numpy as np
 
-from ..sphere import label_adjacency, pixel_directions, unique_inverse
+from ..sphere import find_sorted, label_adjacency, pixel_directions, unique_inverse
 from .superpixels import enforce_connectivity
 
 #: The map height (rows) whose pixels are the unit of ``StrataParams.direction_window``,
@@ -332,12 +332,13 @@ def _table(keys: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray
 def _look_up(keys: np.ndarray, values: np.ndarray, query: np.ndarray,
              missing: np.ndarray | int) -> np.ndarray:
     """The values of ``query``'s keys in the table ``keys``, ``values`` (:func:`_table`);
-    ``missing`` (broadcast along ``values``' rows) where a key is not in it."""
+    ``missing`` (broadcast along ``values``' rows) where a key is not in it. An empty table
+    is answered apart: :func:`~mi_tspenv.sphere.find_sorted`'s positions would index an empty
+    ``values``."""
     if keys.size == 0:
         return np.broadcast_to(missing, (query.size, *values.shape[1:])).copy()
-    pos = np.minimum(np.searchsorted(keys, query), keys.size - 1)
-    hit = (keys[pos] == query).reshape(-1, *[1] * (values.ndim - 1))
-    return np.where(hit, values[pos], missing)
+    pos, hit = find_sorted(keys, query)
+    return np.where(hit.reshape(-1, *[1] * (values.ndim - 1)), values[pos], missing)
 
 
 def previous_mean(state: StrataState, total: float, params: StrataParams) -> float | None:
@@ -704,8 +705,7 @@ def _carried_cut(pix: np.ndarray, carried: np.ndarray, ids: np.ndarray, gens: np
     if pix.size < n:
         return None
     order = np.argsort(ids, kind="stable")
-    j = np.minimum(np.searchsorted(ids[order], carried), n - 1)
-    hit = ids[order][j] == carried
+    j, hit = find_sorted(ids[order], carried)
     assign = np.where(hit, order[j], -1)
     score = dirs[pix] @ np.asarray(gens).T
     if not hit.all():
@@ -875,8 +875,7 @@ def build_strata(
         r = np.array(rs, np.int64)
         s = reg.sp[r]
         sid = sp_ids[s]  # (of no superpixel where s is -1)
-        pos = np.minimum(np.searchsorted(tracked, sid), tracked.size - 1)
-        found = np.flatnonzero((s >= 0) & ~reg.split[r] & (tracked[pos] == sid))
+        found = np.flatnonzero((s >= 0) & ~reg.split[r] & find_sorted(tracked, sid)[1])
         if found.size == 0:
             return out
         s, sid = s[found], sid[found]
@@ -1045,8 +1044,8 @@ def _map_groups(reg: _Regions, state: StrataState, gamma_prev: float | None,
     gids, bounds = state.group_ids, state.group_bounds
     members = state.group_labels.astype(np.int64)
     order = np.argsort(sp_ids, kind="stable")
-    pos = np.minimum(np.searchsorted(sp_ids[order], members), sp_ids.size - 1)
-    members = np.where(sp_ids[order[pos]] == members, order[pos], -1)  # index on this frame
+    pos, hit = find_sorted(sp_ids[order], members)
+    members = np.where(hit, order[pos], -1)  # index on this frame
     # Eq. 8, for every region at once: a region's importance only changes when it takes in
     # another, and then it is merged and no longer a candidate
     whole = params.eq8_whole_set

@@ -35,6 +35,7 @@ import numpy as np
 
 from ..sphere import (
     connected_components,
+    find_sorted,
     flat_solid_angles,
     label_adjacency,
     luminance,
@@ -485,10 +486,8 @@ class TemporalSuperpixels:
     def _last_q_mean(self, pid: int) -> float | None:
         """The last frame's mean log intensity of the superpixel of persistent label ``pid``
         (None: it was not there)."""
-        j = int(np.searchsorted(self._q_ids, pid))
-        if j < self._q_ids.size and self._q_ids[j] == pid:
-            return float(self._q_mean[j])
-        return None
+        j, hit = find_sorted(self._q_ids, pid)
+        return float(self._q_mean[j]) if hit else None
 
     def _target_sa(self) -> float:
         # K is at most the pixel count (a tiny frame: one pixel per superpixel)
