@@ -180,8 +180,15 @@ def test_tiny_study_end_to_end(tmp_path, jit):
     for ref in ("envmap", "pixels"):
         svg = (out / "charts" / f"coherence_flame-grace_flame_{ref}.svg").read_text()
         assert svg.startswith("<svg") and "tsp (paper)" in svg and "q2-tree" in svg
+    # the exact light set against envmap: one row, outside the targets
+    exact = [r for r in summary["rows"] if r["run"] == cs.EXACT_RUN]
+    assert [(r["reference"], r["mode"], r["variant"], r["lights"]) for r in exact] == [
+        ("envmap", "exact", True, 32 * 16)]
+    assert exact[0]["rmse"] > 0 and math.isfinite(exact[0]["E"])
+    assert all(t["rival"] != cs.EXACT_RUN for t in summary["targets"])
+    assert "| one light per pixel | exact | 512 |" in md
     frames = (out / "coherence_frames.csv").read_text().splitlines()
-    assert len(frames) == 1 + 2 * len(runs) * 3
+    assert len(frames) == 1 + 2 * (len(runs) - 1) * 3 + 3
 
 
 def test_texel_lights_change_only_the_runs_off_pixel_centres(jit):

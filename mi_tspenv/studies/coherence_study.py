@@ -63,6 +63,8 @@ STS_BEFORE = {"sts-energy-0.05": {"change": "energy", "temporal_threshold": 0.05
 #: ``tsp-no-contrast``: without ``hysteresis_contrast``, the remedy behind the rise of the
 #: rendered ``room`` E(t) (see :data:`ROOM_NOTE`).
 TSP_VARIANTS = {"tsp-no-contrast": {"hysteresis_contrast": None}}
+#: The run name of the exact light set (one light per pixel) scored against ``envmap``.
+EXACT_RUN = "pixels"
 #: Fraction of the pixels whose share of E(t) :func:`hot_share` reports.
 HOT_FRACTION = 0.02
 #: The sweep behind the tuning (``--sts-sweep``).
@@ -401,8 +403,15 @@ def _mean(v) -> float | None:
 
 
 def case_rows(case: Case, runs: dict[str, dict], images: dict[str, list[np.ndarray]],
-              refs: dict[str, list[np.ndarray]]) -> tuple[list[dict], list[dict]]:
-    """Summary rows (one per reference and run) and per-frame rows of one case."""
+              refs: dict[str, list[np.ndarray]], exact_lights: int | None = None
+              ) -> tuple[list[dict], list[dict]]:
+    """Summary rows (one per reference and run) and per-frame rows of one case.
+
+    Besides the runs, the exact light set (the ``pixels`` reference, ``exact_lights`` lights)
+    is scored against ``envmap`` as the run :data:`EXACT_RUN`, outside the targets: the RMSE and
+    E(t) against ``envmap`` that every light-set method tends to as its count grows, so a
+    target below it cannot be met by any light set rendered this way.
+    """
     rows, frame_rows = [], []
     for ref in REFERENCES:
         for name, run in runs.items():
@@ -419,6 +428,17 @@ def case_rows(case: Case, runs: dict[str, dict], images: dict[str, list[np.ndarr
                 frame_rows.append({"case": case.name, "reference": ref, "run": name,
                                    "frame": t, "lights": c,
                                    **{m: float(fm[m][t]) for m in METRICS}})
+    fm = frame_metrics(refs["pixels"], refs["envmap"])
+    lights = None if exact_lights is None else float(exact_lights)
+    rows.append({"case": case.name, "reference": "envmap", "run": EXACT_RUN,
+                 "method": EXACT_RUN, "mode": "exact", "variant": True,
+                 "frames": len(refs["pixels"]), "lights": lights,
+                 **{m: _mean(fm[m]) for m in METRICS},
+                 "E_hot": hot_share(refs["pixels"], refs["envmap"]), "sts_cell_frames": None})
+    for t in range(len(refs["pixels"])):
+        frame_rows.append({"case": case.name, "reference": "envmap", "run": EXACT_RUN,
+                           "frame": t, "lights": lights,
+                           **{m: float(fm[m][t]) for m in METRICS}})
     return rows, frame_rows
 
 
@@ -499,7 +519,8 @@ def _f(v: float | None, digits: int = 4) -> str:
 
 
 #: Names of the runs' methods in tables and charts.
-LABELS = {**{m.name: m.label for m in METHODS.values()}, "tsp": "tsp", "tsp-paper": "tsp (paper)"}
+LABELS = {**{m.name: m.label for m in METHODS.values()}, "tsp": "tsp", "tsp-paper": "tsp (paper)",
+          EXACT_RUN: "one light per pixel"}
 
 
 def targets_table(targets: Sequence[dict]) -> list[str]:
@@ -535,7 +556,7 @@ def case_table(rows: Sequence[dict]) -> list[str]:
         lines.append(f"| {LABELS.get(r['method'], r['method'])} | {r['mode']} | "
                      f"{_f(r['lights'], 4)} | " + " | ".join(
                          _f(x.get(m)) for x in (a, b) for m in METRICS)
-                     + f" | {_f(b.get('E_hot'), 2)} | {_f(r.get('sts_cell_frames'), 3)} |")
+                     + f" | {_f((b or a).get('E_hot'), 2)} | {_f(r.get('sts_cell_frames'), 3)} |")
     return lines
 
 
@@ -641,7 +662,10 @@ def markdown(summary: dict) -> str:
         f"`{', '.join(cfg.get('tsp_variants') or ()) or '-'}`: `tsp` variants, outside the "
         "targets. `E(t) in 2 % of pixels`: the share of the run's E(t) against `pixels` held by "
         "the 2 % of pixels with the most (0.02 when the flicker is spread evenly, near 1 when a "
-        "highlight holds it).",
+        "highlight holds it; the `one light per pixel` row: against `envmap`). `one light per "
+        "pixel`: the exact light set (the `pixels` reference) against `envmap`, outside the "
+        "targets: what every light-set method tends to as its count grows, so an `envmap` "
+        "target below it is out of reach of any light set rendered this way.",
         "",
         *ROOM_NOTE,
     ]
@@ -723,7 +747,7 @@ def study(cfg: CoherenceConfig, log: Callable[[str], None] = _log,
                            cfg.tsp_variants, cfg.tsp_params)
         log(f"{case.name}: sampled {len(runs)} runs ({time.perf_counter() - t0:.1f} s)")
         images, refs = render_case(case, frames, runs, cfg, log)
-        r, fr = case_rows(case, runs, images, refs)
+        r, fr = case_rows(case, runs, images, refs, frames[0].shape[0] * frames[0].shape[1])
         rows += r
         frame_rows += fr
     summary = {"config": {**asdict(cfg), "cases": [asdict(c) for c in cfg.cases]},
