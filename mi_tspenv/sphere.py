@@ -260,7 +260,7 @@ def find_sorted(keys: np.ndarray, query: np.ndarray | int) -> tuple[np.ndarray, 
     if keys.size == 0:
         shape = np.shape(query)
         return np.zeros(shape, np.intp), np.zeros(shape, bool)
-    pos = np.minimum(np.searchsorted(keys, query), keys.size - 1)
+    pos = np.minimum(keys.searchsorted(query), keys.size - 1)
     return pos, keys[pos] == query
 
 

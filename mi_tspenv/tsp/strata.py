@@ -322,7 +322,7 @@ def _table(keys: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray
     themselves when the keys already increase (the superpixels' labels always do)."""
     if keys.size < 2 or bool((keys[1:] > keys[:-1]).all()):
         return keys, values
-    order = np.argsort(keys, kind="stable")
+    order = keys.argsort(kind="stable")
     k = keys[order]
     last = np.ones(k.size, bool)
     last[:-1] = k[1:] != k[:-1]
@@ -596,9 +596,9 @@ def _merge_phase_sets(reg: _Regions, threshold: float, min_live: int = 0,
         g = reg.gammas()
         # a region that kept its id must fall further below the threshold to be merged
         thr = np.where((reg.pid >= 0) & ~reg.merged, threshold / slack, threshold)
-        below = np.flatnonzero(reg.alive & ~reg.split & (g < thr))
+        below = (reg.alive & ~reg.split & (g < thr)).nonzero()[0]
         merged_now = 0
-        for i in below[np.argsort(g[below], kind="stable")].tolist():
+        for i in below[g[below].argsort(kind="stable")].tolist():
             if live <= min_live:
                 break
             if not reg.alive[i] or not reg.gamma(reg.lum[i], reg.sa[i]) < thr[i]:
@@ -659,7 +659,7 @@ def split_regions(reg: _Regions, cuts: list[tuple], dirs: np.ndarray,
     reg.split[regions] = True
     rest = np.ones(part_region.size, bool)
     rest[firsts] = False
-    reg.append_parts(np.repeat(regions, np.diff(part_bounds) - 1), part_pid[rest])
+    reg.append_parts(regions.repeat(part_bounds[1:] - firsts - 1), part_pid[rest])
     reg.gen.append((part_region, part_gen))
     return cut
 
@@ -704,14 +704,14 @@ def _carried_cut(pix: np.ndarray, carried: np.ndarray, ids: np.ndarray, gens: np
     n = len(ids)
     if pix.size < n:
         return None
-    order = np.argsort(ids, kind="stable")
+    order = ids.argsort(kind="stable")
     j, hit = find_sorted(ids[order], carried)
     assign = np.where(hit, order[j], -1)
     score = dirs[pix] @ np.asarray(gens).T
     if not hit.all():
         assign[~hit] = np.argmax(score[~hit], axis=1)
     count = np.bincount(assign, minlength=n)
-    for i in np.flatnonzero(count == 0).tolist():
+    for i in (count == 0).nonzero()[0].tolist():
         donors = count[assign] > 1
         if not donors.any():
             return None
@@ -752,7 +752,7 @@ def split_phase(reg: _Regions, gamma_a: float, height: int, seeds_of,
     """
     g = reg.gammas()
     thr = reg.p.beta * gamma_a * np.where(reg.pid >= 0, 1.0 + reg.p.decision_hysteresis, 1.0)
-    todo = np.flatnonzero(reg.alive & ~reg.merged & (g > thr))
+    todo = (reg.alive & ~reg.merged & (g > thr)).nonzero()[0]
     if todo.size == 0 or not gamma_a > 0:
         return 0
     dirs = pixel_directions(height).reshape(-1, 3)
@@ -875,7 +875,7 @@ def build_strata(
         r = np.array(rs, np.int64)
         s = reg.sp[r]
         sid = sp_ids[s]  # (of no superpixel where s is -1)
-        found = np.flatnonzero((s >= 0) & ~reg.split[r] & find_sorted(tracked, sid)[1])
+        found = ((s >= 0) & ~reg.split[r] & find_sorted(tracked, sid)[1]).nonzero()[0]
         if found.size == 0:
             return out
         s, sid = s[found], sid[found]
@@ -985,7 +985,7 @@ def _map_parts(reg: _Regions, gamma_prev: float, height: int, seeds_of,
     dirs = pixel_directions(height).reshape(-1, 3)
     cuts = []
     keep = reg.p.beta * gamma_prev / (1.0 + reg.p.decision_hysteresis)
-    todo = np.flatnonzero(reg.alive & ~reg.merged & (g > keep)).tolist()
+    todo = (reg.alive & ~reg.merged & (g > keep)).nonzero()[0].tolist()
     for k, (seed_ids, seed_dirs) in zip(todo, seeds_of(todo), strict=True):
         if seed_ids is None:
             continue
@@ -1015,7 +1015,7 @@ def _unique_ids(pid: np.ndarray, sa: np.ndarray, new_id) -> np.ndarray:
     order = np.lexsort((-sa, ids))
     dup = np.zeros(ids.size, bool)
     dup[order[1:]] = ids[order[1:]] == ids[order[:-1]]
-    for i in np.flatnonzero((ids < 0) | dup).tolist():
+    for i in ((ids < 0) | dup).nonzero()[0].tolist():
         ids[i] = new_id()
     return ids
 
@@ -1043,7 +1043,7 @@ def _map_groups(reg: _Regions, state: StrataState, gamma_prev: float | None,
     gamma_prev = gamma_prev if gamma_prev is not None else np.inf
     gids, bounds = state.group_ids, state.group_bounds
     members = state.group_labels.astype(np.int64)
-    order = np.argsort(sp_ids, kind="stable")
+    order = sp_ids.argsort(kind="stable")
     pos, hit = find_sorted(sp_ids[order], members)
     members = np.where(hit, order[pos], -1)  # index on this frame
     # Eq. 8, for every region at once: a region's importance only changes when it takes in
@@ -1086,7 +1086,7 @@ def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.nda
     merged, split = reg.merged[live], reg.split[live]
     sp_of = sp_ids[reg.sp[live]]  # persistent superpixel of each (not merged) stratum
     sp_list = sp_of.tolist()
-    groups = np.flatnonzero(merged)
+    groups = merged.nonzero()[0]
     members = [reg.members[r] for r in live[groups].tolist()]
     group_bounds = np.zeros(groups.size + 1, np.int64)
     np.cumsum(np.fromiter(map(len, members), np.int64, len(members)), out=group_bounds[1:])
@@ -1100,7 +1100,7 @@ def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.nda
         single_labels=single_labels, single_ids=single_ids, centroid_labels=centroid_labels,
         centroids=centroid_dirs)
     parts: dict[int, list[int]] = {}
-    for i in np.flatnonzero(split & ~merged).tolist():
+    for i in (split & ~merged).nonzero()[0].tolist():
         parts.setdefault(sp_list[i], []).append(i)
     if reg.p.stable_recut and reg.p.track_splits:
         state.part_map = part_map(labels, split, ids)

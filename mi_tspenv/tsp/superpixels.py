@@ -468,7 +468,7 @@ class TemporalSuperpixels:
         lab, ids, deaths, pairs = self._retire(lab, ids, h, q, wq)
         # the superpixels' sums before they are numbered again without the labels left empty
         wq_sum, sa, count = region_sums(lab, wq, sa_pix, ids.size)
-        used = np.flatnonzero(count)
+        used = count.nonzero()[0]
         index = np.full(ids.size, -1, np.int64)
         index[used] = np.arange(used.size)
         if pairs is not None and used.size < ids.size:  # renumbered: so are the pairs
@@ -524,7 +524,7 @@ class TemporalSuperpixels:
         # per superpixel |sum d| / sum |d|, weighted by its mismatched solid angle
         if np.abs(sums[redo]).sum() < self.params.reseed_sign * size[redo].sum():
             return None
-        return np.flatnonzero(redo[lab])
+        return redo[lab].nonzero()[0]
 
     def _gate_flow(self, flow: np.ndarray, length: np.ndarray, still: int, moved: int
                    ) -> tuple[np.ndarray, np.ndarray]:
@@ -589,7 +589,7 @@ class TemporalSuperpixels:
         region_sums = kernels.region_sums
 
         wq_sum, sa, _ = region_sums(lab, wq, flat_solid_angles(height), ids.size)
-        small = np.flatnonzero(sa < self.params.death_fraction * self._target_sa())
+        small = (sa < self.params.death_fraction * self._target_sa()).nonzero()[0]
         if small.size == 0 or small.size == ids.size:
             return lab, ids, 0, None
         q_mean = wq_sum / np.maximum(sa, 1e-300)
@@ -618,7 +618,7 @@ class TemporalSuperpixels:
         sa, q_min, q_max = sums_min_max(lab, flat_solid_angles(height), q, k)
         big = sa > self.params.birth_fraction * self._target_sa()
         mixed = (q_max - q_min) > self.params.birth_contrast
-        todo = np.flatnonzero(big | mixed)
+        todo = (big | mixed).nonzero()[0]
         if todo.size == 0:
             return lab, ids, 0
         x = pixel_directions(height).reshape(-1, 3)
