@@ -290,7 +290,8 @@ class StrataState:
         ``(S,)`` int64: the persistent labels of the superpixels that were a stratum alone,
         increasing, and the id of each one's stratum.
     parts
-        Persistent superpixel label -> ``(ids, centroids)`` of the parts it was split into.
+        Persistent superpixel label -> ``(ids, centroids)`` of the parts it was split into,
+        labels increasing (views of two arrays all share: read, never written).
     centroid_labels, centroids
         ``(K,)`` int64 persistent labels of the superpixels, increasing, and ``(K, 3)`` the
         mean direction of each.
@@ -1085,7 +1086,6 @@ def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.nda
     n = live.size
     merged, split = reg.merged[live], reg.split[live]
     sp_of = sp_ids[reg.sp[live]]  # persistent superpixel of each (not merged) stratum
-    sp_list = sp_of.tolist()
     groups = merged.nonzero()[0]
     members = [reg.members[r] for r in live[groups].tolist()]
     group_bounds = np.zeros(groups.size + 1, np.int64)
@@ -1099,9 +1099,6 @@ def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.nda
                                         int(group_bounds[-1]))],  # group after group
         single_labels=single_labels, single_ids=single_ids, centroid_labels=centroid_labels,
         centroids=centroid_dirs)
-    parts: dict[int, list[int]] = {}
-    for i in (split & ~merged).nonzero()[0].tolist():
-        parts.setdefault(sp_list[i], []).append(i)
     if reg.p.stable_recut and reg.p.track_splits:
         state.part_map = part_map(labels, split, ids)
     # each part's generator (the last cut's of a region cut again), else its centroid
@@ -1124,6 +1121,14 @@ def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.nda
     else:
         pc = np.empty((n, 3))
     pc[regions] = gens
-    for s, idx in parts.items():
-        state.parts[s] = (ids[idx], pc[idx])
+    # the split parts by superpixel, each superpixel's in stratum order
+    part = (split & ~merged).nonzero()[0]
+    part = part[sp_of[part].argsort(kind="stable")]
+    of = sp_of[part]
+    starts = np.ones(of.size, bool)
+    starts[1:] = of[1:] != of[:-1]
+    bounds = [*starts.nonzero()[0].tolist(), of.size]
+    part_ids, part_dirs = ids[part], pc[part]
+    for s, a, b in zip(of[starts].tolist(), bounds[:-1], bounds[1:], strict=True):
+        state.parts[s] = (part_ids[a:b], part_dirs[a:b])
     return state
