@@ -167,23 +167,40 @@ def mean_and_anchor_grid(rgb: np.ndarray, lab: np.ndarray, sa_rows: np.ndarray,
         c = 0
         while c < w:
             lb = lab[r, c]
-            a0, a1, a2, a3 = acc[lb, 0], acc[lb, 1], acc[lb, 2], acc[lb, 3]
-            a4, a5, a6 = acc[lb, 4], acc[lb, 5], acc[lb, 6]
+            a = _sums_of(acc, lb)
             while c < w and lab[r, c] == lb:
-                dx, dz = s * sphi[c], -s * cphi[c]
-                y = rgb[r, c, 0] * lum_w[0] + rgb[r, c, 1] * lum_w[1] + rgb[r, c, 2] * lum_w[2]
-                wi = max(y, 0.0) * sa
-                a0 += wi
-                a1 += wi * dx
-                a2 += wi * dy
-                a3 += wi * dz
-                a4 += sa * dx
-                a5 += sa * dy
-                a6 += sa * dz
+                a = _add_pixel(a, rgb, lum_w, r, c, sa, s, dy, sphi, cphi)
                 c += 1
-            acc[lb, 0], acc[lb, 1], acc[lb, 2], acc[lb, 3] = a0, a1, a2, a3
-            acc[lb, 4], acc[lb, 5], acc[lb, 6] = a4, a5, a6
+            _store_sums(acc, lb, a)
     return _normalised_mean_and_anchor(acc, lab, st, ct, sphi, cphi, n)
+
+
+@njit(inline="always")
+def _sums_of(acc: np.ndarray, lb: int) -> tuple:
+    """Row ``lb`` of the running sums ``acc`` (weight sum, weighted mean (3), solid-angle mean
+    (3)) as seven scalars, held in registers over a run of pixels of one label."""
+    return (acc[lb, 0], acc[lb, 1], acc[lb, 2], acc[lb, 3], acc[lb, 4], acc[lb, 5], acc[lb, 6])
+
+
+@njit(inline="always")
+def _store_sums(acc: np.ndarray, lb: int, a: tuple) -> None:
+    """Write :func:`_sums_of`'s seven scalars back into row ``lb`` of ``acc``."""
+    acc[lb, 0], acc[lb, 1], acc[lb, 2], acc[lb, 3] = a[0], a[1], a[2], a[3]
+    acc[lb, 4], acc[lb, 5], acc[lb, 6] = a[4], a[5], a[6]
+
+
+@njit(inline="always")
+def _add_pixel(a: tuple, rgb: np.ndarray, lum_w: np.ndarray, r: int, c: int, sa: float,
+               s: float, dy: float, sphi: np.ndarray, cphi: np.ndarray) -> tuple:
+    """Pixel ``(r, c)`` of solid angle ``sa`` (direction ``(s sin phi, dy, -s cos phi)``) added
+    onto the sums ``a`` of :func:`_sums_of`: its weight ``max(rgb . lum_w, 0) sa`` and its
+    direction times the weight and times ``sa`` (the additions of :func:`mean_and_anchor`, in
+    its order)."""
+    dx, dz = s * sphi[c], -s * cphi[c]
+    y = rgb[r, c, 0] * lum_w[0] + rgb[r, c, 1] * lum_w[1] + rgb[r, c, 2] * lum_w[2]
+    wi = max(y, 0.0) * sa
+    return (a[0] + wi, a[1] + wi * dx, a[2] + wi * dy, a[3] + wi * dz,
+            a[4] + sa * dx, a[5] + sa * dy, a[6] + sa * dz)
 
 
 @njit(cache=True)
@@ -282,8 +299,7 @@ def mean_and_anchor_window(rgb: np.ndarray, lab: np.ndarray, sa_rows: np.ndarray
         while c < w:
             lb = lab[r, c]
             keep = small[lb]
-            a0, a1, a2, a3 = acc[lb, 0], acc[lb, 1], acc[lb, 2], acc[lb, 3]
-            a4, a5, a6 = acc[lb, 4], acc[lb, 5], acc[lb, 6]
+            a = _sums_of(acc, lb)
             while c < w and lab[r, c] == lb:
                 f = 1.0
                 if not keep:
@@ -302,18 +318,7 @@ def mean_and_anchor_window(rgb: np.ndarray, lab: np.ndarray, sa_rows: np.ndarray
                         sh = same / total
                         last_wc, last_lb, last_sh = wc, lb, sh
                     f = sh if gain >= 1.0 else 1.0 - gain * (1.0 - sh)
-                sa = sa_r * f
-                dx, dz = s * sphi[c], -s * cphi[c]
-                y = rgb[r, c, 0] * lum_w[0] + rgb[r, c, 1] * lum_w[1] + rgb[r, c, 2] * lum_w[2]
-                wi = max(y, 0.0) * sa
-                a0 += wi
-                a1 += wi * dx
-                a2 += wi * dy
-                a3 += wi * dz
-                a4 += sa * dx
-                a5 += sa * dy
-                a6 += sa * dz
+                a = _add_pixel(a, rgb, lum_w, r, c, sa_r * f, s, dy, sphi, cphi)
                 c += 1
-            acc[lb, 0], acc[lb, 1], acc[lb, 2], acc[lb, 3] = a0, a1, a2, a3
-            acc[lb, 4], acc[lb, 5], acc[lb, 6] = a4, a5, a6
+            _store_sums(acc, lb, a)
     return _normalised_mean_and_anchor(acc, lab, st, ct, sphi, cphi, n)
