@@ -150,9 +150,11 @@ def _kernel_signatures() -> dict[str, int]:
 
 
 def test_warm_up_loads_every_kernel_the_timed_frames_use():
-    """After the benchmark's warm-up, sampling frames of another sequence (at the working
-    resolution and above it, frames as the workers read them: writeable float32) compiles or
-    loads no further kernel, so no method's first timed frame pays numba."""
+    """After the benchmark's warm-up, sampling frames of other sequences (at the working
+    resolution and above it, frames as the workers read them: writeable float32; flame's
+    first frame at 128x64 gives birth to superpixels; the paper's preset, as the sampler and
+    coherence studies run it) compiles or loads no further kernel, so no method's first timed
+    frame pays numba."""
     import numpy as np
 
     from mi_tspenv import load_sequence
@@ -161,13 +163,17 @@ def test_warm_up_loads_every_kernel_the_timed_frames_use():
     methods = ["tsp", "q2tree"]
     bench.warm_up(methods)
     before = _kernel_signatures()
-    for res, work in (((64, 32), None), ((128, 64), 16)):
-        seq = load_sequence("room", resolution=res, n_frames=3)
+    for name, res, work in (("room", (64, 32), None), ("room", (128, 64), 16),
+                            ("flame", (128, 64), None)):
+        seq = load_sequence(name, resolution=res, n_frames=3)
         frames = np.stack([seq[i] for i in range(3)])  # writeable, as np.load gives
         for m in methods:
             s = OnlineSampler(m) if work is None or m != "tsp" else OnlineSampler(m, work_rows=work)
             for f in frames:
                 s.step(f, n_lights=None if m == "tsp" else 8)
+        paper = OnlineSampler("tsp", preset="paper")
+        for f in frames:
+            paper.step(f)
     after = _kernel_signatures()
     assert {k: v for k, v in after.items() if v != before.get(k, 0)} == {}
 

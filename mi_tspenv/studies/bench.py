@@ -509,7 +509,11 @@ def warm_up(methods: list[str]) -> None:
     cache (20-40 ms a kernel). For ``tsp`` also at a working resolution below the frames'
     (the path frames above ``work_rows`` take: without it the first such frame paid their
     loading, 0.1-1.5 s), on frames with content the flow follows (constant frames re-seed and
-    never warp the labels nor fill holes: those kernels loaded on the first timed frames)."""
+    never warp the labels nor fill holes: those kernels loaded on the first timed frames), and
+    for ``tsp`` on ``flame`` at 128x64, whose first frame gives birth to superpixels (without
+    it the first timed frame of a sequence with births compiled ``group_by_label``: 0.3-1.5 s
+    with an empty cache), and with the paper's preset (the sampler and coherence studies run
+    it; it sums with another signature of ``weighted_label_sums``)."""
     from ..methods import sample_sequence
     from ..sequence import load_sequence
 
@@ -519,6 +523,9 @@ def warm_up(methods: list[str]) -> None:
         sample_sequence(small, m, n_lights=None if m == "tsp" else 8)
         if m == "tsp":
             sample_sequence(small, m, work_rows=16)
+            sample_sequence(small, m, preset="paper")
+            births = load_sequence("flame", resolution=(128, 64), n_frames=1)
+            sample_sequence([np.array(births[0])], m)
 
 
 def first_frames(sequence: str, resolution: tuple[int, int], n_frames: int) -> list[float]:
