@@ -54,7 +54,7 @@ from itertools import chain
 import numpy as np
 
 from ..sphere import find_sorted, label_adjacency, pixel_directions, unique_inverse
-from .superpixels import enforce_connectivity
+from .superpixels import _mean, enforce_connectivity
 
 #: The map height (rows) whose pixels are the unit of ``StrataParams.direction_window``,
 #: ``direction_window_min`` and ``direction_window_flow``: 180 / 64 = 2.8125 degrees, a pixel
@@ -1001,12 +1001,10 @@ def _map_parts(reg: _Regions, gamma_prev: float, height: int, seeds_of,
 
 def _mean_std(g: np.ndarray) -> tuple[np.float64, np.float64]:
     """``g.mean()`` and ``g.std()`` of a non-empty float64 array, bit for bit: numpy's own
-    steps (``numpy._core._methods._mean`` and ``_var``: the pairwise sum divided by the count
-    as ``intp``, the squared deviations from that mean summed and divided, the root) without
-    the Python around them."""
-    n = np.intp(g.size)
-    mean = np.float64(np.add.reduce(g) / n)
-    return mean, np.sqrt(np.float64(np.add.reduce(np.square(g - mean)) / n))
+    steps (``numpy._core._methods._var``: the mean of the squared deviations from the mean,
+    both by :func:`~.superpixels._mean`, then the root) without the Python around them."""
+    mean = _mean(g)
+    return mean, np.sqrt(_mean(np.square(g - mean)))
 
 
 def _unique_ids(pid: np.ndarray, sa: np.ndarray, new_id) -> np.ndarray:
