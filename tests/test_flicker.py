@@ -218,11 +218,14 @@ def test_steady_generators_seed_the_next_frame_with_the_k_center_generators():
         sampler = mi_tspenv.OnlineSampler("tsp", steady_generators=steady)
         for f in frames:
             res = sampler.step(f)
-        parts = sampler._impl.state.parts
+        state = sampler._impl.state
+        pb = state.part_bounds.tolist()
+        parts = [(state.part_ids[a:b], state.part_dirs[a:b])
+                 for a, b in zip(pb[:-1], pb[1:], strict=True)]
         assert parts  # something was split
         id_map = _stratum_id_map(res).ravel()
         on_pixel = []
-        for ids, gens in parts.values():
+        for ids, gens in parts:
             nearest = np.argmax(gens @ pix.T, axis=1)
             on_pixel.append(np.allclose(pix[nearest], gens, atol=1e-12))
             if steady:  # each generator is a pixel of its own part

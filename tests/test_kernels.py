@@ -960,6 +960,19 @@ def ref_split_region(reg, k, pix, n_parts, dirs, seed_ids=None, seed_dirs=None) 
     reg.rl[pix] = index[np.searchsorted(used, assign)]
 
 
+def _flat_cuts(cuts: list[tuple]):
+    """``(k, n_parts, seed_ids, seed_dirs)`` of each region (None, None: no seeds) as the flat
+    ``strata._Cuts`` that ``split_regions`` takes."""
+    from mi_tspenv.tsp.strata import _Cuts
+
+    seeded = [c for c in cuts if c[3] is not None]
+    bounds = np.concatenate([[0], np.cumsum([0 if c[3] is None else len(c[3]) for c in cuts])])
+    return _Cuts(np.array([c[0] for c in cuts], np.int64), np.array([c[1] for c in cuts], np.int64),
+                 bounds.astype(np.int64),
+                 np.concatenate([np.empty(0, np.int64), *[c[2] for c in seeded]]).astype(np.int64),
+                 np.concatenate([np.empty((0, 3)), *[c[3] for c in seeded]]))
+
+
 @pytest.mark.parametrize("weighted", [True, False])
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_split_regions_equals_the_python_code(seed, weighted):
@@ -989,7 +1002,7 @@ def test_split_regions_equals_the_python_code(seed, weighted):
         sd /= np.linalg.norm(sd, axis=1, keepdims=True)
         cuts.append((k, n_parts, rng.integers(0, 90, m), sd))
     assert len(cuts) >= 8
-    cut = split_regions(reg, cuts, dirs)
+    cut = split_regions(reg, _flat_cuts(cuts), dirs)
     pixels = [order[bounds[k] : bounds[k + 1]] for k, *_ in cuts]
     np.testing.assert_array_equal(cut, np.sort(np.concatenate(pixels)))
     for (k, n_parts, ids, sd), pix in zip(cuts, pixels, strict=True):

@@ -50,6 +50,7 @@ import time
 from dataclasses import dataclass, field
 from functools import cache, cached_property
 from itertools import chain
+from typing import NamedTuple
 
 import numpy as np
 
@@ -289,9 +290,11 @@ class StrataState:
     single_labels, single_ids
         ``(S,)`` int64: the persistent labels of the superpixels that were a stratum alone,
         increasing, and the id of each one's stratum.
-    parts
-        Persistent superpixel label -> ``(ids, centroids)`` of the parts it was split into,
-        labels increasing (views of two arrays all share: read, never written).
+    part_labels, part_bounds, part_ids, part_dirs
+        The split parts by superpixel: ``(U,)`` int64 the persistent labels of the superpixels
+        that were split, increasing; superpixel ``u``'s parts are
+        ``part_bounds[u]:part_bounds[u + 1]`` of ``part_ids`` (``(Q,)`` int64, their stratum
+        ids) and ``part_dirs`` (``(Q, 3)``, their generators or centroids).
     centroid_labels, centroids
         ``(K,)`` int64 persistent labels of the superpixels, increasing, and ``(K, 3)`` the
         mean direction of each.
@@ -311,7 +314,10 @@ class StrataState:
     group_bounds: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int64))
     single_labels: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
     single_ids: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
-    parts: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    part_labels: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
+    part_bounds: np.ndarray = field(default_factory=lambda: np.zeros(1, np.int64))
+    part_ids: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
+    part_dirs: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
     centroid_labels: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
     centroids: np.ndarray = field(default_factory=lambda: np.empty((0, 3)))
     part_map: np.ndarray | None = None
@@ -349,6 +355,31 @@ def previous_mean(state: StrataState, total: float, params: StrataParams) -> flo
     if state.gamma_a is None or not params.relative_importance or not state.total:
         return state.gamma_a
     return state.gamma_a * (total / state.total) ** params.a
+
+
+class _Cuts(NamedTuple):
+    """Regions to cut, flat: region ``regions[q]`` into ``n_parts[q]`` parts, the first ones
+    grown around the seeds ``seeds[seed_bounds[q]:seed_bounds[q + 1]]`` (``(S, 3)``
+    directions: tracked parts of the previous frame, moved; an empty range: none), which take
+    the ids ``seed_ids`` beside them."""
+
+    regions: np.ndarray
+    n_parts: np.ndarray
+    seed_bounds: np.ndarray
+    seed_ids: np.ndarray
+    seeds: np.ndarray
+
+    def select(self, keep: np.ndarray) -> _Cuts:
+        """The cuts of the regions ``keep`` (bool, beside ``regions``), each with its first
+        ``n_parts`` seeds (at most)."""
+        count = self.seed_bounds[1:] - self.seed_bounds[:-1]
+        region_of = np.arange(count.size).repeat(count)
+        rank = np.arange(self.seed_ids.size) - self.seed_bounds[:-1].repeat(count)
+        take = keep[region_of] & (rank < self.n_parts[region_of])
+        bounds = np.zeros(int(np.count_nonzero(keep)) + 1, np.int64)
+        np.minimum(count, self.n_parts)[keep].cumsum(out=bounds[1:])
+        return _Cuts(self.regions[keep], self.n_parts[keep], bounds, self.seed_ids[take],
+                     self.seeds[take])
 
 
 @dataclass
@@ -620,15 +651,14 @@ def _merge_phase_sets(reg: _Regions, threshold: float, min_live: int = 0,
     return n
 
 
-def split_regions(reg: _Regions, cuts: list[tuple], dirs: np.ndarray,
+def split_regions(reg: _Regions, cuts: _Cuts, dirs: np.ndarray,
                   carried: np.ndarray | None = None, split_above: float = np.inf) -> np.ndarray:
     """Cut regions by Hochbaum-Shmoys k-center, one after the other
     (:func:`~mi_tspenv.tsp._strata_kernels.kcenter_cuts`,
     :func:`~mi_tspenv.tsp._strata_kernels.apply_cuts`).
 
-    ``cuts``: ``(k, n_parts, seed_ids, seed_dirs)`` of each region ``k`` to cut into
-    ``n_parts`` parts. The first parts grow around ``seed_dirs`` (tracked parts of the previous
-    frame, or None) and take ``seed_ids``; the rest get ids later. With ``carried`` (the
+    ``cuts``: the regions and their parts (:class:`_Cuts`). The first parts of a region grow
+    around its seeds and take their ids; the rest get ids later. With ``carried`` (the
     previous frame's part id of every pixel, carried by the flow:
     ``StrataParams.stable_recut``), a region's previous cut is kept instead when it can be
     (:func:`_carried_cut`) and none of its parts is more important than ``split_above`` (the
@@ -639,16 +669,9 @@ def split_regions(reg: _Regions, cuts: list[tuple], dirs: np.ndarray,
     apply_cuts = kernels.apply_cuts
     kcenter_cuts = kernels.kcenter_cuts
 
-    regions = np.array([c[0] for c in cuts], np.int64)
-    seeded = [c for c in cuts if c[3] is not None and len(c[3])]
-    seeds = np.concatenate([c[3] for c in seeded]) if seeded else np.empty((0, 3))
-    seed_ids = (np.concatenate([c[2][:len(c[3])] for c in seeded]).astype(np.int64)
-                if seeded else np.empty(0, np.int64))
-    seed_bounds = np.zeros(len(cuts) + 1, np.int64)
-    np.cumsum([0 if c[3] is None else len(c[3]) for c in cuts], out=seed_bounds[1:])
+    regions = cuts.regions
     pixels, pix_bounds, *cut_of, cut = kcenter_cuts(
-        reg.rl, regions, np.array([c[1] for c in cuts], np.int64),
-        np.ascontiguousarray(seeds, dtype=np.float64), seed_bounds, seed_ids, dirs,
+        reg.rl, regions, cuts.n_parts, cuts.seeds, cuts.seed_bounds, cuts.seed_ids, dirs,
         reg.lum_pix, reg.p.weighted_split, reg.sp.size)
     if carried is not None:
         cut_of = _keep_carried_cuts(reg, cuts, pixels, pix_bounds, cut_of, carried, dirs,
@@ -665,7 +688,7 @@ def split_regions(reg: _Regions, cuts: list[tuple], dirs: np.ndarray,
     return cut
 
 
-def _keep_carried_cuts(reg: _Regions, cuts: list[tuple], pixels: np.ndarray,
+def _keep_carried_cuts(reg: _Regions, cuts: _Cuts, pixels: np.ndarray,
                        pix_bounds: np.ndarray, cut_of: list[np.ndarray], carried: np.ndarray,
                        dirs: np.ndarray, split_above: float) -> list[np.ndarray]:
     """``stable_recut``: the cuts of :func:`~mi_tspenv.tsp._strata_kernels.kcenter_cuts`
@@ -673,19 +696,21 @@ def _keep_carried_cuts(reg: _Regions, cuts: list[tuple], pixels: np.ndarray,
     previous cut of each tracked region that keeps it (see :func:`split_regions`)."""
     assign, centers, center_bounds, ids, id_bounds = cut_of
     per_region = []
-    for q, (_, n_parts, seed_ids, seed_dirs) in enumerate(cuts):
+    sb = cuts.seed_bounds
+    for q, n_parts in enumerate(cuts.n_parts.tolist()):
         pix = pixels[pix_bounds[q] : pix_bounds[q + 1]]
         fresh = (assign[pix_bounds[q] : pix_bounds[q + 1]],
                  centers[center_bounds[q] : center_bounds[q + 1]],
                  ids[id_bounds[q] : id_bounds[q + 1]])
-        if seed_ids is not None and len(seed_ids) >= n_parts:
-            kept = _carried_cut(pix, carried[pix], seed_ids[:n_parts], seed_dirs[:n_parts],
-                                dirs)
+        seed_ids = cuts.seed_ids[sb[q] : sb[q + 1]]
+        if len(seed_ids) >= n_parts:
+            kept = _carried_cut(pix, carried[pix], seed_ids[:n_parts],
+                                cuts.seeds[sb[q] : sb[q] + n_parts], dirs)
             if kept is not None and (_max_part_gamma(reg, pix, kept[0])
                                      <= max(split_above, _max_part_gamma(reg, pix, fresh[0]))):
                 fresh = (kept[0], kept[1], np.asarray(seed_ids[:n_parts], np.int64))
         per_region.append(fresh)
-    bounds = [np.zeros(len(cuts) + 1, np.int64) for _ in range(2)]
+    bounds = [np.zeros(cuts.regions.size + 1, np.int64) for _ in range(2)]
     for b, j in zip(bounds, (1, 2), strict=True):
         np.cumsum([len(r[j]) for r in per_region], out=b[1:])
     return [np.concatenate([r[0] for r in per_region]).astype(np.int64),
@@ -748,24 +773,22 @@ def split_phase(reg: _Regions, gamma_a: float, height: int, seeds_of,
 
     Every region with ``Gamma > beta Gamma_a`` that is not a merged region is cut into
     ``N = min(floor(Gamma / Gamma_a), M)`` parts; ``seeds_of(regions)`` gives, for each, the
-    tracked generators (and ids) of the previous frame's parts that lie in it, or
-    ``(None, None)``; ``carried``: see :func:`split_regions`.
+    tracked generators (and ids) of the previous frame's parts that lie in it (``seed_bounds,
+    seed_ids, seeds`` as :class:`_Cuts` has them); ``carried``: see :func:`split_regions`.
     """
     g = reg.gammas()
     thr = reg.p.beta * gamma_a * np.where(reg.pid >= 0, 1.0 + reg.p.decision_hysteresis, 1.0)
     todo = (reg.alive & ~reg.merged & (g > thr)).nonzero()[0]
     if todo.size == 0 or not gamma_a > 0:
         return 0
-    dirs = pixel_directions(height).reshape(-1, 3)
-    cuts = []
-    for k in todo.tolist():
-        n_parts = int(min(np.floor(g[k] / gamma_a), reg.npix[k]))
-        if n_parts >= 2:
-            cuts.append((k, n_parts))
-    cuts = [(*c, *seeds) for c, seeds in zip(cuts, seeds_of([c[0] for c in cuts]), strict=True)]
-    if cuts:
+    n_parts = np.minimum(np.floor(g[todo] / gamma_a), reg.npix[todo])
+    keep = n_parts >= 2
+    regions = todo[keep]
+    if regions.size:
+        cuts = _Cuts(regions, n_parts[keep].astype(np.int64), *seeds_of(regions))
+        dirs = pixel_directions(height).reshape(-1, 3)
         finish_splits(reg, height, split_regions(reg, cuts, dirs, carried, reg.p.beta * gamma_a))
-    return len(cuts)
+    return int(regions.size)
 
 
 def cap_phase(reg: _Regions, max_lights: int) -> int:
@@ -863,34 +886,38 @@ def build_strata(
     n_mapped = (_map_groups(reg, state, gamma_prev, sp_ids, params, adjacency)
                 if params.map_merged else 0)
 
-    def seeds_of(rs: list[int]) -> list[tuple]:
-        """Previous parts of each region's superpixel, moved with it: ids and centroids, or
-        ``(None, None)`` (:func:`~mi_tspenv.tsp._strata_kernels.rotated`).
+    def seeds_of(r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Previous parts of the superpixel of each region of ``r``, moved with it
+        (:func:`~mi_tspenv.tsp._strata_kernels.rotated`): ``seed_bounds, seed_ids, seeds`` as
+        :class:`_Cuts` has them, their ids and generators (or centroids), none for a region
+        whose superpixel was not split.
 
         Only a whole superpixel is seeded: parts already cut on this frame are cut afresh."""
         rotated = _kernels().rotated
 
-        out = [(None, None)] * len(rs)
-        if not params.track_splits or not rs or tracked.size == 0:
-            return out
-        r = np.array(rs, np.int64)
+        bounds = np.zeros(r.size + 1, np.int64)
+        none = bounds, np.empty(0, np.int64), np.empty((0, 3))
+        if not params.track_splits or r.size == 0 or state.part_labels.size == 0:
+            return none
         s = reg.sp[r]
         sid = sp_ids[s]  # (of no superpixel where s is -1)
-        found = ((s >= 0) & ~reg.split[r] & find_sorted(tracked, sid)[1]).nonzero()[0]
+        u, hit = find_sorted(state.part_labels, sid)
+        found = ((s >= 0) & ~reg.split[r] & hit).nonzero()[0]
         if found.size == 0:
-            return out
-        s, sid = s[found], sid[found]
-        prev = [state.parts[x] for x in sid.tolist()]
+            return none
+        s, sid, u = s[found], sid[found], u[found]
+        pb = state.part_bounds
+        count = pb[u + 1] - pb[u]
+        seeds_per = np.zeros(r.size, np.int64)
+        seeds_per[found] = count
+        seeds_per.cumsum(out=bounds[1:])
+        at = bounds[found]  # where each found region's seeds start
+        flat = np.arange(int(bounds[-1])) + (pb[u] - at).repeat(count)
         b = centroids[s]
         a = _look_up(state.centroid_labels, state.centroids, sid, b)
-        bounds = np.zeros(len(prev) + 1, np.int64)
-        np.cumsum([len(c) for _, c in prev], out=bounds[1:])
-        moved = rotated(a, b, np.concatenate([c for _, c in prev]), bounds)
-        for t, q in enumerate(found.tolist()):
-            out[q] = (prev[t][0], moved[bounds[t] : bounds[t + 1]])
-        return out
+        moved = rotated(a, b, state.part_dirs[flat], np.append(at, bounds[-1]))
+        return bounds, state.part_ids[flat], moved
 
-    tracked = np.sort(np.fromiter(state.parts, np.int64, len(state.parts)))
     carried = None
     if state.part_map is not None and state.part_map.size == spl.size:
         carried = state.part_map
@@ -898,7 +925,7 @@ def build_strata(
             from .flow import warp_labels
 
             carried = warp_labels(carried.reshape(h, w), flow).ravel()
-    if params.track_splits and state.parts and gamma_prev:
+    if params.track_splits and state.part_labels.size and gamma_prev:
         stats_parts = _map_parts(reg, gamma_prev, h, seeds_of, carried)
     else:
         stats_parts = 0
@@ -983,20 +1010,17 @@ def _map_parts(reg: _Regions, gamma_prev: float, height: int, seeds_of,
     at 256x128 that way.)
     """
     g = reg.gammas()
-    dirs = pixel_directions(height).reshape(-1, 3)
-    cuts = []
     keep = reg.p.beta * gamma_prev / (1.0 + reg.p.decision_hysteresis)
-    todo = (reg.alive & ~reg.merged & (g > keep)).nonzero()[0].tolist()
-    for k, (seed_ids, seed_dirs) in zip(todo, seeds_of(todo), strict=True):
-        if seed_ids is None:
-            continue
-        n_parts = int(min(len(seed_ids), np.floor(g[k] / gamma_prev), reg.npix[k]))
-        if n_parts < 2:
-            continue
-        cuts.append((k, n_parts, seed_ids[:n_parts], seed_dirs[:n_parts]))
-    if cuts:
+    todo = (reg.alive & ~reg.merged & (g > keep)).nonzero()[0]
+    seed_bounds, seed_ids, seeds = seeds_of(todo)
+    count = seed_bounds[1:] - seed_bounds[:-1]  # 0: not split on the previous frame
+    n_parts = np.minimum(np.minimum(count, np.floor(g[todo] / gamma_prev)),
+                         reg.npix[todo]).astype(np.int64)
+    cuts = _Cuts(todo, n_parts, seed_bounds, seed_ids, seeds).select(n_parts >= 2)
+    if cuts.regions.size:
+        dirs = pixel_directions(height).reshape(-1, 3)
         finish_splits(reg, height, split_regions(reg, cuts, dirs, carried, keep))
-    return len(cuts)
+    return int(cuts.regions.size)
 
 
 def _mean_std(g: np.ndarray) -> tuple[np.float64, np.float64]:
@@ -1125,8 +1149,7 @@ def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.nda
     of = sp_of[part]
     starts = np.ones(of.size, bool)
     starts[1:] = of[1:] != of[:-1]
-    bounds = [*starts.nonzero()[0].tolist(), of.size]
-    part_ids, part_dirs = ids[part], pc[part]
-    for s, a, b in zip(of[starts].tolist(), bounds[:-1], bounds[1:], strict=True):
-        state.parts[s] = (part_ids[a:b], part_dirs[a:b])
+    state.part_labels = of[starts]
+    state.part_bounds = np.append(starts.nonzero()[0], of.size)
+    state.part_ids, state.part_dirs = ids[part], pc[part]
     return state
