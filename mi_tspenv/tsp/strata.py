@@ -498,11 +498,11 @@ class _Regions:
         """Importance of every live region (dead ones: nan)."""
         return np.where(self.alive, self.gamma(self.lum, self.sa), np.nan)
 
-    def gamma_a(self) -> float:
-        """Mean importance of the live regions (Eq. 2): ``numpy.nanmean`` of :meth:`gammas`,
-        its steps without its Python overhead (the same sum, of the array with zeros for the
-        nans, over the same count)."""
-        g = self.gammas()
+    def gamma_a(self, g: np.ndarray | None = None) -> float:
+        """Mean importance of the live regions (Eq. 2): ``numpy.nanmean`` of :meth:`gammas`
+        (``g``, when already computed), its steps without its Python overhead (the same sum, of
+        the array with zeros for the nans, over the same count)."""
+        g = self.gammas() if g is None else g
         nan = np.isnan(g)
         n = g.size - int(np.count_nonzero(nan))
         if n == 0:
@@ -768,15 +768,16 @@ def finish_splits(reg: _Regions, height: int, cut: np.ndarray) -> None:
 
 
 def split_phase(reg: _Regions, gamma_a: float, height: int, seeds_of,
-                carried: np.ndarray | None = None) -> int:
+                carried: np.ndarray | None = None, g: np.ndarray | None = None) -> int:
     """Splitting operation (Eqs. 6-7): returns the number of regions split.
 
     Every region with ``Gamma > beta Gamma_a`` that is not a merged region is cut into
     ``N = min(floor(Gamma / Gamma_a), M)`` parts; ``seeds_of(regions)`` gives, for each, the
     tracked generators (and ids) of the previous frame's parts that lie in it (``seed_bounds,
-    seed_ids, seeds`` as :class:`_Cuts` has them); ``carried``: see :func:`split_regions`.
+    seed_ids, seeds`` as :class:`_Cuts` has them); ``carried``: see :func:`split_regions`;
+    ``g``: :meth:`_Regions.gammas`, when already computed.
     """
-    g = reg.gammas()
+    g = reg.gammas() if g is None else g
     thr = reg.p.beta * gamma_a * np.where(reg.pid >= 0, 1.0 + reg.p.decision_hysteresis, 1.0)
     todo = (reg.alive & ~reg.merged & (g > thr)).nonzero()[0]
     if todo.size == 0 or not gamma_a > 0:
@@ -883,8 +884,12 @@ def build_strata(
                    (sp_lum, sp_sa, sp_npix))  # spl is its own
     reg.pid[:] = _look_up(state.single_labels, state.single_ids, sp_ids, -1)
     t0 = time.perf_counter()
-    n_mapped = (_map_groups(reg, state, gamma_prev, sp_ids, params, adjacency)
+    # Eq. 1 of every region, computed again only after a step that changed the regions
+    g = reg.gammas()
+    n_mapped = (_map_groups(reg, state, gamma_prev, sp_ids, params, adjacency, g)
                 if params.map_merged else 0)
+    if n_mapped:
+        g = reg.gammas()
 
     def seeds_of(r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Previous parts of the superpixel of each region of ``r``, moved with it
@@ -926,9 +931,11 @@ def build_strata(
 
             carried = warp_labels(carried.reshape(h, w), flow).ravel()
     if params.track_splits and state.part_labels.size and gamma_prev:
-        stats_parts = _map_parts(reg, gamma_prev, h, seeds_of, carried)
+        stats_parts = _map_parts(reg, gamma_prev, h, seeds_of, carried, g)
     else:
         stats_parts = 0
+    if stats_parts:
+        g = reg.gammas()
 
     mapped_labels = reg.rl.copy()
     t1 = time.perf_counter()
@@ -946,8 +953,7 @@ def build_strata(
         if relit and params.relit_merge_base and not params.relative_importance and state.total:
             base_prev *= (total / state.total) ** params.a
     base = None
-    # the mean importance is recomputed after a phase that changed the regions only
-    gan = reg.gamma_a()
+    gan = reg.gamma_a(g)
     for it in range(params.max_iter):
         ga = gan
         base = min(ga if base_prev is None else base_prev, ga)
@@ -956,23 +962,29 @@ def build_strata(
         stats["merges"] += n_merged
         if merged_labels is None:
             merged_labels = reg.rl.copy()
-        ga_merged = reg.gamma_a() if n_merged else ga
+        if n_merged:
+            g = reg.gammas()
+        ga_merged = reg.gamma_a(g) if n_merged else ga
         if it == 0:
             split_floor = ga_merged
         ga_split = max(ga_merged, split_floor) if params.steady_split else ga_merged
-        n_split = split_phase(reg, ga_split, h, seeds_of, carried)
+        n_split = split_phase(reg, ga_split, h, seeds_of, carried, g)
         stats["splits"] += n_split
-        gan = reg.gamma_a() if n_split else ga_merged
+        if n_split:
+            g = reg.gammas()
+        gan = reg.gamma_a(g) if n_split else ga_merged
         stats["iterations"] = it + 1
         if abs(ga - gan) <= params.epsilon * max(ga, 1e-300):
             break
     if params.max_lights is not None:
         stats["capped"] = cap_phase(reg, int(params.max_lights))
+        if stats["capped"]:
+            g = reg.gammas()
 
     t2 = time.perf_counter()
     live, labels = unique_inverse(reg.rl)
     ids = _unique_ids(reg.pid[live], reg.sa[live], new_id)
-    g = reg.gamma(reg.lum[live], reg.sa[live])
+    g = g[live]  # (every region of the map is live)
     g_mean, g_std = _mean_std(g) if g.size else (0.0, 0.0)
     stats.update(
         n_strata=int(live.size),
@@ -995,7 +1007,7 @@ def build_strata(
 
 
 def _map_parts(reg: _Regions, gamma_prev: float, height: int, seeds_of,
-               carried: np.ndarray | None = None) -> int:
+               carried: np.ndarray | None = None, g: np.ndarray | None = None) -> int:
     """Beyond the paper: cut again, around their moved generators, the superpixels that were
     split on the previous frame, and let the parts keep their ids.
 
@@ -1007,9 +1019,9 @@ def _map_parts(reg: _Regions, gamma_prev: float, height: int, seeds_of,
     (Keeping every part for as long as the superpixel passes the test, without Eq. 7's cap,
     lets the count run away: parts are never merged, each part lowers ``Gamma_a``, and a
     lower ``Gamma_a`` passes more superpixels; a brightening sky went from 235 to 1,000 strata
-    at 256x128 that way.)
+    at 256x128 that way.) ``g``: :meth:`_Regions.gammas`, when already computed.
     """
-    g = reg.gammas()
+    g = reg.gammas() if g is None else g
     keep = reg.p.beta * gamma_prev / (1.0 + reg.p.decision_hysteresis)
     todo = (reg.alive & ~reg.merged & (g > keep)).nonzero()[0]
     seed_bounds, seed_ids, seeds = seeds_of(todo)
@@ -1045,7 +1057,7 @@ def _unique_ids(pid: np.ndarray, sa: np.ndarray, new_id) -> np.ndarray:
 
 def _map_groups(reg: _Regions, state: StrataState, gamma_prev: float | None,
                 sp_ids: np.ndarray, params: StrataParams,
-                pairs: np.ndarray | None = None) -> int:
+                pairs: np.ndarray | None = None, g: np.ndarray | None = None) -> int:
     """Merge again, on this frame, the superpixels merged together on the previous frame.
 
     Each group, in the order of ``state.group_ids``, merges the largest connected set of its
@@ -1053,7 +1065,7 @@ def _map_groups(reg: _Regions, state: StrataState, gamma_prev: float | None,
     two or more (:func:`~mi_tspenv.tsp._strata_kernels.map_groups`). The adjacency is that of
     the superpixels before any merge: two candidates are never merged ones, and merging
     others changes no edge between them. ``pairs``: the label adjacency of the superpixels,
-    when known."""
+    when known; ``g``: :meth:`_Regions.gammas`, when already computed."""
     if state.group_ids.size == 0:
         return 0
     kernels = _kernels()
@@ -1086,7 +1098,7 @@ def _map_groups(reg: _Regions, state: StrataState, gamma_prev: float | None,
             reg.pid[part[0]] = gids[g]
             parts.append(part)
     else:
-        ok &= reg.gamma(reg.lum, reg.sa) <= gamma_prev
+        ok &= (reg.gammas() if g is None else g) <= gamma_prev  # (dead: nan, not ok)
         flat, part_bounds = map_groups(offs, nbrs, members, bounds, gids, ok, reg.lum, reg.sa,
                                        reg.npix, reg.pid, reg.sp, reg.merged, reg.alive,
                                        redirect)
