@@ -462,7 +462,9 @@ class _Regions:
         self.pid = np.full(n, -1, np.int64)
         # the regions cut into parts and each part's k-center generator, cut after cut
         self.gen: list[tuple[np.ndarray, np.ndarray]] = []
-        self.members: list[list[int]] = [[s] for s in self.sp.tolist()]
+        # the superpixels of each merged region, in the order merged (a region that is not
+        # merged is its one superpixel, sp); a merge replaces its region's list
+        self.members: dict[int, list[int]] = {}
         self.spl = rl.copy()  # superpixel of every pixel
         if sums is None:
             self.recount()
@@ -487,8 +489,6 @@ class _Regions:
         self.split = np.concatenate([self.split, np.ones(n, bool)])
         self.alive = np.concatenate([self.alive, np.ones(n, bool)])
         self.pid = np.concatenate([self.pid, pids])
-        members = self.members  # (lists replaced on a merge, never changed: shared)
-        members.extend([members[k] for k in of.tolist()])
 
     def gamma(self, lum, sa):
         """Importance of Eq. 1."""
@@ -543,7 +543,8 @@ class _Regions:
         self.npix[j] += self.npix[i]
         if self.pid[i] >= 0 and (self.pid[j] < 0 or self.sa[i] > self.sa[j] - self.sa[i]):
             self.pid[j] = self.pid[i]
-        self.members[j] = self.members[j] + self.members[i]
+        m = self.members
+        m[j] = (m.get(j) or [int(self.sp[j])]) + (m.get(i) or [int(self.sp[i])])
         self.sp[j] = -1
         self.merged[j] = True
         self.alive[i] = False
@@ -599,6 +600,7 @@ def merge_phase(reg: _Regions, threshold: float, min_live: int = 0,
     args = (threshold, 1.0 + p.decision_hysteresis, min_live, cap, float(p.a), float(p.b),
             float(p.intensity_eps), float(reg.mean_lum))
     none = np.empty(0, np.int64)
+    sp = reg.sp  # the superpixels before the phase (its merges are made on copies)
     status, merges = merge_regions(none, none, *arrays, reg.split, redirect, *args)
     if status == 1:  # a region to merge: with the neighbours, on copies
         offs, nbrs = reg.neighbours()
@@ -607,9 +609,9 @@ def merge_phase(reg: _Regions, threshold: float, min_live: int = 0,
         if status == 2:
             return _merge_phase_sets(reg, threshold, min_live, cap)
         reg.lum, reg.sa, reg.npix, reg.pid, reg.sp, reg.merged, reg.alive = arrays
-    members = reg.members
+    m = reg.members
     for i, j in merges.tolist():
-        members[j] = members[j] + members[i]
+        m[j] = (m.get(j) or [int(sp[j])]) + (m.get(i) or [int(sp[i])])
     if merges.size:
         reg.apply_redirect(redirect)
     return len(merges)
