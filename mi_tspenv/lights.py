@@ -14,9 +14,11 @@ import numpy as np
 from .sphere import (
     LUMINANCE,
     direction_factors,
+    direction_to_uv,
     flat_solid_angles,
     pixel_directions,
     row_solid_angles,
+    uv_to_direction,
 )
 
 #: How a light of a set shines when rendered (``manylights``' ``light_extent``): ``point``, from
@@ -249,27 +251,28 @@ def subpixel_directions(frame: np.ndarray, labels: np.ndarray, n: int,
         ``(n, 3)`` unit directions, each strictly inside a pixel of its stratum (zero for a
         label with no pixel).
     """
-    from .sphere import direction_to_uv, uv_to_direction
-
     height = labels.shape[0]
     if window > 0 and window_gain > 0:
         mean, best = _window_mean_and_anchor(frame, labels, int(n), int(window), window_min,
                                              float(window_gain), window_labels)
     else:
         mean, best = _mean_and_anchor(frame, labels, int(n))
-    out = np.zeros((int(n), 3))
     ok = best >= 0
-    if not ok.any():
-        return out
+    every = bool(ok.all())  # (the usual case: no label without a pixel, no copies)
+    if not every and not ok.any():
+        return np.zeros((int(n), 3))
     width = 2 * height
-    u, v = direction_to_uv(mean[ok])
-    b = best[ok]
+    u, v = direction_to_uv(mean if every else mean[ok])
+    b = best if every else best[ok]
     row, col = b // width, b % width
     du = u * width - (col + 0.5)
-    du -= width * np.round(du / width)  # the seam: the nearest copy of the cell
+    du -= width * (du / width).round()  # the seam: the nearest copy of the cell
     inset = 1e-6  # strictly inside the cell, not on its edge
-    uc = (col + 0.5 + np.clip(du, inset - 0.5, 0.5 - inset)) / width
-    vc = np.clip(v * height, row + inset, row + 1 - inset) / height
+    uc = (col + 0.5 + du.clip(inset - 0.5, 0.5 - inset)) / width
+    vc = (v * height).clip(row + inset, row + 1 - inset) / height
+    if every:
+        return uv_to_direction(uc, vc)
+    out = np.zeros((int(n), 3))
     out[ok] = uv_to_direction(uc, vc)
     return out
 

@@ -32,11 +32,17 @@ def luminance(rgb: np.ndarray) -> np.ndarray:
 
 def uv_to_direction(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Unit directions for lat-long coordinates in [0, 1]; shape ``u.shape + (3,)``."""
-    u, v = np.broadcast_arrays(np.asarray(u, dtype=np.float64), np.asarray(v, dtype=np.float64))
+    u, v = np.asarray(u, dtype=np.float64), np.asarray(v, dtype=np.float64)
+    if u.shape != v.shape:
+        u, v = np.broadcast_arrays(u, v)
     phi = 2.0 * np.pi * u
     theta = np.pi * v
     st = np.sin(theta)
-    return np.stack([st * np.sin(phi), np.cos(theta), -st * np.cos(phi)], axis=-1)
+    out = np.empty((*u.shape, 3))  # numpy.stack's result, without its Python steps
+    out[..., 0] = st * np.sin(phi)
+    out[..., 1] = np.cos(theta)
+    out[..., 2] = -st * np.cos(phi)
+    return out
 
 
 def direction_to_uv(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -44,7 +50,7 @@ def direction_to_uv(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     d = np.asarray(d, dtype=np.float64)
     u = np.arctan2(d[..., 0], -d[..., 2]) / (2.0 * np.pi)
     u = np.where(u < 0.0, u + 1.0, u)
-    v = np.arccos(np.clip(d[..., 1], -1.0, 1.0)) / np.pi
+    v = np.arccos(d[..., 1].clip(-1.0, 1.0)) / np.pi
     return u, v
 
 
