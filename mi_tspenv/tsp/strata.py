@@ -922,7 +922,7 @@ def build_strata(
         flat = np.arange(int(bounds[-1])) + (pb[u] - at).repeat(count)
         b = centroids[s]
         a = _look_up(state.centroid_labels, state.centroids, sid, b)
-        moved = rotated(a, b, state.part_dirs[flat], np.append(at, bounds[-1]))
+        moved = rotated(a, b, state.part_dirs[flat], np.concatenate((at, bounds[-1:])))
         return bounds, state.part_ids[flat], moved
 
     carried = None
@@ -1098,7 +1098,7 @@ def _map_groups(reg: _Regions, state: StrataState, gamma_prev: float | None,
             merge_part(part, reg.lum, reg.sa, reg.npix, reg.pid, reg.sp, reg.merged,
                        reg.alive, ok, redirect)
             reg.pid[part[0]] = gids[g]
-            parts.append(part)
+            parts.append(part.tolist())
     else:
         ok &= (reg.gammas() if g is None else g) <= gamma_prev  # (dead: nan, not ok)
         flat, part_bounds = map_groups(offs, nbrs, members, bounds, gids, ok, reg.lum, reg.sa,
@@ -1107,7 +1107,7 @@ def _map_groups(reg: _Regions, state: StrataState, gamma_prev: float | None,
         flat, pb = flat.tolist(), part_bounds.tolist()
         parts = [flat[a:b] for a, b in zip(pb[:-1], pb[1:], strict=True)]
     for part in parts:
-        reg.members[int(part[0])] = list(part)
+        reg.members[part[0]] = part
     if parts:
         reg.apply_redirect(redirect)
     return len(parts)
@@ -1161,9 +1161,9 @@ def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.nda
     part = (split & ~merged).nonzero()[0]
     part = part[sp_of[part].argsort(kind="stable")]
     of = sp_of[part]
-    starts = np.ones(of.size, bool)
-    starts[1:] = of[1:] != of[:-1]
-    state.part_labels = of[starts]
-    state.part_bounds = np.append(starts.nonzero()[0], of.size)
+    starts = np.ones(of.size + 1, bool)  # (and the end)
+    starts[1:-1] = of[1:] != of[:-1]
+    state.part_bounds = starts.nonzero()[0]
+    state.part_labels = of[state.part_bounds[:-1]]
     state.part_ids, state.part_dirs = ids[part], pc[part]
     return state
