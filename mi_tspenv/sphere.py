@@ -31,7 +31,8 @@ def luminance(rgb: np.ndarray) -> np.ndarray:
 
 
 def uv_to_direction(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Unit directions for lat-long coordinates in [0, 1]; shape ``u.shape + (3,)``."""
+    """Unit directions for lat-long coordinates in [0, 1]; shape: ``u`` and ``v`` broadcast
+    together, then ``(3,)``."""
     u, v = np.asarray(u, dtype=np.float64), np.asarray(v, dtype=np.float64)
     if u.shape != v.shape:
         u, v = np.broadcast_arrays(u, v)

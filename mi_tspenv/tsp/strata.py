@@ -47,6 +47,7 @@ Where the paper is silent we chose:
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import cache, cached_property
 from itertools import chain
@@ -303,6 +304,11 @@ class StrataState:
         (for ``stable_recut``).
     total
         The frame's integrated luminance (for ``relative_importance``).
+    n_strata
+        The frame's count of strata (for ``max_count_drop``).
+    merge_base
+        Eq. 3's base ``min(Gamma_a^{t-1}, Gamma_a^t)`` of the frame's last merge phase (for
+        ``steady_merge``).
     """
 
     gamma_a: float | None = None
@@ -358,10 +364,23 @@ def previous_mean(state: StrataState, total: float, params: StrataParams) -> flo
 
 
 class _Cuts(NamedTuple):
-    """Regions to cut, flat: region ``regions[q]`` into ``n_parts[q]`` parts, the first ones
-    grown around the seeds ``seeds[seed_bounds[q]:seed_bounds[q + 1]]`` (``(S, 3)``
-    directions: tracked parts of the previous frame, moved; an empty range: none), which take
-    the ids ``seed_ids`` beside them."""
+    """Regions to cut (:func:`split_regions`), flat: cut ``q`` is of region ``regions[q]``.
+
+    Attributes
+    ----------
+    regions
+        ``(C,)`` int64 the regions to cut.
+    n_parts
+        ``(C,)`` int64 the parts each is cut into.
+    seed_bounds
+        ``(C + 1,)`` int64: cut ``q``'s seeds are ``seed_bounds[q]:seed_bounds[q + 1]`` of
+        ``seed_ids`` and ``seeds`` (an empty range: none).
+    seed_ids
+        ``(S,)`` int64 the stratum id each seed's part takes.
+    seeds
+        ``(S, 3)`` directions the first parts of the region grow around: the tracked parts of
+        the previous frame, moved with their superpixel.
+    """
 
     regions: np.ndarray
     n_parts: np.ndarray
@@ -380,6 +399,11 @@ class _Cuts(NamedTuple):
         np.minimum(count, self.n_parts)[keep].cumsum(out=bounds[1:])
         return _Cuts(self.regions[keep], self.n_parts[keep], bounds, self.seed_ids[take],
                      self.seeds[take])
+
+
+#: ``seeds_of(regions) -> (seed_bounds, seed_ids, seeds)``: the tracked parts of the previous
+#: frame that seed each region's cut, as :class:`_Cuts` has them (``build_strata``'s closure)
+_SeedsOf = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
 
 @dataclass
@@ -498,11 +522,10 @@ class _Regions:
         """Importance of every live region (dead ones: nan)."""
         return np.where(self.alive, self.gamma(self.lum, self.sa), np.nan)
 
-    def gamma_a(self, g: np.ndarray | None = None) -> float:
-        """Mean importance of the live regions (Eq. 2): ``numpy.nanmean`` of :meth:`gammas`
-        (``g``, when already computed), its steps without its Python overhead (the same sum, of
-        the array with zeros for the nans, over the same count)."""
-        g = self.gammas() if g is None else g
+    def gamma_a(self, g: np.ndarray) -> float:
+        """Mean importance of the live regions (Eq. 2): ``numpy.nanmean`` of ``g``, the regions'
+        :meth:`gammas` as they are, its steps without its Python overhead (the same sum, of the
+        array with zeros for the nans, over the same count)."""
         nan = np.isnan(g)
         n = g.size - int(np.count_nonzero(nan))
         if n == 0:
@@ -710,7 +733,7 @@ def _keep_carried_cuts(reg: _Regions, cuts: _Cuts, pixels: np.ndarray,
                                 cuts.seeds[sb[q] : sb[q] + n_parts], dirs)
             if kept is not None and (_max_part_gamma(reg, pix, kept[0])
                                      <= max(split_above, _max_part_gamma(reg, pix, fresh[0]))):
-                fresh = (kept[0], kept[1], np.asarray(seed_ids[:n_parts], np.int64))
+                fresh = (kept[0], kept[1], seed_ids[:n_parts])
         per_region.append(fresh)
     bounds = [np.zeros(cuts.regions.size + 1, np.int64) for _ in range(2)]
     for b, j in zip(bounds, (1, 2), strict=True):
@@ -769,17 +792,16 @@ def finish_splits(reg: _Regions, height: int, cut: np.ndarray) -> None:
     reg.alive = reg.npix > 0
 
 
-def split_phase(reg: _Regions, gamma_a: float, height: int, seeds_of,
-                carried: np.ndarray | None = None, g: np.ndarray | None = None) -> int:
+def split_phase(reg: _Regions, gamma_a: float, height: int, seeds_of: _SeedsOf,
+                carried: np.ndarray | None, g: np.ndarray) -> int:
     """Splitting operation (Eqs. 6-7): returns the number of regions split.
 
     Every region with ``Gamma > beta Gamma_a`` that is not a merged region is cut into
     ``N = min(floor(Gamma / Gamma_a), M)`` parts; ``seeds_of(regions)`` gives, for each, the
     tracked generators (and ids) of the previous frame's parts that lie in it (``seed_bounds,
     seed_ids, seeds`` as :class:`_Cuts` has them); ``carried``: see :func:`split_regions`;
-    ``g``: :meth:`_Regions.gammas`, when already computed.
+    ``g``: the regions' :meth:`_Regions.gammas` as they are.
     """
-    g = reg.gammas() if g is None else g
     thr = reg.p.beta * gamma_a * np.where(reg.pid >= 0, 1.0 + reg.p.decision_hysteresis, 1.0)
     todo = (reg.alive & ~reg.merged & (g > thr)).nonzero()[0]
     if todo.size == 0 or not gamma_a > 0:
@@ -1008,8 +1030,8 @@ def build_strata(
     return strata, nxt
 
 
-def _map_parts(reg: _Regions, gamma_prev: float, height: int, seeds_of,
-               carried: np.ndarray | None = None, g: np.ndarray | None = None) -> int:
+def _map_parts(reg: _Regions, gamma_prev: float, height: int, seeds_of: _SeedsOf,
+               carried: np.ndarray | None, g: np.ndarray) -> int:
     """Beyond the paper: cut again, around their moved generators, the superpixels that were
     split on the previous frame, and let the parts keep their ids.
 
@@ -1021,9 +1043,9 @@ def _map_parts(reg: _Regions, gamma_prev: float, height: int, seeds_of,
     (Keeping every part for as long as the superpixel passes the test, without Eq. 7's cap,
     lets the count run away: parts are never merged, each part lowers ``Gamma_a``, and a
     lower ``Gamma_a`` passes more superpixels; a brightening sky went from 235 to 1,000 strata
-    at 256x128 that way.) ``g``: :meth:`_Regions.gammas`, when already computed.
+    at 256x128 that way.) ``seeds_of``, ``carried``: see :func:`split_phase`; ``g``: the
+    regions' :meth:`_Regions.gammas` as they are.
     """
-    g = reg.gammas() if g is None else g
     keep = reg.p.beta * gamma_prev / (1.0 + reg.p.decision_hysteresis)
     todo = (reg.alive & ~reg.merged & (g > keep)).nonzero()[0]
     seed_bounds, seed_ids, seeds = seeds_of(todo)
@@ -1090,14 +1112,14 @@ def _map_groups(reg: _Regions, state: StrataState, gamma_prev: float | None,
     if whole:  # the set as a whole, tested with numpy's sums and powers, group by group
         mark = np.zeros(ok.size, np.int8)
         parts = []
-        for g in range(gids.size):
-            part = largest_part(offs, nbrs, members[bounds[g]:bounds[g + 1]], ok, mark)
+        for q in range(gids.size):
+            part = largest_part(offs, nbrs, members[bounds[q]:bounds[q + 1]], ok, mark)
             if part.size < 2 or not reg.gamma(reg.lum[part].sum(),
                                               reg.sa[part].sum()) <= gamma_prev:
                 continue
             merge_part(part, reg.lum, reg.sa, reg.npix, reg.pid, reg.sp, reg.merged,
                        reg.alive, ok, redirect)
-            reg.pid[part[0]] = gids[g]
+            reg.pid[part[0]] = gids[q]
             parts.append(part.tolist())
     else:
         ok &= (reg.gammas() if g is None else g) <= gamma_prev  # (dead: nan, not ok)
@@ -1115,6 +1137,11 @@ def _map_groups(reg: _Regions, state: StrataState, gamma_prev: float | None,
 
 def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.ndarray,
                 sp_ids: np.ndarray, centroids: np.ndarray, gamma_a: float) -> StrataState:
+    """What the final regions leave for the next frame (:class:`StrataState`, all but ``total``,
+    ``n_strata`` and ``merge_base``, which the caller sets): ``live`` the regions of the map,
+    ``ids`` and ``labels`` their stratum ids and the map in their numbering, ``sp_ids`` the
+    persistent superpixel labels, ``centroids`` the superpixels' mean directions, ``gamma_a`` the
+    final mean importance."""
     kernels = _kernels()
     part_map = kernels.part_map
     weighted_label_sums = kernels.weighted_label_sums
