@@ -11,6 +11,7 @@ from mi_tspenv.lights import lights_from_labels
 from mi_tspenv.sphere import (
     direction_to_pixel,
     direction_to_uv,
+    flat_solid_angles,
     pixel_directions,
     uv_to_direction,
 )
@@ -574,3 +575,41 @@ def test_direction_window_is_resolution_independent():
                 same = np.array_equal(on.lights.directions, off.lights.directions)
                 assert same == (t == 0 or gain == 0.0), (rows, degrees, t)
                 np.testing.assert_array_equal(on.lights.power, off.lights.power)
+
+
+def _births_and_spread(frames: list[np.ndarray], params: SuperpixelParams) -> tuple[int, float]:
+    """Births over the frames, and the superpixels' second moment of direction about their
+    centre over their solid angle squared (about 1 / (2 pi) for a flat disc, more when
+    elongated or ragged), averaged over the superpixels and the frames."""
+    h = frames[0].shape[0]
+    x = pixel_directions(h).reshape(-1, 3)
+    sa = flat_solid_angles(h)
+    tsp = TemporalSuperpixels(params)
+    births, spread = 0, []
+    for f in frames:
+        sp = tsp.step(f)
+        births += sp.births
+        lab = sp.labels.ravel()
+        k = int(lab.max()) + 1
+        w = np.bincount(lab, sa, k)
+        centre = np.stack([np.bincount(lab, sa * x[:, i], k) for i in range(3)], 1) / w[:, None]
+        moment = np.bincount(lab, sa * ((x - centre[lab]) ** 2).sum(axis=1), k)
+        spread.append(float(np.mean(moment / w**2)))
+    return births, float(np.mean(spread))
+
+
+def test_compactness_rounds_the_superpixels_and_moves_the_contrast_threshold():
+    """A higher compactness gives rounder superpixels; hysteresis_contrast divides by m^2, so
+    scaled by (0.5 / m)^2 it keeps the births where they were, and unscaled (16 times the
+    threshold at m = 2) tracked boundaries lag the content and the births multiply."""
+    assert SuperpixelParams().compactness == 0.5
+    seq = mi_tspenv.load_sequence("room", resolution=(128, 64), n_frames=12)
+    frames = [np.asarray(seq[t], dtype=np.float32) for t in range(12)]
+    births, spread = _births_and_spread(frames, SuperpixelParams())
+    scaled, scaled_spread = _births_and_spread(
+        frames, SuperpixelParams(compactness=2.0, hysteresis_contrast=10.0 * 0.25**2))
+    unscaled, _ = _births_and_spread(frames, SuperpixelParams(compactness=2.0))
+    # measured: spread 0.1785 -> 0.1689; births 6 (default), 6 (scaled), 61 (unscaled)
+    assert scaled_spread < 0.97 * spread
+    assert scaled <= births + 3
+    assert unscaled > 4 * max(scaled, 1)

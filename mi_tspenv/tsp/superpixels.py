@@ -74,7 +74,19 @@ class SuperpixelParams:
     n_superpixels
         Target number of superpixels ``K`` (each about ``4 pi / K`` steradians).
     compactness
-        ``m`` of the SLIC distance: larger means rounder, less colour-driven superpixels.
+        ``m`` of the SLIC distance: larger means rounder, less colour-driven superpixels. It also
+        moves ``hysteresis_contrast``'s threshold, a colour term divided by ``m^2``: scale that by
+        ``(0.5 / m)^2`` to keep its threshold on ``|f_p - f_k|^2`` (2 with 10, 16 times the
+        threshold, leaves tracked boundaries behind content that moved, and the births cutting mixed
+        superpixels multiply: ``room`` 128x64, frames 1-29, 2 -> 124, CPU +8-12 % a frame). Measured
+        and left at 0.5: 2 with ``hysteresis_contrast`` 0.625 in the rendered coherence study
+        (``python scripts/coherence_study.py --data /work/shared/data --tsp-params
+        compactness=2,hysteresis_contrast=0.625``) met 52 of 54 targets (both ``hall`` 2 deg E(t) /
+        mean too) and lowered tsp's E(t) against one light per pixel on ``hall`` (-19 to -34 %),
+        ``room`` (-24 %), ``sun`` (-16 %) and ``sunsky`` (-7 %), but raised it on ``flame`` (+24 %)
+        and ``museum`` (+10 to +13 %; RMSE +22 % at 2 deg, with 4-11 % fewer lights); 1 and 1.5, the
+        threshold scaled the same way, raise those two too (E(t) of ``flame`` and ``museum`` 2 deg:
+        +25 % and +28 % at 1, +15 % and +10 % at 1.5).
     n_iter_first, n_iter
         Refinement iterations on the first frame and on every later frame.
     hysteresis
