@@ -1,8 +1,10 @@
 """Digests of ``tsp`` results on fixed sequences, the reference that speed work must keep.
 
-Every frame of a few fixed sequences is sampled with ``tsp`` (default parameters) and reduced
-to SHA-256 digests of its superpixels, strata, ids and lights, plus the counts. The digests of
-the code as it was before the speed work are stored in ``tests/data/tsp_digests.json``;
+Every frame of a few fixed sequences is sampled with ``tsp`` (default parameters, and three
+settings whose code paths the defaults skip) and reduced to SHA-256 digests of its
+superpixels, strata, ids and lights, plus the counts. The digests of the code as it was before
+the speed work (the three settings': as of Dec 24, b006acb) are stored in
+``tests/data/tsp_digests.json``;
 ``tests/test_speed_equivalence.py`` checks that the current code gives the same bits.
 
 Regenerate (only when a change of results is intended and measured, and say so in the commit
@@ -37,7 +39,10 @@ DIGESTS = Path(__file__).resolve().parent / "data" / "tsp_digests.json"
 #: digests still check the code before the speed work; ``flame_512_rows64`` has the flow's
 #: level of 64 rows (the default until Dec 23, 32 since). Both sample at the frames' own
 #: resolution (``work_rows=None``, the only setting before it existed); ``flame_512_work128``
-#: has the defaults (sampled at 256x128, strata brought back to 512x256).
+#: has the defaults (sampled at 256x128, strata brought back to 512x256). The last three
+#: pin paths the defaults never take: ``stable_recut`` (the previous cut kept), the paper's
+#: preset (Eq. 8 on the whole set, no tracked parts, the literal split and merge means) and
+#: ``max_lights`` (the cap's merges, of split parts too).
 CASES = {
     "flame_256": ("flame", (256, 128), 12, {}),
     "room_256": ("room", (256, 128), 12, {}),
@@ -48,6 +53,9 @@ CASES = {
     # a captured map's path (read, resampled, turned 1.3 pixels a frame) on a generated map of
     # the same character (the museum's stand-in of tests/synthetic.py), so every clone checks it
     "stand_in_256": ("stand-in:museum.exr", (256, 128), 8, {}),
+    "flame_128_stable_recut": ("flame", (128, 64), 10, {"stable_recut": True}),
+    "sunsky_128_paper": ("sunsky", (128, 64), 10, {"preset": "paper"}),
+    "room_128_cap": ("room", (128, 64), 10, {"max_lights": 25}),
 }
 
 
