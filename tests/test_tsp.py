@@ -316,6 +316,41 @@ def test_merge_cap_keeps_a_dim_region_from_making_a_bright_one_unsplittable():
     assert not mi_tspenv.OnlineSampler("tsp", preset="paper")._impl.st_params.merge_cap
 
 
+
+@pytest.mark.parametrize("params", [{}, {"stable_recut": True}, {"preset": "paper"},
+                                    {"max_lights": 25}])
+def test_each_step_gets_the_importances_of_the_regions_as_they_are(monkeypatch, params):
+    """``build_strata`` keeps Eq. 1 of every region (``g``) from step to step and recomputes
+    it only after a step that changed the regions: every step that reads it gets
+    ``_Regions.gammas()`` of the regions as they are then, bit for bit (nan where dead)."""
+    from mi_tspenv.tsp import strata
+
+    seen = []
+
+    def checked(orig):
+        def step(reg, *args):
+            np.testing.assert_array_equal(args[-1], reg.gammas())
+            seen.append(orig.__name__)
+            return orig(reg, *args)
+        return step
+
+    for name in ("_map_groups", "_map_parts", "split_phase"):
+        monkeypatch.setattr(strata, name, checked(getattr(strata, name)))
+    monkeypatch.setattr(strata._Regions, "gamma_a", checked(strata._Regions.gamma_a))
+    sampler = mi_tspenv.OnlineSampler("tsp", **params)
+    totals = dict.fromkeys(("mapped", "mapped_splits", "merges", "splits", "capped"), 0)
+    seq = mi_tspenv.load_sequence("flame", (128, 64), n_frames=6)
+    for t in range(6):
+        sampler.step(seq[t])
+        for k in totals:
+            totals[k] += sampler._impl.last_strata.stats.get(k, 0)
+    # every step that changes the regions ran, and the checks with them
+    assert totals["mapped"] and totals["merges"] and totals["splits"]
+    assert bool(totals["mapped_splits"]) == (params.get("preset") != "paper")  # (no tracking)
+    assert bool(totals["capped"]) == ("max_lights" in params)
+    assert seen.count("split_phase") >= 6 and seen.count("gamma_a") >= 12
+
+
 def test_flow_follows_content_across_the_seam():
     a = lights_frame(0)
     b = np.roll(a, 3, axis=1)  # content moved 3 pixels east, through u = 0
