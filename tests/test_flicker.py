@@ -12,10 +12,12 @@ from mi_tspenv.sphere import (
     direction_to_pixel,
     direction_to_uv,
     flat_solid_angles,
+    luminance,
     pixel_directions,
     uv_to_direction,
 )
 from mi_tspenv.studies import flicker
+from mi_tspenv.tsp.flow import log_level
 from mi_tspenv.tsp.sampler import PRESETS
 from mi_tspenv.tsp.superpixels import SuperpixelParams, TemporalSuperpixels
 
@@ -581,21 +583,27 @@ def _births_and_spread(frames: list[np.ndarray], params: SuperpixelParams) -> tu
     """Births over the frames, and the superpixels' second moment of direction about their
     centre over their solid angle squared (about 1 / (2 pi) for a flat disc, more when
     elongated or ragged), averaged over the superpixels and the frames."""
-    h = frames[0].shape[0]
-    x = pixel_directions(h).reshape(-1, 3)
-    sa = flat_solid_angles(h)
     tsp = TemporalSuperpixels(params)
     births, spread = 0, []
     for f in frames:
         sp = tsp.step(f)
         births += sp.births
-        lab = sp.labels.ravel()
-        k = int(lab.max()) + 1
-        w = np.bincount(lab, sa, k)
-        centre = np.stack([np.bincount(lab, sa * x[:, i], k) for i in range(3)], 1) / w[:, None]
-        moment = np.bincount(lab, sa * ((x - centre[lab]) ** 2).sum(axis=1), k)
-        spread.append(float(np.mean(moment / w**2)))
+        spread.append(float(np.mean(_spreads(sp.labels))))
     return births, float(np.mean(spread))
+
+
+def _spreads(labels: np.ndarray) -> np.ndarray:
+    """Per superpixel of the ``(H, W)`` labels, its second moment of direction about its
+    centre over its solid angle squared (see :func:`_births_and_spread`)."""
+    h = labels.shape[0]
+    x = pixel_directions(h).reshape(-1, 3)
+    sa = flat_solid_angles(h)
+    lab = labels.ravel()
+    k = int(lab.max()) + 1
+    w = np.bincount(lab, sa, k)
+    centre = np.stack([np.bincount(lab, sa * x[:, i], k) for i in range(3)], 1) / w[:, None]
+    moment = np.bincount(lab, sa * ((x - centre[lab]) ** 2).sum(axis=1), k)
+    return moment / w**2
 
 
 def test_compactness_rounds_the_superpixels_and_moves_the_contrast_threshold():
@@ -613,3 +621,37 @@ def test_compactness_rounds_the_superpixels_and_moves_the_contrast_threshold():
     assert scaled_spread < 0.97 * spread
     assert scaled <= births + 3
     assert unscaled > 4 * max(scaled, 1)
+
+
+def test_smooth_compactness_rounds_the_superpixels_where_the_map_is_smooth_only():
+    """smooth_compactness (off by default): a superpixel whose log intensity, with its
+    neighbours', spans little is refined with the higher compactness: on a half of the sphere
+    of faint stripes (1 and 1.6, 3 columns wide) the superpixels no longer follow the stripes,
+    while the superpixel of a bright disc on the other half, and its weight, are those of
+    ``compactness``."""
+    assert SuperpixelParams().smooth_compactness is None
+    h = 64
+    frame = disc_frame(h, [(0.75, 0.4, 0.06, 300.0)], background=1.0, sky=1.0)
+    col = np.arange(2 * h)
+    striped = col < h
+    frame[:, striped] *= np.where((col[striped] // 3) % 2 == 0, 1.0, 1.6)[None, :, None]
+    bright = int(np.argmax(frame.sum(axis=2)))
+    on_params = SuperpixelParams(smooth_compactness=2.0)
+    labels = {}
+    for name, params in (("off", SuperpixelParams()), ("on", on_params)):
+        labels[name] = TemporalSuperpixels(params).step(frame).labels
+    lab = labels["on"].ravel().astype(np.int64)
+    in_stripes = np.bincount(lab, np.tile(striped, h)) == np.bincount(lab)
+    lum = luminance(frame)
+    q = log_level(lum.ravel(), float(lum.mean()))
+    weights = TemporalSuperpixels(on_params)._colour_weights(lab, q, h, int(lab.max()) + 1)
+    assert weights[lab[bright]] == 1.0 / 0.5**2  # a lamp: compactness' colour weight
+    assert (weights[in_stripes] > 1.0 / 2.0**2).all()  # the stripes span a little
+    # measured: the stripes' superpixels' spread 0.1912 -> 0.1634 (flat ones 0.1632 / 0.1634)
+    off = _spreads(labels["off"])
+    on = _spreads(labels["on"])
+    lab_off = labels["off"].ravel()
+    off_stripes = np.bincount(lab_off, np.tile(striped, h)) == np.bincount(lab_off)
+    assert on[in_stripes].mean() < 0.9 * off[off_stripes].mean()
+    np.testing.assert_array_equal(labels["on"].ravel() == lab[bright],
+                                  lab_off == lab_off[bright])

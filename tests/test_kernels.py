@@ -99,10 +99,12 @@ def ref_refine(lab, feats, x, w, nb, n_iter, hysteresis, inv_m2, inv_s2, contras
         cands = np.vstack([lab[idx][None], cand[:, idx]])
         df = ((feats[idx][None] - cf[cands]) ** 2).sum(-1)
         dx = ((x[idx][None] - cx[cands]) ** 2).sum(-1)
-        dist = df * inv_m2 + dx * inv_s2
+        per_label = np.ndim(inv_m2) == 1  # a weight per label: the contrast in colour units
+        dist = df * (inv_m2[cands] if per_label else inv_m2) + dx * inv_s2
         best = np.argmin(dist, axis=0)
         cols = np.arange(idx.size)
-        keep = np.where(df[0] * inv_m2 > contrast, 1.0 - free_hysteresis, 1.0 - hysteresis)
+        keep = np.where(df[0] * (1.0 if per_label else inv_m2) > contrast,
+                        1.0 - free_hysteresis, 1.0 - hysteresis)
         move = dist[best, cols] < keep * dist[0]
         if not move.any():
             return
@@ -224,6 +226,31 @@ def test_refine_with_the_tracking_hysteresis_equals_the_numpy_code(dtype):
     c = lab.copy()
     spk.refine(c, feats, x, w, h, *args[:4])  # no contrast: nothing can move
     np.testing.assert_array_equal(c, lab)
+
+
+@pytest.mark.parametrize("hysteresis,contrast", [(0.05, np.inf), (1.5, 0.25)])
+def test_refine_with_a_weight_per_label_equals_the_numpy_code(hysteresis, contrast):
+    # SuperpixelParams.smooth_compactness: a colour weight per label, the contrast compared
+    # with the squared colour difference itself; equal weights give the one weight's labels
+    h, k = 32, 40
+    rng = np.random.default_rng(21)
+    lab = blobs(h, k, 22).ravel()
+    feats = np.log1p(rng.random((lab.size, 3)) * 4).astype(np.float32)
+    x = pixel_directions(h).reshape(-1, 3)
+    w = np.repeat(row_solid_angles(h), 2 * h)
+    inv_s2 = 1.0 / (4 * np.pi / k)
+    weights = 0.25 + 3.75 * rng.random(k)
+    a, b = lab.copy(), lab.copy()
+    spk.refine(a, feats, x, w, h, 20, hysteresis, weights, inv_s2, contrast, 0.05)
+    ref_refine(b, feats, x, w, neighbour_indices(h), 20, hysteresis, weights, inv_s2, contrast,
+               0.05)
+    np.testing.assert_array_equal(a, b)
+    assert (a != lab).any()
+    one, same = lab.copy(), lab.copy()
+    spk.refine(one, feats, x, w, h, 20, hysteresis, 4.0, inv_s2, 4.0 * contrast, 0.05)
+    spk.refine(same, feats, x, w, h, 20, hysteresis, np.full(k, 4.0), inv_s2, contrast, 0.05)
+    np.testing.assert_array_equal(same, one)
+    assert not np.array_equal(a, one)  # the weights decide
 
 
 @pytest.mark.parametrize("h", [1, 2, 32])

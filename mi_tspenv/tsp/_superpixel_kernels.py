@@ -9,7 +9,8 @@ imported lazily, cached on disk) are in ``docs/architecture.md``.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import overload
 
 from .._sphere_kernels import _root, _union
 
@@ -24,10 +25,35 @@ def _neighbours(lab: np.ndarray, i: int, r: int, col: int, row: int, width: int,
             lab[i + width if r + 1 < height else opp], lab[i - width if r > 0 else opp])
 
 
+def _weight(inv_m2, lb):
+    """The colour weight of label ``lb``: ``inv_m2`` itself (one for every label) or
+    ``inv_m2[lb]`` (one per label)."""
+
+
+@overload(_weight, inline="always")
+def _weight_impl(inv_m2, lb):
+    if isinstance(inv_m2, types.Array):
+        return lambda inv_m2, lb: inv_m2[lb]
+    return lambda inv_m2, lb: inv_m2
+
+
+def _colour_term(df, inv_m2):
+    """The colour term the contrast test compares: ``df * inv_m2`` with one weight for every
+    label, the squared colour difference ``df`` itself with one per label."""
+
+
+@overload(_colour_term, inline="always")
+def _colour_term_impl(df, inv_m2):
+    if isinstance(inv_m2, types.Array):
+        return lambda df, inv_m2: df
+    return lambda df, inv_m2: df * inv_m2
+
+
 @njit(inline="always")
 def _distance(feats: np.ndarray, x: np.ndarray, cf: np.ndarray, cx: np.ndarray, i: int,
-              lb: int, inv_m2: float, inv_s2: float) -> float:
-    """The SLIC distance of pixel ``i`` to the centre of label ``lb``."""
+              lb: int, inv_m2, inv_s2: float) -> float:
+    """The SLIC distance of pixel ``i`` to the centre of label ``lb`` (``inv_m2``: see
+    :func:`refine`)."""
     df = 0.0
     dx = 0.0
     for c in range(3):
@@ -36,24 +62,25 @@ def _distance(feats: np.ndarray, x: np.ndarray, cf: np.ndarray, cx: np.ndarray, 
     for c in range(3):
         e = x[i, c] - cx[lb, c]
         dx += e * e
-    return df * inv_m2 + dx * inv_s2
+    return df * _weight(inv_m2, lb) + dx * inv_s2
 
 
 @njit(inline="always")
 def _new_label(feats: np.ndarray, x: np.ndarray, cf: np.ndarray, cx: np.ndarray, i: int,
                own: int, east: int, west: int, south: int, north: int, df0: float,
-               inv_m2: float, inv_s2: float, contrast: float, keep: float,
+               inv_m2, inv_s2: float, contrast: float, keep: float,
                keep_free: float) -> int:
     """The label boundary pixel ``i`` of label ``own`` moves to, -1 to stay: the first of its
     neighbours' labels (east, west, south, north) at the smallest distance, when that is below
     ``keep`` (``keep_free`` when ``df0``, the squared colour difference to its own centre,
-    times ``inv_m2`` exceeds ``contrast``) times its distance to its own. A label met before
+    exceeds ``contrast``, times ``inv_m2`` when that is one weight for every label) times its
+    distance to its own. A label met before
     (its own included) has the same distance, so it cannot win and needs no test."""
     dx0 = 0.0
     for c in range(3):
         e = x[i, c] - cx[own, c]
         dx0 += e * e
-    d0 = df0 * inv_m2 + dx0 * inv_s2
+    d0 = df0 * _weight(inv_m2, own) + dx0 * inv_s2
     best_d = d0
     best_l = own
     for lb in (east, west, south, north):
@@ -61,7 +88,7 @@ def _new_label(feats: np.ndarray, x: np.ndarray, cf: np.ndarray, cx: np.ndarray,
         if dist < best_d:
             best_d = dist
             best_l = lb
-    if best_d < (keep_free if df0 * inv_m2 > contrast else keep) * d0:
+    if best_d < (keep_free if _colour_term(df0, inv_m2) > contrast else keep) * d0:
         return best_l
     return -1
 
@@ -92,7 +119,7 @@ def boundary_pixels(lab: np.ndarray, height: int, out: np.ndarray, out_row: np.n
 
 @njit(cache=True)
 def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, height: int,
-           n_iter: int, hysteresis: float, inv_m2: float, inv_s2: float,
+           n_iter: int, hysteresis: float, inv_m2, inv_s2: float,
            contrast: float = np.inf, free_hysteresis: float = 0.0) -> int:
     """SLIC iterations restricted to boundary pixels and neighbouring labels, in place.
 
@@ -103,7 +130,10 @@ def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, hei
     distance ``|f - f_k|^2 inv_m2 + |x - x_k|^2 inv_s2``) when that is below
     ``(1 - hysteresis)`` times the distance to its own -- ``(1 - free_hysteresis)`` for a
     pixel whose colour term to its own label, ``|f - f_own|^2 inv_m2``, exceeds ``contrast``
-    (inf: never); all moves of an iteration are decided on the labels before it. Stops early
+    (inf: never); all moves of an iteration are decided on the labels before it. ``inv_m2`` is
+    a float (one weight for every label) or a ``(K,)`` array, label ``k``'s weight in the
+    distances to it (``SuperpixelParams.smooth_compactness``); the contrast is then compared
+    with ``|f - f_own|^2`` itself, in colour units whatever the weights. Stops early
     when none moves. After the first iteration a pixel none of whose 5 labels changed pixels
     in the last one is not looked at again: its labels are the same and so are their centres,
     so it stays, as it did (had it moved, its label would have changed pixels); when few
@@ -207,7 +237,7 @@ def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, hei
                 for c in range(3):
                     e = feats[i, c] - cf[own, c]
                     df0 += e * e
-                if stuck and not df0 * inv_m2 > contrast:
+                if stuck and not _colour_term(df0, inv_m2) > contrast:
                     continue  # a move needs a distance below keep * d0 <= 0: none is
                 r = look_row[t]
                 row = r * width
@@ -262,7 +292,7 @@ def refine(lab: np.ndarray, feats: np.ndarray, x: np.ndarray, w: np.ndarray, hei
                 for c in range(3):
                     e = feats[i, c] - cf[own, c]
                     df0 += e * e
-                if stuck and not df0 * inv_m2 > contrast:
+                if stuck and not _colour_term(df0, inv_m2) > contrast:
                     continue
                 b = _new_label(feats, x, cf, cx, i, own, east, west, south, north, df0,
                                inv_m2, inv_s2, contrast, keep, keep_free)

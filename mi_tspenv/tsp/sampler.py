@@ -53,11 +53,12 @@ class TSPSampler:
         ``"default"`` or ``"paper"`` (:data:`PRESETS`): the starting values of the parameters.
     **params
         Any field of :class:`~mi_tspenv.tsp.superpixels.SuperpixelParams` (``n_superpixels``,
-        ``compactness``, ``n_iter_first``, ``n_iter``, ``hysteresis``,
-        ``track_hysteresis``, ``hysteresis_contrast``, ``subpixel_flow``,
-        ``subpixel_flow_min``, ``flow_gate``, ``flow_gate_min``, ``death_fraction``,
-        ``birth_fraction``, ``birth_contrast``, ``flow_preset``, ``flow_rows``,
-        ``reseed_threshold``, ``reseed_local``, ``reseed_all``, ``reseed_sign``) or of
+        ``compactness``, ``smooth_compactness``, ``smooth_span``, ``n_iter_first``,
+        ``n_iter``, ``hysteresis``, ``track_hysteresis``, ``hysteresis_contrast``,
+        ``subpixel_flow``, ``subpixel_flow_min``, ``flow_gate``, ``flow_gate_min``,
+        ``death_fraction``, ``birth_fraction``, ``birth_contrast``, ``flow_preset``,
+        ``flow_rows``, ``reseed_threshold``, ``reseed_local``, ``reseed_all``,
+        ``reseed_sign``) or of
         :class:`~mi_tspenv.tsp.strata.StrataParams` (``a``, ``b``, ``alpha``, ``beta``,
         ``intensity_eps``, ``epsilon``, ``max_iter``, ``map_merged``, ``track_splits``,
         ``weighted_split``, ``steady_split``, ``max_lights``, ``eq8_whole_set``,

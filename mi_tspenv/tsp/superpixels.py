@@ -87,6 +87,33 @@ class SuperpixelParams:
         and ``museum`` (+10 to +13 %; RMSE +22 % at 2 deg, with 4-11 % fewer lights); 1 and 1.5, the
         threshold scaled the same way, raise those two too (E(t) of ``flame`` and ``museum`` 2 deg:
         +25 % and +28 % at 1, +15 % and +10 % at 1.5).
+    smooth_compactness
+        Compactness where the content is smooth (None: off, ``compactness`` everywhere, the
+        default). On, each superpixel ``k`` gets its own ``m_k`` for the refinement of the
+        frame, from the span ``s_k`` of the log intensity ``log(1 + Y / mean Y)`` over its
+        pixels and its neighbours' (the labels carried onto the frame): ``1 / m_k^2`` goes
+        linearly from ``1 / smooth_compactness^2`` at ``s_k = 0`` to ``1 / compactness^2``
+        at ``s_k >= smooth_span``, so superpixels are rounder where the map is smooth and
+        keep their colour-driven shape at and around a bright compact source (a lamp spans
+        several units). ``hysteresis_contrast`` keeps its threshold on ``|f_p - f_k|^2``
+        (that of ``compactness``), whatever ``m_k``. Measured and left off: at 2 (with
+        ``smooth_span`` 1) the rendered coherence study (``python scripts/coherence_study.py
+        --data /work/shared/data --cases
+        flame-grace_flame,museum-2deg,room-reading_room,hall-2deg,sunsky-spheres --tsp-params
+        smooth_compactness=2``) met 28 of those 30 targets (off: 26; both ``hall`` 2 deg E(t) /
+        mean now met), tsp's E(t) / RMSE against one light per pixel: ``flame`` -10 % / -4 %,
+        ``hall`` 2 deg -6 % / -1 %, ``sunsky`` -1 % / -1 %, but ``room`` -2 % / +13 % and
+        ``museum`` 2 deg +4 % / +14 % (against ``envmap``: ``room`` RMSE +10 %, ``museum``
+        +12 %). It gives up most of what ``compactness`` 2 gained on ``hall`` (-19 % / -19 %)
+        and ``room``: a higher ``compactness`` rounds mostly the superpixels at contrast, which
+        this leaves at ``compactness`` (``room`` 128x64, 12 frames: their spread 0.2187 ->
+        0.1841 at 2, 0.2185 here; the others' 0.1649 -> 0.1647, 0.1641 here). Its weights cost
+        3-5 % of the CPU time of a 128x64 frame, and the first frame with it on compiles a
+        second ``refine`` kernel (3.6 s of CPU with an empty numba cache; not in
+        :func:`~mi_tspenv.studies.bench.warm_up`).
+    smooth_span
+        With ``smooth_compactness``: the span of log intensity from which a superpixel has
+        ``compactness``.
     n_iter_first, n_iter
         Refinement iterations on the first frame and on every later frame.
     hysteresis
@@ -220,6 +247,8 @@ class SuperpixelParams:
 
     n_superpixels: int = 300
     compactness: float = 0.5
+    smooth_compactness: float | None = None
+    smooth_span: float = 1.0
     n_iter_first: int = 100
     n_iter: int = 3
     hysteresis: float = 0.05
@@ -244,6 +273,11 @@ class SuperpixelParams:
             raise ValueError(f"n_superpixels: must be >= 1, got {self.n_superpixels}")
         if not self.compactness > 0:
             raise ValueError(f"compactness: must be > 0, got {self.compactness}")
+        if self.smooth_compactness is not None and not self.smooth_compactness > 0:
+            raise ValueError("smooth_compactness: must be > 0 or None, got "
+                             f"{self.smooth_compactness}")
+        if not self.smooth_span > 0:
+            raise ValueError(f"smooth_span: must be > 0, got {self.smooth_span}")
         if not self.subpixel_flow_min >= 0:
             raise ValueError(f"subpixel_flow_min: must be >= 0, got {self.subpixel_flow_min}")
         if self.hysteresis_contrast is not None and not self.hysteresis_contrast >= 0:
@@ -471,9 +505,11 @@ class TemporalSuperpixels:
         t1 = time.perf_counter()
         ids, lab = unique_inverse(ids_map)
         mean_lum = float(_mean(lum))
-        self._refine(lab, colour_features(frame, mean_lum), h, n_iter, hysteresis, contrast)
-        enforce_connectivity(lab, h)
         q = log_level(lum.ravel(), max(mean_lum, 1e-12))
+        self._refine(lab, colour_features(frame, mean_lum), h, n_iter, hysteresis, contrast,
+                     None if self.params.smooth_compactness is None
+                     else self._colour_weights(lab, q, h, ids.size))
+        enforce_connectivity(lab, h)
         sa_pix = flat_solid_angles(h)
         wq = sa_pix * q
         lab, ids, births = self._give_birth(lab, ids, h, q)
@@ -571,19 +607,41 @@ class TemporalSuperpixels:
         self._next_id += k
         return out, int(np.unique(nearest).size)
 
+    def _colour_weights(self, lab: np.ndarray, q: np.ndarray, height: int,
+                        k: int) -> np.ndarray:
+        """Per label of ``lab`` (``0 .. k-1``), ``1 / m_k^2`` (``smooth_compactness``) from the
+        span of ``q`` over its pixels and its neighbours'."""
+        sums_min_max = _kernels().sums_min_max
+
+        _, lo, hi = sums_min_max(lab, flat_solid_angles(height), q, k)
+        pairs = label_adjacency(lab.reshape(height, 2 * height))
+        span_lo, span_hi = lo.copy(), hi.copy()
+        for a, b in ((0, 1), (1, 0)):
+            np.minimum.at(span_lo, pairs[:, a], lo[pairs[:, b]])
+            np.maximum.at(span_hi, pairs[:, a], hi[pairs[:, b]])
+        t = np.minimum((span_hi - span_lo) / self.params.smooth_span, 1.0)
+        smooth = 1.0 / self.params.smooth_compactness**2
+        return smooth + t * (1.0 / self.params.compactness**2 - smooth)
+
     def _refine(self, lab: np.ndarray, feats: np.ndarray, height: int, n_iter: int,
-                hysteresis: float, contrast: float = np.inf) -> None:
+                hysteresis: float, contrast: float = np.inf,
+                weights: np.ndarray | None = None) -> None:
         """SLIC iterations restricted to boundary pixels and neighbouring labels, in place.
 
         A pixel changes label only when that brings it closer than ``1 - hysteresis`` times its
         current distance, so that an unchanged frame leaves the superpixels unchanged; one
-        whose colour term exceeds ``contrast`` with ``1 - params.hysteresis``.
+        whose colour term exceeds ``contrast`` with ``1 - params.hysteresis``. ``weights``: the
+        colour weight ``1 / m_k^2`` of each label (None: ``1 / compactness^2``); the contrast
+        test stays in the colour units of ``compactness``.
         """
         refine = _kernels().refine
 
+        inv_m2 = 1.0 / self.params.compactness**2
+        if weights is not None:
+            contrast, inv_m2 = contrast / inv_m2, weights
         refine(lab, feats, pixel_directions(height).reshape(-1, 3),
                flat_solid_angles(height), height, int(n_iter),
-               float(hysteresis), 1.0 / self.params.compactness**2,
+               float(hysteresis), inv_m2,
                1.0 / self._target_sa(), contrast, float(self.params.hysteresis))
 
     def _retire(self, lab: np.ndarray, ids: np.ndarray, height: int, q: np.ndarray,
