@@ -94,6 +94,9 @@ def test_markdown_counts_the_targets():
     # per reference: E missed (STS 0.001), E_norm missed, RMSE met
     assert "Met: 2 of 6 (E(t): 0/2, E(t) / mean: 0/2, RMSE: 2/2)" in md
     assert "| c | pixels | 0.002 / 0.001 (STS, frame): missed" in md
+    assert "rolled by" not in md
+    summary["config"]["shift_columns"] = 2
+    assert "- Every frame rolled by 2 columns" in cs.markdown(summary)
 
 
 def test_hot_share_tells_a_highlight_from_spread_flicker():
@@ -151,7 +154,9 @@ def test_cli_bad_input(capsys):
     assert main(["--tsp-params", "n_superpixels=0"]) == 2
     for bad in ("0", "-1", "x", "1,1", "nan", ""):
         assert main(["--turntable-degrees", bad]) == 2
+    assert main(["--shift-columns", "1.5"]) == 2
     err = capsys.readouterr().err
+    assert "--shift-columns: an integer, got '1.5'" in err
     assert "--frames" in err and "--env-res" in err and "nope" in err
     assert "--light-extent" in err and "--spp" in err
     assert "--tap-choice: unknown 'parity' (choose from weight, class)" in err
@@ -232,3 +237,24 @@ def test_turntable_degrees_make_the_turntable_cases(tmp_path):
     assert [(c.name, c.params["degrees_per_frame"]) for c in cases] == [("hall-1deg", 1.0),
                                                                         ("hall-4.5deg", 4.5)]
     assert cases[0].params["source"] == str(tmp_path / "hall.hdr")
+
+
+def test_shift_columns_turn_every_frame_about_the_vertical_axis():
+    """``shift_columns`` rolls each frame along the longitude (a turn of the environment: a
+    whole turn gives the frames back), and COHERENCE.md says so when it is not 0."""
+    case = cs.Case("flame-grace_flame", "flame", "grace_flame.xml")
+    frames = cs.load_case_frames(case, 2, (32, 16))
+    shifted = cs.load_case_frames(case, 2, (32, 16), shift_columns=-3)
+    assert len(shifted) == 2
+    for f, g in zip(frames, shifted, strict=True):
+        assert not np.array_equal(f, g)
+        np.testing.assert_array_equal(g, np.roll(f, -3, axis=1))
+        np.testing.assert_allclose(g.sum(), f.sum(), rtol=1e-6)
+    whole_turn = cs.load_case_frames(case, 2, (32, 16), shift_columns=32)
+    for f, g in zip(frames, whole_turn, strict=True):
+        np.testing.assert_array_equal(g, f)
+    assert cs.CoherenceConfig(cases=()).shift_columns == 0
+    assert cs._shift_line(0) == []
+    assert cs._shift_line(-3) == ["- Every frame rolled by -3 columns (`--shift-columns`: the "
+                                  "environment turned about the vertical axis) before any "
+                                  "method or reference saw it."]

@@ -5,7 +5,8 @@
     python scripts/coherence_study.py [--frames 24] [--env-res 128x64] [--res 48x48]
         [--ref-spp 1024] [--cases flame-grace_flame,...] [--data ../shared/data]
         [--sts-sweep] [--light-extent texel|point] [--tap-choice class|weight] [--spp 16]
-        [--tsp-params k=v,...] [--turntable-degrees 0.5,2] [--out results]
+        [--tsp-params k=v,...] [--turntable-degrees 0.5,2] [--shift-columns 0]
+        [--out results]
 
 Writes ``OUT/COHERENCE.md``, ``OUT/coherence.json``, ``OUT/coherence.csv`` and
 ``OUT/coherence_frames.csv`` (see :mod:`mi_tspenv.studies.coherence_study`).
@@ -74,6 +75,10 @@ def main_impl(argv: list[str]) -> int:
                    default=",".join(f"{d:g}" for d in TURNTABLE_DEGREES),
                    help="degrees a frame of the museum and hall turntables, comma-separated "
                    "(default %(default)s): a case <map>-<d>deg for each")
+    p.add_argument("--shift-columns", default="0",
+                   help="roll every frame by this many columns (an integer; default 0) before "
+                   "any method sees it: the environment turned about the vertical axis, to "
+                   "tell a change of a method from where single lights happen to land")
     p.add_argument("--out", default="results", help="output folder (default results)")
     args = p.parse_args(argv)
     n = positive_int(args.frames, "--frames")
@@ -89,7 +94,8 @@ def main_impl(argv: list[str]) -> int:
                           env_res=env_res, ref_spp=positive_int(args.ref_spp, "--ref-spp"),
                           sts_variants=dict(STS_SWEEP if args.sts_sweep else STS_BEFORE),
                           light_extent=args.light_extent, tap_choice=args.tap_choice,
-                          spp=positive_int(args.spp, "--spp"), tsp_params=tsp_params)
+                          spp=positive_int(args.spp, "--spp"), tsp_params=tsp_params,
+                          shift_columns=_shift(args.shift_columns))
     command = ("python scripts/coherence_study.py " + " ".join(argv)).strip()
     log = info_lines(PROG)
     summary, frame_rows = study(cfg, log=log, command=command)
@@ -107,6 +113,14 @@ def _degrees(text: str) -> tuple[float, ...]:
     if not all(0 < d < float("inf") for d in out) or len(set(out)) < len(out):
         raise UsageError(f"--turntable-degrees: positive, distinct numbers, got {text!r}")
     return out
+
+
+def _shift(text: str) -> int:
+    """``--shift-columns``: an integer."""
+    try:
+        return int(text)
+    except ValueError:
+        raise UsageError(f"--shift-columns: an integer, got {text!r}") from None
 
 
 def _tsp_params(text: str | None) -> dict:

@@ -205,6 +205,12 @@ class CoherenceConfig:
         Mitsuba sampler of their sample numbers (``texel`` draws one per light and sample;
         ``multijitter`` stratifies them over a pixel's samples). Point lights draw none: their
         images are the same at every ``spp`` and with every sampler.
+    shift_columns
+        Columns every frame of every case is rolled by before any method or reference sees it
+        (``numpy.roll`` along the longitude: the environment turned ``360 * shift / W``
+        degrees about the vertical axis). 0: the frames as loaded. A verdict at one shift
+        depends on where single lights land in the view of a mirror or glossy sphere; running
+        the study at a few shifts tells a change of the method from that lottery.
     """
 
     cases: tuple[Case, ...]
@@ -221,6 +227,7 @@ class CoherenceConfig:
     spp: int = DEFAULT_SPP
     tap_choice: str = DEFAULT_TAP_CHOICE
     sampler: str = "multijitter"
+    shift_columns: int = 0
 
 
 def _log(msg: str) -> None:
@@ -254,15 +261,18 @@ def paper_params() -> dict:
 # --------------------------------------------------------------------------------------------
 
 
-def load_case_frames(case: Case, n_frames: int, env_res: tuple[int, int]) -> list[np.ndarray]:
-    """The cleaned frames of a case."""
+def load_case_frames(case: Case, n_frames: int, env_res: tuple[int, int],
+                     shift_columns: int = 0) -> list[np.ndarray]:
+    """The cleaned frames of a case, each rolled by ``shift_columns`` columns
+    (:attr:`CoherenceConfig.shift_columns`)."""
     from ..generators import GENERATORS
     from ..sequence import load_sequence
 
     extra = {"n_frames": n_frames, **case.params} if case.spec in GENERATORS else {}
     seq = load_sequence(case.spec, tuple(env_res), **extra)
     n = min(len(seq), n_frames)
-    return [np.array(seq[t]) for t in range(n)]
+    return [np.roll(seq[t], shift_columns, axis=1) if shift_columns else np.array(seq[t])
+            for t in range(n)]
 
 
 def sample_case(frames: Sequence[np.ndarray], baselines: Sequence[str] = BASELINES,
@@ -608,6 +618,14 @@ def _tsp_line(params: dict | None) -> str:
     return f"`{params}` (the rest its defaults)" if params else "its defaults"
 
 
+def _shift_line(shift: int) -> list[str]:
+    """The set-up line of a study run on rolled frames (none at shift 0)."""
+    if not shift:
+        return []
+    return [f"- Every frame rolled by {shift} columns (`--shift-columns`: the environment "
+            "turned about the vertical axis) before any method or reference saw it."]
+
+
 def markdown(summary: dict) -> str:
     """``COHERENCE.md``."""
     cfg = summary["config"]
@@ -630,6 +648,7 @@ def markdown(summary: dict) -> str:
         "`manylights` with `light_set_only` (every light, one shadow ray each, no BSDF "
         "sampling) through pixel centres, " + extent_line(cfg),
         f"- `tsp`: {_tsp_line(cfg.get('tsp_params'))}.",
+        *_shift_line(cfg.get("shift_columns", 0)),
         "- Budgets: `tsp` and `tsp (paper)` choose their own counts; every baseline runs with "
         "tsp's count of each frame (`frame`, the paper's protocol) and with a constant count, "
         "tsp's mean over the sequence (`constant`). A baseline's better mode is taken per "
@@ -742,7 +761,7 @@ def study(cfg: CoherenceConfig, log: Callable[[str], None] = _log,
     frame_rows: list[dict] = []
     for case in cfg.cases:
         t0 = time.perf_counter()
-        frames = load_case_frames(case, cfg.n_frames, cfg.env_res)
+        frames = load_case_frames(case, cfg.n_frames, cfg.env_res, cfg.shift_columns)
         runs = sample_case(frames, cfg.baselines, cfg.paper, cfg.sts_variants,
                            cfg.tsp_variants, cfg.tsp_params)
         log(f"{case.name}: sampled {len(runs)} runs ({time.perf_counter() - t0:.1f} s)")

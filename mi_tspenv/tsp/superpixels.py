@@ -80,7 +80,7 @@ class SuperpixelParams:
         threshold, leaves tracked boundaries behind content that moved, and the births cutting mixed
         superpixels multiply: ``room`` 128x64, frames 1-29, 2 -> 124, CPU +8-12 % a frame). Measured
         and left at 0.5: 2 with ``hysteresis_contrast`` 0.625 in the rendered coherence study
-        (``python scripts/coherence_study.py --data /work/shared/data --tsp-params
+        (``python scripts/coherence_study.py --data ../shared/data --tsp-params
         compactness=2,hysteresis_contrast=0.625``) met 52 of 54 targets (both ``hall`` 2 deg E(t) /
         mean too) and lowered tsp's E(t) against one light per pixel on ``hall`` (-19 to -34 %),
         ``room`` (-24 %), ``sun`` (-16 %) and ``sunsky`` (-7 %), but raised it on ``flame`` (+24 %)
@@ -98,7 +98,7 @@ class SuperpixelParams:
         several units). ``hysteresis_contrast`` keeps its threshold on ``|f_p - f_k|^2``
         (that of ``compactness``), whatever ``m_k``. Measured and left off: at 2 (with
         ``smooth_span`` 1) the rendered coherence study (``python scripts/coherence_study.py
-        --data /work/shared/data --cases
+        --data ../shared/data --cases
         flame-grace_flame,museum-2deg,room-reading_room,hall-2deg,sunsky-spheres --tsp-params
         smooth_compactness=2``) met 28 of those 30 targets (off: 26; both ``hall`` 2 deg E(t) /
         mean now met), tsp's E(t) / RMSE against one light per pixel: ``flame`` -10 % / -4 %,
