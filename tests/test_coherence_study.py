@@ -94,9 +94,7 @@ def test_markdown_counts_the_targets():
     # per reference: E missed (STS 0.001), E_norm missed, RMSE met
     assert "Met: 2 of 6 (E(t): 0/2, E(t) / mean: 0/2, RMSE: 2/2)" in md
     assert "| c | pixels | 0.002 / 0.001 (STS, frame): missed" in md
-    assert "rolled by" not in md
-    summary["config"]["shift_columns"] = 2
-    assert "- Every frame rolled by 2 columns" in cs.markdown(summary)
+    assert "rolled by" not in md and "Over the shifts" not in md
 
 
 def test_hot_share_tells_a_highlight_from_spread_flicker():
@@ -155,8 +153,10 @@ def test_cli_bad_input(capsys):
     for bad in ("0", "-1", "x", "1,1", "nan", ""):
         assert main(["--turntable-degrees", bad]) == 2
     assert main(["--shift-columns", "1.5"]) == 2
+    assert main(["--shift-columns", "1,0,1"]) == 2
     err = capsys.readouterr().err
-    assert "--shift-columns: an integer, got '1.5'" in err
+    assert "--shift-columns: integers, got '1.5'" in err
+    assert "--shift-columns: distinct integers, got '1,0,1'" in err
     assert "--frames" in err and "--env-res" in err and "nope" in err
     assert "--light-extent" in err and "--spp" in err
     assert "--tap-choice: unknown 'parity' (choose from weight, class)" in err
@@ -239,22 +239,73 @@ def test_turntable_degrees_make_the_turntable_cases(tmp_path):
     assert cases[0].params["source"] == str(tmp_path / "hall.hdr")
 
 
-def test_shift_columns_turn_every_frame_about_the_vertical_axis():
-    """``shift_columns`` rolls each frame along the longitude (a turn of the environment: a
-    whole turn gives the frames back), and COHERENCE.md says so when it is not 0."""
+def test_shifted_cases_turn_every_frame_about_the_vertical_axis():
+    """A shifted case rolls each frame along the longitude (a turn of the environment: a
+    whole turn gives the frames back), and is named after its case and shift."""
     case = cs.Case("flame-grace_flame", "flame", "grace_flame.xml")
-    frames = cs.load_case_frames(case, 2, (32, 16))
-    shifted = cs.load_case_frames(case, 2, (32, 16), shift_columns=-3)
+    plain, left, whole = cs.shifted_cases([case], (0, -3, 32))
+    assert (plain.name, left.name, whole.name) == ("flame-grace_flame",
+                                                   "flame-grace_flame-shift-3",
+                                                   "flame-grace_flame-shift+32")
+    assert [c.shift for c in (plain, left, whole)] == [0, -3, 32]
+    assert {c.base for c in (plain, left, whole)} == {"flame-grace_flame"}
+    frames = cs.load_case_frames(plain, 2, (32, 16))
+    np.testing.assert_array_equal(frames[0], cs.load_case_frames(case, 2, (32, 16))[0])
+    shifted = cs.load_case_frames(left, 2, (32, 16))
     assert len(shifted) == 2
     for f, g in zip(frames, shifted, strict=True):
         assert not np.array_equal(f, g)
         np.testing.assert_array_equal(g, np.roll(f, -3, axis=1))
-        np.testing.assert_allclose(g.sum(), f.sum(), rtol=1e-6)
-    whole_turn = cs.load_case_frames(case, 2, (32, 16), shift_columns=32)
-    for f, g in zip(frames, whole_turn, strict=True):
+    for f, g in zip(frames, cs.load_case_frames(whole, 2, (32, 16)), strict=True):
         np.testing.assert_array_equal(g, f)
-    assert cs.CoherenceConfig(cases=()).shift_columns == 0
-    assert cs._shift_line(0) == []
-    assert cs._shift_line(-3) == ["- Every frame rolled by -3 columns (`--shift-columns`: the "
-                                  "environment turned about the vertical axis) before any "
-                                  "method or reference saw it."]
+    assert cs._shift_line([{"shift": 0}]) == []
+    assert cs._shift_line([{"shift": 1}, {"shift": -1}, {"shift": 0}])[0].startswith(
+        "- Shifts (`--shift-columns -1,0,1`)")
+
+
+def test_over_shifts_counts_each_targets_verdicts_over_its_shifts():
+    """The table over the shifts: a case's verdicts at each shift counted, tsp's and the best
+    rival's values averaged; nothing when no case is shifted."""
+    cases = [{"name": "c", "shift": 0, "base": "c"}, {"name": "c-shift+1", "shift": 1,
+                                                       "base": "c"}]
+    targets = [{"case": "c", "reference": "pixels", "metric": "E", "tsp": 1.0,
+                "rival_value": 2.0, "met": True},
+               {"case": "c-shift+1", "reference": "pixels", "metric": "E", "tsp": 3.0,
+                "rival_value": 1.0, "met": False},
+               {"case": "c", "reference": "pixels", "metric": "rmse", "tsp": None,
+                "rival_value": 1.0, "met": None}]
+    (row,) = cs.over_shifts(targets, cases)
+    assert row == {"case": "c", "reference": "pixels", "metric": "E", "shifts": 2, "met": 1,
+                   "tsp": 2.0, "rival_value": 1.5}
+    lines = cs.shifts_table([row])
+    assert lines[0] == "## Over the shifts"
+    assert "| c | pixels | 2 / 1.5: met at 1 of 2 | - | - |" in lines
+    assert cs.over_shifts(targets[:1], cases[:1]) == []
+    assert cs.shifts_table([]) == []
+
+
+@pytest.mark.slow
+def test_a_study_over_shifts_reports_each_shift_and_the_table_over_them(tmp_path, jit):
+    out = tmp_path / "res"
+    assert main(["--frames", "2", "--env-res", "32x16", "--res", "8x8", "--ref-spp", "4",
+                 "--cases", "flame-grace_flame", "--data", str(tmp_path), "--out", str(out),
+                 "--tsp-params", "n_superpixels=40", "--shift-columns", "0,3",
+                 "--quiet"]) == 0
+    summary = json.loads((out / "coherence.json").read_text())
+    cases = {r["case"] for r in summary["rows"]}
+    assert cases == {"flame-grace_flame", "flame-grace_flame-shift+3"}
+    # the shifted frames are other frames: tsp's RMSE differs between the two
+    rmse = {r["case"]: r["rmse"] for r in summary["rows"]
+            if r["run"] == "tsp" and r["reference"] == "pixels"}
+    assert rmse["flame-grace_flame"] != rmse["flame-grace_flame-shift+3"]
+    assert len(summary["targets"]) == 2 * 2 * 3
+    over = summary["over_shifts"]
+    assert len(over) == 2 * 3 and {r["case"] for r in over} == {"flame-grace_flame"}
+    for r in over:
+        pair = [t for t in summary["targets"] if t["reference"] == r["reference"]
+                and t["metric"] == r["metric"]]
+        assert r["shifts"] == 2 and r["met"] == sum(t["met"] for t in pair)
+        assert r["tsp"] == pytest.approx(np.mean([t["tsp"] for t in pair]))
+    md = (out / "COHERENCE.md").read_text()
+    assert "- Shifts (`--shift-columns 0,3`)" in md and "## Over the shifts" in md
+    assert (out / "charts" / "coherence_flame-grace_flame-shift+3_pixels.svg").is_file()

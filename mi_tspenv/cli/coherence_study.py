@@ -5,7 +5,7 @@
     python scripts/coherence_study.py [--frames 24] [--env-res 128x64] [--res 48x48]
         [--ref-spp 1024] [--cases flame-grace_flame,...] [--data ../shared/data]
         [--sts-sweep] [--light-extent texel|point] [--tap-choice class|weight] [--spp 16]
-        [--tsp-params k=v,...] [--turntable-degrees 0.5,2] [--shift-columns 0]
+        [--tsp-params k=v,...] [--turntable-degrees 0.5,2] [--shift-columns -1,0,1]
         [--out results]
 
 Writes ``OUT/COHERENCE.md``, ``OUT/coherence.json``, ``OUT/coherence.csv`` and
@@ -45,6 +45,7 @@ def main_impl(argv: list[str]) -> int:
         TURNTABLE_DEGREES,
         CoherenceConfig,
         default_cases,
+        shifted_cases,
         study,
         write,
     )
@@ -76,9 +77,10 @@ def main_impl(argv: list[str]) -> int:
                    help="degrees a frame of the museum and hall turntables, comma-separated "
                    "(default %(default)s): a case <map>-<d>deg for each")
     p.add_argument("--shift-columns", default="0",
-                   help="roll every frame by this many columns (an integer; default 0) before "
-                   "any method sees it: the environment turned about the vertical axis, to "
-                   "tell a change of a method from where single lights happen to land")
+                   help="comma-separated distinct integers (default 0): each case once with "
+                   "every frame rolled by each many columns (the environment turned about the "
+                   "vertical axis), to tell a change of a method from where single lights "
+                   "happen to land; a table over the shifts is added")
     p.add_argument("--out", default="results", help="output folder (default results)")
     args = p.parse_args(argv)
     n = positive_int(args.frames, "--frames")
@@ -90,12 +92,12 @@ def main_impl(argv: list[str]) -> int:
     if args.cases:
         names = name_list(args.cases, sorted(c.name for c in cases), "--cases")
         cases = tuple(c for c in cases if c.name in names)
+    cases = shifted_cases(cases, _shifts(args.shift_columns))
     cfg = CoherenceConfig(cases=cases, n_frames=n, film=parse_wxh(args.res, "--res"),
                           env_res=env_res, ref_spp=positive_int(args.ref_spp, "--ref-spp"),
                           sts_variants=dict(STS_SWEEP if args.sts_sweep else STS_BEFORE),
                           light_extent=args.light_extent, tap_choice=args.tap_choice,
-                          spp=positive_int(args.spp, "--spp"), tsp_params=tsp_params,
-                          shift_columns=_shift(args.shift_columns))
+                          spp=positive_int(args.spp, "--spp"), tsp_params=tsp_params)
     command = ("python scripts/coherence_study.py " + " ".join(argv)).strip()
     log = info_lines(PROG)
     summary, frame_rows = study(cfg, log=log, command=command)
@@ -115,12 +117,15 @@ def _degrees(text: str) -> tuple[float, ...]:
     return out
 
 
-def _shift(text: str) -> int:
-    """``--shift-columns``: an integer."""
+def _shifts(text: str) -> tuple[int, ...]:
+    """``--shift-columns``: distinct integers."""
     try:
-        return int(text)
+        out = tuple(int(t) for t in text.split(","))
     except ValueError:
-        raise UsageError(f"--shift-columns: an integer, got {text!r}") from None
+        raise UsageError(f"--shift-columns: integers, got {text!r}") from None
+    if len(set(out)) < len(out):
+        raise UsageError(f"--shift-columns: distinct integers, got {text!r}")
+    return out
 
 
 def _tsp_params(text: str | None) -> dict:

@@ -34,7 +34,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -135,12 +135,20 @@ class Case:
         A scene of ``scenes/`` (or a path).
     params
         Generator parameters (``source``, ``degrees_per_frame``, ...).
+    shift
+        Columns every frame is rolled by before any method or reference sees it
+        (``numpy.roll`` along the longitude: the environment turned ``360 * shift / W``
+        degrees about the vertical axis; :func:`shifted_cases`). 0: the frames as loaded.
+    base
+        The name of the case at shift 0 (empty: ``name``).
     """
 
     name: str
     spec: str
     scene: str
     params: dict = field(default_factory=dict)
+    shift: int = 0
+    base: str = ""
 
 
 #: Degrees a frame of the ``museum`` and ``hall`` turntables of the issue's cases.
@@ -163,6 +171,20 @@ def default_cases(data: Path = DATA,
     cases += [Case("sun-spheres", "sun", "spheres.xml"),
               Case("switch-spheres", "switch", "spheres.xml")]
     return tuple(cases)
+
+
+def shifted_cases(cases: Sequence[Case], shifts: Sequence[int] = (0,)) -> tuple[Case, ...]:
+    """Each case at each of ``shifts`` (columns; :attr:`Case.shift`), named ``<case>`` at 0 and
+    ``<case>-shift+1``, ``<case>-shift-1``, ... otherwise.
+
+    A verdict at one shift depends on where single lights land in the view of a mirror or
+    glossy sphere: on ``sunsky-spheres`` a turn of one column moves tsp's RMSE against one
+    light per pixel from 0.02916 to 0.03126 and STS's from 0.02248 to 0.01986. The study at a
+    few shifts (its "Over the shifts" table) tells a change of a method from that lottery.
+    """
+    return tuple(replace(c, name=c.name if d == 0 else f"{c.name}-shift{d:+d}", shift=d,
+                         base=c.name)
+                 for c in cases for d in shifts)
 
 
 @dataclass
@@ -205,12 +227,6 @@ class CoherenceConfig:
         Mitsuba sampler of their sample numbers (``texel`` draws one per light and sample;
         ``multijitter`` stratifies them over a pixel's samples). Point lights draw none: their
         images are the same at every ``spp`` and with every sampler.
-    shift_columns
-        Columns every frame of every case is rolled by before any method or reference sees it
-        (``numpy.roll`` along the longitude: the environment turned ``360 * shift / W``
-        degrees about the vertical axis). 0: the frames as loaded. A verdict at one shift
-        depends on where single lights land in the view of a mirror or glossy sphere; running
-        the study at a few shifts tells a change of the method from that lottery.
     """
 
     cases: tuple[Case, ...]
@@ -227,7 +243,6 @@ class CoherenceConfig:
     spp: int = DEFAULT_SPP
     tap_choice: str = DEFAULT_TAP_CHOICE
     sampler: str = "multijitter"
-    shift_columns: int = 0
 
 
 def _log(msg: str) -> None:
@@ -261,17 +276,15 @@ def paper_params() -> dict:
 # --------------------------------------------------------------------------------------------
 
 
-def load_case_frames(case: Case, n_frames: int, env_res: tuple[int, int],
-                     shift_columns: int = 0) -> list[np.ndarray]:
-    """The cleaned frames of a case, each rolled by ``shift_columns`` columns
-    (:attr:`CoherenceConfig.shift_columns`)."""
+def load_case_frames(case: Case, n_frames: int, env_res: tuple[int, int]) -> list[np.ndarray]:
+    """The cleaned frames of a case, each rolled by its :attr:`Case.shift` columns."""
     from ..generators import GENERATORS
     from ..sequence import load_sequence
 
     extra = {"n_frames": n_frames, **case.params} if case.spec in GENERATORS else {}
     seq = load_sequence(case.spec, tuple(env_res), **extra)
     n = min(len(seq), n_frames)
-    return [np.roll(seq[t], shift_columns, axis=1) if shift_columns else np.array(seq[t])
+    return [np.roll(seq[t], case.shift, axis=1) if case.shift else np.array(seq[t])
             for t in range(n)]
 
 
@@ -618,12 +631,62 @@ def _tsp_line(params: dict | None) -> str:
     return f"`{params}` (the rest its defaults)" if params else "its defaults"
 
 
-def _shift_line(shift: int) -> list[str]:
-    """The set-up line of a study run on rolled frames (none at shift 0)."""
-    if not shift:
+def _shift_line(cases: Sequence[dict]) -> list[str]:
+    """The set-up line of a study with shifted cases (none without)."""
+    shifts = sorted({c.get("shift", 0) for c in cases})
+    if shifts in ([], [0]):
         return []
-    return [f"- Every frame rolled by {shift} columns (`--shift-columns`: the environment "
+    return ["- Shifts (`--shift-columns " + ",".join(str(d) for d in shifts) + "`): the case "
+            "`<case>-shift+d` is `<case>` with every frame rolled by d columns (the environment "
             "turned about the vertical axis) before any method or reference saw it."]
+
+
+def over_shifts(targets: Sequence[dict], cases: Sequence[dict]) -> list[dict]:
+    """The targets of each case, reference and metric over its shifts.
+
+    Returns
+    -------
+    list of dict
+        ``{"case", "reference", "metric", "shifts", "met", "tsp", "rival_value"}``: ``case`` the
+        name at shift 0, ``shifts`` how many shifts have a verdict, ``met`` at how many it was
+        met, ``tsp`` and ``rival_value`` the means over those shifts of tsp's value and of the
+        best rival's (whichever it was at each shift). Empty when no case is shifted.
+    """
+    base = {c["name"]: c.get("base") or c["name"] for c in cases}
+    if all(c.get("shift", 0) == 0 for c in cases):
+        return []
+    groups: dict[tuple, list[dict]] = {}
+    for t in targets:
+        if t["met"] is not None:
+            key = (base.get(t["case"], t["case"]), t["reference"], t["metric"])
+            groups.setdefault(key, []).append(t)
+    return [{"case": c, "reference": ref, "metric": m, "shifts": len(ts),
+             "met": sum(t["met"] for t in ts),
+             "tsp": float(np.mean([t["tsp"] for t in ts])),
+             "rival_value": float(np.mean([t["rival_value"] for t in ts]))}
+            for (c, ref, m), ts in groups.items()]
+
+
+def shifts_table(rows: Sequence[dict]) -> list[str]:
+    """Markdown of :func:`over_shifts`: one row per case and reference."""
+    if not rows:
+        return []
+    keys = list(dict.fromkeys((r["case"], r["reference"]) for r in rows))
+    by = {(r["case"], r["reference"], r["metric"]): r for r in rows}
+
+    def cell(r: dict | None) -> str:
+        if r is None:
+            return "-"
+        return f"{_f(r['tsp'])} / {_f(r['rival_value'])}: met at {r['met']} of {r['shifts']}"
+
+    return ["## Over the shifts", "",
+            "Means over a case's shifts of tsp's value and of the best rival's at each shift, "
+            "and at how many shifts the target was met.", "",
+            "| case | reference | E(t): tsp / best | E(t) / mean: tsp / best | RMSE: tsp / best |",
+            "|---|---|---|---|---|",
+            *(f"| {c} | {ref} | " + " | ".join(cell(by.get((c, ref, m)))
+                                               for m in ("E", "E_norm", "rmse")) + " |"
+              for c, ref in keys), ""]
 
 
 def markdown(summary: dict) -> str:
@@ -648,7 +711,7 @@ def markdown(summary: dict) -> str:
         "`manylights` with `light_set_only` (every light, one shadow ray each, no BSDF "
         "sampling) through pixel centres, " + extent_line(cfg),
         f"- `tsp`: {_tsp_line(cfg.get('tsp_params'))}.",
-        *_shift_line(cfg.get("shift_columns", 0)),
+        *_shift_line(cfg.get("cases", ())),
         "- Budgets: `tsp` and `tsp (paper)` choose their own counts; every baseline runs with "
         "tsp's count of each frame (`frame`, the paper's protocol) and with a constant count, "
         "tsp's mean over the sequence (`constant`). A baseline's better mode is taken per "
@@ -673,6 +736,7 @@ def markdown(summary: dict) -> str:
         "",
         *targets_table(targets),
         "",
+        *shifts_table(over_shifts(targets, cfg.get("cases", ()))),
         "## Every run, per case",
         "",
         "`STS cell frames`: the mean over frames of the mean number of frames the frame's STS "
@@ -761,7 +825,7 @@ def study(cfg: CoherenceConfig, log: Callable[[str], None] = _log,
     frame_rows: list[dict] = []
     for case in cfg.cases:
         t0 = time.perf_counter()
-        frames = load_case_frames(case, cfg.n_frames, cfg.env_res, cfg.shift_columns)
+        frames = load_case_frames(case, cfg.n_frames, cfg.env_res)
         runs = sample_case(frames, cfg.baselines, cfg.paper, cfg.sts_variants,
                            cfg.tsp_variants, cfg.tsp_params)
         log(f"{case.name}: sampled {len(runs)} runs ({time.perf_counter() - t0:.1f} s)")
@@ -773,5 +837,6 @@ def study(cfg: CoherenceConfig, log: Callable[[str], None] = _log,
                "command": command, "paper_params": paper_params() if cfg.paper else None,
                "wall_s": time.perf_counter() - t_start, "rows": rows,
                "targets": all_targets(rows)}
+    summary["over_shifts"] = over_shifts(summary["targets"], summary["config"]["cases"])
     return summary, frame_rows
 
