@@ -154,9 +154,11 @@ def test_cli_bad_input(capsys):
         assert main(["--turntable-degrees", bad]) == 2
     assert main(["--shift-columns", "1.5"]) == 2
     assert main(["--shift-columns", "1,0,1"]) == 2
+    assert main(["--shift-columns=-1,2,-1"]) == 2  # the = form parses a list with minuses
     err = capsys.readouterr().err
     assert "--shift-columns: integers, got '1.5'" in err
     assert "--shift-columns: distinct integers, got '1,0,1'" in err
+    assert "--shift-columns: distinct integers, got '-1,2,-1'" in err
     assert "--frames" in err and "--env-res" in err and "nope" in err
     assert "--light-extent" in err and "--spp" in err
     assert "--tap-choice: unknown 'parity' (choose from weight, class)" in err
@@ -260,7 +262,7 @@ def test_shifted_cases_turn_every_frame_about_the_vertical_axis():
         np.testing.assert_array_equal(g, f)
     assert cs._shift_line([{"shift": 0}]) == []
     assert cs._shift_line([{"shift": 1}, {"shift": -1}, {"shift": 0}])[0].startswith(
-        "- Shifts (`--shift-columns -1,0,1`)")
+        "- Shifts (`--shift-columns=-1,0,1`)")
 
 
 def test_over_shifts_counts_each_targets_verdicts_over_its_shifts():
@@ -307,5 +309,5 @@ def test_a_study_over_shifts_reports_each_shift_and_the_table_over_them(tmp_path
         assert r["shifts"] == 2 and r["met"] == sum(t["met"] for t in pair)
         assert r["tsp"] == pytest.approx(np.mean([t["tsp"] for t in pair]))
     md = (out / "COHERENCE.md").read_text()
-    assert "- Shifts (`--shift-columns 0,3`)" in md and "## Over the shifts" in md
+    assert "- Shifts (`--shift-columns=0,3`)" in md and "## Over the shifts" in md
     assert (out / "charts" / "coherence_flame-grace_flame-shift+3_pixels.svg").is_file()

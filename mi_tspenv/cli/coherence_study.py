@@ -5,7 +5,7 @@
     python scripts/coherence_study.py [--frames 24] [--env-res 128x64] [--res 48x48]
         [--ref-spp 1024] [--cases flame-grace_flame,...] [--data ../shared/data]
         [--sts-sweep] [--light-extent texel|point] [--tap-choice class|weight] [--spp 16]
-        [--tsp-params k=v,...] [--turntable-degrees 0.5,2] [--shift-columns -1,0,1]
+        [--tsp-params k=v,...] [--turntable-degrees 0.5,2] [--shift-columns=-1,0,1]
         [--out results]
 
 Writes ``OUT/COHERENCE.md``, ``OUT/coherence.json``, ``OUT/coherence.csv`` and
@@ -80,7 +80,8 @@ def main_impl(argv: list[str]) -> int:
                    help="comma-separated distinct integers (default 0): each case once with "
                    "every frame rolled by each many columns (the environment turned about the "
                    "vertical axis), to tell a change of a method from where single lights "
-                   "happen to land; a table over the shifts is added")
+                   "happen to land; a table over the shifts is added (a list starting with a minus "
+                   "needs the = form: --shift-columns=-1,0,1)")
     p.add_argument("--out", default="results", help="output folder (default results)")
     args = p.parse_args(argv)
     n = positive_int(args.frames, "--frames")

@@ -636,7 +636,7 @@ def _shift_line(cases: Sequence[dict]) -> list[str]:
     shifts = sorted({c.get("shift", 0) for c in cases})
     if shifts in ([], [0]):
         return []
-    return ["- Shifts (`--shift-columns " + ",".join(str(d) for d in shifts) + "`): the case "
+    return ["- Shifts (`--shift-columns=" + ",".join(str(d) for d in shifts) + "`): the case "
             "`<case>-shift+d` is `<case>` with every frame rolled by d columns (the environment "
             "turned about the vertical axis) before any method or reference saw it."]
 
