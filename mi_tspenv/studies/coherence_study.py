@@ -736,7 +736,7 @@ def markdown(summary: dict) -> str:
         "",
         *targets_table(targets),
         "",
-        *shifts_table(over_shifts(targets, cfg.get("cases", ()))),
+        *shifts_table(summary.get("over_shifts", [])),
         "## Every run, per case",
         "",
         "`STS cell frames`: the mean over frames of the mean number of frames the frame's STS "

@@ -559,6 +559,13 @@ class _Regions:
 
     # -- operations --------------------------------------------------------------------------
 
+    def join_members(self, i: int, j: int, sp: np.ndarray) -> None:
+        """Region ``j``'s superpixels after region ``i`` merged into it: ``j``'s, then ``i``'s,
+        in the order merged (``members``; a region never merged is its one superpixel of
+        ``sp``, the superpixels as they were before the merge)."""
+        m = self.members
+        m[j] = (m.get(j) or [int(sp[j])]) + (m.get(i) or [int(sp[i])])
+
     def merge_into(self, i: int, j: int, adj: list[set[int]], redirect: np.ndarray) -> None:
         """Merge region ``i`` into region ``j`` (``j`` survives)."""
         self.lum[j] += self.lum[i]
@@ -566,8 +573,7 @@ class _Regions:
         self.npix[j] += self.npix[i]
         if self.pid[i] >= 0 and (self.pid[j] < 0 or self.sa[i] > self.sa[j] - self.sa[i]):
             self.pid[j] = self.pid[i]
-        m = self.members
-        m[j] = (m.get(j) or [int(self.sp[j])]) + (m.get(i) or [int(self.sp[i])])
+        self.join_members(i, j, self.sp)
         self.sp[j] = -1
         self.merged[j] = True
         self.alive[i] = False
@@ -632,9 +638,8 @@ def merge_phase(reg: _Regions, threshold: float, min_live: int = 0,
         if status == 2:
             return _merge_phase_sets(reg, threshold, min_live, cap)
         reg.lum, reg.sa, reg.npix, reg.pid, reg.sp, reg.merged, reg.alive = arrays
-    m = reg.members
     for i, j in merges.tolist():
-        m[j] = (m.get(j) or [int(sp[j])]) + (m.get(i) or [int(sp[i])])
+        reg.join_members(i, j, sp)
     if merges.size:
         reg.apply_redirect(redirect)
     return len(merges)
