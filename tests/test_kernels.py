@@ -1129,3 +1129,83 @@ def test_mean_and_std_without_numpys_python_equal_numpys():
             assert got.dtype == ref.dtype and got.tobytes() == ref.tobytes()
         mean, std = _mean_std(x)
         assert mean.tobytes() == x.mean().tobytes() and std.tobytes() == x.std().tobytes()
+
+
+def ref_part_seeds(r, sp, split, sp_ids, centroids, part_labels, part_bounds, part_ids,
+                   part_dirs, centroid_labels, centroid_dirs):
+    """``strata.build_strata``'s ``seeds_of`` as it was with numpy (a non-empty ``r`` and
+    ``part_labels``)."""
+    bounds = np.zeros(r.size + 1, np.int64)
+    s = sp[r]
+    sid = sp_ids[s]
+    u, hit = find_sorted(part_labels, sid)
+    found = ((s >= 0) & ~split[r] & hit).nonzero()[0]
+    if found.size == 0:
+        return bounds, np.empty(0, np.int64), np.empty((0, 3))
+    s, sid, u = s[found], sid[found], u[found]
+    count = part_bounds[u + 1] - part_bounds[u]
+    seeds_per = np.zeros(r.size, np.int64)
+    seeds_per[found] = count
+    seeds_per.cumsum(out=bounds[1:])
+    at = bounds[found]
+    flat = np.arange(int(bounds[-1])) + (part_bounds[u] - at).repeat(count)
+    b = centroids[s]
+    if centroid_labels.size == 0:
+        a = b.copy()
+    else:
+        pos, hit = find_sorted(centroid_labels, sid)
+        a = np.where(hit[:, None], centroid_dirs[pos], b)
+    moved = stk.rotated(a, b, part_dirs[flat], np.concatenate((at, bounds[-1:])))
+    return bounds, part_ids[flat], moved
+
+
+def ref_select(regions, n_parts, seed_bounds, seed_ids, seeds, keep):
+    """``strata._Cuts.select`` as it was with numpy."""
+    count = seed_bounds[1:] - seed_bounds[:-1]
+    region_of = np.arange(count.size).repeat(count)
+    rank = np.arange(seed_ids.size) - seed_bounds[:-1].repeat(count)
+    take = keep[region_of] & (rank < n_parts[region_of])
+    bounds = np.zeros(int(np.count_nonzero(keep)) + 1, np.int64)
+    np.minimum(count, n_parts)[keep].cumsum(out=bounds[1:])
+    return regions[keep], n_parts[keep], bounds, seed_ids[take], seeds[take]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_part_seeds_and_select_cuts_equal_the_numpy_code(seed):
+    """The tracked parts moved with their superpixels (whole superpixels, split ones, merged
+    regions, superpixels new on this frame or without a previous centroid) and the cuts kept
+    with their first seeds: what the numpy code gave, bit for bit."""
+    rng = np.random.default_rng(seed)
+    k = 60
+    sp_ids = np.sort(rng.choice(400, k, replace=False)).astype(np.int64)
+    n_reg = k + 20
+    sp = np.concatenate([np.arange(k), rng.integers(0, k, 20)]).astype(np.int64)
+    sp[rng.random(n_reg) < 0.15] = -1  # merged regions
+    split = rng.random(n_reg) < 0.2
+    centroids = rng.normal(size=(k, 3))
+    centroids /= np.linalg.norm(centroids, axis=1, keepdims=True)
+    part_labels = np.sort(rng.choice(np.concatenate([sp_ids, 400 + np.arange(20)]),
+                                     25, replace=False)).astype(np.int64)
+    part_bounds = np.concatenate([[0], np.cumsum(rng.integers(1, 6, part_labels.size))])
+    part_ids = rng.integers(0, 1000, part_bounds[-1]).astype(np.int64)
+    part_dirs = rng.normal(size=(part_bounds[-1], 3))
+    centroid_labels = (np.sort(rng.choice(sp_ids, k - 10, replace=False)) if seed % 3
+                       else np.empty(0, np.int64))
+    centroid_dirs = rng.normal(size=(centroid_labels.size, 3))
+    centroid_dirs /= np.maximum(np.linalg.norm(centroid_dirs, axis=1, keepdims=True), 1e-300)
+    if seed == 1:
+        centroid_dirs[0] = -centroids[np.searchsorted(sp_ids, centroid_labels[0])]
+    regions = rng.permutation(n_reg)[: n_reg // 2].astype(np.int64)
+    args = (regions, sp, split, sp_ids, centroids, part_labels, part_bounds, part_ids,
+            part_dirs, centroid_labels, centroid_dirs)
+    got = stk.part_seeds(*args)
+    want = ref_part_seeds(*args)
+    assert want[0][-1] > 0
+    for g, w in zip(got, want, strict=True):
+        assert g.dtype == w.dtype
+        np.testing.assert_array_equal(g, w)
+    n_parts = rng.integers(0, 5, regions.size).astype(np.int64)
+    cut = (regions, n_parts, *got, n_parts >= 2)
+    for g, w in zip(stk.select_cuts(*cut), ref_select(*cut), strict=True):
+        assert g.dtype == w.dtype
+        np.testing.assert_array_equal(g, w)

@@ -564,3 +564,118 @@ def part_map(labels: np.ndarray, split: np.ndarray, ids: np.ndarray) -> np.ndarr
         lb = labels[i]
         out[i] = ids[lb] if split[lb] else -1
     return out
+
+
+@njit(cache=True)
+def _find(keys: np.ndarray, key: int) -> int:
+    """The index of ``key`` in ``keys`` (1-D, increasing, each value once), -1 when it is not
+    there: the hit of :func:`mi_tspenv.sphere.find_sorted` (a binary search for the first key
+    not below it, as ``numpy.searchsorted``)."""
+    lo, hi = 0, keys.size
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if keys[mid] < key:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo if lo < keys.size and keys[lo] == key else -1
+
+
+@njit(cache=True)
+def part_seeds(regions: np.ndarray, sp: np.ndarray, split: np.ndarray, sp_ids: np.ndarray,
+               centroids: np.ndarray, part_labels: np.ndarray, part_bounds: np.ndarray,
+               part_ids: np.ndarray, part_dirs: np.ndarray, centroid_labels: np.ndarray,
+               centroid_dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The previous frame's parts of the superpixel of each region of ``regions``, moved with
+    it, as ``strata.build_strata``'s ``seeds_of`` computed them with numpy: a region that is a
+    whole superpixel (``sp >= 0``, not ``split``) whose persistent label (``sp_ids``) is one of
+    ``part_labels`` takes that superpixel's parts (``part_bounds``, ``part_ids``,
+    ``part_dirs``: ``StrataState``'s), turned by :func:`rotated` from the superpixel's previous
+    centroid (``centroid_labels``, ``centroid_dirs``; its centroid on this frame,
+    ``centroids``, when it had none) to its centroid on this frame, all regions' in one call
+    of it, as numpy's code made it.
+
+    Returns
+    -------
+    seed_bounds : ndarray
+        ``(R + 1,)`` int64: region ``q``'s seeds are ``seed_bounds[q]:seed_bounds[q + 1]``.
+    seed_ids : ndarray
+        ``(S,)`` int64 the stratum id of each seed's part.
+    seeds : ndarray
+        ``(S, 3)`` the moved generators.
+    """
+    n = regions.size
+    bounds = np.zeros(n + 1, np.int64)
+    at_part = np.empty(n, np.int64)  # the superpixel's row of part_labels, -1: none
+    n_found = 0
+    for q in range(n):
+        s = sp[regions[q]]
+        u = -1
+        if s >= 0 and not split[regions[q]]:
+            u = _find(part_labels, sp_ids[s])
+        at_part[q] = u
+        c = 0
+        if u >= 0:
+            c = part_bounds[u + 1] - part_bounds[u]
+            n_found += 1
+        bounds[q + 1] = bounds[q] + c
+    total = bounds[n]
+    a = np.empty((n_found, 3))
+    b = np.empty((n_found, 3))
+    rot_bounds = np.empty(n_found + 1, np.int64)
+    points = np.empty((total, 3))
+    ids = np.empty(total, np.int64)
+    f = 0
+    for q in range(n):
+        u = at_part[q]
+        if u < 0:
+            continue
+        s = sp[regions[q]]
+        prev = _find(centroid_labels, sp_ids[s])
+        for j in range(3):
+            b[f, j] = centroids[s, j]
+            a[f, j] = centroid_dirs[prev, j] if prev >= 0 else centroids[s, j]
+        rot_bounds[f] = bounds[q]
+        p0 = part_bounds[u]
+        for t in range(bounds[q + 1] - bounds[q]):
+            ids[bounds[q] + t] = part_ids[p0 + t]
+            for j in range(3):
+                points[bounds[q] + t, j] = part_dirs[p0 + t, j]
+        f += 1
+    rot_bounds[n_found] = total
+    return bounds, ids, rotated(a, b, points, rot_bounds)
+
+
+@njit(cache=True)
+def select_cuts(regions: np.ndarray, n_parts: np.ndarray, seed_bounds: np.ndarray,
+                seed_ids: np.ndarray, seeds: np.ndarray,
+                keep: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                           np.ndarray]:
+    """The cuts (``strata._Cuts``' fields) of the regions ``keep`` (bool, beside ``regions``),
+    each with its first ``n_parts`` seeds (at most), in one pass: ``_Cuts.select`` as it was
+    with numpy."""
+    n_keep = 0
+    n_seeds = 0
+    for q in range(regions.size):
+        if keep[q]:
+            n_keep += 1
+            n_seeds += min(seed_bounds[q + 1] - seed_bounds[q], n_parts[q])
+    out_regions = np.empty(n_keep, np.int64)
+    out_parts = np.empty(n_keep, np.int64)
+    bounds = np.zeros(n_keep + 1, np.int64)
+    ids = np.empty(n_seeds, np.int64)
+    out_seeds = np.empty((n_seeds, 3))
+    m = 0
+    for q in range(regions.size):
+        if not keep[q]:
+            continue
+        out_regions[m], out_parts[m] = regions[q], n_parts[q]
+        c = min(seed_bounds[q + 1] - seed_bounds[q], n_parts[q])
+        s0, o = seed_bounds[q], bounds[m]
+        for t in range(c):
+            ids[o + t] = seed_ids[s0 + t]
+            for j in range(3):
+                out_seeds[o + t, j] = seeds[s0 + t, j]
+        bounds[m + 1] = o + c
+        m += 1
+    return out_regions, out_parts, bounds, ids, out_seeds

@@ -388,18 +388,6 @@ class _Cuts(NamedTuple):
     seed_ids: np.ndarray
     seeds: np.ndarray
 
-    def select(self, keep: np.ndarray) -> _Cuts:
-        """The cuts of the regions ``keep`` (bool, beside ``regions``), each with its first
-        ``n_parts`` seeds (at most)."""
-        count = self.seed_bounds[1:] - self.seed_bounds[:-1]
-        region_of = np.arange(count.size).repeat(count)
-        rank = np.arange(self.seed_ids.size) - self.seed_bounds[:-1].repeat(count)
-        take = keep[region_of] & (rank < self.n_parts[region_of])
-        bounds = np.zeros(int(np.count_nonzero(keep)) + 1, np.int64)
-        np.minimum(count, self.n_parts)[keep].cumsum(out=bounds[1:])
-        return _Cuts(self.regions[keep], self.n_parts[keep], bounds, self.seed_ids[take],
-                     self.seeds[take])
-
 
 #: ``seeds_of(regions) -> (seed_bounds, seed_ids, seeds)``: the tracked parts of the previous
 #: frame that seed each region's cut, as :class:`_Cuts` has them (``build_strata``'s closure)
@@ -922,35 +910,16 @@ def build_strata(
 
     def seeds_of(r: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Previous parts of the superpixel of each region of ``r``, moved with it
-        (:func:`~mi_tspenv.tsp._strata_kernels.rotated`): ``seed_bounds, seed_ids, seeds`` as
-        :class:`_Cuts` has them, their ids and generators (or centroids), none for a region
+        (:func:`~mi_tspenv.tsp._strata_kernels.part_seeds`): ``seed_bounds, seed_ids, seeds``
+        as :class:`_Cuts` has them, their ids and generators (or centroids), none for a region
         whose superpixel was not split.
 
         Only a whole superpixel is seeded: parts already cut on this frame are cut afresh."""
-        rotated = _kernels().rotated
-
-        bounds = np.zeros(r.size + 1, np.int64)
-        none = bounds, np.empty(0, np.int64), np.empty((0, 3))
         if not params.track_splits or r.size == 0 or state.part_labels.size == 0:
-            return none
-        s = reg.sp[r]
-        sid = sp_ids[s]  # (of no superpixel where s is -1)
-        u, hit = find_sorted(state.part_labels, sid)
-        found = ((s >= 0) & ~reg.split[r] & hit).nonzero()[0]
-        if found.size == 0:
-            return none
-        s, sid, u = s[found], sid[found], u[found]
-        pb = state.part_bounds
-        count = pb[u + 1] - pb[u]
-        seeds_per = np.zeros(r.size, np.int64)
-        seeds_per[found] = count
-        seeds_per.cumsum(out=bounds[1:])
-        at = bounds[found]  # where each found region's seeds start
-        flat = np.arange(int(bounds[-1])) + (pb[u] - at).repeat(count)
-        b = centroids[s]
-        a = _look_up(state.centroid_labels, state.centroids, sid, b)
-        moved = rotated(a, b, state.part_dirs[flat], np.concatenate((at, bounds[-1:])))
-        return bounds, state.part_ids[flat], moved
+            return np.zeros(r.size + 1, np.int64), np.empty(0, np.int64), np.empty((0, 3))
+        return _kernels().part_seeds(r, reg.sp, reg.split, sp_ids, centroids, state.part_labels,
+                                     state.part_bounds, state.part_ids, state.part_dirs,
+                                     state.centroid_labels, state.centroids)
 
     carried = None
     if state.part_map is not None and state.part_map.size == spl.size:
@@ -1057,7 +1026,8 @@ def _map_parts(reg: _Regions, gamma_prev: float, height: int, seeds_of: _SeedsOf
     count = seed_bounds[1:] - seed_bounds[:-1]  # 0: not split on the previous frame
     n_parts = np.minimum(np.minimum(count, np.floor(g[todo] / gamma_prev)),
                          reg.npix[todo]).astype(np.int64)
-    cuts = _Cuts(todo, n_parts, seed_bounds, seed_ids, seeds).select(n_parts >= 2)
+    cuts = _Cuts(*_kernels().select_cuts(todo, n_parts, seed_bounds, seed_ids, seeds,
+                                         n_parts >= 2))
     if cuts.regions.size:
         dirs = pixel_directions(height).reshape(-1, 3)
         finish_splits(reg, height, split_regions(reg, cuts, dirs, carried, keep))
