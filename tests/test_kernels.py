@@ -981,7 +981,12 @@ def ref_split_region(reg, k, pix, n_parts, dirs, seed_ids=None, seed_dirs=None) 
     reg.pid[k] = pids[0]
     reg.split[k] = True
     start = reg.sp.size
-    reg.append_parts(np.full(len(pids) - 1, k, np.int64), np.array(pids[1:], np.int64))
+    of, n = np.full(len(pids) - 1, k, np.int64), len(pids) - 1  # _Regions.append_parts as it was
+    reg.sp = np.concatenate([reg.sp, reg.sp[of]])
+    reg.merged = np.concatenate([reg.merged, np.zeros(n, bool)])
+    reg.split = np.concatenate([reg.split, np.ones(n, bool)])
+    reg.alive = np.concatenate([reg.alive, np.ones(n, bool)])
+    reg.pid = np.concatenate([reg.pid, np.array(pids[1:], np.int64)])
     index = np.concatenate([[k], np.arange(start, start + used.size - 1)])
     reg.gen.append((index, dirs[pix[centers[used]]]))
     reg.rl[pix] = index[np.searchsorted(used, assign)]

@@ -679,3 +679,45 @@ def select_cuts(regions: np.ndarray, n_parts: np.ndarray, seed_bounds: np.ndarra
         bounds[m + 1] = o + c
         m += 1
     return out_regions, out_parts, bounds, ids, out_seeds
+
+
+@njit(cache=True)
+def append_parts(sp: np.ndarray, merged: np.ndarray, split: np.ndarray, alive: np.ndarray,
+                 pid: np.ndarray, regions: np.ndarray, part_pid: np.ndarray,
+                 part_bounds: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                   np.ndarray, np.ndarray]:
+    """The regions' arrays after the cuts of :func:`apply_cuts` (``part_pid``,
+    ``part_bounds``: its outputs for ``regions``), as ``strata.split_regions`` made them with
+    numpy: each region cut takes its first part's tracked id and is marked split, in place; its
+    other parts are appended, region after region, each of the region's superpixel, not
+    merged, split, alive, with its tracked id.
+
+    Returns
+    -------
+    sp, merged, split, alive, pid : ndarray
+        The arrays with the parts appended (new arrays).
+    """
+    n = sp.size
+    n_reg = regions.size
+    for q in range(n_reg):
+        pid[regions[q]] = part_pid[part_bounds[q]]
+        split[regions[q]] = True
+    size = n + part_bounds[n_reg] - n_reg
+    out_sp = np.empty(size, sp.dtype)
+    out_merged = np.zeros(size, np.bool_)
+    out_split = np.ones(size, np.bool_)
+    out_alive = np.ones(size, np.bool_)
+    out_pid = np.empty(size, pid.dtype)
+    out_sp[:n] = sp
+    out_merged[:n] = merged
+    out_split[:n] = split
+    out_alive[:n] = alive
+    out_pid[:n] = pid
+    m = n
+    for q in range(n_reg):
+        s = sp[regions[q]]
+        for t in range(part_bounds[q] + 1, part_bounds[q + 1]):
+            out_sp[m] = s
+            out_pid[m] = part_pid[t]
+            m += 1
+    return out_sp, out_merged, out_split, out_alive, out_pid

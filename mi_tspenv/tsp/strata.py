@@ -492,16 +492,6 @@ class _Regions:
         self.lum, self.sa, self.npix = region_sums(self.rl, self.lum_pix, self.sa_pix,
                                                    self.sp.size)
 
-    def append_parts(self, of: np.ndarray, pids: np.ndarray) -> None:
-        """Append new split parts, part ``i`` of region ``of[i]`` with the tracked id
-        ``pids[i]`` (-1: untracked)."""
-        n = of.size
-        self.sp = np.concatenate([self.sp, self.sp[of]])
-        self.merged = np.concatenate([self.merged, np.zeros(n, bool)])
-        self.split = np.concatenate([self.split, np.ones(n, bool)])
-        self.alive = np.concatenate([self.alive, np.ones(n, bool)])
-        self.pid = np.concatenate([self.pid, pids])
-
     def gamma(self, lum, sa):
         """Importance of Eq. 1."""
         return np.power(lum, self.p.a) * np.power(sa, self.p.b)
@@ -673,7 +663,8 @@ def split_regions(reg: _Regions, cuts: _Cuts, dirs: np.ndarray,
                   carried: np.ndarray | None = None, split_above: float = np.inf) -> np.ndarray:
     """Cut regions by Hochbaum-Shmoys k-center, one after the other
     (:func:`~mi_tspenv.tsp._strata_kernels.kcenter_cuts`,
-    :func:`~mi_tspenv.tsp._strata_kernels.apply_cuts`).
+    :func:`~mi_tspenv.tsp._strata_kernels.apply_cuts`; the new parts appended to the regions by
+    :func:`~mi_tspenv.tsp._strata_kernels.append_parts`).
 
     ``cuts``: the regions and their parts (:class:`_Cuts`). The first parts of a region grow
     around its seeds and take their ids; the rest get ids later. With ``carried`` (the
@@ -684,6 +675,7 @@ def split_regions(reg: _Regions, cuts: _Cuts, dirs: np.ndarray,
     the regions cut, in index order; connectivity is restored by the caller.
     """
     kernels = _kernels()
+    append_parts = kernels.append_parts
     apply_cuts = kernels.apply_cuts
     kcenter_cuts = kernels.kcenter_cuts
 
@@ -696,12 +688,8 @@ def split_regions(reg: _Regions, cuts: _Cuts, dirs: np.ndarray,
                                     split_above)
     part_region, part_pid, part_gen, part_bounds = apply_cuts(
         reg.rl, regions, pixels, pix_bounds, *cut_of, dirs, reg.sp.size)
-    firsts = part_bounds[:-1]
-    reg.pid[regions] = part_pid[firsts]
-    reg.split[regions] = True
-    rest = np.ones(part_region.size, bool)
-    rest[firsts] = False
-    reg.append_parts(regions.repeat(part_bounds[1:] - firsts - 1), part_pid[rest])
+    reg.sp, reg.merged, reg.split, reg.alive, reg.pid = append_parts(
+        reg.sp, reg.merged, reg.split, reg.alive, reg.pid, regions, part_pid, part_bounds)
     reg.gen.append((part_region, part_gen))
     return cut
 
