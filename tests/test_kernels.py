@@ -1214,3 +1214,52 @@ def test_part_seeds_and_select_cuts_equal_the_numpy_code(seed):
     for g, w in zip(stk.select_cuts(*cut), ref_select(*cut), strict=True):
         assert g.dtype == w.dtype
         np.testing.assert_array_equal(g, w)
+
+
+def ref_last_generators(regions, gens, live, n):
+    """``strata._next_state``'s table of each live region's last generator, as it was."""
+    from mi_tspenv.tsp.strata import _table
+
+    regions, gens = _table(regions, gens)
+    at = np.full(n, -1, np.int64)
+    at[live] = np.arange(live.size)
+    regions = at[regions]
+    return regions[regions >= 0], gens[regions >= 0]
+
+
+def ref_parts_by_superpixel(split, merged, sp_of, ids, dirs):
+    """``strata._next_state``'s split parts by superpixel, as they were."""
+    part = (split & ~merged).nonzero()[0]
+    part = part[sp_of[part].argsort(kind="stable")]
+    of = sp_of[part]
+    starts = np.ones(of.size + 1, bool)
+    starts[1:-1] = of[1:] != of[:-1]
+    bounds = starts.nonzero()[0]
+    return bounds, of[bounds[:-1]], ids[part], dirs[part]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_next_states_part_tables_equal_the_numpy_code(seed):
+    """Regions cut several times (the last cut wins), dead ones, strata with no split part,
+    superpixels with several parts: the tables ``StrataState`` takes, bit for bit."""
+    rng = np.random.default_rng(seed)
+    n = 90
+    live = np.sort(rng.choice(n, 60, replace=False)).astype(np.int64)
+    regions = rng.integers(0, n, 70).astype(np.int64)
+    if seed == 0:
+        regions = np.sort(np.unique(regions))  # one cut: the keys already increase
+    gens = rng.normal(size=(regions.size, 3))
+    got = stk.last_generators(regions, gens, live, n)
+    for g, w in zip(got, ref_last_generators(regions, gens, live, n), strict=True):
+        assert g.dtype == w.dtype
+        np.testing.assert_array_equal(g, w)
+    m = live.size
+    split = rng.random(m) < (0.0 if seed == 3 else 0.6)
+    merged = rng.random(m) < 0.2
+    sp_of = rng.choice(np.arange(1000, 1030), m).astype(np.int64)
+    ids = rng.permutation(5000)[:m].astype(np.int64)
+    dirs = rng.normal(size=(m, 3))
+    got = stk.parts_by_superpixel(split, merged, sp_of, ids, dirs)
+    for g, w in zip(got, ref_parts_by_superpixel(split, merged, sp_of, ids, dirs), strict=True):
+        assert g.dtype == w.dtype
+        np.testing.assert_array_equal(g, w)

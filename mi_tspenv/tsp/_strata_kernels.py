@@ -721,3 +721,90 @@ def append_parts(sp: np.ndarray, merged: np.ndarray, split: np.ndarray, alive: n
             out_pid[m] = part_pid[t]
             m += 1
     return out_sp, out_merged, out_split, out_alive, out_pid
+
+
+@njit(cache=True)
+def last_generators(regions: np.ndarray, gens: np.ndarray, live: np.ndarray,
+                    n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Each live region's generator from the last cut that made it: ``regions`` ``(M,)`` (of
+    ``0 .. n-1``) and ``gens`` ``(M, 3)`` the cuts' parts, cut after cut; ``live`` the regions
+    of the map, increasing. As ``strata._next_state`` found them with numpy (the table of the
+    last occurrence of each region, taken to its position in ``live``).
+
+    Returns
+    -------
+    at, dirs : ndarray
+        ``(L,)`` int64 positions in ``live`` of the regions with a generator, increasing, and
+        ``(L, 3)`` their generators.
+    """
+    last = np.full(n, -1, np.int64)
+    for t in range(regions.size):
+        last[regions[t]] = t
+    count = 0
+    for x in live:
+        if last[x] >= 0:
+            count += 1
+    at = np.empty(count, np.int64)
+    dirs = np.empty((count, 3))
+    m = 0
+    for p in range(live.size):
+        t = last[live[p]]
+        if t >= 0:
+            at[m] = p
+            for j in range(3):
+                dirs[m, j] = gens[t, j]
+            m += 1
+    return at, dirs
+
+
+@njit(cache=True)
+def parts_by_superpixel(split: np.ndarray, merged: np.ndarray, sp_of: np.ndarray,
+                        ids: np.ndarray, dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                                    np.ndarray, np.ndarray]:
+    """``StrataState``'s split parts by superpixel, as ``strata._next_state`` grouped them with
+    numpy: the strata ``split`` and not ``merged``, ordered by their superpixel's persistent
+    label ``sp_of`` (a stable sort: each superpixel's in stratum order).
+
+    Returns
+    -------
+    part_bounds : ndarray
+        ``(U + 1,)`` int64: superpixel ``u``'s parts are ``part_bounds[u]:part_bounds[u + 1]``.
+    part_labels : ndarray
+        ``(U,)`` the superpixels' persistent labels, increasing.
+    part_ids, part_dirs : ndarray
+        ``(Q,)`` the parts' stratum ``ids`` and ``(Q, 3)`` their rows of ``dirs``.
+    """
+    count = 0
+    for x in range(split.size):
+        if split[x] and not merged[x]:
+            count += 1
+    part = np.empty(count, np.int64)
+    m = 0
+    for x in range(split.size):
+        if split[x] and not merged[x]:
+            part[m] = x
+            m += 1
+    keys = np.empty(count, sp_of.dtype)
+    for t in range(count):
+        keys[t] = sp_of[part[t]]
+    part = part[np.argsort(keys, kind="mergesort")]
+    n_sp = 0
+    for t in range(count):
+        if t == 0 or sp_of[part[t]] != sp_of[part[t - 1]]:
+            n_sp += 1
+    bounds = np.empty(n_sp + 1, np.int64)
+    labels = np.empty(n_sp, sp_of.dtype)
+    part_ids = np.empty(count, ids.dtype)
+    part_dirs = np.empty((count, 3))
+    u = 0
+    for t in range(count):
+        x = part[t]
+        if t == 0 or sp_of[x] != sp_of[part[t - 1]]:
+            bounds[u] = t
+            labels[u] = sp_of[x]
+            u += 1
+        part_ids[t] = ids[x]
+        for j in range(3):
+            part_dirs[t, j] = dirs[x, j]
+    bounds[n_sp] = count
+    return bounds, labels, part_ids, part_dirs

@@ -1106,7 +1106,9 @@ def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.nda
     persistent superpixel labels, ``centroids`` the superpixels' mean directions, ``gamma_a`` the
     final mean importance."""
     kernels = _kernels()
+    last_generators = kernels.last_generators
     part_map = kernels.part_map
+    parts_by_superpixel = kernels.parts_by_superpixel
     weighted_label_sums = kernels.weighted_label_sums
 
     n = live.size
@@ -1130,14 +1132,9 @@ def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.nda
     # each part's generator (the last cut's of a region cut again), else its centroid
     regions, gens = np.empty(0, np.int64), np.empty((0, 3))
     if reg.p.steady_generators and reg.gen:
-        regions = np.concatenate([r for r, _ in reg.gen])
-        gens = np.concatenate([g for _, g in reg.gen])
-        regions, gens = _table(regions, gens)  # each region's last cut
-        at = np.full(reg.sp.size, -1, np.int64)
-        at[live] = np.arange(n)
-        regions = at[regions]
-        gens = gens[regions >= 0]
-        regions = regions[regions >= 0]
+        regions, gens = last_generators(np.concatenate([r for r, _ in reg.gen]),
+                                        np.concatenate([g for _, g in reg.gen]), live,
+                                        reg.sp.size)
     no_gen = split & ~merged
     no_gen[regions] = False
     if no_gen.any():
@@ -1148,12 +1145,6 @@ def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.nda
         pc = np.empty((n, 3))
     pc[regions] = gens
     # the split parts by superpixel, each superpixel's in stratum order
-    part = (split & ~merged).nonzero()[0]
-    part = part[sp_of[part].argsort(kind="stable")]
-    of = sp_of[part]
-    starts = np.ones(of.size + 1, bool)  # (and the end)
-    starts[1:-1] = of[1:] != of[:-1]
-    state.part_bounds = starts.nonzero()[0]
-    state.part_labels = of[state.part_bounds[:-1]]
-    state.part_ids, state.part_dirs = ids[part], pc[part]
+    state.part_bounds, state.part_labels, state.part_ids, state.part_dirs = (
+        parts_by_superpixel(split, merged, sp_of, ids, pc))
     return state
