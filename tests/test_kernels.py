@@ -1263,3 +1263,40 @@ def test_next_states_part_tables_equal_the_numpy_code(seed):
     for g, w in zip(got, ref_parts_by_superpixel(split, merged, sp_of, ids, dirs), strict=True):
         assert g.dtype == w.dtype
         np.testing.assert_array_equal(g, w)
+
+
+def ref_contested(pid, sa):
+    """The strata ``strata._unique_ids`` gave new ids to, as it was with numpy."""
+    order = np.lexsort((-sa, pid))
+    dup = np.zeros(pid.size, bool)
+    dup[order[1:]] = pid[order[1:]] == pid[order[:-1]]
+    return ((pid < 0) | dup).nonzero()[0]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_contested_ids_equal_numpys_lexsort(seed):
+    """Ids shared by several strata (the largest keeps it; equal sizes: the first), strata
+    without an id, sizes of nan and of both zeros: the strata that need a new id."""
+    rng = np.random.default_rng(seed)
+    n = 300
+    pid = rng.integers(-1, 80, n).astype(np.int64)
+    sa = rng.choice([0.5, 1.0, 2.0], n) if seed % 2 else rng.random(n)
+    if seed == 2:
+        sa[rng.integers(0, n, 20)] = np.nan
+        sa[:10], sa[10:20] = 0.0, -0.0
+    got = stk.contested_ids(pid, sa)
+    assert got.dtype == np.int64
+    np.testing.assert_array_equal(got, ref_contested(pid, sa))
+
+
+def test_look_up_equals_numpy_where_over_find_sorted():
+    """Keys in the table, between and beyond its keys, and an empty table."""
+    rng = np.random.default_rng(3)
+    keys = np.sort(rng.choice(500, 80, replace=False)).astype(np.int64)
+    values = rng.integers(0, 10**6, keys.size).astype(np.int64)
+    query = rng.integers(-5, 520, 400).astype(np.int64)
+    pos, hit = find_sorted(keys, query)
+    np.testing.assert_array_equal(stk.look_up(keys, values, query, -1),
+                                  np.where(hit, values[pos], -1))
+    empty = np.empty(0, np.int64)
+    np.testing.assert_array_equal(stk.look_up(empty, empty, query, -1), np.full(query.size, -1))

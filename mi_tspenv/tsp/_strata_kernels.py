@@ -808,3 +808,53 @@ def parts_by_superpixel(split: np.ndarray, merged: np.ndarray, sp_of: np.ndarray
             part_dirs[t, j] = dirs[x, j]
     bounds[n_sp] = count
     return bounds, labels, part_ids, part_dirs
+
+
+@njit(cache=True)
+def contested_ids(pid: np.ndarray, sa: np.ndarray) -> np.ndarray:
+    """The strata that need a new id, ascending: those without a tracked id (``pid < 0``) and
+    those that lose theirs to a larger stratum of the same id (the largest ``sa`` keeps it; at
+    a tie the first), as ``strata._unique_ids`` found them with numpy (``numpy.lexsort((-sa,
+    pid))``: every stratum but the first of each id in that order)."""
+    n = pid.size
+    order = np.argsort(pid, kind="mergesort")
+    lose = np.zeros(n, np.bool_)
+    t = 0
+    while t < n:
+        first = t
+        best = order[t]
+        t += 1
+        while t < n and pid[order[t]] == pid[order[first]]:
+            i = order[t]
+            key_i, key_best = -sa[i], -sa[best]
+            if key_i < key_best or (np.isnan(key_best) and not np.isnan(key_i)):
+                lose[best] = True
+                best = i
+            else:
+                lose[i] = True
+            t += 1
+    count = 0
+    for i in range(n):
+        if pid[i] < 0 or lose[i]:
+            count += 1
+    out = np.empty(count, np.int64)
+    m = 0
+    for i in range(n):
+        if pid[i] < 0 or lose[i]:
+            out[m] = i
+            m += 1
+    return out
+
+
+@njit(cache=True)
+def look_up(keys: np.ndarray, values: np.ndarray, query: np.ndarray,
+            missing: int) -> np.ndarray:
+    """The values of ``query``'s keys in the table ``keys`` (1-D, increasing, each value once),
+    ``values`` (beside them), ``missing`` where a key is not in it: what
+    ``numpy.where(hit, values[pos], missing)`` over :func:`mi_tspenv.sphere.find_sorted`'s
+    positions gave, as int64."""
+    out = np.empty(query.size, np.int64)
+    for t in range(query.size):
+        j = _find(keys, query[t])
+        out[t] = values[j] if j >= 0 else missing
+    return out

@@ -331,8 +331,9 @@ class StrataState:
 
 def _table(keys: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``keys`` increasing, each once, and the values of their last occurrences: the lookup
-    table of ``dict(zip(keys, values))`` (for :func:`_look_up`); ``keys`` and ``values``
-    themselves when the keys already increase (the superpixels' labels always do)."""
+    table of ``dict(zip(keys, values))`` (for :func:`~mi_tspenv.tsp._strata_kernels.look_up`
+    and :func:`~mi_tspenv.tsp._strata_kernels.part_seeds`); ``keys`` and ``values`` themselves
+    when the keys already increase (the superpixels' labels always do)."""
     if keys.size < 2 or bool((keys[1:] > keys[:-1]).all()):
         return keys, values
     order = keys.argsort(kind="stable")
@@ -340,18 +341,6 @@ def _table(keys: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray
     last = np.ones(k.size, bool)
     last[:-1] = k[1:] != k[:-1]
     return k[last], values[order[last]]
-
-
-def _look_up(keys: np.ndarray, values: np.ndarray, query: np.ndarray,
-             missing: np.ndarray | int) -> np.ndarray:
-    """The values of ``query``'s keys in the table ``keys``, ``values`` (:func:`_table`);
-    ``missing`` (broadcast along ``values``' rows) where a key is not in it. An empty table
-    is answered apart: :func:`~mi_tspenv.sphere.find_sorted`'s positions would index an empty
-    ``values``."""
-    if keys.size == 0:
-        return np.broadcast_to(missing, (query.size, *values.shape[1:])).copy()
-    pos, hit = find_sorted(keys, query)
-    return np.where(hit.reshape(-1, *[1] * (values.ndim - 1)), values[pos], missing)
 
 
 def previous_mean(state: StrataState, total: float, params: StrataParams) -> float | None:
@@ -887,7 +876,7 @@ def build_strata(
     gamma_prev = previous_mean(state, total, params)
     reg = _Regions(spl, lum_pix, sa_pix, np.arange(k), params, mean_lum,
                    (sp_lum, sp_sa, sp_npix))  # spl is its own
-    reg.pid[:] = _look_up(state.single_labels, state.single_ids, sp_ids, -1)
+    reg.pid[:] = _kernels().look_up(state.single_labels, state.single_ids, sp_ids, -1)
     t0 = time.perf_counter()
     # Eq. 1 of every region, computed again only after a step that changed the regions
     g = reg.gammas()
@@ -1032,12 +1021,9 @@ def _mean_std(g: np.ndarray) -> tuple[np.float64, np.float64]:
 
 def _unique_ids(pid: np.ndarray, sa: np.ndarray, new_id) -> np.ndarray:
     """Final stratum ids: tracked ids kept (the largest stratum wins a contested id), new ones
-    for the rest."""
+    for the rest (:func:`~mi_tspenv.tsp._strata_kernels.contested_ids`), in stratum order."""
     ids = pid.copy()
-    order = np.lexsort((-sa, ids))
-    dup = np.zeros(ids.size, bool)
-    dup[order[1:]] = ids[order[1:]] == ids[order[:-1]]
-    for i in ((ids < 0) | dup).nonzero()[0].tolist():
+    for i in _kernels().contested_ids(pid, sa).tolist():
         ids[i] = new_id()
     return ids
 
