@@ -1043,6 +1043,7 @@ def _map_groups(reg: _Regions, state: StrataState, gamma_prev: float | None,
         return 0
     kernels = _kernels()
     largest_part = kernels.largest_part
+    look_up = kernels.look_up
     map_groups = kernels.map_groups
     merge_part = kernels.merge_part
 
@@ -1050,10 +1051,9 @@ def _map_groups(reg: _Regions, state: StrataState, gamma_prev: float | None,
     redirect = np.arange(reg.sp.size)
     gamma_prev = gamma_prev if gamma_prev is not None else np.inf
     gids, bounds = state.group_ids, state.group_bounds
-    members = state.group_labels.astype(np.int64)
     order = sp_ids.argsort(kind="stable")
-    pos, hit = find_sorted(sp_ids[order], members)
-    members = np.where(hit, order[pos], -1)  # index on this frame
+    # index on this frame
+    members = look_up(sp_ids[order], order, state.group_labels.astype(np.int64), -1)
     # Eq. 8, for every region at once: a region's importance only changes when it takes in
     # another, and then it is merged and no longer a candidate
     whole = params.eq8_whole_set
