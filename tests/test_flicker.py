@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from synthetic import disc_frame, real_map, turned
@@ -12,6 +14,7 @@ from mi_tspenv.sphere import (
     direction_to_pixel,
     direction_to_uv,
     flat_solid_angles,
+    label_adjacency,
     luminance,
     pixel_directions,
     uv_to_direction,
@@ -644,7 +647,7 @@ def test_smooth_compactness_rounds_the_superpixels_where_the_map_is_smooth_only(
     in_stripes = np.bincount(lab, np.tile(striped, h)) == np.bincount(lab)
     lum = luminance(frame)
     q = log_level(lum.ravel(), float(lum.mean()))
-    weights = TemporalSuperpixels(on_params)._colour_weights(lab, q, h, int(lab.max()) + 1)
+    weights = TemporalSuperpixels(on_params)._colour_weights(lab, q, lum, h, int(lab.max()) + 1)
     assert weights[lab[bright]] == 1.0 / 0.5**2  # a lamp: compactness' colour weight
     assert (weights[in_stripes] > 1.0 / 2.0**2).all()  # the stripes span a little
     # measured: the stripes' superpixels' spread 0.1912 -> 0.1634 (flat ones 0.1632 / 0.1634)
@@ -655,3 +658,56 @@ def test_smooth_compactness_rounds_the_superpixels_where_the_map_is_smooth_only(
     assert on[in_stripes].mean() < 0.9 * off[off_stripes].mean()
     np.testing.assert_array_equal(labels["on"].ravel() == lab[bright],
                                   lab_off == lab_off[bright])
+
+
+@pytest.mark.parametrize("rule", ["bright", "importance"])
+def test_smooth_rule_keeps_compactness_at_a_lamp_and_rounds_the_rest(rule):
+    """smooth_rule ``bright`` / ``importance`` (off by default, ``span``): the superpixel of a
+    bright disc keeps ``compactness``'s colour weight, while the superpixels of faint stripes
+    elsewhere (``span`` gives them a weight between the two: they span 0.23 of log intensity)
+    get about ``smooth_compactness``'s and round; with ``smooth_neighbours`` the disc's
+    neighbours take its weight too, and the disc's superpixel is exactly the one of the switch
+    off."""
+    assert SuperpixelParams().smooth_rule == "span"
+    with pytest.raises(ValueError, match="smooth_rule"):
+        SuperpixelParams(smooth_rule="lamp")
+    h = 64
+    frame = disc_frame(h, [(0.75, 0.4, 0.06, 300.0)], background=1.0, sky=1.0)
+    col = np.arange(2 * h)
+    striped = col < h
+    frame[:, striped] *= np.where((col[striped] // 3) % 2 == 0, 1.0, 1.6)[None, :, None]
+    bright = int(np.argmax(frame.sum(axis=2)))
+    lum = luminance(frame)
+    q = log_level(lum.ravel(), float(lum.mean()))
+    on = SuperpixelParams(smooth_compactness=2.0, smooth_rule=rule)
+    nb = replace(on, smooth_neighbours=True)
+    labels = {name: TemporalSuperpixels(params).step(frame).labels for name, params in
+              (("off", SuperpixelParams()), ("on", on), ("nb", nb))}
+    weights = {}
+    for name, params in (("on", on), ("nb", nb)):
+        lab = labels["on"].ravel().astype(np.int64)
+        weights[name] = TemporalSuperpixels(params)._colour_weights(lab, q, lum, h,
+                                                                    int(lab.max()) + 1)
+    lab = labels["on"].ravel().astype(np.int64)
+    k = int(lab.max()) + 1
+    in_stripes = np.bincount(lab, np.tile(striped, h), k) == np.bincount(lab, minlength=k)
+    lamp = lab[bright]
+    assert weights["on"][lamp] == 1.0 / 0.5**2
+    # measured: stripes 0.25 (bright), 0.25-0.42 (importance); span's rule gives them 1.10
+    assert weights["on"][in_stripes].max() < 0.5
+    pairs = label_adjacency(labels["on"])
+    around = np.setdiff1d(pairs[(pairs == lamp).any(axis=1)].ravel(), [lamp])
+    assert around.size and (weights["on"][around] < 1.0 / 0.5**2).any()
+    np.testing.assert_array_equal(weights["nb"][around], 1.0 / 0.5**2)
+    # the stripes' superpixels round (measured: spread 0.1912 -> 0.1633)
+    lab_off = labels["off"].ravel()
+    off_stripes = np.bincount(lab_off, np.tile(striped, h)) == np.bincount(lab_off)
+    on_spread = _spreads(labels["on"])[in_stripes].mean()
+    assert on_spread < 0.9 * _spreads(labels["off"])[off_stripes].mean()
+    # the lamp's superpixel: with its neighbours at compactness too, the one of the switch off;
+    # without, they weigh colour 16 times less and take some of its edge pixels (measured: 4)
+    lamp_off = lab_off == lab_off[bright]
+    lab_nb = labels["nb"].ravel()
+    np.testing.assert_array_equal(lab_nb == lab_nb[bright], lamp_off)
+    lamp_on = labels["on"].ravel() == lamp
+    assert not (lamp_on & ~lamp_off).any() and lamp_on.sum() >= lamp_off.sum() - 8

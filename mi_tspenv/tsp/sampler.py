@@ -53,7 +53,8 @@ class TSPSampler:
         ``"default"`` or ``"paper"`` (:data:`PRESETS`): the starting values of the parameters.
     **params
         Any field of :class:`~mi_tspenv.tsp.superpixels.SuperpixelParams` (``n_superpixels``,
-        ``compactness``, ``smooth_compactness``, ``smooth_span``, ``n_iter_first``,
+        ``compactness``, ``smooth_compactness``, ``smooth_span``, ``smooth_rule``,
+        ``smooth_level``, ``smooth_neighbours``, ``n_iter_first``,
         ``n_iter``, ``hysteresis``, ``track_hysteresis``, ``hysteresis_contrast``,
         ``subpixel_flow``, ``subpixel_flow_min``, ``flow_gate``, ``flow_gate_min``,
         ``death_fraction``, ``birth_fraction``, ``birth_contrast``, ``flow_preset``,

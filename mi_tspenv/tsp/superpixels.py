@@ -65,6 +65,11 @@ def _kernels():
     return _superpixel_kernels
 
 
+#: ``SuperpixelParams.smooth_rule``'s rules: what gives a superpixel the ``compactness`` of its
+#: own (``span``), of a lamp (``bright``, ``importance``).
+SMOOTH_RULES = ("span", "bright", "importance")
+
+
 @dataclass
 class SuperpixelParams:
     """Parameters of the temporal superpixels.
@@ -112,8 +117,32 @@ class SuperpixelParams:
         second ``refine`` kernel (3.6 s of CPU with an empty numba cache; not in
         :func:`~mi_tspenv.studies.bench.warm_up`).
     smooth_span
-        With ``smooth_compactness``: the span of log intensity from which a superpixel has
-        ``compactness``.
+        With ``smooth_compactness`` and ``smooth_rule`` ``span``: the span of log intensity
+        from which a superpixel has ``compactness``.
+    smooth_rule
+        With ``smooth_compactness``: what gives a superpixel ``compactness`` (``t_k = 1``;
+        ``smooth_compactness`` at 0, ``1 / m_k^2`` linear in between). ``span`` (default): the
+        span of log intensity over it and its neighbours (``smooth_span``). ``bright``: its
+        brightest pixel's ``q = log(1 + Y / mean Y)`` (the labels carried onto the frame),
+        ``t_k = 2 q / smooth_level - 1`` clipped to ``[0, 1]``: a lamp or a window keeps its
+        colour-driven superpixels and the rest of the map is rounder. ``importance``: the
+        same with its luminance integral against the mean superpixel's instead of ``q``.
+        Why: on ``museum`` at 2 degrees a frame ``compactness`` 2 (with ``hysteresis_contrast``
+        0.625) leaves the windows' superpixels in place (as many, as large) but costs tsp
+        4-15 % of its lights (its tracked count climbs less over the frames), which is all of
+        its E(t) loss there (the default capped at its counts has its E(t)), and at equal
+        count its RMSE is still higher: where the windows' lights sit. Sparing the bright
+        superpixels keeps ``museum``'s numbers but loses ``hall``'s gain (there too the rounder
+        superpixels act at the bright ones); sparing their neighbours too
+        (``smooth_neighbours``) keeps part of it.
+    smooth_level
+        With ``smooth_rule`` ``bright`` or ``importance``: the level from which a superpixel
+        has ``compactness`` (half of it and below: ``smooth_compactness``).
+    smooth_neighbours
+        With ``smooth_rule`` ``bright`` or ``importance``: a superpixel takes the largest
+        ``t_k`` of itself and its neighbours, so the superpixels around a lamp weigh colour
+        as it does. Without, they weigh it ``(smooth_compactness / compactness)^2`` times less
+        and take the lamp's edge pixels (the test's disc: 4 of them).
     n_iter_first, n_iter
         Refinement iterations on the first frame and on every later frame.
     hysteresis
@@ -249,6 +278,9 @@ class SuperpixelParams:
     compactness: float = 0.5
     smooth_compactness: float | None = None
     smooth_span: float = 1.0
+    smooth_rule: str = "span"
+    smooth_level: float = 2.0
+    smooth_neighbours: bool = False
     n_iter_first: int = 100
     n_iter: int = 3
     hysteresis: float = 0.05
@@ -278,6 +310,11 @@ class SuperpixelParams:
                              f"{self.smooth_compactness}")
         if not self.smooth_span > 0:
             raise ValueError(f"smooth_span: must be > 0, got {self.smooth_span}")
+        if self.smooth_rule not in SMOOTH_RULES:
+            raise ValueError(f"smooth_rule: {self.smooth_rule!r} is not one of "
+                             f"{', '.join(SMOOTH_RULES)}")
+        if not self.smooth_level > 0:
+            raise ValueError(f"smooth_level: must be > 0, got {self.smooth_level}")
         if not self.subpixel_flow_min >= 0:
             raise ValueError(f"subpixel_flow_min: must be >= 0, got {self.subpixel_flow_min}")
         if self.hysteresis_contrast is not None and not self.hysteresis_contrast >= 0:
@@ -508,7 +545,7 @@ class TemporalSuperpixels:
         q = log_level(lum.ravel(), max(mean_lum, 1e-12))
         self._refine(lab, colour_features(frame, mean_lum), h, n_iter, hysteresis, contrast,
                      None if self.params.smooth_compactness is None
-                     else self._colour_weights(lab, q, h, ids.size))
+                     else self._colour_weights(lab, q, lum, h, ids.size))
         enforce_connectivity(lab, h)
         sa_pix = flat_solid_angles(h)
         wq = sa_pix * q
@@ -607,21 +644,39 @@ class TemporalSuperpixels:
         self._next_id += k
         return out, int(np.unique(nearest).size)
 
-    def _colour_weights(self, lab: np.ndarray, q: np.ndarray, height: int,
+    def _colour_weights(self, lab: np.ndarray, q: np.ndarray, lum: np.ndarray, height: int,
                         k: int) -> np.ndarray:
-        """Per label of ``lab`` (``0 .. k-1``), ``1 / m_k^2`` (``smooth_compactness``) from the
-        span of ``q`` over its pixels and its neighbours'."""
+        """Per label of ``lab`` (``0 .. k-1``), ``1 / m_k^2`` (``smooth_compactness``): linear
+        from ``1 / smooth_compactness^2`` to ``1 / compactness^2`` in the share ``t_k`` in
+        ``[0, 1]`` of ``smooth_rule`` (``q``: the frame's log intensity, ``lum``: its
+        ``(H, W)`` luminance)."""
         sums_min_max = _kernels().sums_min_max
 
-        _, lo, hi = sums_min_max(lab, flat_solid_angles(height), q, k)
-        pairs = label_adjacency(lab.reshape(height, 2 * height))
-        span_lo, span_hi = lo.copy(), hi.copy()
-        for a, b in ((0, 1), (1, 0)):
-            np.minimum.at(span_lo, pairs[:, a], lo[pairs[:, b]])
-            np.maximum.at(span_hi, pairs[:, a], hi[pairs[:, b]])
-        t = np.minimum((span_hi - span_lo) / self.params.smooth_span, 1.0)
-        smooth = 1.0 / self.params.smooth_compactness**2
-        return smooth + t * (1.0 / self.params.compactness**2 - smooth)
+        p = self.params
+        sa = flat_solid_angles(height)
+        _, lo, hi = sums_min_max(lab, sa, q, k)
+        pairs = (label_adjacency(lab.reshape(height, 2 * height))
+                 if p.smooth_rule == "span" or p.smooth_neighbours else None)
+        if p.smooth_rule == "span":  # the span of q over the superpixel and its neighbours
+            span_lo, span_hi = lo.copy(), hi.copy()
+            for a, b in ((0, 1), (1, 0)):
+                np.minimum.at(span_lo, pairs[:, a], lo[pairs[:, b]])
+                np.maximum.at(span_hi, pairs[:, a], hi[pairs[:, b]])
+            t = np.minimum((span_hi - span_lo) / p.smooth_span, 1.0)
+        else:
+            if p.smooth_rule == "bright":  # the brightest pixel's q
+                level = hi
+            else:  # "importance": the luminance integral against the superpixels' mean
+                power, _, _ = _kernels().region_sums(lab, lum.ravel() * sa, sa, k)
+                level = power * (k / max(float(power.sum()), 1e-300))
+            t = np.clip(2.0 * level / p.smooth_level - 1.0, 0.0, 1.0)
+            if p.smooth_neighbours:  # a superpixel takes its neighbours' largest share
+                spread = t.copy()
+                for a, b in ((0, 1), (1, 0)):
+                    np.maximum.at(spread, pairs[:, a], t[pairs[:, b]])
+                t = spread
+        smooth = 1.0 / p.smooth_compactness**2
+        return smooth + t * (1.0 / p.compactness**2 - smooth)
 
     def _refine(self, lab: np.ndarray, feats: np.ndarray, height: int, n_iter: int,
                 hysteresis: float, contrast: float = np.inf,
