@@ -1300,3 +1300,34 @@ def test_look_up_equals_numpy_where_over_find_sorted():
                                   np.where(hit, values[pos], -1))
     empty = np.empty(0, np.int64)
     np.testing.assert_array_equal(stk.look_up(empty, empty, query, -1), np.full(query.size, -1))
+
+
+def ref_split_cuts(g, alive, merged, pid, npix, beta, gamma_a, hysteresis):
+    """``strata.split_phase``'s regions to cut and their part counts, as they were."""
+    thr = beta * gamma_a * np.where(pid >= 0, 1.0 + hysteresis, 1.0)
+    todo = (alive & ~merged & (g > thr)).nonzero()[0]
+    n_parts = np.minimum(np.floor(g[todo] / gamma_a), npix[todo])
+    keep = n_parts >= 2
+    return todo[keep], n_parts[keep].astype(np.int64)
+
+
+@pytest.mark.parametrize("hysteresis", [0.0, 0.3])
+def test_split_cuts_equal_the_numpy_code(hysteresis):
+    """Dead (nan), merged, tracked and untracked regions around the threshold, regions of one
+    pixel and importances of inf: the regions cut and their part counts."""
+    rng = np.random.default_rng(7)
+    n = 400
+    g = rng.random(n) ** 4 * 12.0
+    alive = rng.random(n) > 0.1
+    g[~alive] = np.nan
+    g[:5] = np.inf
+    merged = rng.random(n) < 0.2
+    pid = np.where(rng.random(n) < 0.5, rng.integers(0, 90, n), -1).astype(np.int64)
+    npix = rng.integers(1, 9, n).astype(np.int64)
+    beta, gamma_a = 2.0, 0.5
+    got = stk.split_cuts(g, alive, merged, pid, npix, beta * gamma_a, 1.0 + hysteresis, gamma_a)
+    want = ref_split_cuts(g, alive, merged, pid, npix, beta, gamma_a, hysteresis)
+    assert want[0].size > 20
+    for a, b in zip(got, want, strict=True):
+        assert a.dtype == b.dtype
+        np.testing.assert_array_equal(a, b)

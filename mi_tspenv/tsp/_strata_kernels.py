@@ -858,3 +858,36 @@ def look_up(keys: np.ndarray, values: np.ndarray, query: np.ndarray,
         j = _find(keys, query[t])
         out[t] = values[j] if j >= 0 else missing
     return out
+
+
+@njit(cache=True)
+def split_cuts(g: np.ndarray, alive: np.ndarray, merged: np.ndarray, pid: np.ndarray,
+               npix: np.ndarray, threshold: float, slack: float,
+               gamma_a: float) -> tuple[np.ndarray, np.ndarray]:
+    """The regions ``strata.split_phase`` cuts and their parts, in one pass, as it found them
+    with numpy: each live region not merged whose importance ``g`` is above ``threshold``
+    (times ``slack`` for a region with a tracked id, ``pid >= 0``), cut into
+    ``numpy.minimum(numpy.floor(g / gamma_a), npix)`` parts when that is at least 2.
+
+    Returns
+    -------
+    regions, n_parts : ndarray
+        ``(C,)`` int64 the regions, increasing, and their part counts.
+    """
+    n = g.size
+    regions = np.empty(n, np.int64)
+    n_parts = np.empty(n, np.int64)
+    m = 0
+    for x in range(n):
+        thr = threshold * (slack if pid[x] >= 0 else 1.0)
+        if not (alive[x] and not merged[x] and g[x] > thr):
+            continue
+        v = np.floor(g[x] / gamma_a)
+        if np.isnan(v):  # numpy.minimum keeps the nan, which is not >= 2
+            continue
+        v = min(v, float(npix[x]))
+        if v >= 2.0:
+            regions[m] = x
+            n_parts[m] = np.int64(v)
+            m += 1
+    return regions[:m].copy(), n_parts[:m].copy()

@@ -770,17 +770,16 @@ def split_phase(reg: _Regions, gamma_a: float, height: int, seeds_of: _SeedsOf,
     ``N = min(floor(Gamma / Gamma_a), M)`` parts; ``seeds_of(regions)`` gives, for each, the
     tracked generators (and ids) of the previous frame's parts that lie in it (``seed_bounds,
     seed_ids, seeds`` as :class:`_Cuts` has them); ``carried``: see :func:`split_regions`;
-    ``g``: the regions' :meth:`_Regions.gammas` as they are.
+    ``g``: the regions' :meth:`_Regions.gammas` as they are. The regions and their counts are
+    found by :func:`~mi_tspenv.tsp._strata_kernels.split_cuts`.
     """
-    thr = reg.p.beta * gamma_a * np.where(reg.pid >= 0, 1.0 + reg.p.decision_hysteresis, 1.0)
-    todo = (reg.alive & ~reg.merged & (g > thr)).nonzero()[0]
-    if todo.size == 0 or not gamma_a > 0:
+    if not gamma_a > 0:
         return 0
-    n_parts = np.minimum(np.floor(g[todo] / gamma_a), reg.npix[todo])
-    keep = n_parts >= 2
-    regions = todo[keep]
+    regions, n_parts = _kernels().split_cuts(g, reg.alive, reg.merged, reg.pid, reg.npix,
+                                             reg.p.beta * gamma_a,
+                                             1.0 + reg.p.decision_hysteresis, gamma_a)
     if regions.size:
-        cuts = _Cuts(regions, n_parts[keep].astype(np.int64), *seeds_of(regions))
+        cuts = _Cuts(regions, n_parts, *seeds_of(regions))
         dirs = pixel_directions(height).reshape(-1, 3)
         finish_splits(reg, height, split_regions(reg, cuts, dirs, carried, reg.p.beta * gamma_a))
     return int(regions.size)
