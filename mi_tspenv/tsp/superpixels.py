@@ -134,7 +134,16 @@ class SuperpixelParams:
         count its RMSE is still higher: where the windows' lights sit. Sparing the bright
         superpixels keeps ``museum``'s numbers but loses ``hall``'s gain (there too the rounder
         superpixels act at the bright ones); sparing their neighbours too
-        (``smooth_neighbours``) keeps part of it.
+        (``smooth_neighbours``) keeps part of it. Measured and left off: ``bright`` at
+        ``smooth_compactness`` 2, ``smooth_level`` 1 with ``smooth_neighbours``, over three
+        turns of the map (``python scripts/coherence_study.py --data ../shared/data --cases
+        museum-0.5deg,museum-2deg,hall-2deg,room-reading_room --shift-columns=-1,0,1
+        --tsp-params
+        smooth_compactness=2,smooth_rule=bright,smooth_level=1,smooth_neighbours=true``)
+        met 72 of 72 targets (off: 67); tsp's E(t) / RMSE against one light per pixel, means
+        over the turns: ``room`` -13.8 % / -11.8 %, ``hall`` 2 deg -4.1 % / -3.4 %,
+        ``museum`` 2 deg -0.2 % / +0.5 %, ``museum`` 0.5 deg +0.9 % / -10.4 % (lights -1.4
+        to +3.2 %).
     smooth_level
         With ``smooth_rule`` ``bright`` or ``importance``: the level from which a superpixel
         has ``compactness`` (half of it and below: ``smooth_compactness``).
