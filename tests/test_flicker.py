@@ -647,7 +647,7 @@ def test_smooth_compactness_rounds_the_superpixels_where_the_map_is_smooth_only(
     in_stripes = np.bincount(lab, np.tile(striped, h)) == np.bincount(lab)
     lum = luminance(frame)
     q = log_level(lum.ravel(), float(lum.mean()))
-    weights = TemporalSuperpixels(on_params)._colour_weights(lab, q, lum, h, int(lab.max()) + 1)
+    weights = TemporalSuperpixels(on_params)._colour_weights(lab, q, h, int(lab.max()) + 1)
     assert weights[lab[bright]] == 1.0 / 0.5**2  # a lamp: compactness' colour weight
     assert (weights[in_stripes] > 1.0 / 2.0**2).all()  # the stripes span a little
     # measured: the stripes' superpixels' spread 0.1912 -> 0.1634 (flat ones 0.1632 / 0.1634)
@@ -660,17 +660,17 @@ def test_smooth_compactness_rounds_the_superpixels_where_the_map_is_smooth_only(
                                   lab_off == lab_off[bright])
 
 
-@pytest.mark.parametrize("rule", ["bright", "importance"])
-def test_smooth_rule_keeps_compactness_at_a_lamp_and_rounds_the_rest(rule):
-    """smooth_rule ``bright`` / ``importance`` (off by default, ``span``): the superpixel of a
+def test_smooth_rule_keeps_compactness_at_a_lamp_and_rounds_the_rest():
+    """smooth_rule ``bright`` (off by default, ``span``): the superpixel of a
     bright disc keeps ``compactness``'s colour weight, while the superpixels of faint stripes
     elsewhere (``span`` gives them a weight between the two: they span 0.23 of log intensity)
     get about ``smooth_compactness``'s and round; with ``smooth_neighbours`` the disc's
     neighbours take its weight too, and the disc's superpixel is exactly the one of the switch
     off."""
     assert SuperpixelParams().smooth_rule == "span"
-    with pytest.raises(ValueError, match="smooth_rule"):
-        SuperpixelParams(smooth_rule="lamp")
+    for rule in ("lamp", "importance"):
+        with pytest.raises(ValueError, match="smooth_rule"):
+            SuperpixelParams(smooth_rule=rule)
     h = 64
     frame = disc_frame(h, [(0.75, 0.4, 0.06, 300.0)], background=1.0, sky=1.0)
     col = np.arange(2 * h)
@@ -679,21 +679,20 @@ def test_smooth_rule_keeps_compactness_at_a_lamp_and_rounds_the_rest(rule):
     bright = int(np.argmax(frame.sum(axis=2)))
     lum = luminance(frame)
     q = log_level(lum.ravel(), float(lum.mean()))
-    on = SuperpixelParams(smooth_compactness=2.0, smooth_rule=rule)
+    on = SuperpixelParams(smooth_compactness=2.0, smooth_rule="bright")
     nb = replace(on, smooth_neighbours=True)
     labels = {name: TemporalSuperpixels(params).step(frame).labels for name, params in
               (("off", SuperpixelParams()), ("on", on), ("nb", nb))}
     weights = {}
     for name, params in (("on", on), ("nb", nb)):
         lab = labels["on"].ravel().astype(np.int64)
-        weights[name] = TemporalSuperpixels(params)._colour_weights(lab, q, lum, h,
-                                                                    int(lab.max()) + 1)
+        weights[name] = TemporalSuperpixels(params)._colour_weights(lab, q, h, int(lab.max()) + 1)
     lab = labels["on"].ravel().astype(np.int64)
     k = int(lab.max()) + 1
     in_stripes = np.bincount(lab, np.tile(striped, h), k) == np.bincount(lab, minlength=k)
     lamp = lab[bright]
     assert weights["on"][lamp] == 1.0 / 0.5**2
-    # measured: stripes 0.25 (bright), 0.25-0.42 (importance); span's rule gives them 1.10
+    # measured: stripes 0.25; span's rule gives them 1.10
     assert weights["on"][in_stripes].max() < 0.5
     pairs = label_adjacency(labels["on"])
     around = np.setdiff1d(pairs[(pairs == lamp).any(axis=1)].ravel(), [lamp])

@@ -66,8 +66,8 @@ def _kernels():
 
 
 #: ``SuperpixelParams.smooth_rule``'s rules: what gives a superpixel the ``compactness`` of its
-#: own (``span``), of a lamp (``bright``, ``importance``).
-SMOOTH_RULES = ("span", "bright", "importance")
+#: own (``span``), of a lamp (``bright``).
+SMOOTH_RULES = ("span", "bright")
 
 
 @dataclass
@@ -125,8 +125,7 @@ class SuperpixelParams:
         span of log intensity over it and its neighbours (``smooth_span``). ``bright``: its
         brightest pixel's ``q = log(1 + Y / mean Y)`` (the labels carried onto the frame),
         ``t_k = 2 q / smooth_level - 1`` clipped to ``[0, 1]``: a lamp or a window keeps its
-        colour-driven superpixels and the rest of the map is rounder. ``importance``: the
-        same with its luminance integral against the mean superpixel's instead of ``q``.
+        colour-driven superpixels and the rest of the map is rounder.
         Why: on ``museum`` at 2 degrees a frame ``compactness`` 2 (with ``hysteresis_contrast``
         0.625) leaves the windows' superpixels in place (as many, as large) but costs tsp
         4-15 % of its lights (its tracked count climbs less over the frames), which is all of
@@ -145,10 +144,10 @@ class SuperpixelParams:
         ``museum`` 2 deg -0.2 % / +0.5 %, ``museum`` 0.5 deg +0.9 % / -10.4 % (lights -1.4
         to +3.2 %).
     smooth_level
-        With ``smooth_rule`` ``bright`` or ``importance``: the level from which a superpixel
+        With ``smooth_rule`` ``bright``: the level from which a superpixel
         has ``compactness`` (half of it and below: ``smooth_compactness``).
     smooth_neighbours
-        With ``smooth_rule`` ``bright`` or ``importance``: a superpixel takes the largest
+        With ``smooth_rule`` ``bright``: a superpixel takes the largest
         ``t_k`` of itself and its neighbours, so the superpixels around a lamp weigh colour
         as it does. Without, they weigh it ``(smooth_compactness / compactness)^2`` times less
         and take the lamp's edge pixels (the test's disc: 4 of them).
@@ -554,7 +553,7 @@ class TemporalSuperpixels:
         q = log_level(lum.ravel(), max(mean_lum, 1e-12))
         self._refine(lab, colour_features(frame, mean_lum), h, n_iter, hysteresis, contrast,
                      None if self.params.smooth_compactness is None
-                     else self._colour_weights(lab, q, lum, h, ids.size))
+                     else self._colour_weights(lab, q, h, ids.size))
         enforce_connectivity(lab, h)
         sa_pix = flat_solid_angles(h)
         wq = sa_pix * q
@@ -653,12 +652,11 @@ class TemporalSuperpixels:
         self._next_id += k
         return out, int(np.unique(nearest).size)
 
-    def _colour_weights(self, lab: np.ndarray, q: np.ndarray, lum: np.ndarray, height: int,
+    def _colour_weights(self, lab: np.ndarray, q: np.ndarray, height: int,
                         k: int) -> np.ndarray:
         """Per label of ``lab`` (``0 .. k-1``), ``1 / m_k^2`` (``smooth_compactness``): linear
         from ``1 / smooth_compactness^2`` to ``1 / compactness^2`` in the share ``t_k`` in
-        ``[0, 1]`` of ``smooth_rule`` (``q``: the frame's log intensity, ``lum``: its
-        ``(H, W)`` luminance)."""
+        ``[0, 1]`` of ``smooth_rule`` (``q``: the frame's log intensity)."""
         sums_min_max = _kernels().sums_min_max
 
         p = self.params
@@ -672,13 +670,8 @@ class TemporalSuperpixels:
                 np.minimum.at(span_lo, pairs[:, a], lo[pairs[:, b]])
                 np.maximum.at(span_hi, pairs[:, a], hi[pairs[:, b]])
             t = np.minimum((span_hi - span_lo) / p.smooth_span, 1.0)
-        else:
-            if p.smooth_rule == "bright":  # the brightest pixel's q
-                level = hi
-            else:  # "importance": the luminance integral against the superpixels' mean
-                power, _, _ = _kernels().region_sums(lab, lum.ravel() * sa, sa, k)
-                level = power * (k / max(float(power.sum()), 1e-300))
-            t = np.clip(2.0 * level / p.smooth_level - 1.0, 0.0, 1.0)
+        else:  # "bright": the brightest pixel's q
+            t = np.clip(2.0 * hi / p.smooth_level - 1.0, 0.0, 1.0)
             if p.smooth_neighbours:  # a superpixel takes its neighbours' largest share
                 spread = t.copy()
                 for a, b in ((0, 1), (1, 0)):
