@@ -626,6 +626,17 @@ def test_compactness_rounds_the_superpixels_and_moves_the_contrast_threshold():
     assert unscaled > 4 * max(scaled, 1)
 
 
+def _striped_and_disc(h: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """A ``(h, 2h, 3)`` frame: faint stripes (1 and 1.6, 3 columns wide) on the left half of
+    the sphere, a bright disc on the right; also the striped columns (bool, ``(2h,)``) and the
+    flat index of the disc's brightest pixel."""
+    frame = disc_frame(h, [(0.75, 0.4, 0.06, 300.0)], background=1.0, sky=1.0)
+    col = np.arange(2 * h)
+    striped = col < h
+    frame[:, striped] *= np.where((col[striped] // 3) % 2 == 0, 1.0, 1.6)[None, :, None]
+    return frame, striped, int(np.argmax(frame.sum(axis=2)))
+
+
 def test_smooth_compactness_rounds_the_superpixels_where_the_map_is_smooth_only():
     """smooth_compactness (off by default): a superpixel whose log intensity, with its
     neighbours', spans little is refined with the higher compactness: on a half of the sphere
@@ -634,11 +645,7 @@ def test_smooth_compactness_rounds_the_superpixels_where_the_map_is_smooth_only(
     ``compactness``."""
     assert SuperpixelParams().smooth_compactness is None
     h = 64
-    frame = disc_frame(h, [(0.75, 0.4, 0.06, 300.0)], background=1.0, sky=1.0)
-    col = np.arange(2 * h)
-    striped = col < h
-    frame[:, striped] *= np.where((col[striped] // 3) % 2 == 0, 1.0, 1.6)[None, :, None]
-    bright = int(np.argmax(frame.sum(axis=2)))
+    frame, striped, bright = _striped_and_disc(h)
     on_params = SuperpixelParams(smooth_compactness=2.0)
     labels = {}
     for name, params in (("off", SuperpixelParams()), ("on", on_params)):
@@ -672,11 +679,7 @@ def test_smooth_rule_keeps_compactness_at_a_lamp_and_rounds_the_rest():
         with pytest.raises(ValueError, match="smooth_rule"):
             SuperpixelParams(smooth_rule=rule)
     h = 64
-    frame = disc_frame(h, [(0.75, 0.4, 0.06, 300.0)], background=1.0, sky=1.0)
-    col = np.arange(2 * h)
-    striped = col < h
-    frame[:, striped] *= np.where((col[striped] // 3) % 2 == 0, 1.0, 1.6)[None, :, None]
-    bright = int(np.argmax(frame.sum(axis=2)))
+    frame, striped, bright = _striped_and_disc(h)
     lum = luminance(frame)
     q = log_level(lum.ravel(), float(lum.mean()))
     on = SuperpixelParams(smooth_compactness=2.0, smooth_rule="bright")
