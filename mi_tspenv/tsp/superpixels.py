@@ -70,6 +70,15 @@ def _kernels():
 SMOOTH_RULES = ("span", "bright")
 
 
+def _with_neighbours(values: np.ndarray, pairs: np.ndarray, op: np.ufunc) -> np.ndarray:
+    """``values`` (one per label) each combined by ``op`` (``numpy.maximum``, ...) with its
+    neighbours' (``pairs``: :func:`~mi_tspenv.sphere.label_adjacency`'s label pairs)."""
+    out = values.copy()
+    for a, b in ((0, 1), (1, 0)):
+        op.at(out, pairs[:, a], values[pairs[:, b]])
+    return out
+
+
 @dataclass
 class SuperpixelParams:
     """Parameters of the temporal superpixels.
@@ -665,18 +674,13 @@ class TemporalSuperpixels:
         pairs = (label_adjacency(lab.reshape(height, 2 * height))
                  if p.smooth_rule == "span" or p.smooth_neighbours else None)
         if p.smooth_rule == "span":  # the span of q over the superpixel and its neighbours
-            span_lo, span_hi = lo.copy(), hi.copy()
-            for a, b in ((0, 1), (1, 0)):
-                np.minimum.at(span_lo, pairs[:, a], lo[pairs[:, b]])
-                np.maximum.at(span_hi, pairs[:, a], hi[pairs[:, b]])
-            t = np.minimum((span_hi - span_lo) / p.smooth_span, 1.0)
+            span = (_with_neighbours(hi, pairs, np.maximum)
+                    - _with_neighbours(lo, pairs, np.minimum))
+            t = np.minimum(span / p.smooth_span, 1.0)
         else:  # "bright": the brightest pixel's q
             t = np.clip(2.0 * hi / p.smooth_level - 1.0, 0.0, 1.0)
             if p.smooth_neighbours:  # a superpixel takes its neighbours' largest share
-                spread = t.copy()
-                for a, b in ((0, 1), (1, 0)):
-                    np.maximum.at(spread, pairs[:, a], t[pairs[:, b]])
-                t = spread
+                t = _with_neighbours(t, pairs, np.maximum)
         smooth = 1.0 / p.smooth_compactness**2
         return smooth + t * (1.0 / p.compactness**2 - smooth)
 
