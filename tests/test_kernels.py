@@ -111,6 +111,31 @@ def ref_refine(lab, feats, x, w, nb, n_iter, hysteresis, inv_m2, inv_s2, contras
         lab[idx[move]] = cands[best[move], cols[move]]
 
 
+def ref_colour_weights(lab, q, k, span_rule, scale, neighbours, smooth, step):
+    """``TemporalSuperpixels._colour_weights`` as it was: per label min / max of ``q``, each
+    combined with its neighbours' (``ufunc.at`` over the label pairs) for ``span`` (and for
+    ``bright`` with ``neighbours``: the share ``t``), then ``smooth + t * step``."""
+    lo, hi = np.full(k, np.inf), np.full(k, -np.inf)
+    np.minimum.at(lo, lab.ravel(), q)
+    np.maximum.at(hi, lab.ravel(), q)
+    pairs = ref_adjacency(lab)
+
+    def with_neighbours(values, op):
+        out = values.copy()
+        for a, b in ((0, 1), (1, 0)):
+            op.at(out, pairs[:, a], values[pairs[:, b]])
+        return out
+
+    if span_rule:
+        t = np.minimum((with_neighbours(hi, np.maximum) - with_neighbours(lo, np.minimum))
+                       / scale, 1.0)
+    else:
+        t = np.clip(2.0 * hi / scale - 1.0, 0.0, 1.0)
+        if neighbours:
+            t = with_neighbours(t, np.maximum)
+    return smooth + t * step
+
+
 def ref_warp(labels: np.ndarray, flow: np.ndarray) -> np.ndarray:
     h, w = labels.shape
     rr, cc = np.mgrid[0:h, 0:w]
@@ -251,6 +276,44 @@ def test_refine_with_a_weight_per_label_equals_the_numpy_code(hysteresis, contra
     spk.refine(same, feats, x, w, h, 20, hysteresis, np.full(k, 4.0), inv_s2, contrast, 0.05)
     np.testing.assert_array_equal(same, one)
     assert not np.array_equal(a, one)  # the weights decide
+
+
+@pytest.mark.parametrize("span_rule,neighbours", [(True, False), (False, False), (False, True)])
+def test_colour_weights_equal_the_numpy_code(span_rule, neighbours):
+    # SuperpixelParams.smooth_compactness' weights (both smooth_rule values, smooth_neighbours)
+    # bit for bit: ragged labels across the seam and the poles, a label with no pixel, tied and
+    # random log intensities, and a real frame's superpixels
+    from mi_tspenv import load_sequence
+    from mi_tspenv.tsp.flow import log_level
+    from mi_tspenv.tsp.superpixels import TemporalSuperpixels
+
+    rng = np.random.default_rng(31)
+    cases = []
+    for h, n, seed in ((1, 2, 0), (2, 3, 1), (16, 12, 2), (32, 40, 3), (64, 300, 4)):
+        lab = blobs(h, n, seed)
+        q = rng.normal(scale=1.5, size=lab.size).astype(np.float32)
+        cases += [(lab, q, n + 1), (lab, np.round(q).astype(np.float32), n)]  # ties
+    columns = np.tile(np.arange(16), (8, 1))  # a label a column: each touches its east and
+    rows = np.repeat(np.arange(8), 16).reshape(8, 16)  # west, and one across each pole
+    for lab in (columns, rows):
+        cases.append((lab, (2 * rng.random(lab.size)).astype(np.float32), int(lab.max()) + 1))
+    frame = np.array(load_sequence("flame", resolution=(128, 64), n_frames=1)[0])
+    lab = TemporalSuperpixels().step(frame).labels.astype(np.int64)
+    lum = frame @ np.array([0.2126, 0.7152, 0.0722], np.float32)
+    cases.append((lab, log_level(lum.ravel(), float(lum.mean())), int(lab.max()) + 1))
+    smooth, step = 1.0 / 2.0**2, 1.0 / 0.5**2 - 1.0 / 2.0**2
+    spread = 0
+    for lab, q, k in cases:
+        for scale in (0.3, 1.0, 2.0, 8.0):  # 2 and 8: shares below 1 (none saturated)
+            got = spk.colour_weights(lab.ravel(), q, lab.shape[0], k, span_rule, scale,
+                                     neighbours, smooth, step)
+            want = ref_colour_weights(lab, q, k, span_rule, scale, neighbours, smooth, step)
+            assert got.dtype == want.dtype and got.tobytes() == want.tobytes()
+            alone = ref_colour_weights(lab, q, k, span_rule, scale, False, smooth, step)
+            spread += int((want != alone).sum())
+            if not span_rule:  # a label with no pixel has no bright pixel
+                assert got[k - 1] == smooth or (lab == k - 1).any()
+    assert (spread > 0) == neighbours  # the neighbours' share decides some weights
 
 
 @pytest.mark.parametrize("h", [1, 2, 32])

@@ -449,6 +449,115 @@ def sums_min_max(lab: np.ndarray, sa: np.ndarray, values: np.ndarray,
 
 
 @njit(cache=True)
+def colour_weights(lab: np.ndarray, q: np.ndarray, height: int, k: int, span_rule: bool,
+                   scale: float, neighbours: bool, smooth: float, step: float) -> np.ndarray:
+    """Per label ``0 .. k-1`` of the flat ``height x 2 height`` map ``lab``, the colour weight
+    ``smooth + t * step`` of ``SuperpixelParams.smooth_compactness`` (``q``: the pixels' log
+    intensity). ``span_rule``: ``t = min(span / scale, 1)``, ``span`` the largest ``q`` of the
+    label and its neighbours less their smallest; else (``bright``) ``t = clip(2 hi / scale
+    - 1, 0, 1)``, ``hi`` the label's largest ``q``, and with ``neighbours`` the largest ``t``
+    of it and its neighbours. Neighbours as :func:`mi_tspenv.sphere.label_adjacency` (east
+    with the seam, south, and across the poles the pixel half a turn away); the smallest and
+    largest ``q`` as :func:`sums_min_max` (``inf`` / ``-inf`` for a label with no pixel), the
+    minimum, maximum and clip as numpy's (NaN-propagating), so the weights are bit for bit
+    those of the numpy passes they replaced."""
+    lo = np.full(k, np.inf)
+    hi = np.full(k, -np.inf)
+    p = lab.size
+    if p > 0:
+        cur = lab[0]
+        v_lo, v_hi = np.inf, -np.inf
+        for i in range(p):  # a run of pixels of one label kept in registers
+            lb = lab[i]
+            if lb != cur:
+                lo[cur], hi[cur] = v_lo, v_hi
+                cur = lb
+                v_lo, v_hi = lo[cur], hi[cur]
+            v = q[i]
+            if v < v_lo:
+                v_lo = v
+            if v > v_hi:
+                v_hi = v
+        lo[cur], hi[cur] = v_lo, v_hi
+    t = np.empty(k)
+    if span_rule:
+        top, bottom = hi.copy(), lo.copy()
+        _spread(lab, height, hi, top, lo, bottom, True)
+        for j in range(k):
+            x = (top[j] - bottom[j]) / scale
+            t[j] = 1.0 if x > 1.0 else x  # numpy.minimum(x, 1.0)
+    else:
+        for j in range(k):
+            x = 2.0 * hi[j] / scale - 1.0
+            x = 0.0 if x < 0.0 else x  # numpy.clip(x, 0.0, 1.0)
+            t[j] = 1.0 if x > 1.0 else x
+        if neighbours:
+            own = t.copy()
+            _spread(lab, height, own, t, own, own, False)
+    out = np.empty(k)
+    for j in range(k):
+        out[j] = smooth + t[j] * step
+    return out
+
+
+@njit(inline="always")
+def _take_max(out: np.ndarray, a: int, v: float) -> None:
+    """``numpy.maximum.at(out, a, v)`` of one value."""
+    o = out[a]
+    if not (o >= v or o != o):
+        out[a] = v
+
+
+@njit(inline="always")
+def _take_min(out: np.ndarray, a: int, v: float) -> None:
+    """``numpy.minimum.at(out, a, v)`` of one value."""
+    o = out[a]
+    if not (o <= v or o != o):
+        out[a] = v
+
+
+@njit(inline="always")
+def _spread(lab: np.ndarray, height: int, hi: np.ndarray, top: np.ndarray, lo: np.ndarray,
+            bottom: np.ndarray, with_min: bool) -> None:
+    """``top`` (a copy of ``hi``, one value per label) raised to the largest ``hi`` of each
+    label's neighbours, and with ``with_min`` ``bottom`` (of ``lo``) lowered to their smallest:
+    every pair of different labels that touch (:func:`colour_weights`) in one pass, once each
+    way."""
+    width = 2 * height
+    half = width // 2
+    for r in range(height):
+        row = r * width
+        south = r + 1 < height
+        for c in range(width):
+            i = row + c
+            a = lab[i]
+            b = lab[i + 1] if c + 1 < width else lab[row]
+            if a != b:
+                _take_max(top, a, hi[b])
+                _take_max(top, b, hi[a])
+                if with_min:
+                    _take_min(bottom, a, lo[b])
+                    _take_min(bottom, b, lo[a])
+            if south:
+                b = lab[i + width]
+                if a != b:
+                    _take_max(top, a, hi[b])
+                    _take_max(top, b, hi[a])
+                    if with_min:
+                        _take_min(bottom, a, lo[b])
+                        _take_min(bottom, b, lo[a])
+    for base in (0, (height - 1) * width):  # across the north and the south pole
+        for c in range(half):
+            a, b = lab[base + c], lab[base + c + half]
+            if a != b:
+                _take_max(top, a, hi[b])
+                _take_max(top, b, hi[a])
+                if with_min:
+                    _take_min(bottom, a, lo[b])
+                    _take_min(bottom, b, lo[a])
+
+
+@njit(cache=True)
 def drop_stray_pieces(lab: np.ndarray, comp: np.ndarray, n: int, sa: np.ndarray) -> np.ndarray:
     """Set to -1, in place, every pixel outside the largest (by solid angle ``sa``, summed in
     pixel order) of the ``n`` connected pieces ``comp`` of its label (ties: the piece numbered

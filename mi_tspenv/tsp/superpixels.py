@@ -70,15 +70,6 @@ def _kernels():
 SMOOTH_RULES = ("span", "bright")
 
 
-def _with_neighbours(values: np.ndarray, pairs: np.ndarray, op: np.ufunc) -> np.ndarray:
-    """``values`` (one per label) each combined by ``op`` (``numpy.maximum``, ...) with its
-    neighbours' (``pairs``: :func:`~mi_tspenv.sphere.label_adjacency`'s label pairs)."""
-    out = values.copy()
-    for a, b in ((0, 1), (1, 0)):
-        op.at(out, pairs[:, a], values[pairs[:, b]])
-    return out
-
-
 @dataclass
 class SuperpixelParams:
     """Parameters of the temporal superpixels.
@@ -665,24 +656,16 @@ class TemporalSuperpixels:
                         k: int) -> np.ndarray:
         """Per label of ``lab`` (``0 .. k-1``), ``1 / m_k^2`` (``smooth_compactness``): linear
         from ``1 / smooth_compactness^2`` to ``1 / compactness^2`` in the share ``t_k`` in
-        ``[0, 1]`` of ``smooth_rule`` (``q``: the frame's log intensity)."""
-        sums_min_max = _kernels().sums_min_max
+        ``[0, 1]`` of ``smooth_rule`` (``q``: the frame's log intensity), in one kernel
+        (:func:`~._superpixel_kernels.colour_weights`)."""
+        colour_weights = _kernels().colour_weights
 
         p = self.params
-        sa = flat_solid_angles(height)
-        _, lo, hi = sums_min_max(lab, sa, q, k)
-        pairs = (label_adjacency(lab.reshape(height, 2 * height))
-                 if p.smooth_rule == "span" or p.smooth_neighbours else None)
-        if p.smooth_rule == "span":  # the span of q over the superpixel and its neighbours
-            span = (_with_neighbours(hi, pairs, np.maximum)
-                    - _with_neighbours(lo, pairs, np.minimum))
-            t = np.minimum(span / p.smooth_span, 1.0)
-        else:  # "bright": the brightest pixel's q
-            t = np.clip(2.0 * hi / p.smooth_level - 1.0, 0.0, 1.0)
-            if p.smooth_neighbours:  # a superpixel takes its neighbours' largest share
-                t = _with_neighbours(t, pairs, np.maximum)
+        span = p.smooth_rule == "span"
         smooth = 1.0 / p.smooth_compactness**2
-        return smooth + t * (1.0 / p.compactness**2 - smooth)
+        return colour_weights(lab, q, height, k, span,
+                              float(p.smooth_span if span else p.smooth_level),
+                              bool(p.smooth_neighbours), smooth, 1.0 / p.compactness**2 - smooth)
 
     def _refine(self, lab: np.ndarray, feats: np.ndarray, height: int, n_iter: int,
                 hysteresis: float, contrast: float = np.inf,
