@@ -153,8 +153,8 @@ def test_warm_up_loads_every_kernel_the_timed_frames_use():
     """After the benchmark's warm-up, sampling frames of other sequences (at the working
     resolution and above it, frames as the workers read them: writeable float32; flame's
     first frame at 128x64 gives birth to superpixels; the paper's preset, as the sampler and
-    coherence studies run it) compiles or loads no further kernel, so no method's first timed
-    frame pays numba."""
+    coherence studies run it; smooth_compactness on and off, whichever is the default)
+    compiles or loads no further kernel, so no method's first timed frame pays numba."""
     import numpy as np
 
     from mi_tspenv import load_sequence
@@ -172,8 +172,14 @@ def test_warm_up_loads_every_kernel_the_timed_frames_use():
             for f in frames:
                 s.step(f, n_lights=None if m == "tsp" else 8)
         paper = OnlineSampler("tsp", preset="paper")
+        # the refinement with one colour weight per label (smooth_compactness: its weights'
+        # kernel, refine's array signature) and with one for every label, whichever the default
+        smooth = OnlineSampler("tsp", smooth_compactness=2, smooth_rule="bright",
+                               smooth_level=1, smooth_neighbours=True)
+        plain = OnlineSampler("tsp", smooth_compactness=None)
         for f in frames:
-            paper.step(f)
+            for s in (paper, smooth, plain):
+                s.step(f)
     after = _kernel_signatures()
     assert {k: v for k, v in after.items() if v != before.get(k, 0)} == {}
 

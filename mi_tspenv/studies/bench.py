@@ -512,8 +512,11 @@ def warm_up(methods: list[str]) -> None:
     never warp the labels nor fill holes: those kernels loaded on the first timed frames), and
     for ``tsp`` on ``flame`` at 128x64, whose first frame gives birth to superpixels (without
     it the first timed frame of a sequence with births compiled ``group_by_label``: 0.3-1.5 s
-    with an empty cache), and with the paper's preset (the sampler and coherence studies run
-    it; it sums with another signature of ``weighted_label_sums``)."""
+    with an empty cache), with the paper's preset (the sampler and coherence studies run it;
+    it sums with another signature of ``weighted_label_sums``), and with
+    ``smooth_compactness`` off and on, whichever the default is (on: the colour weights'
+    kernel and the refinement's signature with a weight per label, which a run with the
+    other setting would otherwise load on its first timed frame)."""
     from ..methods import sample_sequence
     from ..sequence import load_sequence
 
@@ -524,6 +527,8 @@ def warm_up(methods: list[str]) -> None:
         if m == "tsp":
             sample_sequence(small, m, work_rows=16)
             sample_sequence(small, m, preset="paper")
+            for smooth in (None, 2.0):  # one colour weight for every label, one per label
+                sample_sequence(small, m, smooth_compactness=smooth)
             births = load_sequence("flame", resolution=(128, 64), n_frames=1)
             sample_sequence([np.array(births[0])], m)
 
