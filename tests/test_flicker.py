@@ -165,6 +165,7 @@ def test_presets():
         assert got == v, k
     default = mi_tspenv.OnlineSampler("tsp")._impl
     assert default.st_params.subpixel_directions and default.sp_params.track_hysteresis
+    assert default.sp_params.smooth_compactness == 2.0
     # explicit parameters override the preset
     mixed = mi_tspenv.OnlineSampler("tsp", preset="paper", track_splits=True)._impl
     assert mixed.st_params.track_splits and not mixed.st_params.steady_split
@@ -196,9 +197,13 @@ def test_track_hysteresis_keeps_superpixel_boundaries_still():
     frames = [base * (1 + 0.15 * rng.standard_normal(base.shape[:2]))[..., None].astype(np.float32)
               for _ in range(5)]
     frames = [np.maximum(f, 0) for f in frames]
+    # with one compactness (smooth_compactness None): pixels changing superpixel over the 4
+    # frame pairs, measured 284 (hysteresis 0.05) -> 252 (0.5); with the default
+    # smooth_compactness the rounder dim superpixels flip less already (245) and 0.5 gives 254
     moved = {}
     for hyst in (None, 0.5):
-        tsp = TemporalSuperpixels(SuperpixelParams(n_superpixels=60, track_hysteresis=hyst))
+        tsp = TemporalSuperpixels(SuperpixelParams(n_superpixels=60, track_hysteresis=hyst,
+                                                   smooth_compactness=None))
         ids = [tsp.step(f) for f in frames]
         maps = [sp.ids[sp.labels] for sp in ids]
         moved[hyst] = sum(int((a != b).sum()) for a, b in zip(maps[:-1], maps[1:], strict=True))
@@ -616,10 +621,11 @@ def test_compactness_rounds_the_superpixels_and_moves_the_contrast_threshold():
     assert SuperpixelParams().compactness == 0.5
     seq = mi_tspenv.load_sequence("room", resolution=(128, 64), n_frames=12)
     frames = [np.asarray(seq[t], dtype=np.float32) for t in range(12)]
-    births, spread = _births_and_spread(frames, SuperpixelParams())
+    flat = SuperpixelParams(smooth_compactness=None)  # one compactness everywhere
+    births, spread = _births_and_spread(frames, flat)
     scaled, scaled_spread = _births_and_spread(
-        frames, SuperpixelParams(compactness=2.0, hysteresis_contrast=10.0 * 0.25**2))
-    unscaled, _ = _births_and_spread(frames, SuperpixelParams(compactness=2.0))
+        frames, replace(flat, compactness=2.0, hysteresis_contrast=10.0 * 0.25**2))
+    unscaled, _ = _births_and_spread(frames, replace(flat, compactness=2.0))
     # measured: spread 0.1785 -> 0.1689; births 6 (default), 6 (scaled), 61 (unscaled)
     assert scaled_spread < 0.97 * spread
     assert scaled <= births + 3
@@ -638,17 +644,17 @@ def _striped_and_disc(h: int) -> tuple[np.ndarray, np.ndarray, int]:
 
 
 def test_smooth_compactness_rounds_the_superpixels_where_the_map_is_smooth_only():
-    """smooth_compactness (off by default): a superpixel whose log intensity, with its
-    neighbours', spans little is refined with the higher compactness: on a half of the sphere
-    of faint stripes (1 and 1.6, 3 columns wide) the superpixels no longer follow the stripes,
-    while the superpixel of a bright disc on the other half, and its weight, are those of
-    ``compactness``."""
-    assert SuperpixelParams().smooth_compactness is None
+    """smooth_compactness with smooth_rule ``span``: a superpixel whose log intensity, with
+    its neighbours', spans little is refined with the higher compactness: on a half of the
+    sphere of faint stripes (1 and 1.6, 3 columns wide) the superpixels no longer follow the
+    stripes, while the superpixel of a bright disc on the other half, and its weight, are those
+    of ``compactness``."""
     h = 64
     frame, striped, bright = _striped_and_disc(h)
-    on_params = SuperpixelParams(smooth_compactness=2.0)
+    on_params = SuperpixelParams(smooth_compactness=2.0, smooth_rule="span")
     labels = {}
-    for name, params in (("off", SuperpixelParams()), ("on", on_params)):
+    for name, params in (("off", SuperpixelParams(smooth_compactness=None)),
+                         ("on", on_params)):
         labels[name] = TemporalSuperpixels(params).step(frame).labels
     lab = labels["on"].ravel().astype(np.int64)
     in_stripes = np.bincount(lab, np.tile(striped, h)) == np.bincount(lab)
@@ -668,13 +674,12 @@ def test_smooth_compactness_rounds_the_superpixels_where_the_map_is_smooth_only(
 
 
 def test_smooth_rule_keeps_compactness_at_a_lamp_and_rounds_the_rest():
-    """smooth_rule ``bright`` (off by default, ``span``): the superpixel of a
+    """smooth_rule ``bright`` (at ``smooth_level`` 2 here): the superpixel of a
     bright disc keeps ``compactness``'s colour weight, while the superpixels of faint stripes
     elsewhere (``span`` gives them a weight between the two: they span 0.23 of log intensity)
     get about ``smooth_compactness``'s and round; with ``smooth_neighbours`` the disc's
     neighbours take its weight too, and the disc's superpixel is exactly the one of the switch
     off."""
-    assert SuperpixelParams().smooth_rule == "span"
     for rule in ("lamp", "importance"):
         with pytest.raises(ValueError, match="smooth_rule"):
             SuperpixelParams(smooth_rule=rule)
@@ -682,10 +687,12 @@ def test_smooth_rule_keeps_compactness_at_a_lamp_and_rounds_the_rest():
     frame, striped, bright = _striped_and_disc(h)
     lum = luminance(frame)
     q = log_level(lum.ravel(), float(lum.mean()))
-    on = SuperpixelParams(smooth_compactness=2.0, smooth_rule="bright")
+    on = SuperpixelParams(smooth_compactness=2.0, smooth_rule="bright", smooth_level=2.0,
+                          smooth_neighbours=False)
     nb = replace(on, smooth_neighbours=True)
+    off = SuperpixelParams(smooth_compactness=None)
     labels = {name: TemporalSuperpixels(params).step(frame).labels for name, params in
-              (("off", SuperpixelParams()), ("on", on), ("nb", nb))}
+              (("off", off), ("on", on), ("nb", nb))}
     weights = {}
     for name, params in (("on", on), ("nb", nb)):
         lab = labels["on"].ravel().astype(np.int64)
@@ -713,3 +720,38 @@ def test_smooth_rule_keeps_compactness_at_a_lamp_and_rounds_the_rest():
     np.testing.assert_array_equal(lab_nb == lab_nb[bright], lamp_off)
     lamp_on = labels["on"].ravel() == lamp
     assert not (lamp_on & ~lamp_off).any() and lamp_on.sum() >= lamp_off.sum() - 8
+
+
+def test_default_rounds_the_dim_superpixels_and_keeps_the_lamps():
+    """The defaults (smooth_compactness 2, smooth_rule ``bright`` at level 1 with
+    smooth_neighbours): the bright disc's superpixel and its neighbours keep ``compactness``'s
+    colour weight, and the disc's superpixel is exactly the one of a single compactness; the
+    faint stripes (``q`` 0.55 and 0.78: above half the level) get a weight between the two and
+    round."""
+    d = SuperpixelParams()
+    assert (d.smooth_compactness, d.smooth_rule, d.smooth_level, d.smooth_neighbours) == (
+        2.0, "bright", 1.0, True)
+    h = 64
+    frame, striped, bright = _striped_and_disc(h)
+    lum = luminance(frame)
+    q = log_level(lum.ravel(), float(lum.mean()))
+    sp = TemporalSuperpixels(d)
+    lab = sp.step(frame).labels.ravel().astype(np.int64)
+    k = int(lab.max()) + 1
+    weights = sp._colour_weights(lab, q, h, k)
+    lamp = lab[bright]
+    pairs = label_adjacency(lab.reshape(h, 2 * h))
+    around = np.setdiff1d(pairs[(pairs == lamp).any(axis=1)].ravel(), [lamp])
+    assert around.size
+    np.testing.assert_array_equal(weights[np.append(around, lamp)], 1.0 / 0.5**2)
+    in_stripes = np.bincount(lab, np.tile(striped, h), k) == np.bincount(lab, minlength=k)
+    # measured: 2.318 (t = 2 * 0.776 - 1 on the brighter stripes)
+    assert (weights[in_stripes] > 1.0 / 2.0**2).all()
+    assert (weights[in_stripes] < 1.0 / 0.5**2).all()
+    off = TemporalSuperpixels(SuperpixelParams(smooth_compactness=None)).step(frame).labels
+    lab_off = off.ravel()
+    off_stripes = np.bincount(lab_off, np.tile(striped, h)) == np.bincount(lab_off)
+    # measured: the stripes' superpixels' spread 0.1912 -> 0.1664
+    assert (_spreads(lab.reshape(h, 2 * h))[in_stripes].mean()
+            < 0.92 * _spreads(off)[off_stripes].mean())
+    np.testing.assert_array_equal(lab == lamp, lab_off == lab_off[bright])

@@ -259,7 +259,7 @@ def test_in_place_rewrite_with_same_size_and_time_misses(tmp_path):
     pattern = str(folder / "f_%04d.exr")
     store = LightStore(tmp_path / "store")
     first = _lights(mi_tspenv.load_sequence(pattern), store)
-    before = [len(first[t].lights) for t in range(5)]
+    before = [first[t].lights for t in range(5)]
     # rewrite frames 2-4 with other pixels, then restore size and time exactly (cp -p, rsync -a)
     other = _frames(tmp_path, n=5, seed=9, name="other")
     for t in (2, 3, 4):
@@ -278,8 +278,10 @@ def test_in_place_rewrite_with_same_size_and_time_misses(tmp_path):
     ref = mi_tspenv.sample_sequence(seq, "tsp")
     for t in range(5):
         np.testing.assert_array_equal(got[t].lights.power, ref[t].lights.power)
-    assert [len(r.lights) for r in got[:2]] == before[:2]
-    assert [len(r.lights) for r in got[2:]] != before[2:]
+    for t in (0, 1):
+        np.testing.assert_array_equal(got[t].lights.power, before[t].power)
+    # the rewritten frames' lights are not the stored ones (their counts may be equal)
+    assert all(not np.array_equal(got[t].lights.power, before[t].power) for t in (2, 3, 4))
 
 
 def test_identical_copy_elsewhere_hits(tmp_path):

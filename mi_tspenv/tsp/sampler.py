@@ -39,7 +39,7 @@ PRESETS: dict[str, dict] = {
               "eq8_whole_set": True, "subpixel_directions": False, "track_hysteresis": None,
               "steady_generators": False, "subpixel_flow": False, "steady_merge": False,
               "reseed_local": None, "relit_merge_base": False,
-              "merge_cap": False, "flow_gate": None},
+              "merge_cap": False, "flow_gate": None, "smooth_compactness": None},
 }
 
 
@@ -79,8 +79,8 @@ class TSPSampler:
         (:mod:`~mi_tspenv.tsp.target`). The flicker remedies (``subpixel_directions``,
         ``track_hysteresis`` with ``hysteresis_contrast``, ``steady_generators``,
         ``steady_merge``, ``reseed_local``, ``relit_merge_base``, ``subpixel_flow`` with
-        ``subpixel_flow_min``, ``merge_cap``, ``flow_gate`` with ``flow_gate_min``) are on by
-        default and off in ``preset="paper"``;
+        ``subpixel_flow_min``, ``merge_cap``, ``flow_gate`` with ``flow_gate_min``,
+        ``smooth_compactness``) are on by default and off in ``preset="paper"``;
         ``decision_hysteresis``, ``relative_importance``,
         ``max_count_drop``, ``direction_window`` and ``stable_recut`` are off (measured mixed
         or no better);

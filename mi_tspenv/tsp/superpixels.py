@@ -93,64 +93,50 @@ class SuperpixelParams:
         threshold scaled the same way, raise those two too (E(t) of ``flame`` and ``museum`` 2 deg:
         +25 % and +28 % at 1, +15 % and +10 % at 1.5).
     smooth_compactness
-        Compactness where the content is smooth (None: off, ``compactness`` everywhere, the
-        default). On, each superpixel ``k`` gets its own ``m_k`` for the refinement of the
-        frame, from the span ``s_k`` of the log intensity ``log(1 + Y / mean Y)`` over its
-        pixels and its neighbours' (the labels carried onto the frame): ``1 / m_k^2`` goes
-        linearly from ``1 / smooth_compactness^2`` at ``s_k = 0`` to ``1 / compactness^2``
-        at ``s_k >= smooth_span``, so superpixels are rounder where the map is smooth and
-        keep their colour-driven shape at and around a bright compact source (a lamp spans
-        several units). ``hysteresis_contrast`` keeps its threshold on ``|f_p - f_k|^2``
-        (that of ``compactness``), whatever ``m_k``. Measured and left off: at 2 (with
-        ``smooth_span`` 1) the rendered coherence study (``python scripts/coherence_study.py
-        --data ../shared/data --cases
-        flame-grace_flame,museum-2deg,room-reading_room,hall-2deg,sunsky-spheres --tsp-params
-        smooth_compactness=2``) met 28 of those 30 targets (off: 26; both ``hall`` 2 deg E(t) /
-        mean now met), tsp's E(t) / RMSE against one light per pixel: ``flame`` -10 % / -4 %,
-        ``hall`` 2 deg -6 % / -1 %, ``sunsky`` -1 % / -1 %, but ``room`` -2 % / +13 % and
-        ``museum`` 2 deg +4 % / +14 % (against ``envmap``: ``room`` RMSE +10 %, ``museum``
-        +12 %). It gives up most of what ``compactness`` 2 gained on ``hall`` (-19 % / -19 %)
-        and ``room``: a higher ``compactness`` rounds mostly the superpixels at contrast, which
-        this leaves at ``compactness`` (``room`` 128x64, 12 frames: their spread 0.2187 ->
-        0.1841 at 2, 0.2185 here; the others' 0.1649 -> 0.1647, 0.1641 here). Its weights cost
-        3-5 % of the CPU time of a 128x64 frame, and the first frame with it on compiles a
-        second ``refine`` kernel (3.6 s of CPU with an empty numba cache; not in
-        :func:`~mi_tspenv.studies.bench.warm_up`).
+        Flicker remedy: the compactness where the content is dim (None: ``compactness``
+        everywhere, as in ``preset="paper"``). Each superpixel ``k`` gets its own ``m_k`` for the
+        refinement of the frame from the share ``t_k`` in ``[0, 1]`` of ``smooth_rule`` (the
+        labels carried onto the frame): ``1 / m_k^2`` goes linearly from
+        ``1 / smooth_compactness^2`` at ``t_k = 0`` to ``1 / compactness^2`` at ``t_k = 1``. With
+        the defaults (``bright`` with ``smooth_neighbours``) a superpixel that has, or touches one
+        that has, a pixel of ``q = log(1 + Y / mean Y) >= smooth_level`` keeps ``compactness``
+        and its colour-driven shape (a lamp, a window and their surroundings); one whose
+        neighbourhood stays below half of it is refined with ``smooth_compactness`` and is
+        rounder, so its boundaries follow the flow rather than faint texture.
+        ``hysteresis_contrast`` keeps its threshold on ``|f_p - f_k|^2`` (that of
+        ``compactness``), whatever ``m_k``. Measured against it off, in the rendered coherence
+        study over three turns of the map (``python scripts/coherence_study.py --data
+        ../shared/data --shift-columns=-1,0,1 --cases ...``, with and without ``--tsp-params
+        '{"smooth_compactness": null}'``): the 72 targets of ``museum`` at 0.5 and 2 degrees,
+        ``hall`` at 2 degrees and ``room`` all met (off: 67), and tsp's E(t) / RMSE against one
+        light per pixel, means over the turns: ``room`` -13.8 % / -11.8 %, ``hall`` 2 deg
+        -4.1 % / -3.4 %, 0.5 deg -5.1 % / -1.2 %, ``switch`` -1.6 % / -8.7 %, ``museum`` 2 deg
+        -0.2 % / +0.5 %, 0.5 deg +0.9 % / -10.4 %, ``flame`` +1.7 % / -0.8 %, ``sunsky``
+        unchanged, ``sun`` +6.9 % / +2.6 % (lights -1.4 to +3.2 %; every target of the last
+        five cases met at every turn either way). Compactness 2 everywhere (with
+        ``hysteresis_contrast`` 0.625, the same threshold) gains more on ``hall`` but costs
+        ``museum`` 4-15 % of its lights (its tracked count climbs less over the frames) and
+        raises its RMSE where the windows' lights sit; the ``span`` rule (``smooth_span`` 1:
+        the span of ``q`` over the superpixel and its neighbours) raised ``room``'s and
+        ``museum`` 2 deg's RMSE by 10-14 %. The first frame with it on compiles a second
+        ``refine`` kernel (3.6 s of CPU with an empty numba cache).
     smooth_span
         With ``smooth_compactness`` and ``smooth_rule`` ``span``: the span of log intensity
         from which a superpixel has ``compactness``.
     smooth_rule
-        With ``smooth_compactness``: what gives a superpixel ``compactness`` (``t_k = 1``;
-        ``smooth_compactness`` at 0, ``1 / m_k^2`` linear in between). ``span`` (default): the
-        span of log intensity over it and its neighbours (``smooth_span``). ``bright``: its
-        brightest pixel's ``q = log(1 + Y / mean Y)`` (the labels carried onto the frame),
-        ``t_k = 2 q / smooth_level - 1`` clipped to ``[0, 1]``: a lamp or a window keeps its
-        colour-driven superpixels and the rest of the map is rounder.
-        Why: on ``museum`` at 2 degrees a frame ``compactness`` 2 (with ``hysteresis_contrast``
-        0.625) leaves the windows' superpixels in place (as many, as large) but costs tsp
-        4-15 % of its lights (its tracked count climbs less over the frames), which is all of
-        its E(t) loss there (the default capped at its counts has its E(t)), and at equal
-        count its RMSE is still higher: where the windows' lights sit. Sparing the bright
-        superpixels keeps ``museum``'s numbers but loses ``hall``'s gain (there too the rounder
-        superpixels act at the bright ones); sparing their neighbours too
-        (``smooth_neighbours``) keeps part of it. Measured and left off: ``bright`` at
-        ``smooth_compactness`` 2, ``smooth_level`` 1 with ``smooth_neighbours``, over three
-        turns of the map (``python scripts/coherence_study.py --data ../shared/data --cases
-        museum-0.5deg,museum-2deg,hall-2deg,room-reading_room --shift-columns=-1,0,1
-        --tsp-params
-        smooth_compactness=2,smooth_rule=bright,smooth_level=1,smooth_neighbours=true``)
-        met 72 of 72 targets (off: 67); tsp's E(t) / RMSE against one light per pixel, means
-        over the turns: ``room`` -13.8 % / -11.8 %, ``hall`` 2 deg -4.1 % / -3.4 %,
-        ``museum`` 2 deg -0.2 % / +0.5 %, ``museum`` 0.5 deg +0.9 % / -10.4 % (lights -1.4
-        to +3.2 %).
+        With ``smooth_compactness``: what gives a superpixel ``compactness`` (``t_k = 1``).
+        ``bright`` (default): its brightest pixel's ``q`` (the labels carried onto the frame),
+        ``t_k = 2 q / smooth_level - 1`` clipped to ``[0, 1]``. ``span``: the span of ``q``
+        over it and its neighbours, ``t_k = span / smooth_span`` clipped to 1.
     smooth_level
-        With ``smooth_rule`` ``bright``: the level from which a superpixel
-        has ``compactness`` (half of it and below: ``smooth_compactness``).
+        With ``smooth_rule`` ``bright``: the level of ``q`` from which a superpixel has
+        ``compactness`` (half of it and below: ``smooth_compactness``).
     smooth_neighbours
-        With ``smooth_rule`` ``bright``: a superpixel takes the largest
-        ``t_k`` of itself and its neighbours, so the superpixels around a lamp weigh colour
-        as it does. Without, they weigh it ``(smooth_compactness / compactness)^2`` times less
-        and take the lamp's edge pixels (the test's disc: 4 of them).
+        With ``smooth_rule`` ``bright``: a superpixel takes the largest ``t_k`` of itself and
+        its neighbours, so the superpixels around a lamp weigh colour as it does. Without, they
+        weigh it ``(smooth_compactness / compactness)^2`` times less and take the lamp's edge
+        pixels (the test's disc: 4 of them), and ``hall``'s gain is lost (there too the rounder
+        superpixels act at the bright ones).
     n_iter_first, n_iter
         Refinement iterations on the first frame and on every later frame.
     hysteresis
@@ -284,11 +270,11 @@ class SuperpixelParams:
 
     n_superpixels: int = 300
     compactness: float = 0.5
-    smooth_compactness: float | None = None
+    smooth_compactness: float | None = 2.0
     smooth_span: float = 1.0
-    smooth_rule: str = "span"
-    smooth_level: float = 2.0
-    smooth_neighbours: bool = False
+    smooth_rule: str = "bright"
+    smooth_level: float = 1.0
+    smooth_neighbours: bool = True
     n_iter_first: int = 100
     n_iter: int = 3
     hysteresis: float = 0.05
