@@ -113,7 +113,9 @@ class SuperpixelParams:
         -4.1 % / -3.4 %, 0.5 deg -5.1 % / -1.2 %, ``switch`` -1.6 % / -8.7 %, ``museum`` 2 deg
         -0.2 % / +0.5 %, 0.5 deg +0.9 % / -10.4 %, ``flame`` +1.7 % / -0.8 %, ``sunsky``
         unchanged, ``sun`` +6.9 % / +2.6 % (lights -1.4 to +3.2 %; every target of the last
-        five cases met at every turn either way). Compactness 2 everywhere (with
+        five cases met at every turn either way; held out, ``--turntable-degrees 1 --cases
+        museum-1deg,hall-1deg``: 36 of 36 either way, ``hall`` -2.8 % / -2.6 %, ``museum``
+        +1.6 % / -6.3 %). Compactness 2 everywhere (with
         ``hysteresis_contrast`` 0.625, the same threshold) gains more on ``hall`` but costs
         ``museum`` 4-15 % of its lights (its tracked count climbs less over the frames) and
         raises its RMSE where the windows' lights sit; the ``span`` rule (``smooth_span`` 1:
