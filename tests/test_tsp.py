@@ -534,3 +534,81 @@ def test_log_level_is_log1p_in_float32_and_stays_finite():
     with np.errstate(all="raise"):
         huge = log_level(np.array([3.4e38, 1.0]), 1e-8)
     assert np.isfinite(huge).all() and huge[0] == pytest.approx(np.log(3e38), rel=1e-6)
+
+
+def _spreads(frame: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """Each stratum's power-weighted second moment of directions about its weighted mean."""
+    from mi_tspenv.sphere import pixel_directions
+
+    n = int(labels.max()) + 1
+    lab = labels.ravel()
+    w = luminance(frame).ravel() * pixel_solid_angles(H).ravel()
+    d = pixel_directions(H).reshape(-1, 3)
+    p = np.bincount(lab, w, n)
+    m = np.stack([np.bincount(lab, w * d[:, c], n) for c in range(3)], 1) / p[:, None]
+    return np.bincount(lab, w * ((d - m[lab]) ** 2).sum(1), n)
+
+
+def test_spread_split_cuts_each_wide_stratum_in_two():
+    # a bright band along the horizon on a dim sky (sunsky's ground just below the horizon):
+    # every stratum whose spread is above 1.2 times the mean is cut into two strata that hold
+    # its pixels, every other stratum is the same pixels; power is conserved, every light lies
+    # in its stratum, the ids are distinct, and the next frame's strata are those without it
+    frame = np.full((H, 2 * H, 3), 0.1, np.float32)
+    frame[30:37] = 4.0
+    frames = [frame, frame * np.float32(1.5)]
+    off_sampler, off = run(frames)
+    on_sampler, on = run(frames, spread_split=1.2)
+    for f, a, b in zip(frames, off, on, strict=True):
+        spread = _spreads(f, a.labels)
+        wide = np.flatnonzero(spread > 1.2 * spread.mean())
+        assert wide.size > 0
+        assert len(b.lights) == len(a.lights) + wide.size
+        for k in range(len(a.lights)):
+            inside = np.unique(b.labels[a.labels == k])
+            assert inside.size == (2 if k in wide else 1), k
+            assert np.isin(b.labels, inside).sum() == (a.labels == k).sum()
+        total = frame_power(f)
+        assert np.all(np.abs(b.lights.total_power() - total) <= 1e-4 * total)
+        row, col = direction_to_pixel(b.lights.directions, H)
+        np.testing.assert_array_equal(b.labels[row, col], np.arange(len(b.lights)))
+        assert np.unique(b.lights.ids).size == len(b.lights)
+        keep = np.isin(b.lights.ids, a.lights.ids)
+        assert keep.sum() == len(a.lights)  # the uncut part of every stratum keeps its id
+    np.testing.assert_array_equal(on_sampler._impl.last_strata.labels,
+                                  off_sampler._impl.last_strata.labels)
+    # a cap on the count holds, the widest strata cut first
+    cap = len(off[0].lights) + 3
+    capped = mi_tspenv.OnlineSampler("tsp", spread_split=1.2, max_lights=cap).step(frame)
+    assert len(capped.lights) == cap
+    spread = _spreads(frame, off[0].labels)
+    widest = np.argsort(-spread, kind="stable")[:3]
+    for k in range(len(off[0].lights)):
+        inside = np.unique(capped.labels[off[0].labels == k])
+        assert inside.size == (2 if k in widest else 1), k
+
+
+def test_spread_split_gives_a_stratum_cut_again_the_same_half_id():
+    from mi_tspenv.tsp.strata import cut_spread
+
+    frame = np.full((H, 2 * H, 3), 0.1, np.float32)
+    frame[30:37] = 4.0
+    res = mi_tspenv.OnlineSampler("tsp").step(frame)
+    lum = luminance(frame).ravel()
+    sa = pixel_solid_angles(H).ravel()
+    counter = iter(range(10**6, 2 * 10**6))
+    half_ids: dict[int, int] = {}
+    lab1, ids1 = cut_spread(lum, sa, res.labels, res.lights.ids, 1.2, half_ids,
+                            lambda: next(counter))
+    lab2, ids2 = cut_spread(lum, sa, res.labels, res.lights.ids, 1.2, half_ids,
+                            lambda: next(counter))
+    assert ids1.size > len(res.lights)
+    np.testing.assert_array_equal(lab1, lab2)
+    np.testing.assert_array_equal(ids1, ids2)
+    assert sorted(half_ids.values()) == ids1[len(res.lights):].tolist()
+    # a stratum no longer cut forgets its half id; cut again later, it gets a new one
+    cut_spread(lum, sa, res.labels, res.lights.ids, 1e9, half_ids, lambda: next(counter))
+    assert half_ids == {}
+    _, ids3 = cut_spread(lum, sa, res.labels, res.lights.ids, 1.2, half_ids,
+                         lambda: next(counter))
+    assert not np.isin(ids3[len(res.lights):], ids1).any()

@@ -25,7 +25,7 @@ from .resolution import (
     nearest_labels,
     working_frame,
 )
-from .strata import WINDOW_ROWS, Strata, StrataParams, StrataState, build_strata
+from .strata import WINDOW_ROWS, Strata, StrataParams, StrataState, build_strata, cut_spread
 from .superpixels import SuperpixelParams, TemporalSuperpixels
 from .target import TargetParams, TargetState, apply_target
 
@@ -67,7 +67,7 @@ class TSPSampler:
         ``steady_merge``, ``relit_merge_base``, ``merge_cap``, ``stable_recut``,
         ``relative_importance``,
         ``max_count_drop``, ``direction_window``, ``direction_window_min``,
-        ``direction_window_flow``),
+        ``direction_window_flow``, ``spread_split``),
         with the paper's values as defaults (``hysteresis``, ``birth_contrast``, ``track_splits``,
         ``weighted_split`` and ``steady_split`` go beyond the paper; each field's docstring
         says how), or of :class:`~mi_tspenv.tsp.resolution.ResolutionParams` (``work_rows``,
@@ -82,8 +82,8 @@ class TSPSampler:
         ``subpixel_flow_min``, ``merge_cap``, ``flow_gate`` with ``flow_gate_min``,
         ``smooth_compactness``) are on by default and off in ``preset="paper"``;
         ``decision_hysteresis``, ``relative_importance``,
-        ``max_count_drop``, ``direction_window`` and ``stable_recut`` are off (measured mixed
-        or no better);
+        ``max_count_drop``, ``direction_window``, ``stable_recut`` and ``spread_split`` are off
+        (measured mixed or no better, or not judged on every case);
         ``results/FLICKER.md`` has what each one measurably does.
 
     Notes
@@ -117,6 +117,7 @@ class TSPSampler:
         self.superpixels = TemporalSuperpixels(self.sp_params)
         self.state = StrataState()
         self._next_id = 0
+        self._half_ids: dict[int, int] = {}  # spread_split: the cut strata's new ids
         self._pictures: tuple | None = None  # (superpixels, strata, input height)
         self._last: FrameLights | None = None
         self._last_frame: np.ndarray | None = None
@@ -184,14 +185,19 @@ class TSPSampler:
                                                         gain, window_labels=lab)
                 return full, ls
 
+            cut_labels, cut_ids = strata.labels, strata.ids
+            if params.spread_split is not None:
+                cut_labels, cut_ids = cut_spread(lum, sa_pix, strata.labels, strata.ids,
+                                                 params.spread_split, self._half_ids,
+                                                 self._new_id, params.max_lights)
             target_stats = {}
             if self.target_params.target_error is None:
-                labels, lights = make(strata.labels, strata.ids)
+                labels, lights = make(cut_labels, cut_ids)
             else:
                 centres = (None if sub else pixel_directions(h) if work is frame
                            else anchor_directions(work.shape[0], h))
                 labels, lights, target_stats, self._target_state = apply_target(
-                    work, strata.labels, strata.ids, self.target_params, self._target_state,
+                    work, cut_labels, cut_ids, self.target_params, self._target_state,
                     make, centres, self._new_id, params.max_lights, source=frame)
                 timings["target"] = (time.perf_counter() - t2) * 1e3
             if work is not frame:

@@ -248,6 +248,38 @@ class StrataParams:
         0.002551 -> 0.002534, ``museum`` 0.001179 -> 0.001166), but worse on ``hall`` 1 deg
         (0.001132 -> 0.001144, RMSE 0.01706 -> 0.01716): about 1 % of either sign by map;
         and at 256x128 ``hall`` 2 deg misses its E(t) targets by 4-6 % with or without it.
+    spread_split
+        Off by default (None). ``k > 0``: after the merge-and-split, every stratum whose
+        power-weighted angular spread is above ``k`` times the frame's mean is cut in two
+        across its principal axis (:func:`cut_spread`), for the lights only (the next frame
+        maps and merges the uncut strata; a cut stratum's half keeps its id while it is cut on
+        consecutive frames). A point light at a stratum's mean leaves out of a glossy lobe
+        what the stratum spreads around it; on ``sunsky`` one 16-22-pixel stratum of uniform
+        radiance at the horizon behind the camera, where the gold sphere magnifies the
+        horizon most, held most of tsp's RMSE against one light per pixel (making it exact:
+        frame 10 0.0526 -> 0.0204), at an importance ``Gamma`` of 0.8-1.2 ``Gamma_a`` that
+        Eqs. 6-7 never cut. Measured on ``sunsky`` (the coherence study's renders, texel
+        lights at 16 spp against one light per pixel, the map turned by -1, 0 and 1 columns,
+        the rest the defaults; STS at tsp's count): ``k = 1.2``: 306.8 -> 388.6 lights, RMSE
+        0.02958 -> 0.01417 (STS at the same counts 0.02155 -> 0.01930), below STS at every turn
+        (0.01331, 0.01619, 0.01301 against 0.02008, 0.01862, 0.01920), E(t) 0.001363 ->
+        0.001238 (STS 0.001983); ``k = 1.5``: 356.1 lights, 0.01997 (STS 0.02091), above STS at
+        one turn; the same lights as superpixels (``n_superpixels=350``, 356.8 lights): 0.01990
+        (STS 0.02091), above STS at one turn. All six cases of issue 10's remaining work
+        (``python scripts/coherence_study.py --data ../shared/data --cases
+        sunsky-spheres,sun-spheres,flame-grace_flame,room-reading_room,museum-2deg,hall-2deg
+        --shift-columns=-1,0,1 --tsp-params spread_split=1.2``, its tsp and baseline rows, Dec
+        24 13:42-14:21 UTC; means over the turns): ``sunsky``'s RMSE against one light per
+        pixel met at 3 of 3 turns (best rival 0.02135 -> 0.0193), against ``envmap`` still
+        missed (0.09303 -> 0.08861, HSW 0.0851 -> 0.08093); ``sun``'s E(t) against one light
+        per pixel 0.000642 -> 0.000500; ``museum`` 2 deg E(t) -17 %, RMSE -37 %; ``hall``
+        2 deg -16 %, -17 %; ``room`` E(t) +0.2 %, RMSE -16 %; ``flame`` -5.6 %, -24 %. But the
+        lights it adds (``sunsky`` +27 %, ``flame`` +34 %, ``hall`` +36 %, ``room`` +29 %) are
+        every baseline's budget too, and where the cut strata are not what limits tsp the
+        baselines gain more (``flame``'s best E(t) of q2-tree and STS -42 %): 102 -> 81 of the
+        108 targets over the turns (``flame``'s E(t) lost at every turn, ``hall`` 2 deg and
+        ``room`` at some). Hence off. Cost (numpy): tsp's CPU per frame at 128x64 1.33x
+        (``sunsky``) and 1.40x (``flame``).
     """
 
     a: float = 1.0
@@ -275,6 +307,7 @@ class StrataParams:
     relit_merge_base: bool = True
     merge_cap: bool = True
     stable_recut: bool = False
+    spread_split: float | None = None
 
 
 @dataclass
@@ -1133,3 +1166,94 @@ def _next_state(reg: _Regions, live: np.ndarray, ids: np.ndarray, labels: np.nda
     state.part_bounds, state.part_labels, state.part_ids, state.part_dirs = (
         parts_by_superpixel(split, merged, sp_of, ids, pc))
     return state
+
+
+def cut_spread(lum: np.ndarray, sa_pix: np.ndarray, labels: np.ndarray, ids: np.ndarray,
+               factor: float, half_ids: dict[int, int], new_id: Callable[[], int],
+               max_lights: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """``StrataParams.spread_split``: the final strata with each stratum of wide spread cut in two.
+
+    A stratum's spread is the second moment of its pixels' directions about its
+    luminance-weighted mean direction ``m``, weighted by their power:
+    ``S = sum_p Y_p dOmega_p |d_p - m|^2`` (what a point light at ``m`` leaves out of the
+    stratum on a glossy lobe, to first order). Every stratum of at least two pixels with ``S``
+    above ``factor`` times the mean of ``S`` over the frame's strata is cut through ``m``,
+    across its principal axis (the eigenvector of largest eigenvalue of the same weighted
+    second moment, signed so that its component of largest magnitude is positive); the pixels
+    on the positive side become a new stratum, the rest keep the stratum's index and id. The
+    new stratum's id is the one ``half_ids`` holds for the stratum's id (a stratum cut on
+    consecutive frames gives its half the same id), else ``new_id()``, recorded there;
+    ``half_ids`` keeps only this frame's cut strata. A cut that would leave a side empty is not
+    made. With ``max_lights``, only the ``max_lights - N`` strata of largest spread (none when
+    ``N >= max_lights``) are candidates. Only the lights are cut: the merge-and-split state of
+    the next frame is the uncut strata's.
+
+    Parameters
+    ----------
+    lum, sa_pix
+        ``(P,)`` luminance and solid angle of every pixel.
+    labels
+        ``(H, W)`` stratum index of every pixel, ``0 .. N-1``.
+    ids
+        ``(N,)`` int64 persistent ids.
+    factor
+        The threshold on ``S`` relative to its mean over the strata (> 0).
+    half_ids, new_id
+        The ids of the new strata by the id of the stratum they were cut from (updated in
+        place), and the source of ids never used before.
+    max_lights
+        Optional cap on the number of strata after the cuts.
+
+    Returns
+    -------
+    labels, ids
+        ``(H, W)`` int32 and ``(N + C,)`` int64: the strata after the ``C`` cuts, the new ones
+        numbered ``N ..`` in the order of the strata they were cut from.
+    """
+    h = labels.shape[0]
+    lab = labels.ravel().astype(np.int64)
+    n = int(ids.size)
+    w = np.maximum(lum, 0.0) * sa_pix
+    dirs = pixel_directions(h).reshape(-1, 3)
+    power = np.bincount(lab, w, n)
+    mean = np.stack([np.bincount(lab, w * dirs[:, c], n) for c in range(3)], axis=1)
+    mean /= np.maximum(power, 1e-300)[:, None]
+    dev = dirs - mean[lab]
+    spread = np.bincount(lab, w * np.einsum("pc,pc->p", dev, dev), n)
+    npix = np.bincount(lab, minlength=n)
+    wide = (spread > factor * spread.mean()) & (npix >= 2)
+    if max_lights is not None and int(wide.sum()) > max_lights - n:
+        room = max(max_lights - n, 0)
+        order = np.flatnonzero(wide)[np.argsort(-spread[wide], kind="stable")]
+        wide[order[room:]] = False
+    if not wide.any():
+        half_ids.clear()
+        return labels, ids
+    sel = np.flatnonzero(wide)
+    inside = wide[lab]
+    pix = np.flatnonzero(inside)
+    moments = np.zeros((sel.size, 3, 3))
+    row = np.searchsorted(sel, lab[pix])
+    for i in range(3):
+        for j in range(i, 3):
+            moments[:, i, j] = moments[:, j, i] = np.bincount(
+                row, w[pix] * dev[pix, i] * dev[pix, j], sel.size)
+    axis = np.linalg.eigh(moments)[1][:, :, 2]
+    big = np.abs(axis).argmax(axis=1)
+    axis *= np.sign(axis[np.arange(sel.size), big])[:, None]
+    side = np.einsum("pc,pc->p", dev[pix], axis[row]) > 0
+    moved = np.bincount(row[side], minlength=sel.size)
+    ok = (moved > 0) & (moved < npix[sel])
+    new_index = np.where(ok, n + np.cumsum(ok) - 1, -1)
+    take = side & ok[row]
+    lab[pix[take]] = new_index[row[take]]
+    parents = ids[sel[ok]].tolist()
+    kept = {p: half_ids[p] for p in parents if p in half_ids}
+    half_ids.clear()
+    half_ids.update(kept)
+    extra = np.empty(len(parents), np.int64)
+    for k, p in enumerate(parents):
+        if p not in half_ids:
+            half_ids[p] = new_id()
+        extra[k] = half_ids[p]
+    return lab.reshape(labels.shape).astype(np.int32), np.concatenate([ids, extra])
