@@ -626,7 +626,7 @@ def test_compactness_rounds_the_superpixels_and_moves_the_contrast_threshold():
     scaled, scaled_spread = _births_and_spread(
         frames, replace(flat, compactness=2.0, hysteresis_contrast=10.0 * 0.25**2))
     unscaled, _ = _births_and_spread(frames, replace(flat, compactness=2.0))
-    # measured: spread 0.1785 -> 0.1689; births 6 (default), 6 (scaled), 61 (unscaled)
+    # measured: spread 0.1785 -> 0.1689; births 6 (m 0.5), 6 (scaled), 61 (unscaled)
     assert scaled_spread < 0.97 * spread
     assert scaled <= births + 3
     assert unscaled > 4 * max(scaled, 1)

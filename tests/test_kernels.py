@@ -304,7 +304,7 @@ def test_colour_weights_equal_the_numpy_code(span_rule, neighbours):
     smooth, step = 1.0 / 2.0**2, 1.0 / 0.5**2 - 1.0 / 2.0**2
     spread = 0
     for lab, q, k in cases:
-        for scale in (0.3, 1.0, 2.0, 8.0):  # 2 and 8: shares below 1 (none saturated)
+        for scale in (0.3, 1.0, 2.0, 8.0):  # 8: no bright share is 1 (span: on the random q)
             got = spk.colour_weights(lab.ravel(), q, lab.shape[0], k, span_rule, scale,
                                      neighbours, smooth, step)
             want = ref_colour_weights(lab, q, k, span_rule, scale, neighbours, smooth, step)

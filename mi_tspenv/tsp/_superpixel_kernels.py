@@ -460,7 +460,8 @@ def colour_weights(lab: np.ndarray, q: np.ndarray, height: int, k: int, span_rul
     with the seam, south, and across the poles the pixel half a turn away); the smallest and
     largest ``q`` as :func:`sums_min_max` (``inf`` / ``-inf`` for a label with no pixel), the
     minimum, maximum and clip as numpy's (NaN-propagating), so the weights are bit for bit
-    those of the numpy passes they replaced."""
+    those of the numpy passes they replaced; a label with no pixel (no neighbour either) gets
+    ``smooth`` with ``bright`` and ``-inf`` with ``span``, as there."""
     lo = np.full(k, np.inf)
     hi = np.full(k, -np.inf)
     p = lab.size

@@ -80,11 +80,13 @@ class TSPSampler:
         ``track_hysteresis`` with ``hysteresis_contrast``, ``steady_generators``,
         ``steady_merge``, ``reseed_local``, ``relit_merge_base``, ``subpixel_flow`` with
         ``subpixel_flow_min``, ``merge_cap``, ``flow_gate`` with ``flow_gate_min``,
-        ``smooth_compactness``) are on by default and off in ``preset="paper"``;
+        ``smooth_compactness`` with ``smooth_rule``, ``smooth_level`` and
+        ``smooth_neighbours``) are on by default and off in ``preset="paper"``;
         ``decision_hysteresis``, ``relative_importance``,
         ``max_count_drop``, ``direction_window``, ``stable_recut`` and ``spread_split`` are off
         (measured mixed or no better, or not judged on every case);
-        ``results/FLICKER.md`` has what each one measurably does.
+        ``results/FLICKER.md`` has what each one measurably does (``smooth_compactness``,
+        judged on the rendered coherence study: its docstring).
 
     Notes
     -----

@@ -9,9 +9,11 @@ frame to frame and keep their labels. We build that online from two frames at a 
    seam-aware backward optical flow (:mod:`.flow`), so every superpixel keeps its label where
    its content went; a few refinement iterations on the current frame snap it to the edges.
 3. **Refinement** (SLIC on the sphere). The distance of a pixel to a superpixel is
-   ``|f_p - f_k|^2 / m^2 + |x_p - x_k|^2 / S^2`` with ``x`` the unit direction, ``f`` the
-   colour in a log space (``log(1 + rgb / mean luminance)``, so highlights separate from their
-   surroundings whatever the dynamic range) and ``S = sqrt(4 pi / K)`` the expected spacing.
+   ``|f_p - f_k|^2 / m_k^2 + |x_p - x_k|^2 / S^2`` with ``m_k`` the compactness (by default
+   higher where the map is dim: ``SuperpixelParams.smooth_compactness``), ``x`` the unit
+   direction, ``f`` the colour in a log space (``log(1 + rgb / mean luminance)``, so highlights
+   separate from their surroundings whatever the dynamic range) and ``S = sqrt(4 pi / K)`` the
+   expected spacing.
    Only boundary pixels can change label, and only to the label of one of their 4 neighbours on
    the sphere (the seam and the poles included), which keeps the update local and fast.
 4. **Births and deaths.** A superpixel grown beyond ``birth_fraction`` of the target solid
@@ -101,7 +103,7 @@ class SuperpixelParams:
         the defaults (``bright`` with ``smooth_neighbours``) a superpixel that has, or touches one
         that has, a pixel of ``q = log(1 + Y / mean Y) >= smooth_level`` keeps ``compactness``
         and its colour-driven shape (a lamp, a window and their surroundings); one whose
-        neighbourhood stays below half of it is refined with ``smooth_compactness`` and is
+        neighbourhood stays at or below half of it is refined with ``smooth_compactness`` and is
         rounder, so its boundaries follow the flow rather than faint texture.
         ``hysteresis_contrast`` keeps its threshold on ``|f_p - f_k|^2`` (that of
         ``compactness``), whatever ``m_k``. Measured against it off, in the rendered coherence
@@ -112,16 +114,19 @@ class SuperpixelParams:
         light per pixel, means over the turns: ``room`` -13.8 % / -11.8 %, ``hall`` 2 deg
         -4.1 % / -3.4 %, 0.5 deg -5.1 % / -1.2 %, ``switch`` -1.6 % / -8.7 %, ``museum`` 2 deg
         -0.2 % / +0.5 %, 0.5 deg +0.9 % / -10.4 %, ``flame`` +1.7 % / -0.8 %, ``sunsky``
-        unchanged, ``sun`` +6.9 % / +2.6 % (lights -1.4 to +3.2 %; every target of the last
-        five cases met at every turn either way; held out, ``--turntable-degrees 1 --cases
+        unchanged, ``sun`` +6.9 % / +2.6 % (lights -1.4 to +3.2 %; every target of ``hall``
+        0.5 deg, ``switch``, ``flame`` and ``sun`` met at every turn either way, ``sunsky``'s
+        two RMSE targets at none either way; held out, ``--turntable-degrees 1 --cases
         museum-1deg,hall-1deg``: 36 of 36 either way, ``hall`` -2.8 % / -2.6 %, ``museum``
         +1.6 % / -6.3 %). Compactness 2 everywhere (with
         ``hysteresis_contrast`` 0.625, the same threshold) gains more on ``hall`` but costs
         ``museum`` 4-15 % of its lights (its tracked count climbs less over the frames) and
         raises its RMSE where the windows' lights sit; the ``span`` rule (``smooth_span`` 1:
         the span of ``q`` over the superpixel and its neighbours) raised ``room``'s and
-        ``museum`` 2 deg's RMSE by 10-14 %. The first frame with it on compiles a second
-        ``refine`` kernel (3.6 s of CPU with an empty numba cache).
+        ``museum`` 2 deg's RMSE by 10-14 %. With an empty numba cache the first frame with it
+        on compiles ``refine``'s signature with a weight per label (3.6 s of CPU) and
+        :func:`~._superpixel_kernels.colour_weights` (2.0 s);
+        :func:`~mi_tspenv.studies.bench.warm_up` loads both.
     smooth_span
         With ``smooth_compactness`` and ``smooth_rule`` ``span``: the span of log intensity
         from which a superpixel has ``compactness``.
