@@ -184,9 +184,10 @@ def test_a_light_on_the_seam_is_one_stratum_with_one_id():
 def test_the_parts_of_a_split_seam_light_keep_their_ids():
     # One compactness (smooth_compactness None): with the default's rounder dim superpixels the
     # lamp's superpixel is the same (14 pixels, the same power) but at frame 2 its split is cut
-    # afresh into 3 parts (ids 233 -> 233, 234, 235). Measured over 24 other lamps (u 0.99 /
-    # 0.2 / 0.7, v 0.45 / 0.6, radiance 0.5 / 1.5, 0.004 / 0.002 a frame; 6 frames each) the
-    # lamp's id set changed on the same frames with and without it (32 changes each).
+    # afresh into 3 parts (ids {133, 233} -> {233, 234, 235}: 133 retired, the set then kept to
+    # frame 4). Measured over 24 other lamps (u 0.99 / 0.2 / 0.7, v 0.45 / 0.6, radiance 0.5 /
+    # 1.5, 0.004 / 0.002 a frame; 6 frames each) the lamp's id set changed on the same frames
+    # with and without it (32 changes each).
     sampler = mi_tspenv.OnlineSampler("tsp", smooth_compactness=None)
     sets = []
     for t in range(5):
