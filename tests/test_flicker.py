@@ -158,6 +158,18 @@ def test_subpixel_direction_outside_its_cell_is_clamped_into_it():
     assert np.linalg.norm(ls.directions, axis=1) == pytest.approx(1.0)
 
 
+def test_tsp_before_is_the_default_with_every_remedy_off():
+    """The flicker study's ``tsp-before`` turns off every remedy the paper preset does (so a
+    remedy added to the preset cannot be left on there), and none of the paper's literal
+    readings."""
+    before = flicker.RUNS["tsp-before"][1]
+    remedies = set(PRESETS["paper"]) - set(flicker.PAPER_READING)
+    assert {"smooth_compactness", "merge_cap", "relit_merge_base", "flow_gate"} <= remedies
+    assert before == {k: PRESETS["paper"][k] for k in remedies}
+    impl = mi_tspenv.OnlineSampler("tsp", **before)._impl
+    assert impl.st_params.track_splits and impl.sp_params.smooth_compactness is None
+
+
 def test_presets():
     paper = mi_tspenv.OnlineSampler("tsp", preset="paper")._impl
     for k, v in PRESETS["paper"].items():

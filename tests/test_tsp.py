@@ -181,6 +181,33 @@ def test_a_light_on_the_seam_is_one_stratum_with_one_id():
     assert len(set(ids)) == 1
 
 
+def _lamp_id_changes(params: dict, u0: float, v0: float, radiance: float) -> int:
+    """Frames (of 5 after the first) on which the ids of the strata under a lamp moving 0.004
+    a frame (radius 0.1, beside a brighter light) are not those of the frame before."""
+    sampler = mi_tspenv.OnlineSampler("tsp", **params)
+    sets = []
+    for t in range(6):
+        u = (u0 + 0.004 * t) % 1.0
+        frame = disc_frame(H, [(u, v0, 0.1, radiance), (0.5, 0.3, 0.1, 30.0)])
+        res = sampler.step(frame)
+        cols = (np.arange(2 * H) + 0.5) / (2 * H)
+        lamp = luminance(frame) > 0.3 * radiance
+        lamp[:, np.abs((cols - u + 0.5) % 1.0 - 0.5) > 0.15] = False
+        sets.append(set(res.lights.ids[np.unique(res.labels[lamp])].tolist()))
+    return sum(a != b for a, b in zip(sets[:-1], sets[1:], strict=False))
+
+
+def test_the_default_keeps_a_moving_lamps_ids_as_one_compactness_does():
+    """The default's rounder dim superpixels (smooth_compactness) renew the ids under a moving
+    lamp no more often than one compactness everywhere, over eight lamps (on the seam and off
+    it, two heights, two radiances; measured: 8 changes each, on the same frames)."""
+    lamps = [(u0, v0, r) for u0 in (0.99, 0.2) for v0 in (0.45, 0.6) for r in (0.5, 1.5)]
+    default = [_lamp_id_changes({}, *lamp) for lamp in lamps]
+    flat = [_lamp_id_changes({"smooth_compactness": None}, *lamp) for lamp in lamps]
+    assert sum(flat) > 0  # the comparison can tell: one compactness renews some
+    assert sum(default) <= sum(flat)
+
+
 def test_the_parts_of_a_split_seam_light_keep_their_ids():
     # One compactness (smooth_compactness None): with the default's rounder dim superpixels the
     # lamp's superpixel is the same (14 pixels, the same power) but at frame 2 its split is cut

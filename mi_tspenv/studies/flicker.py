@@ -63,6 +63,7 @@ import numpy as np
 
 from ..lights import FrameLights
 from ..sphere import LUMINANCE, flat_solid_angles, pixel_directions
+from ..tsp.sampler import PRESETS
 
 #: Sources of the decomposition, in table order.
 SOURCES = ("churn", "direction", "boundary", "representation")
@@ -323,13 +324,15 @@ BUILTIN_CASES = (Case("flame", "flame"), Case("room", "room"), Case("sunsky", "s
                  Case("sun", "sun", frames=16), Case("switch", "switch", frames=16))
 #: Run name -> (method, parameters, budget mode): what :func:`run_case` compares. Budget
 #: ``own``: the method's own count (tsp); ``tsp``: tsp's per-frame count; ``mean``: its mean.
-#: ``tsp-before``: the default ``tsp`` before the flicker remedies (every remedy off).
+#: ``preset="paper"``'s settings that read the paper literally rather than turn a flicker
+#: remedy off (``tsp-before`` keeps them at the default).
+PAPER_READING = ("track_splits", "steady_split", "weighted_split", "eq8_whole_set")
+#: ``tsp-before``: the default ``tsp`` with every flicker remedy off (all that
+#: ``preset="paper"`` sets but :data:`PAPER_READING`).
 RUNS: dict[str, tuple[str, dict, str]] = {
     "tsp": ("tsp", {}, "own"),
-    "tsp-before": ("tsp", {"subpixel_directions": False, "track_hysteresis": None,
-                            "steady_generators": False, "subpixel_flow": False,
-                            "steady_merge": False, "reseed_local": None,
-                            "flow_gate": None}, "own"),
+    "tsp-before": ("tsp", {k: v for k, v in PRESETS["paper"].items()
+                           if k not in PAPER_READING}, "own"),
     "tsp-paper": ("tsp", {"preset": "paper"}, "own"),
     "q2tree": ("q2tree", {}, "tsp"),
     "q2tree-const": ("q2tree", {}, "mean"),
@@ -574,10 +577,9 @@ def markdown(results: dict[str, dict[str, list[dict]]], command: str = "",
              "shadows, one light per pixel as the reference) and the decomposition. Per-frame "
              "values: `flicker.csv`.", "",
              "Runs: `tsp` is the default sampler (every measured flicker remedy on), "
-             "`tsp-before` the same with the remedies off (`subpixel_directions=False, "
-             "track_hysteresis=None, steady_generators=False, subpixel_flow=False, "
-             "steady_merge=False, reseed_local=None, flow_gate=None`: bit for bit "
-             "the sampler before them), `tsp-paper` is `preset=\"paper\"`; `q2tree` and `sts` "
+             "`tsp-before` the same with the flicker remedies off (`"
+             + ", ".join(f"{k}={v}" for k, v in RUNS["tsp-before"][1].items())
+             + "`), `tsp-paper` is `preset=\"paper\"`; `q2tree` and `sts` "
              "get tsp's light count of each frame, `-const` its mean over the sequence (both "
              f"budget modes of the fair comparison). Cases: {env_res[0]}x{env_res[1]} "
              "environment, 30 frames "
