@@ -70,8 +70,8 @@ class TSPSampler:
         ``direction_window_flow``, ``spread_split``),
         with the paper's values as defaults but the flicker remedies below and ``hysteresis``,
         ``birth_contrast``, ``track_splits``, ``weighted_split`` and ``steady_split``, which go
-        beyond the paper (each field's docstring says how), or of :class:`~mi_tspenv.tsp.resolution.ResolutionParams` (``work_rows``,
-        ``refine_boundaries``): frames taller than ``work_rows`` are sampled at that working
+        beyond the paper (each field's docstring says how), or of
+        :class:`~mi_tspenv.tsp.resolution.ResolutionParams` (``work_rows``, ``refine_boundaries``): frames taller than ``work_rows`` are sampled at that working
         resolution and their strata brought back to the input pixels, whose powers make the
         lights (:mod:`~mi_tspenv.tsp.resolution`), or of
         :class:`~mi_tspenv.tsp.target.TargetParams` (``target_error``, ``error_normals``): the
