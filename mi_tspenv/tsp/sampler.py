@@ -71,9 +71,10 @@ class TSPSampler:
         with the paper's values as defaults but the flicker remedies below and ``hysteresis``,
         ``birth_contrast``, ``track_splits``, ``weighted_split`` and ``steady_split``, which go
         beyond the paper (each field's docstring says how), or of
-        :class:`~mi_tspenv.tsp.resolution.ResolutionParams` (``work_rows``, ``refine_boundaries``): frames taller than ``work_rows`` are sampled at that working
-        resolution and their strata brought back to the input pixels, whose powers make the
-        lights (:mod:`~mi_tspenv.tsp.resolution`), or of
+        :class:`~mi_tspenv.tsp.resolution.ResolutionParams` (``work_rows``, ``refine_boundaries``):
+        frames taller than ``work_rows`` are sampled at that working resolution and their strata
+        brought back to the input pixels, whose powers make the lights
+        (:mod:`~mi_tspenv.tsp.resolution`), or of
         :class:`~mi_tspenv.tsp.target.TargetParams` (``target_error``, ``error_normals``): the
         strata merged or split until the irradiance error is at or below ``target_error``
         (:mod:`~mi_tspenv.tsp.target`). The flicker remedies (``subpixel_directions``,
