@@ -194,7 +194,7 @@ def _lamp_id_changes(params: dict, u0: float, v0: float, radiance: float) -> int
         lamp = luminance(frame) > 0.3 * radiance
         lamp[:, np.abs((cols - u + 0.5) % 1.0 - 0.5) > 0.15] = False
         sets.append(set(res.lights.ids[np.unique(res.labels[lamp])].tolist()))
-    return sum(a != b for a, b in zip(sets[:-1], sets[1:], strict=False))
+    return sum(a != b for a, b in zip(sets[:-1], sets[1:], strict=True))
 
 
 def test_the_default_keeps_a_moving_lamps_ids_as_one_compactness_does():
