@@ -153,8 +153,9 @@ def test_warm_up_loads_every_kernel_the_timed_frames_use():
     """After the benchmark's warm-up, sampling frames of other sequences (at the working
     resolution and above it, frames as the workers read them: writeable float32; flame's
     first frame at 128x64 gives birth to superpixels; the paper's preset, as the sampler and
-    coherence studies run it; smooth_compactness on and off, whichever is the default)
-    compiles or loads no further kernel, so no method's first timed frame pays numba."""
+    coherence studies run it; smooth_compactness on and off, whichever is the default;
+    spread_split) compiles or loads no further kernel, so no method's first timed frame pays
+    numba."""
     import numpy as np
 
     from mi_tspenv import load_sequence
@@ -177,8 +178,9 @@ def test_warm_up_loads_every_kernel_the_timed_frames_use():
         smooth = OnlineSampler("tsp", smooth_compactness=2, smooth_rule="bright",
                                smooth_level=1, smooth_neighbours=True)
         plain = OnlineSampler("tsp", smooth_compactness=None)
+        spread = OnlineSampler("tsp", spread_split=1.2, n_superpixels=230)
         for f in frames:
-            for s in (paper, smooth, plain):
+            for s in (paper, smooth, plain, spread):
                 s.step(f)
     after = _kernel_signatures()
     assert {k: v for k, v in after.items() if v != before.get(k, 0)} == {}

@@ -1394,3 +1394,158 @@ def test_split_cuts_equal_the_numpy_code(hysteresis):
     for a, b in zip(got, want, strict=True):
         assert a.dtype == b.dtype
         np.testing.assert_array_equal(a, b)
+
+
+def ref_cut_spread(lum, sa_pix, labels, ids, factor, half_ids, new_id, max_lights=None,
+                   terms=None):
+    """``strata.cut_spread`` as it was with numpy (17f7cc8), which its kernels replaced; its
+    intermediate arrays put in ``terms`` (a dict) when given."""
+    h = labels.shape[0]
+    lab = labels.ravel().astype(np.int64)
+    n = int(ids.size)
+    w = np.maximum(lum, 0.0) * sa_pix
+    dirs = pixel_directions(h).reshape(-1, 3)
+    power = np.bincount(lab, w, n)
+    mean = np.stack([np.bincount(lab, w * dirs[:, c], n) for c in range(3)], axis=1)
+    mean /= np.maximum(power, 1e-300)[:, None]
+    dev = dirs - mean[lab]
+    spread = np.bincount(lab, w * np.einsum("pc,pc->p", dev, dev), n)
+    npix = np.bincount(lab, minlength=n)
+    if terms is not None:
+        terms.update(mean=mean, spread=spread, npix=npix)
+    wide = (spread > factor * spread.mean()) & (npix >= 2)
+    if max_lights is not None and int(wide.sum()) > max_lights - n:
+        room = max(max_lights - n, 0)
+        order = np.flatnonzero(wide)[np.argsort(-spread[wide], kind="stable")]
+        wide[order[room:]] = False
+    if not wide.any():
+        half_ids.clear()
+        return labels, ids
+    sel = np.flatnonzero(wide)
+    pix = np.flatnonzero(wide[lab])
+    moments = np.zeros((sel.size, 3, 3))
+    row = np.searchsorted(sel, lab[pix])
+    for i in range(3):
+        for j in range(i, 3):
+            moments[:, i, j] = moments[:, j, i] = np.bincount(
+                row, w[pix] * dev[pix, i] * dev[pix, j], sel.size)
+    axis = np.linalg.eigh(moments)[1][:, :, 2]
+    big = np.abs(axis).argmax(axis=1)
+    axis *= np.sign(axis[np.arange(sel.size), big])[:, None]
+    side = np.einsum("pc,pc->p", dev[pix], axis[row]) > 0
+    if terms is not None:
+        terms.update(sel=sel, moments=moments, axis=axis, pix=pix, side=side)
+    moved = np.bincount(row[side], minlength=sel.size)
+    ok = (moved > 0) & (moved < npix[sel])
+    new_index = np.where(ok, n + np.cumsum(ok) - 1, -1)
+    take = side & ok[row]
+    lab[pix[take]] = new_index[row[take]]
+    parents = ids[sel[ok]].tolist()
+    kept = {p: half_ids[p] for p in parents if p in half_ids}
+    half_ids.clear()
+    half_ids.update(kept)
+    extra = np.empty(len(parents), np.int64)
+    for k, p in enumerate(parents):
+        if p not in half_ids:
+            half_ids[p] = new_id()
+        extra[k] = half_ids[p]
+    return lab.reshape(labels.shape).astype(np.int32), np.concatenate([ids, extra])
+
+
+@pytest.fixture(scope="module")
+def spread_sequences() -> list[list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]]:
+    """``(lum, sa, labels, ids)`` of consecutive frames, as the sampler hands them to
+    ``cut_spread``: four frames each of ``flame``, ``sunsky`` and ``room`` at 128x64 (the
+    strata of tsp with ``n_superpixels=230``), and four random frames (ragged blobs, HDR
+    luminance with black pixels and black blobs, ids carried from frame to frame)."""
+    import mi_tspenv
+    from mi_tspenv import load_sequence
+    from mi_tspenv.sphere import flat_solid_angles, luminance
+
+    out = []
+    for name in ("flame", "sunsky", "room"):
+        seq = load_sequence(name, resolution=(128, 64), n_frames=4)
+        sampler = mi_tspenv.OnlineSampler("tsp", n_superpixels=230)
+        frames = []
+        for i in range(4):
+            frame = np.array(seq[i])
+            sampler.step(frame)
+            st = sampler._impl.last_strata
+            frames.append((luminance(frame).ravel(), flat_solid_angles(64),
+                           st.labels, st.ids))
+        out.append(frames)
+    rng = np.random.default_rng(11)
+    frames = []
+    ids = rng.permutation(10**6)[:60].astype(np.int64)
+    for seed in range(4):
+        lab = blobs(48, 60, seed)
+        lum = rng.lognormal(0.0, 2.0, lab.size) * (rng.random(lab.size) > 0.05)
+        lum[(lab == seed).ravel()] = 0.0  # a black stratum: no power, no direction
+        frames.append((lum, flat_solid_angles(48), lab.astype(np.int32), ids.copy()))
+        ids[rng.random(60) < 0.2] = rng.integers(10**6, 2 * 10**6)
+    out.append(frames)
+    return out
+
+
+@pytest.mark.parametrize("cap", [None, 5, 0, -3])
+def test_cut_spread_equals_the_numpy_code(cap, spread_sequences):
+    """On 16 frames (12 real, 4 random), the kernels' ``cut_spread`` gives main's numpy
+    labels (and dtype), ids and half ids, frame after frame (the half ids carried), with no
+    cap on the count and with ``max_lights`` the frame's strata plus ``cap`` (0 and below: no
+    room for a cut), a stratum cut again on the next frame keeping its half's id; and each
+    kernel gives the numpy code's intermediate arrays bit for bit
+    (the means, spreads and counts, the second moments, the side of every pixel), which the
+    labels alone rarely show (a last-bit change seldom moves a threshold or a side)."""
+    from mi_tspenv.sphere import direction_factors
+    from mi_tspenv.tsp.strata import cut_spread
+
+    x = np.random.default_rng(3).normal(size=(1000, 3)) * 10.0 ** np.arange(-4, 5, 4)
+    y = np.random.default_rng(4).normal(size=(1000, 3))
+    # the order in which numpy's einsum adds a row's three products on this CPU, the kernels'
+    np.testing.assert_array_equal(np.einsum("pc,pc->p", x, y),
+                                  (x[:, 0] * y[:, 0] + x[:, 2] * y[:, 2]) + x[:, 1] * y[:, 1])
+    n_cut = n_again = 0
+    for frames in spread_sequences:
+        half_got: dict[int, int] = {}
+        half_want: dict[int, int] = {}
+        new_got = iter(range(10**7, 2 * 10**7)).__next__
+        new_want = iter(range(10**7, 2 * 10**7)).__next__
+        for lum, sa, labels, ids in frames:
+            ml = None if cap is None else ids.size + cap
+            before = set(half_got.values())
+            got = cut_spread(lum, sa, labels, ids, 1.2, half_got, new_got, ml)
+            terms: dict = {}
+            want = ref_cut_spread(lum, sa, labels, ids, 1.2, half_want, new_want, ml, terms)
+            factors = direction_factors(labels.shape[0])
+            lab = labels.ravel()
+            mean, spread, npix = stk.spread_sums(lab, lum, sa, *factors, ids.size)
+            for a, b in ((mean, terms["mean"]), (spread, terms["spread"]),
+                         (npix, terms["npix"])):
+                np.testing.assert_array_equal(a, b)
+            if "sel" in terms:
+                row_of = np.full(ids.size, -1, np.int64)
+                row_of[terms["sel"]] = np.arange(terms["sel"].size)
+                np.testing.assert_array_equal(
+                    stk.spread_moments(lab, lum, sa, *factors, mean, row_of, terms["sel"].size),
+                    terms["moments"])
+                # every pixel's side (a count above any: each stratum with a positive side cut)
+                cut, ok = stk.spread_cut(lab, *factors, mean, row_of,
+                                         np.ascontiguousarray(terms["axis"]),
+                                         np.full(ids.size, lab.size + 1))
+                row = np.searchsorted(terms["sel"], lab[terms["pix"]])
+                side = terms["side"]
+                np.testing.assert_array_equal(ok, np.bincount(row[side], minlength=ok.size) > 0)
+                np.testing.assert_array_equal(cut[terms["pix"]] >= ids.size, side & ok[row])
+            for a, b in zip(got, want, strict=True):
+                assert a.dtype == b.dtype
+                np.testing.assert_array_equal(a, b)
+            assert half_got == half_want
+            n_cut += got[1].size - ids.size
+            n_again += len(before.intersection(got[1][ids.size:].tolist()))
+            assert cap is None or got[1].size - ids.size <= max(cap, 0)
+    if cap is None:
+        assert n_cut > 100 and n_again > 20
+    elif cap > 0:
+        assert n_cut > 10
+    else:
+        assert n_cut == 0

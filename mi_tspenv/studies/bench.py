@@ -516,7 +516,8 @@ def warm_up(methods: list[str]) -> None:
     it sums with another signature of ``weighted_label_sums``), and with
     ``smooth_compactness`` off and on, whichever the default is (on: the colour weights'
     kernel and the refinement's signature with a weight per label, which a run with the
-    other setting would otherwise load on its first timed frame)."""
+    other setting would otherwise load on its first timed frame), and with ``spread_split``
+    (the kernels of its cuts)."""
     from ..methods import sample_sequence
     from ..sequence import load_sequence
 
@@ -529,6 +530,7 @@ def warm_up(methods: list[str]) -> None:
             sample_sequence(small, m, preset="paper")
             for smooth in (None, 2.0):  # one colour weight for every label, one per label
                 sample_sequence(small, m, smooth_compactness=smooth)
+            sample_sequence(small, m, spread_split=1.2)
             births = load_sequence("flame", resolution=(128, 64), n_frames=1)
             sample_sequence([np.array(births[0])], m)
 

@@ -891,3 +891,158 @@ def split_cuts(g: np.ndarray, alive: np.ndarray, merged: np.ndarray, pid: np.nda
             n_parts[m] = np.int64(v)
             m += 1
     return regions[:m].copy(), n_parts[:m].copy()
+
+
+@njit(cache=True)
+def _spread_power(lum: float, sa: float) -> float:
+    """``numpy.maximum(lum, 0.0) * sa`` of one pixel (a nan luminance stays nan)."""
+    return (0.0 if lum < 0.0 else lum) * sa
+
+
+@njit(cache=True)
+def spread_sums(lab: np.ndarray, lum: np.ndarray, sa: np.ndarray, st: np.ndarray,
+                ct: np.ndarray, sphi: np.ndarray, cphi: np.ndarray,
+                n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The per-stratum sums of ``strata.cut_spread`` in two passes over the pixels, as it
+    computed them with numpy (``numpy.bincount`` of every term, in pixel order).
+
+    Pixel ``i = r W + c`` of stratum ``lab[i]`` has the power ``w = max(lum, 0) sa`` and the
+    direction ``d = (st[r] sphi[c], ct[r], -st[r] cphi[c])`` (``sphere.direction_factors``'
+    products: ``sphere.pixel_directions``' values, without the ``(P, 3)`` array). The first
+    pass sums ``w``, ``w d`` and the pixel count per stratum; the mean direction is ``m = sum(w
+    d) / numpy.maximum(sum(w), 1e-300)``; the second sums the spread ``w |d - m|^2``, the
+    squared norm as ``numpy.einsum("pc,pc->p", dev, dev)`` adds the products on this CPU
+    (``(x^2 + z^2) + y^2``: tested in ``tests/test_kernels.py``).
+
+    Returns
+    -------
+    mean : ndarray
+        ``(n, 3)`` power-weighted mean direction per stratum.
+    spread : ndarray
+        ``(n,)`` the spread ``S`` per stratum.
+    npix : ndarray
+        ``(n,)`` int64 pixel count per stratum.
+    """
+    h, width = st.size, sphi.size
+    power = np.zeros(n)
+    mean = np.zeros((n, 3))
+    npix = np.zeros(n, np.int64)
+    i = 0
+    for r in range(h):
+        sr, cr, nsr = st[r], ct[r], -st[r]
+        for c in range(width):
+            lb = lab[i]
+            wi = _spread_power(lum[i], sa[i])
+            power[lb] += wi
+            mean[lb, 0] += wi * (sr * sphi[c])
+            mean[lb, 1] += wi * cr
+            mean[lb, 2] += wi * (nsr * cphi[c])
+            npix[lb] += 1
+            i += 1
+    for x in range(n):
+        p = power[x]
+        if not p >= 1e-300 and not np.isnan(p):  # numpy.maximum(power, 1e-300)
+            p = 1e-300
+        mean[x, 0] /= p
+        mean[x, 1] /= p
+        mean[x, 2] /= p
+    spread = np.zeros(n)
+    i = 0
+    for r in range(h):
+        sr, cr, nsr = st[r], ct[r], -st[r]
+        for c in range(width):
+            lb = lab[i]
+            d0 = sr * sphi[c] - mean[lb, 0]
+            d1 = cr - mean[lb, 1]
+            d2 = nsr * cphi[c] - mean[lb, 2]
+            spread[lb] += _spread_power(lum[i], sa[i]) * ((d0 * d0 + d2 * d2) + d1 * d1)
+            i += 1
+    return mean, spread, npix
+
+
+@njit(cache=True)
+def spread_moments(lab: np.ndarray, lum: np.ndarray, sa: np.ndarray, st: np.ndarray,
+                   ct: np.ndarray, sphi: np.ndarray, cphi: np.ndarray, mean: np.ndarray,
+                   row_of: np.ndarray, m: int) -> np.ndarray:
+    """``(m, 3, 3)`` power-weighted second moments ``sum w (d - mean)_i (d - mean)_j`` of the
+    ``m`` strata to cut (stratum ``x`` is row ``row_of[x]``, -1: not cut), in one pass over
+    the pixels, each term ``(w dev_i) dev_j`` added in pixel order as ``numpy.bincount`` did
+    in ``strata.cut_spread`` (the pixels, powers and directions of :func:`spread_sums`);
+    symmetric."""
+    mom = np.zeros((m, 3, 3))
+    h, width = st.size, sphi.size
+    i = 0
+    for r in range(h):
+        sr, cr, nsr = st[r], ct[r], -st[r]
+        for c in range(width):
+            lb = lab[i]
+            k = row_of[lb]
+            if k >= 0:
+                wi = _spread_power(lum[i], sa[i])
+                d0 = sr * sphi[c] - mean[lb, 0]
+                d1 = cr - mean[lb, 1]
+                d2 = nsr * cphi[c] - mean[lb, 2]
+                w0, w1, w2 = wi * d0, wi * d1, wi * d2
+                mom[k, 0, 0] += w0 * d0
+                mom[k, 0, 1] += w0 * d1
+                mom[k, 0, 2] += w0 * d2
+                mom[k, 1, 1] += w1 * d1
+                mom[k, 1, 2] += w1 * d2
+                mom[k, 2, 2] += w2 * d2
+            i += 1
+    for k in range(m):
+        mom[k, 1, 0] = mom[k, 0, 1]
+        mom[k, 2, 0] = mom[k, 0, 2]
+        mom[k, 2, 1] = mom[k, 1, 2]
+    return mom
+
+
+@njit(cache=True)
+def spread_cut(lab: np.ndarray, st: np.ndarray, ct: np.ndarray, sphi: np.ndarray,
+               cphi: np.ndarray, mean: np.ndarray, row_of: np.ndarray, axis: np.ndarray,
+               npix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The cuts of ``strata.cut_spread``: a pixel of a stratum to cut (row ``row_of[x] >= 0``
+    of ``axis``, ``(m, 3)``) is on the positive side when ``(d - mean) . axis > 0`` (the dot
+    product as ``numpy.einsum("pc,pc->p")`` adds it on this CPU, ``(x + z) + y``); a stratum
+    is cut when both sides hold pixels (``npix`` its count), its positive side becoming
+    stratum ``N + q``, ``q`` the number of strata cut before it (``N = mean.shape[0]``).
+
+    Returns
+    -------
+    labels : ndarray
+        ``(P,)`` int32 the strata after the cuts.
+    ok : ndarray
+        ``(m,)`` bool, which of the strata to cut were cut.
+    """
+    n, m = mean.shape[0], axis.shape[0]
+    side = np.zeros(lab.size, np.bool_)
+    moved = np.zeros(m, np.int64)
+    h, width = st.size, sphi.size
+    i = 0
+    for r in range(h):
+        sr, cr, nsr = st[r], ct[r], -st[r]
+        for c in range(width):
+            lb = lab[i]
+            k = row_of[lb]
+            if k >= 0:
+                d0 = sr * sphi[c] - mean[lb, 0]
+                d1 = cr - mean[lb, 1]
+                d2 = nsr * cphi[c] - mean[lb, 2]
+                if (d0 * axis[k, 0] + d2 * axis[k, 2]) + d1 * axis[k, 1] > 0.0:
+                    side[i] = True
+                    moved[k] += 1
+            i += 1
+    ok = np.zeros(m, np.bool_)
+    new_index = np.empty(m, np.int64)
+    q = n
+    for x in range(n):
+        k = row_of[x]
+        if k >= 0 and moved[k] > 0 and moved[k] < npix[x]:
+            ok[k] = True
+            new_index[k] = q
+            q += 1
+    out = np.empty(lab.size, np.int32)
+    for i in range(lab.size):
+        lb = lab[i]
+        out[i] = new_index[row_of[lb]] if side[i] and ok[row_of[lb]] else lb
+    return out, ok

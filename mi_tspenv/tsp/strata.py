@@ -55,7 +55,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..sphere import find_sorted, label_adjacency, pixel_directions, unique_inverse
+from ..sphere import (
+    direction_factors,
+    find_sorted,
+    label_adjacency,
+    pixel_directions,
+    unique_inverse,
+)
 from .superpixels import _mean, enforce_connectivity
 
 #: The map height (rows) whose pixels are the unit of ``StrataParams.direction_window``,
@@ -1210,17 +1216,11 @@ def cut_spread(lum: np.ndarray, sa_pix: np.ndarray, labels: np.ndarray, ids: np.
         ``(H, W)`` int32 and ``(N + C,)`` int64: the strata after the ``C`` cuts, the new ones
         numbered ``N ..`` in the order of the strata they were cut from.
     """
-    h = labels.shape[0]
-    lab = labels.ravel().astype(np.int64)
+    kernels = _kernels()
+    lab = labels.ravel()
     n = int(ids.size)
-    w = np.maximum(lum, 0.0) * sa_pix
-    dirs = pixel_directions(h).reshape(-1, 3)
-    power = np.bincount(lab, w, n)
-    mean = np.stack([np.bincount(lab, w * dirs[:, c], n) for c in range(3)], axis=1)
-    mean /= np.maximum(power, 1e-300)[:, None]
-    dev = dirs - mean[lab]
-    spread = np.bincount(lab, w * np.einsum("pc,pc->p", dev, dev), n)
-    npix = np.bincount(lab, minlength=n)
+    factors = direction_factors(labels.shape[0])
+    mean, spread, npix = kernels.spread_sums(lab, lum, sa_pix, *factors, n)
     wide = (spread > factor * spread.mean()) & (npix >= 2)
     if max_lights is not None and int(wide.sum()) > max_lights - n:
         room = max(max_lights - n, 0)
@@ -1230,23 +1230,13 @@ def cut_spread(lum: np.ndarray, sa_pix: np.ndarray, labels: np.ndarray, ids: np.
         half_ids.clear()
         return labels, ids
     sel = np.flatnonzero(wide)
-    inside = wide[lab]
-    pix = np.flatnonzero(inside)
-    moments = np.zeros((sel.size, 3, 3))
-    row = np.searchsorted(sel, lab[pix])
-    for i in range(3):
-        for j in range(i, 3):
-            moments[:, i, j] = moments[:, j, i] = np.bincount(
-                row, w[pix] * dev[pix, i] * dev[pix, j], sel.size)
+    row_of = np.full(n, -1, np.int64)
+    row_of[sel] = np.arange(sel.size)
+    moments = kernels.spread_moments(lab, lum, sa_pix, *factors, mean, row_of, sel.size)
     axis = np.linalg.eigh(moments)[1][:, :, 2]
     big = np.abs(axis).argmax(axis=1)
-    axis *= np.sign(axis[np.arange(sel.size), big])[:, None]
-    side = np.einsum("pc,pc->p", dev[pix], axis[row]) > 0
-    moved = np.bincount(row[side], minlength=sel.size)
-    ok = (moved > 0) & (moved < npix[sel])
-    new_index = np.where(ok, n + np.cumsum(ok) - 1, -1)
-    take = side & ok[row]
-    lab[pix[take]] = new_index[row[take]]
+    axis = np.ascontiguousarray(axis * np.sign(axis[np.arange(sel.size), big])[:, None])
+    cut, ok = kernels.spread_cut(lab, *factors, mean, row_of, axis, npix)
     parents = ids[sel[ok]].tolist()
     kept = {p: half_ids[p] for p in parents if p in half_ids}
     half_ids.clear()
@@ -1256,4 +1246,4 @@ def cut_spread(lum: np.ndarray, sa_pix: np.ndarray, labels: np.ndarray, ids: np.
         if p not in half_ids:
             half_ids[p] = new_id()
         extra[k] = half_ids[p]
-    return lab.reshape(labels.shape).astype(np.int32), np.concatenate([ids, extra])
+    return cut.reshape(labels.shape), np.concatenate([ids, extra])
