@@ -1,7 +1,7 @@
 """Compiled kernels (numba) of :mod:`mi_tspenv.tsp.strata`: per-label weighted sums, the
 mapping of merged groups (neighbour lists, largest connected parts, merges), the splits of a
-phase (seed snapping and the k-center of :mod:`mi_tspenv._kcenter_kernels`) and the moving of
-tracked parts.
+phase (seed snapping and the k-center of :mod:`mi_tspenv._kcenter_kernels`), the moving of
+tracked parts and the per-pixel passes of ``strata.cut_spread`` (``spread_split``).
 
 The rules every kernel module follows (bit for bit what the numpy code it replaced computed,
 imported lazily, cached on disk) are in ``docs/architecture.md``. The matrix products are

@@ -1192,7 +1192,9 @@ def cut_spread(lum: np.ndarray, sa_pix: np.ndarray, labels: np.ndarray, ids: np.
     ``half_ids`` keeps only this frame's cut strata. A cut that would leave a side empty is not
     made. With ``max_lights``, only the ``max_lights - N`` strata of largest spread (none when
     ``N >= max_lights``) are candidates. Only the lights are cut: the merge-and-split state of
-    the next frame is the uncut strata's.
+    the next frame is the uncut strata's. The passes over the pixels are the kernels
+    :func:`~mi_tspenv.tsp._strata_kernels.spread_sums`, ``spread_moments`` and ``spread_cut``;
+    the eigenvectors are numpy's (``numpy.linalg.eigh``).
 
     Parameters
     ----------
