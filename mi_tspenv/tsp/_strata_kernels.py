@@ -912,7 +912,9 @@ def spread_sums(lab: np.ndarray, lum: np.ndarray, sa: np.ndarray, st: np.ndarray
     pass sums ``w``, ``w d`` and the pixel count per stratum; the mean direction is ``m = sum(w
     d) / numpy.maximum(sum(w), 1e-300)``; the second sums the spread ``w |d - m|^2``, the
     squared norm as ``numpy.einsum("pc,pc->p", dev, dev)`` adds the products on this CPU
-    (``(x^2 + z^2) + y^2``: tested in ``tests/test_kernels.py``).
+    (``(x^2 + z^2) + y^2``: asserted in ``tests/test_kernels.py``). A run of pixels of one
+    stratum is summed in registers, onto that stratum's running sums (as
+    :func:`weighted_label_sums`): the additions of ``bincount``, in its order.
 
     Returns
     -------
@@ -927,18 +929,32 @@ def spread_sums(lab: np.ndarray, lum: np.ndarray, sa: np.ndarray, st: np.ndarray
     power = np.zeros(n)
     mean = np.zeros((n, 3))
     npix = np.zeros(n, np.int64)
+    spread = np.zeros(n)
+    if lab.size == 0:
+        return mean, spread, npix
+    cur = lab[0]
+    p = s0 = s1 = s2 = 0.0
+    count = 0
     i = 0
     for r in range(h):
         sr, cr, nsr = st[r], ct[r], -st[r]
         for c in range(width):
             lb = lab[i]
+            if lb != cur:
+                power[cur], npix[cur] = p, count
+                mean[cur, 0], mean[cur, 1], mean[cur, 2] = s0, s1, s2
+                cur = lb
+                p, count = power[cur], npix[cur]
+                s0, s1, s2 = mean[cur, 0], mean[cur, 1], mean[cur, 2]
             wi = _spread_power(lum[i], sa[i])
-            power[lb] += wi
-            mean[lb, 0] += wi * (sr * sphi[c])
-            mean[lb, 1] += wi * cr
-            mean[lb, 2] += wi * (nsr * cphi[c])
-            npix[lb] += 1
+            p += wi
+            s0 += wi * (sr * sphi[c])
+            s1 += wi * cr
+            s2 += wi * (nsr * cphi[c])
+            count += 1
             i += 1
+    power[cur], npix[cur] = p, count
+    mean[cur, 0], mean[cur, 1], mean[cur, 2] = s0, s1, s2
     for x in range(n):
         p = power[x]
         if not p >= 1e-300 and not np.isnan(p):  # numpy.maximum(power, 1e-300)
@@ -946,17 +962,25 @@ def spread_sums(lab: np.ndarray, lum: np.ndarray, sa: np.ndarray, st: np.ndarray
         mean[x, 0] /= p
         mean[x, 1] /= p
         mean[x, 2] /= p
-    spread = np.zeros(n)
+    cur = lab[0]
+    m0, m1, m2 = mean[cur, 0], mean[cur, 1], mean[cur, 2]
+    sp = 0.0
     i = 0
     for r in range(h):
         sr, cr, nsr = st[r], ct[r], -st[r]
         for c in range(width):
             lb = lab[i]
-            d0 = sr * sphi[c] - mean[lb, 0]
-            d1 = cr - mean[lb, 1]
-            d2 = nsr * cphi[c] - mean[lb, 2]
-            spread[lb] += _spread_power(lum[i], sa[i]) * ((d0 * d0 + d2 * d2) + d1 * d1)
+            if lb != cur:
+                spread[cur] = sp
+                cur = lb
+                sp = spread[cur]
+                m0, m1, m2 = mean[cur, 0], mean[cur, 1], mean[cur, 2]
+            d0 = sr * sphi[c] - m0
+            d1 = cr - m1
+            d2 = nsr * cphi[c] - m2
+            sp += _spread_power(lum[i], sa[i]) * ((d0 * d0 + d2 * d2) + d1 * d1)
             i += 1
+    spread[cur] = sp
     return mean, spread, npix
 
 
@@ -967,29 +991,47 @@ def spread_moments(lab: np.ndarray, lum: np.ndarray, sa: np.ndarray, st: np.ndar
     """``(m, 3, 3)`` power-weighted second moments ``sum w (d - mean)_i (d - mean)_j`` of the
     ``m`` strata to cut (stratum ``x`` is row ``row_of[x]``, -1: not cut), in one pass over
     the pixels, each term ``(w dev_i) dev_j`` added in pixel order as ``numpy.bincount`` did
-    in ``strata.cut_spread`` (the pixels, powers and directions of :func:`spread_sums`);
-    symmetric."""
+    in ``strata.cut_spread`` (the pixels, powers and directions of :func:`spread_sums`, a run
+    of one stratum summed in registers); symmetric."""
     mom = np.zeros((m, 3, 3))
+    if lab.size == 0:
+        return mom
     h, width = st.size, sphi.size
+    cur = lab[0]
+    k = row_of[cur]
+    m0, m1, m2 = mean[cur, 0], mean[cur, 1], mean[cur, 2]
+    a00 = a01 = a02 = a11 = a12 = a22 = 0.0
     i = 0
     for r in range(h):
         sr, cr, nsr = st[r], ct[r], -st[r]
         for c in range(width):
             lb = lab[i]
-            k = row_of[lb]
+            if lb != cur:
+                if k >= 0:
+                    mom[k, 0, 0], mom[k, 0, 1], mom[k, 0, 2] = a00, a01, a02
+                    mom[k, 1, 1], mom[k, 1, 2], mom[k, 2, 2] = a11, a12, a22
+                cur = lb
+                k = row_of[cur]
+                if k >= 0:
+                    a00, a01, a02 = mom[k, 0, 0], mom[k, 0, 1], mom[k, 0, 2]
+                    a11, a12, a22 = mom[k, 1, 1], mom[k, 1, 2], mom[k, 2, 2]
+                    m0, m1, m2 = mean[cur, 0], mean[cur, 1], mean[cur, 2]
             if k >= 0:
                 wi = _spread_power(lum[i], sa[i])
-                d0 = sr * sphi[c] - mean[lb, 0]
-                d1 = cr - mean[lb, 1]
-                d2 = nsr * cphi[c] - mean[lb, 2]
+                d0 = sr * sphi[c] - m0
+                d1 = cr - m1
+                d2 = nsr * cphi[c] - m2
                 w0, w1, w2 = wi * d0, wi * d1, wi * d2
-                mom[k, 0, 0] += w0 * d0
-                mom[k, 0, 1] += w0 * d1
-                mom[k, 0, 2] += w0 * d2
-                mom[k, 1, 1] += w1 * d1
-                mom[k, 1, 2] += w1 * d2
-                mom[k, 2, 2] += w2 * d2
+                a00 += w0 * d0
+                a01 += w0 * d1
+                a02 += w0 * d2
+                a11 += w1 * d1
+                a12 += w1 * d2
+                a22 += w2 * d2
             i += 1
+    if k >= 0:
+        mom[k, 0, 0], mom[k, 0, 1], mom[k, 0, 2] = a00, a01, a02
+        mom[k, 1, 1], mom[k, 1, 2], mom[k, 2, 2] = a11, a12, a22
     for k in range(m):
         mom[k, 1, 0] = mom[k, 0, 1]
         mom[k, 2, 0] = mom[k, 0, 2]
@@ -1015,21 +1057,33 @@ def spread_cut(lab: np.ndarray, st: np.ndarray, ct: np.ndarray, sphi: np.ndarray
         ``(m,)`` bool, which of the strata to cut were cut.
     """
     n, m = mean.shape[0], axis.shape[0]
-    side = np.zeros(lab.size, np.bool_)
+    out = np.empty(lab.size, np.int32)
+    side = np.empty(lab.size, np.int64)  # the pixels on a positive side, in order
+    n_side = 0
     moved = np.zeros(m, np.int64)
     h, width = st.size, sphi.size
+    cur = -1
+    k = -1
+    m0 = m1 = m2 = a0 = a1 = a2 = 0.0
     i = 0
     for r in range(h):
         sr, cr, nsr = st[r], ct[r], -st[r]
         for c in range(width):
             lb = lab[i]
-            k = row_of[lb]
+            out[i] = lb
+            if lb != cur:
+                cur = lb
+                k = row_of[cur]
+                if k >= 0:
+                    m0, m1, m2 = mean[cur, 0], mean[cur, 1], mean[cur, 2]
+                    a0, a1, a2 = axis[k, 0], axis[k, 1], axis[k, 2]
             if k >= 0:
-                d0 = sr * sphi[c] - mean[lb, 0]
-                d1 = cr - mean[lb, 1]
-                d2 = nsr * cphi[c] - mean[lb, 2]
-                if (d0 * axis[k, 0] + d2 * axis[k, 2]) + d1 * axis[k, 1] > 0.0:
-                    side[i] = True
+                d0 = sr * sphi[c] - m0
+                d1 = cr - m1
+                d2 = nsr * cphi[c] - m2
+                if (d0 * a0 + d2 * a2) + d1 * a1 > 0.0:
+                    side[n_side] = i
+                    n_side += 1
                     moved[k] += 1
             i += 1
     ok = np.zeros(m, np.bool_)
@@ -1041,8 +1095,9 @@ def spread_cut(lab: np.ndarray, st: np.ndarray, ct: np.ndarray, sphi: np.ndarray
             ok[k] = True
             new_index[k] = q
             q += 1
-    out = np.empty(lab.size, np.int32)
-    for i in range(lab.size):
-        lb = lab[i]
-        out[i] = new_index[row_of[lb]] if side[i] and ok[row_of[lb]] else lb
+    for t in range(n_side):
+        i = side[t]
+        k = row_of[lab[i]]
+        if ok[k]:
+            out[i] = new_index[k]
     return out, ok
