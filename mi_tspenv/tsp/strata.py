@@ -284,8 +284,17 @@ class StrataParams:
         every baseline's budget too, and where the cut strata are not what limits tsp the
         baselines gain more (``flame``'s best E(t) of q2-tree and STS -42 %): 102 -> 81 of the
         108 targets over the turns (``flame``'s E(t) lost at every turn, ``hall`` 2 deg and
-        ``room`` at some). Hence off. Cost (numpy): tsp's CPU per frame at 128x64 1.33x
-        (``sunsky``) and 1.40x (``flame``).
+        ``room`` at some). Hence off. Nor does it pay at about the default's count: with
+        fewer superpixels to make up for the cut strata (``--tsp-params
+        spread_split=1.2,n_superpixels=230``, the same six cases and turns, Dec 24
+        16:07-16:32 UTC) the counts are ``sunsky`` 306.8 -> 298.8, ``sun`` 176.7 -> 181.1,
+        ``room`` 262.8 -> 287.8, ``hall`` 2 deg 273.3 -> 300.4, ``museum`` 2 deg 230.2 ->
+        270.4 and ``flame`` 47.5 -> 68.1 (its count is set by the merge-and-split, not by
+        ``n_superpixels``), and 65 of the 108 targets are met: ``room``'s E(t) against one
+        light per pixel +50 % (0.00408 -> 0.00610), ``hall`` 2 deg's +12 %, ``flame``'s E(t)
+        lost at every turn, ``sunsky``'s RMSE against one light per pixel met at 2 of 3
+        turns (0.02958 -> 0.02143, best rival 0.02201). Cost (numpy): tsp's CPU per frame at
+        128x64 1.33x (``sunsky``) and 1.40x (``flame``).
     """
 
     a: float = 1.0
