@@ -1434,7 +1434,7 @@ def ref_cut_spread(lum, sa_pix, labels, ids, factor, half_ids, new_id, max_light
     axis *= np.sign(axis[np.arange(sel.size), big])[:, None]
     side = np.einsum("pc,pc->p", dev[pix], axis[row]) > 0
     if terms is not None:
-        terms.update(sel=sel, moments=moments, axis=axis, pix=pix, side=side)
+        terms.update(sel=sel, moments=moments, pix=pix, side=side)
     moved = np.bincount(row[side], minlength=sel.size)
     ok = (moved > 0) & (moved < npix[sel])
     new_index = np.where(ok, n + np.cumsum(ok) - 1, -1)
@@ -1523,14 +1523,15 @@ def test_cut_spread_equals_the_numpy_code(cap, spread_sequences):
                          (npix, terms["npix"])):
                 np.testing.assert_array_equal(a, b)
             if "sel" in terms:
-                row_of = np.full(ids.size, -1, np.int64)
-                row_of[terms["sel"]] = np.arange(terms["sel"].size)
-                np.testing.assert_array_equal(
-                    stk.spread_moments(lab, lum, sa, *factors, mean, row_of, terms["sel"].size),
-                    terms["moments"])
+                wide = np.zeros(ids.size, bool)
+                wide[terms["sel"]] = True
+                moments, row_of = stk.spread_moments(lab, lum, sa, *factors, mean, wide)
+                np.testing.assert_array_equal(moments, terms["moments"])
+                assert (row_of[terms["sel"]] == np.arange(terms["sel"].size)).all()
+                assert (row_of[~wide] == -1).all()
                 # every pixel's side (a count above any: each stratum with a positive side cut)
                 cut, ok = stk.spread_cut(lab, *factors, mean, row_of,
-                                         np.ascontiguousarray(terms["axis"]),
+                                         np.linalg.eigh(moments)[1],
                                          np.full(ids.size, lab.size + 1))
                 row = np.searchsorted(terms["sel"], lab[terms["pix"]])
                 side = terms["side"]
@@ -1549,3 +1550,20 @@ def test_cut_spread_equals_the_numpy_code(cap, spread_sequences):
         assert n_cut > 10
     else:
         assert n_cut == 0
+
+
+def test_signed_axis_equals_the_numpy_code():
+    """``cut_spread``'s sign of an axis (its component of largest magnitude made positive) on
+    ties of magnitude (the first wins), signed zeros, zeros and nans (numpy's argmax takes the
+    first nan, numpy.sign keeps it), and random axes: numpy's ``v * numpy.sign(v[b])``."""
+    rng = np.random.default_rng(5)
+    cases = [(-0.6, 0.6, 0.5), (0.6, -0.6, 0.5), (0.3, -0.7, 0.7), (0.0, -0.0, 0.0),
+             (-0.0, 0.0, -0.0), (np.nan, -2.0, 1.0), (1.0, np.nan, -3.0), (-1.0, 0.5, np.nan),
+             (-2.0, np.nan, np.nan), (0.1, -0.2, -0.2), (np.inf, -1.0, 0.0), (-np.inf, 1.0, 0.0)]
+    cases += [tuple(v) for v in rng.normal(size=(200, 3))]
+    for v in cases:
+        a = np.array(v)
+        want = a * np.sign(a[np.abs(a).argmax()])
+        got = np.array(stk._signed_axis(*v))
+        np.testing.assert_array_equal(got, want)
+        assert (np.signbit(got) == np.signbit(want)).all(), v

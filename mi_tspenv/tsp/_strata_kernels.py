@@ -987,15 +987,29 @@ def spread_sums(lab: np.ndarray, lum: np.ndarray, sa: np.ndarray, st: np.ndarray
 @njit(cache=True)
 def spread_moments(lab: np.ndarray, lum: np.ndarray, sa: np.ndarray, st: np.ndarray,
                    ct: np.ndarray, sphi: np.ndarray, cphi: np.ndarray, mean: np.ndarray,
-                   row_of: np.ndarray, m: int) -> np.ndarray:
-    """``(m, 3, 3)`` power-weighted second moments ``sum w (d - mean)_i (d - mean)_j`` of the
-    ``m`` strata to cut (stratum ``x`` is row ``row_of[x]``, -1: not cut), in one pass over
-    the pixels, each term ``(w dev_i) dev_j`` added in pixel order as ``numpy.bincount`` did
-    in ``strata.cut_spread`` (the pixels, powers and directions of :func:`spread_sums`, a run
-    of one stratum summed in registers); symmetric."""
+                   wide: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The power-weighted second moments ``sum w (d - mean)_i (d - mean)_j`` of the strata to
+    cut (``wide``, bool per stratum), in one pass over the pixels, each term ``(w dev_i)
+    dev_j`` added in pixel order as ``numpy.bincount`` did in ``strata.cut_spread`` (the
+    pixels, powers and directions of :func:`spread_sums`, a run of one stratum summed in
+    registers).
+
+    Returns
+    -------
+    moments : ndarray
+        ``(m, 3, 3)`` symmetric, row ``k`` the ``k``-th stratum to cut in stratum order.
+    row_of : ndarray
+        ``(n,)`` int64 each stratum's row, -1 for a stratum not to cut.
+    """
+    row_of = np.full(wide.size, -1, np.int64)
+    m = 0
+    for x in range(wide.size):
+        if wide[x]:
+            row_of[x] = m
+            m += 1
     mom = np.zeros((m, 3, 3))
     if lab.size == 0:
-        return mom
+        return mom, row_of
     h, width = st.size, sphi.size
     cur = lab[0]
     k = row_of[cur]
@@ -1036,18 +1050,37 @@ def spread_moments(lab: np.ndarray, lum: np.ndarray, sa: np.ndarray, st: np.ndar
         mom[k, 1, 0] = mom[k, 0, 1]
         mom[k, 2, 0] = mom[k, 0, 2]
         mom[k, 2, 1] = mom[k, 1, 2]
-    return mom
+    return mom, row_of
+
+
+@njit(cache=True)
+def _signed_axis(v0: float, v1: float, v2: float) -> tuple[float, float, float]:
+    """An axis signed as ``strata.cut_spread`` signed it with numpy: ``v * numpy.sign(v[b])``,
+    ``b = numpy.abs(v).argmax()`` (the first largest magnitude; the first nan, if any)."""
+    big, b = v0, abs(v0)
+    if not np.isnan(b):
+        x = abs(v1)
+        if np.isnan(x) or x > b:
+            big, b = v1, x
+        if not np.isnan(b):
+            x = abs(v2)
+            if np.isnan(x) or x > b:
+                big = v2
+    s = 1.0 if big > 0.0 else -1.0 if big < 0.0 else 0.0 if big == 0.0 else np.nan
+    return v0 * s, v1 * s, v2 * s
 
 
 @njit(cache=True)
 def spread_cut(lab: np.ndarray, st: np.ndarray, ct: np.ndarray, sphi: np.ndarray,
-               cphi: np.ndarray, mean: np.ndarray, row_of: np.ndarray, axis: np.ndarray,
+               cphi: np.ndarray, mean: np.ndarray, row_of: np.ndarray, vecs: np.ndarray,
                npix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The cuts of ``strata.cut_spread``: a pixel of a stratum to cut (row ``row_of[x] >= 0``
-    of ``axis``, ``(m, 3)``) is on the positive side when ``(d - mean) . axis > 0`` (the dot
-    product as ``numpy.einsum("pc,pc->p")`` adds it on this CPU, ``(x + z) + y``); a stratum
-    is cut when both sides hold pixels (``npix`` its count), its positive side becoming
-    stratum ``N + q``, ``q`` the number of strata cut before it (``N = mean.shape[0]``).
+    """The cuts of ``strata.cut_spread``: the axis of the stratum to cut in row ``k`` (of
+    ``row_of``, -1: not cut) is the last eigenvector ``vecs[k, :, 2]`` (``numpy.linalg.eigh``'s
+    ``(m, 3, 3)``, the largest eigenvalue's) signed by :func:`_signed_axis`; its pixel is on
+    the positive side when ``(d - mean) . axis > 0`` (the dot product as
+    ``numpy.einsum("pc,pc->p")`` adds it on this CPU, ``(x + z) + y``); a stratum is cut when
+    both sides hold pixels (``npix`` its count), its positive side becoming stratum ``N + q``,
+    ``q`` the number of strata cut before it (``N = mean.shape[0]``).
 
     Returns
     -------
@@ -1056,7 +1089,11 @@ def spread_cut(lab: np.ndarray, st: np.ndarray, ct: np.ndarray, sphi: np.ndarray
     ok : ndarray
         ``(m,)`` bool, which of the strata to cut were cut.
     """
-    n, m = mean.shape[0], axis.shape[0]
+    n, m = mean.shape[0], vecs.shape[0]
+    axis = np.empty((m, 3))
+    for k in range(m):
+        axis[k, 0], axis[k, 1], axis[k, 2] = _signed_axis(vecs[k, 0, 2], vecs[k, 1, 2],
+                                                          vecs[k, 2, 2])
     out = np.empty(lab.size, np.int32)
     side = np.empty(lab.size, np.int64)  # the pixels on a positive side, in order
     n_side = 0

@@ -1202,8 +1202,8 @@ def cut_spread(lum: np.ndarray, sa_pix: np.ndarray, labels: np.ndarray, ids: np.
     made. With ``max_lights``, only the ``max_lights - N`` strata of largest spread (none when
     ``N >= max_lights``) are candidates. Only the lights are cut: the merge-and-split state of
     the next frame is the uncut strata's. The passes over the pixels are the kernels
-    :func:`~mi_tspenv.tsp._strata_kernels.spread_sums`, ``spread_moments`` and ``spread_cut``;
-    the eigenvectors are numpy's (``numpy.linalg.eigh``).
+    :func:`~mi_tspenv.tsp._strata_kernels.spread_sums`, ``spread_moments`` and ``spread_cut``
+    (which also signs the axes); the eigenvectors are numpy's (``numpy.linalg.eigh``).
 
     Parameters
     ----------
@@ -1240,15 +1240,9 @@ def cut_spread(lum: np.ndarray, sa_pix: np.ndarray, labels: np.ndarray, ids: np.
     if not wide.any():
         half_ids.clear()
         return labels, ids
-    sel = np.flatnonzero(wide)
-    row_of = np.full(n, -1, np.int64)
-    row_of[sel] = np.arange(sel.size)
-    moments = kernels.spread_moments(lab, lum, sa_pix, *factors, mean, row_of, sel.size)
-    axis = np.linalg.eigh(moments)[1][:, :, 2]
-    big = np.abs(axis).argmax(axis=1)
-    axis = np.ascontiguousarray(axis * np.sign(axis[np.arange(sel.size), big])[:, None])
-    cut, ok = kernels.spread_cut(lab, *factors, mean, row_of, axis, npix)
-    parents = ids[sel[ok]].tolist()
+    moments, row_of = kernels.spread_moments(lab, lum, sa_pix, *factors, mean, wide)
+    cut, ok = kernels.spread_cut(lab, *factors, mean, row_of, np.linalg.eigh(moments)[1], npix)
+    parents = ids[wide][ok].tolist()
     kept = {p: half_ids[p] for p in parents if p in half_ids}
     half_ids.clear()
     half_ids.update(kept)
