@@ -271,8 +271,8 @@ class StrataParams:
         (0.01331, 0.01619, 0.01301 against 0.02008, 0.01862, 0.01920), E(t) 0.001363 ->
         0.001238 (STS 0.001983); ``k = 1.5``: 356.1 lights, 0.01997 (STS 0.02091), above STS at
         one turn; ``k = 2``: 330.4 lights, 0.02521 (best rival 0.02070), and ``k = 3``: 311.8
-        lights, 0.02895 (0.02105), above it at every turn (Dec 24 16:33-16:40 UTC: the few
-        strata a high ``k`` cuts are not the ones that matter); the same lights as superpixels (``n_superpixels=350``, 356.8 lights): 0.01990
+        lights, 0.02895 (0.02105), above the best rival at every turn (Dec 24 16:33-16:40
+        UTC); the same lights as superpixels (``n_superpixels=350``, 356.8 lights): 0.01990
         (STS 0.02091), above STS at one turn. All six cases of issue 10's remaining work
         (``python scripts/coherence_study.py --data ../shared/data --cases
         sunsky-spheres,sun-spheres,flame-grace_flame,room-reading_room,museum-2deg,hall-2deg
