@@ -83,6 +83,33 @@ def test_bad_input_is_one_line(capsys):
     assert "--sequences" in err[2]
 
 
+def test_tsp_variant_is_timed_beside_tsp_on_the_same_frames(tmp_path):
+    out = tmp_path / "bench.json"
+    assert main(["--resolutions", "64x32", "--sequences", "flame", "--frames", "3",
+                 "--methods", "tsp,q2tree", "--memory", "none", "--no-render",
+                 "--flow-rows-change", "off", "--tsp-variant", "max_lights=8",
+                 "--out", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["config"]["tsp_variant"] == {"max_lights": 8}
+    (run,) = res["runs"]
+    assert set(run["methods"]) == {"tsp", "q2tree", bench.VARIANT}
+    variant, tsp = run["methods"][bench.VARIANT], run["methods"]["tsp"]
+    assert variant["over"]["tsp"] > 0 and variant["cpu_over"]["tsp"] > 0
+    # its own light count (capped at 8; tsp's is above it), not tsp's
+    assert variant["lights_median"] <= 8 < tsp["lights_median"]
+    assert run["methods"]["q2tree"]["lights_median"] == tsp["lights_median"]
+    assert bench.VARIANT not in res["method_ratios"][0]["tsp_over"]
+    text = bench.format_table(bench.BenchResult.from_dict(res))
+    assert "tsp-variant (max_lights=8) against tsp" in text
+
+
+def test_bad_tsp_variant_is_one_line_naming_the_option(capsys):
+    assert main(["--tsp-variant", "no_such_parameter=1"]) == 2
+    assert main(["--tsp-variant", "n_superpixels=0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and all(line.startswith("bench: error: --tsp-variant") for line in err)
+
+
 def test_flow_rows_change_compares_the_two_flows():
     rows = bench.flow_rows_change(["flame"], (128, 64), 3)
     (r,) = rows

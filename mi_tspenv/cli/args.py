@@ -246,6 +246,22 @@ def non_negative_int(text: str, name: str) -> int:
     return value
 
 
+def tsp_params_arg(text: str | None, name: str) -> dict:
+    """``k=v,...`` or a JSON object as checked ``tsp`` parameters: :class:`UsageError` naming
+    the option for a bad name or value (a sampler is built from them to check)."""
+    from ..methods import OnlineSampler
+
+    try:
+        params = parse_params(text, name)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    try:
+        OnlineSampler("tsp", **params)
+    except (TypeError, ValueError) as e:
+        raise UsageError(f"{name}: {e}") from None
+    return params
+
+
 def run_main(prog: str, fn: Callable[[list[str]], int], argv: Sequence[str] | None) -> int:
     """Run ``fn(argv)``, mapping bad input to one stderr line and exit status 2.
 

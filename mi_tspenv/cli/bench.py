@@ -10,6 +10,8 @@
         --memory tsp --no-render --out DIR/bench.json
     python scripts/bench.py --manylights    # manylights ns per light per sample, envmap at
                                             #   equal error -> results/bench_manylights.json
+    python scripts/bench.py --resolutions 128x64 --methods tsp,q2tree --memory none \\
+        --no-render --tsp-variant spread_split=1.2   # what a parameter costs, same frames
     python scripts/bench.py --cold-start    # tsp's first frames in a fresh process, numba's
                                             #   kernel cache empty, then filled
                                             #   -> results/bench_cold_start.json
@@ -28,7 +30,15 @@ from pathlib import Path
 from ..fileio import atomic_write_bytes, write_json
 from ..resources import scenes_dir
 from ..studies import bench
-from .args import Parser, UsageError, info_lines, parse_wxh, positive_int, run_main
+from .args import (
+    Parser,
+    UsageError,
+    info_lines,
+    parse_wxh,
+    positive_int,
+    run_main,
+    tsp_params_arg,
+)
 
 PROG = "bench"
 SCENE = scenes_dir() / "spheres.xml"
@@ -69,6 +79,9 @@ def _parser() -> Parser:
                         "machine) and then filled; the first of --sequences and --resolutions "
                         "(default flame, 256x128), --frames (default 3) -> "
                         "results/bench_cold_start.json")
+    p.add_argument("--tsp-variant", metavar="K=V,...",
+                   help="also time tsp with these parameters (k=v,k=v or a JSON object), in "
+                        "the same loop on the same frames: what they cost (no memory run)")
     return p
 
 
@@ -125,6 +138,8 @@ def _main(argv: list[str]) -> int:
     if unknown or "tsp" not in methods:
         raise UsageError(f"--methods: need tsp and known methods "
                          f"({', '.join(bench.ONLINE + bench.OFFLINE)}), got {args.methods!r}")
+    variant = (tsp_params_arg(args.tsp_variant, "--tsp-variant")
+               if args.tsp_variant is not None else None)
     mem = args.memory or ("tsp" if quick else "all")
     memory = methods if mem == "all" else ("tsp",) if mem == "tsp" else ()
     render = None
@@ -148,7 +163,7 @@ def _main(argv: list[str]) -> int:
     progress = info_lines(PROG)
 
     result = bench.run_bench(resolutions, sequences, n_frames, methods, memory, render,
-                             flow_rows, progress)
+                             flow_rows, progress, tsp_variant=variant)
     write_json(out, bench.to_plain(result))
     chart = out.with_suffix(".svg")
     atomic_write_bytes(chart, bench.chart_svg(result).encode())

@@ -27,6 +27,7 @@ from .args import (
     parse_wxh,
     positive_int,
     run_main,
+    tsp_params_arg,
 )
 
 PROG = "coherence_study"
@@ -88,7 +89,7 @@ def main_impl(argv: list[str]) -> int:
     if n < 2:
         raise UsageError(f"--frames: E(t) needs at least 2 frames, got {n}")
     env_res = parse_env_res(args.env_res)
-    tsp_params = _tsp_params(args.tsp_params)
+    tsp_params = tsp_params_arg(args.tsp_params, "--tsp-params")
     cases = default_cases(Path(args.data), _degrees(args.turntable_degrees))
     if args.cases:
         names = name_list(args.cases, sorted(c.name for c in cases), "--cases")
@@ -129,20 +130,6 @@ def _shifts(text: str) -> tuple[int, ...]:
     return out
 
 
-def _tsp_params(text: str | None) -> dict:
-    """``--tsp-params`` as checked ``tsp`` parameters (a bad name or value: UsageError)."""
-    from ..methods import OnlineSampler
-    from ..render.options import parse_params
-
-    try:
-        params = parse_params(text, "--tsp-params")
-    except ValueError as e:
-        raise UsageError(str(e)) from None
-    try:
-        OnlineSampler("tsp", **params)
-    except (TypeError, ValueError) as e:
-        raise UsageError(f"--tsp-params: {e}") from None
-    return params
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -43,6 +43,8 @@ PAPER_SEQUENCE = {"flame": "grace_flame", "room": "readingroom"}
 #: Methods timed: online ones step frame by frame, offline ones see the whole sequence.
 ONLINE = names(ONLINE_KIND)
 OFFLINE = names(OFFLINE_KIND)
+#: The key of ``tsp`` with other parameters (``run_bench``'s ``tsp_variant``) in the results.
+VARIANT = "tsp-variant"
 #: ``tsp``'s stages as the benchmark names them -> the keys of its ``timings_ms``.
 STAGES = {"reduce": "reduce", "flow": "flow", "superpixels": "refine", "mapping": "mapping",
           "merge_split": "merge_split", "lights": "lights"}
@@ -102,7 +104,9 @@ class MethodTime:
     over the frames); ``ms_first``: the first frame (online methods). ``tsp`` only:
     ``stages_ms`` (medians; ``other`` the rest), ``stages_first_ms``, and per baseline ``over``
     / ``cpu_over``: the median over the frames after the first of tsp's time over the
-    baseline's on the same frame (wall clock / CPU).
+    baseline's on the same frame (wall clock / CPU). ``tsp-variant`` (``tsp`` with other
+    parameters, timed in the same loop with its own light count) has ``over["tsp"]`` /
+    ``cpu_over["tsp"]``: its time over ``tsp``'s on the same frames.
     """
 
     ms_median: float
@@ -267,6 +271,7 @@ class BenchConfig:
     sequences: list[str]
     frames: int
     methods: list[str]
+    tsp_variant: dict | None = field(default=None, metadata=_OMIT)
 
 
 @dataclass
@@ -434,7 +439,8 @@ def _reset_peak() -> None:
         pass
 
 
-def time_methods(frames: np.ndarray, methods: list[str]) -> dict[str, MethodTime]:
+def time_methods(frames: np.ndarray, methods: list[str],
+                 tsp_variant: dict | None = None) -> dict[str, MethodTime]:
     """Time the methods on the same frames, in turn frame by frame.
 
     Parameters
@@ -443,17 +449,24 @@ def time_methods(frames: np.ndarray, methods: list[str]) -> dict[str, MethodTime
         ``(T, H, W, 3)`` frames.
     methods
         Method names; ``tsp`` is needed (the others take its light count of each frame).
+    tsp_variant
+        Optional ``tsp`` parameters: ``tsp`` with them is timed too, as ``tsp-variant``, in
+        the same loop with its own light count (a parameter's cost, same frames, same load).
 
     Returns
     -------
     dict
         Method -> :class:`MethodTime` (``tsp``'s ``over``: the two ran one after the other on
-        each frame, so a change of load hits both).
+        each frame, so a change of load hits both; ``tsp-variant``'s ``over["tsp"]``: its time
+        over ``tsp``'s).
     """
     from ..methods import OnlineSampler, sample_sequence
 
     online = [m for m in methods if m not in OFFLINE]
     samplers = {m: OnlineSampler(m) for m in online}
+    if tsp_variant is not None:
+        online.append(VARIANT)
+        samplers[VARIANT] = OnlineSampler("tsp", **tsp_variant)
     wall: dict[str, list[float]] = {m: [] for m in online}
     cpu: dict[str, list[float]] = {m: [] for m in online}
     lights: dict[str, list[int]] = {m: [] for m in online}
@@ -463,7 +476,7 @@ def time_methods(frames: np.ndarray, methods: list[str]) -> dict[str, MethodTime
         order = online[t % len(online):] + online[: t % len(online)]
         order = ["tsp"] + [m for m in order if m != "tsp"]  # the others need tsp's count
         for m in order:
-            n = None if m == "tsp" else budgets[-1]
+            n = None if m in ("tsp", VARIANT) else budgets[-1]
             c0, w0 = time.process_time(), time.perf_counter()
             res = samplers[m].step(frame, n_lights=n)
             wall[m].append((time.perf_counter() - w0) * 1e3)
@@ -489,9 +502,10 @@ def time_methods(frames: np.ndarray, methods: list[str]) -> dict[str, MethodTime
             if m == "tsp":
                 continue
             for ratios, times in ((tsp.over, wall), (tsp.cpu_over, cpu)):
-                r = [a / b for a, b in zip(times["tsp"][rest], times[m][rest], strict=True)
-                     if b > 0]
-                ratios[m] = float(np.median(r)) if r else None
+                ratios[m] = _median_ratio(times["tsp"][rest], times[m][rest])
+        if VARIANT in out:
+            out[VARIANT].over = {"tsp": _median_ratio(wall[VARIANT][rest], wall["tsp"][rest])}
+            out[VARIANT].cpu_over = {"tsp": _median_ratio(cpu[VARIANT][rest], cpu["tsp"][rest])}
     for m in methods:
         if m in OFFLINE:
             c0, w0 = time.process_time(), time.perf_counter()
@@ -503,7 +517,13 @@ def time_methods(frames: np.ndarray, methods: list[str]) -> dict[str, MethodTime
     return out
 
 
-def warm_up(methods: list[str]) -> None:
+def _median_ratio(a: list[float], b: list[float]) -> float | None:
+    """The median over the frames of ``a / b`` on the same frame (None if no ``b`` > 0)."""
+    r = [x / y for x, y in zip(a, b, strict=True) if y > 0]
+    return float(np.median(r)) if r else None
+
+
+def warm_up(methods: list[str], tsp_variant: dict | None = None) -> None:
     """Run every method on three small frames of a built-in sequence: imports done, compiled
     kernels loaded, so no method's first timed frame pays numba's loading of them from the
     cache (20-40 ms a kernel). For ``tsp`` also at a working resolution below the frames'
@@ -517,7 +537,7 @@ def warm_up(methods: list[str]) -> None:
     ``smooth_compactness`` off and on, whichever the default is (on: the colour weights'
     kernel and the refinement's signature with a weight per label, which a run with the
     other setting would otherwise load on its first timed frame), and with ``spread_split``
-    (the kernels of its cuts)."""
+    (the kernels of its cuts); and ``tsp`` with ``tsp_variant``'s parameters if given."""
     from ..methods import sample_sequence
     from ..sequence import load_sequence
 
@@ -533,6 +553,8 @@ def warm_up(methods: list[str]) -> None:
             sample_sequence(small, m, spread_split=1.2)
             births = load_sequence("flame", resolution=(128, 64), n_frames=1)
             sample_sequence([np.array(births[0])], m)
+            if tsp_variant is not None:
+                sample_sequence(small, m, **tsp_variant)
 
 
 def first_frames(sequence: str, resolution: tuple[int, int], n_frames: int) -> list[float]:
@@ -964,9 +986,10 @@ def worker(job: dict):
                             int(job["frames"]), Path(job["scene"]))
     frames = np.load(job["frames_file"])
     methods = list(job["methods"])
-    warm_up(methods)
+    variant = job.get("tsp_variant") if job["kind"] == "time" else None
+    warm_up(methods, variant)
     if job["kind"] == "time":
-        return time_methods(frames, methods)
+        return time_methods(frames, methods, variant)
     return peak_memory(frames, methods[0], job.get("n_lights"))
 
 
@@ -1034,7 +1057,7 @@ def method_ratios(runs: list[Run]) -> list[MethodRatio]:
             continue
         row = MethodRatio(run.sequence, run.resolution, {}, {})
         for m, r in ours.items():
-            if m != "tsp" and r.ms_median > 0:
+            if m not in ("tsp", VARIANT) and r.ms_median > 0:
                 row.tsp_over[m] = ours["tsp"].ms_median / r.ms_median
                 if m in sec:
                     row.paper_tsp_over[m] = paper_tsp / sec[m]
@@ -1159,9 +1182,20 @@ def format_table(result: BenchResult) -> str:
         for r in same:
             t = r.methods["tsp"]
             items = ", ".join(f"{m} {v:.2f} [{t.cpu_over[m]:.2f}]"
-                              for m, v in t.over.items() if v is not None)
+                              for m, v in t.over.items() if v is not None and m != VARIANT)
             lines.append(f"  {r.sequence:6s} {_res(r.resolution):>9s}: {items}; first frame "
                          f"{t.ms_first / t.ms_median:.1f}x a steady one")
+    if result.config.tsp_variant is not None:
+        params = ",".join(f"{k}={v}" for k, v in result.config.tsp_variant.items())
+        lines.append(f"\ntsp-variant ({params}) against tsp on the same frames: ms per frame, "
+                     "lights, and its time over tsp's (median of per-frame ratios, wall "
+                     "clock; CPU time in brackets)")
+        for r in (r for r in result.runs if VARIANT in r.methods):
+            v, t = r.methods[VARIANT], r.methods["tsp"]
+            lines.append(f"  {r.sequence:6s} {_res(r.resolution):>9s}: {v.ms_median:.1f} ms "
+                         f"(tsp {t.ms_median:.1f}), {v.lights_median:.0f} lights (tsp "
+                         f"{t.lights_median:.0f}), over tsp {v.over['tsp']:.3f} "
+                         f"[{v.cpu_over['tsp']:.3f}]")
     g = result.summary.growth
     lines.append("\ngrowth exponent of ms per frame against pixels (1 = linear; between "
                  "consecutive resolutions in brackets): "
@@ -1287,7 +1321,7 @@ def machine() -> dict:
 def run_bench(resolutions=RESOLUTIONS, sequences=SEQUENCES, n_frames: int = 30,
               methods=ONLINE + OFFLINE, memory=ONLINE + OFFLINE, render: dict | None = None,
               flow_rows: dict | None = None, progress=None,
-              timeout: float = 1800.0) -> BenchResult:
+              timeout: float = 1800.0, tsp_variant: dict | None = None) -> BenchResult:
     """Run the benchmark; returns the result that ``bench`` saves as JSON (:func:`to_plain`).
 
     Parameters
@@ -1309,6 +1343,11 @@ def run_bench(resolutions=RESOLUTIONS, sequences=SEQUENCES, n_frames: int = 30,
         ``frames``), or None to skip measuring what ``flow_rows`` changes.
     progress
         Called with a line of text as each measurement ends.
+    timeout
+        Seconds each worker process may take.
+    tsp_variant
+        Optional ``tsp`` parameters: ``tsp`` with them is timed in the same loop as the
+        others (:func:`time_methods`), as the method ``tsp-variant`` (no memory run).
     """
     methods = list(methods)
     if "tsp" not in methods:
@@ -1322,11 +1361,13 @@ def run_bench(resolutions=RESOLUTIONS, sequences=SEQUENCES, n_frames: int = 30,
                 path = Path(tmp) / f"{s}_{wh[0]}.npy"
                 np.save(path, frames)
                 res = {m: MethodTime.from_dict(v) for m, v in _run_worker(
-                    {"kind": "time", "frames_file": str(path), "methods": methods},
-                    timeout).items()}
+                    {"kind": "time", "frames_file": str(path), "methods": methods,
+                     "tsp_variant": tsp_variant}, timeout).items()}
                 runs.append(Run(s, list(wh), wh[0] * wh[1], int(frames.shape[0]), res))
                 if progress:
-                    progress(f"{s} {_res(wh)}: tsp {res['tsp'].ms_median:.1f} ms/frame")
+                    progress(f"{s} {_res(wh)}: tsp {res['tsp'].ms_median:.1f} ms/frame"
+                             + (f", tsp-variant / tsp {res[VARIANT].cpu_over['tsp']:.3f} (CPU)"
+                                if VARIANT in res else ""))
                 np.save(path, frames[:3])
                 for m in (m for m in memory if m in methods):
                     n = None if m == "tsp" else max(1, int(res["tsp"].lights_median))
@@ -1349,7 +1390,8 @@ def run_bench(resolutions=RESOLUTIONS, sequences=SEQUENCES, n_frames: int = 30,
             progress("flow_rows change measured")
     return BenchResult(
         version=1, created=created, machine=host,
-        config=BenchConfig([list(r) for r in resolutions], list(sequences), n_frames, methods),
+        config=BenchConfig([list(r) for r in resolutions], list(sequences), n_frames, methods,
+                           tsp_variant),
         paper_table1=PAPER_TABLE1, runs=runs, memory=mem, render=render_result,
         flow_rows_change=flow, paper_ratios=paper_ratios(runs),
         method_ratios=method_ratios(runs), summary=summarize(runs, mem))
