@@ -295,8 +295,13 @@ class StrataParams:
         ``n_superpixels``), and 65 of the 108 targets are met: ``room``'s E(t) against one
         light per pixel +50 % (0.00408 -> 0.00610), ``hall`` 2 deg's +12 %, ``flame``'s E(t)
         lost at every turn, ``sunsky``'s RMSE against one light per pixel met at 2 of 3
-        turns (0.02958 -> 0.02143, best rival 0.02201). Cost (numpy): tsp's CPU per frame at
-        128x64 1.33x (``sunsky``) and 1.40x (``flame``).
+        turns (0.02958 -> 0.02143, best rival 0.02201). Cost, with ``k = 1.2`` (the cuts in
+        three numba kernels; ``python scripts/bench.py --resolutions 128x64,256x128,1024x512
+        --methods tsp,q2tree --memory none --no-render --flow-rows-change off --tsp-variant
+        spread_split=1.2``, Dec 24 16:48 UTC, ``flame``, ``room``, ``sunsky``): tsp's CPU per
+        frame 1.08-1.11x at 128x64, 1.10-1.11x at 256x128 and 1.03-1.05x at 1024x512, with
+        30-37 % more lights (the numpy cuts before them:
+        1.33x on ``sunsky`` and 1.40x on ``flame`` at 128x64).
     """
 
     a: float = 1.0
