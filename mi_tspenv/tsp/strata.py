@@ -95,7 +95,12 @@ class StrataParams:
     Attributes
     ----------
     a, b
-        Exponents of Eq. 1.
+        Exponents of Eq. 1 (the paper's, from Agarwal et al.'s visibility analysis). A larger
+        ``b`` weighs area more, but it does not cut the large uniform strata that hold
+        ``sunsky``'s RMSE (see ``spread_split``): the coherence study's ``sunsky-spheres``
+        over turns -1, 0, 1 (``--tsp-params b=0.4``, ``b=0.5``; Dec 24 16:51-17:01 UTC) gives
+        312.7 / 316.5 lights (306.8 at 0.25) and RMSE against one light per pixel 0.02895 /
+        0.02873 (0.02958), above the best rival's 0.02118 / 0.02101 at every turn.
     alpha
         Merge threshold factor of Eq. 3.
     beta
