@@ -212,7 +212,17 @@ class SuperpixelParams:
         two at the middle level (a light appeared in it); one that differs from its
         surroundings by more than half of it is never retired.
     flow_preset
-        OpenCV DIS preset: ``ultrafast``, ``fast`` or ``medium``.
+        OpenCV DIS preset: ``ultrafast``, ``fast`` or ``medium``. ``fast`` would meet issue
+        12's 128x64 cost target (tsp's CPU per frame 0.70-0.76 of ``medium``'s at 128x64,
+        ``python scripts/bench.py --resolutions 128x64 --methods tsp,q2tree --memory none
+        --no-render --flow-rows-change off --tsp-variant flow_preset=fast``), but over three
+        turns of the map on the coherence study's nine cases (``python
+        scripts/coherence_study.py --data ../shared/data --shift-columns=-1,0,1 --tsp-params
+        flow_preset=fast``, its tsp and baseline rows, Dec 24 17:38-17:58 UTC) it meets 148
+        of the 162 targets against ``medium``'s 156: E(t) against one light per pixel +40 % on
+        ``room`` (0.00408 -> 0.00572), +19 % on ``switch``, +13 % on ``sun``, +10 % on
+        ``sunsky`` (whose RMSE falls 30 %, met at 2 of 3 turns), within 4.2 % elsewhere. At the
+        map's own turn alone ``room`` was 3 % better: a single run is a lottery.
     flow_rows
         The flow's finest level has about this many rows at most (None: the preset's own at
         every resolution); see :func:`~mi_tspenv.tsp.flow.backward_flow`. 32 by default (was
