@@ -223,6 +223,9 @@ class SuperpixelParams:
         ``room`` (0.00408 -> 0.00572), +19 % on ``switch``, +13 % on ``sun``, +10 % on
         ``sunsky`` (whose RMSE falls 30 %, met at 2 of 3 turns), within 4.2 % elsewhere. At the
         map's own turn alone ``room`` was 3 % better: a single run is a lottery.
+        ``ultrafast`` (0.66-0.70 of ``medium``'s CPU per frame at 128x64) meets 137 of the 162
+        the same way (Dec 24 18:12-18:33 UTC): ``room``'s E(t) +110 % (0.00408 -> 0.00858),
+        ``sun``'s +51 %, ``museum`` 2 deg's RMSE +11 %.
     flow_rows
         The flow's finest level has about this many rows at most (None: the preset's own at
         every resolution); see :func:`~mi_tspenv.tsp.flow.backward_flow`. 32 by default (was
