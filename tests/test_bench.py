@@ -99,6 +99,7 @@ def test_tsp_variant_is_timed_beside_tsp_on_the_same_frames(tmp_path):
     assert variant["lights_median"] <= 8 < tsp["lights_median"]
     assert run["methods"]["q2tree"]["lights_median"] == tsp["lights_median"]
     assert bench.VARIANT not in res["method_ratios"][0]["tsp_over"]
+    assert set(tsp["over"]) == set(tsp["cpu_over"]) == {"q2tree"}  # baselines only
     text = bench.format_table(bench.BenchResult.from_dict(res))
     assert "tsp-variant (max_lights=8) against tsp" in text
 

@@ -130,8 +130,6 @@ def _shifts(text: str) -> tuple[int, ...]:
     return out
 
 
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point: exit status 0, or 2 with one line on stderr for bad input."""
     return run_main(PROG, main_impl, argv)

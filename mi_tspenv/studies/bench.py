@@ -499,7 +499,7 @@ def time_methods(frames: np.ndarray, methods: list[str],
         tsp.stages_ms, tsp.stages_first_ms = med, stages[0]
         tsp.over, tsp.cpu_over = {}, {}
         for m in online:
-            if m == "tsp":
+            if m in ("tsp", VARIANT):  # the variant's own over["tsp"] says it, below
                 continue
             for ratios, times in ((tsp.over, wall), (tsp.cpu_over, cpu)):
                 ratios[m] = _median_ratio(times["tsp"][rest], times[m][rest])
@@ -1182,7 +1182,7 @@ def format_table(result: BenchResult) -> str:
         for r in same:
             t = r.methods["tsp"]
             items = ", ".join(f"{m} {v:.2f} [{t.cpu_over[m]:.2f}]"
-                              for m, v in t.over.items() if v is not None and m != VARIANT)
+                              for m, v in t.over.items() if v is not None)
             lines.append(f"  {r.sequence:6s} {_res(r.resolution):>9s}: {items}; first frame "
                          f"{t.ms_first / t.ms_median:.1f}x a steady one")
     if result.config.tsp_variant is not None:
