@@ -241,6 +241,18 @@ def test_turntable_degrees_make_the_turntable_cases(tmp_path):
     assert cases[0].params["source"] == str(tmp_path / "hall.hdr")
 
 
+def test_default_cases_hold_every_scene_of_the_full_study(tmp_path):
+    """Issue 10's targets are on every scene of the study: each (sequence, scene) pair of the
+    full study is a case, named ``<sequence>-<scene>``, before the stress sequences."""
+    from mi_tspenv.studies.experiment import FULL
+
+    cases = cs.default_cases(tmp_path)  # no maps there: no turntables
+    assert [(c.spec, c.scene) for c in cases[:-2]] == list(FULL.combos)
+    assert [c.name for c in cases] == [
+        "flame-grace_flame", "flame-spheres", "room-reading_room", "room-spheres",
+        "sunsky-spheres", "sunsky-reading_room", "sun-spheres", "switch-spheres"]
+
+
 def test_shifted_cases_turn_every_frame_about_the_vertical_axis():
     """A shifted case rolls each frame along the longitude (a turn of the environment: a
     whole turn gives the frames back), and is named after its case and shift."""

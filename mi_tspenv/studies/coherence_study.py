@@ -1,8 +1,8 @@
 """The coherence study (issue 10, part 3): does ``tsp`` flicker least, on a fair comparison?
 
-For every case (a sequence on a scene: the study's three sequences on their scenes, the real
-maps of ``../shared/data`` turning 0.5 and 2 degrees a frame when present, and the stress
-sequences ``sun`` and ``switch``) it
+For every case (a sequence on a scene: every scene of the full study, its three sequences on
+two scenes each, the real maps of ``../shared/data`` turning 0.5 and 2 degrees a frame when
+present, and the stress sequences ``sun`` and ``switch``) it
 
 1. samples the frames with ``tsp`` (its own count ``N_t``), with the paper's variant
    (``tsp-paper``, :func:`paper_params`), with the ``tsp`` variants of :data:`TSP_VARIANTS`
@@ -157,12 +157,15 @@ TURNTABLE_DEGREES = (0.5, 2.0)
 
 def default_cases(data: Path = DATA,
                   degrees: Sequence[float] = TURNTABLE_DEGREES) -> tuple[Case, ...]:
-    """The cases of the issue; the turntables only where ``data`` holds the maps, one case
-    ``<map>-<d>deg`` for each of ``degrees`` (other speeds: settings the issue's cases did not
-    choose anything on)."""
-    cases = [Case("flame-grace_flame", "flame", "grace_flame.xml"),
-             Case("room-reading_room", "room", "reading_room.xml"),
-             Case("sunsky-spheres", "sunsky", "spheres.xml")]
+    """The cases of the issue: every scene of the full study
+    (:data:`~mi_tspenv.studies.experiment.FULL`'s ``combos``, ``<sequence>-<scene>``), the
+    turntables only where ``data`` holds the maps, one case ``<map>-<d>deg`` for each of
+    ``degrees`` (other speeds: settings the issue's cases did not choose anything on), and the
+    stress sequences ``sun`` and ``switch``. Until Dec 24 the study's scenes were one per
+    sequence (``flame-grace_flame``, ``room-reading_room``, ``sunsky-spheres``)."""
+    from .experiment import FULL
+
+    cases = [Case(f"{seq}-{Path(scene).stem}", seq, scene) for seq, scene in FULL.combos]
     for name in ("museum.exr", "hall.hdr"):
         if (data / name).is_file():
             for deg in degrees:
