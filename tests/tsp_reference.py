@@ -14,10 +14,15 @@ message)::
 
 Without ``--write`` it prints the frames whose digests differ from the stored ones.
 
-The bits depend on the machine as well as on the code: numpy computes ``log1p`` and ``power``
-with SIMD routines chosen by the CPU's features (AVX-512 here), which differ from the scalar
-ones in the last bit. The file records the numpy version and CPU features it was made with
-(``_machine``); on another machine the equivalence test is skipped, not failed.
+The bits depend on the machine as well as on the code: numpy computes ``log1p``, ``power`` and
+the trigonometry of the light directions with SIMD routines chosen by the CPU's features, which
+differ from one another in the last bit. So the file holds one set of digests per machine (the
+numpy version and CPU features, :func:`machine_key`), and the test checks the set of the
+machine it runs on; on a machine with none it is skipped, not failed. ``--write`` replaces
+every set by this machine's (a change of results makes the others stale); ``--add-machine``
+adds this machine's set to the others, and only when its frames equal those of a stored set
+in everything but the floats of the lights (:data:`ROUNDED`): the same code's results, up to
+the machine's rounding.
 """
 
 from __future__ import annotations
@@ -33,6 +38,9 @@ import numpy as np
 import mi_tspenv
 
 DIGESTS = Path(__file__).resolve().parent / "data" / "tsp_digests.json"
+#: The digests a machine's SIMD rounding may change: the floats of the lights. Everything else
+#: (superpixels, strata, ids, counts) is integers, the same on every machine.
+ROUNDED = ("directions", "power", "solid_angle")
 
 #: name -> (spec, (W, H), frames, tsp parameters): the fixed sequences. ``flame_512`` keeps
 #: the flow at full detail (``flow_rows=None``, the only setting before it existed), so its
@@ -123,32 +131,84 @@ def digests(names=None) -> dict[str, list[dict]]:
     return out
 
 
+def stored_sets() -> list[dict]:
+    """The stored digest sets, each ``{"machine": machine_key(), "cases": {name: frames}}``."""
+    if not DIGESTS.is_file():
+        return []
+    return json.loads(DIGESTS.read_text())["machines"]
+
+
+def stored_for(machine: dict) -> dict[str, list[dict]] | None:
+    """The stored digests of ``machine`` (None: none stored)."""
+    for entry in stored_sets():
+        if entry["machine"] == machine:
+            return entry["cases"]
+    return None
+
+
+def differences(cur: dict[str, list[dict]], ref: dict[str, list[dict]],
+                ignore: tuple[str, ...] = ()) -> list[str]:
+    """One line for each frame of ``cur`` whose digests (but ``ignore``) differ from ``ref``'s,
+    and for each sequence ``ref`` lacks or holds another number of frames of."""
+    bad = []
+    for name, frames in cur.items():
+        if name not in ref or len(ref[name]) != len(frames):
+            bad.append(f"{name}: no stored digests of its {len(frames)} frames")
+            continue
+        for t, (a, b) in enumerate(zip(frames, ref[name], strict=True)):
+            diff = sorted(k for k in a if k not in ignore and a[k] != b.get(k))
+            if diff:
+                bad.append(f"{name} frame {t}: {', '.join(diff)}")
+    return bad
+
+
+def _store(sets: list[dict]) -> None:
+    """Write the digest sets, through a temporary file (never half-written)."""
+    DIGESTS.parent.mkdir(parents=True, exist_ok=True)
+    tmp = DIGESTS.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps({"machines": sets}, indent=1) + "\n")
+    tmp.replace(DIGESTS)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--write", action="store_true", help="store the digests of the current code")
+    mode = ap.add_mutually_exclusive_group()
+    mode.add_argument("--write", action="store_true",
+                      help="store this machine's digests of the current code, dropping the others")
+    mode.add_argument("--add-machine", action="store_true",
+                      help="add this machine's digests to the others (its results must equal "
+                           "a stored set's but for the lights' floats)")
     args = ap.parse_args(argv)
+    machine = machine_key()
     cur = digests()
+    sets = stored_sets()
     if args.write:
-        DIGESTS.parent.mkdir(parents=True, exist_ok=True)
-        DIGESTS.write_text(json.dumps({"_machine": machine_key(), **cur}, indent=1)
-                           + "\n")
+        _store([{"machine": machine, "cases": cur}])
         print(f"wrote {DIGESTS}")
         return 0
-    ref = json.loads(DIGESTS.read_text())
-    if ref.get("_machine") != machine_key():
-        print(f"note: digests made on another machine ({ref.get('_machine')})")
-    bad = 0
-    for name, frames in cur.items():
-        if name not in ref:
-            bad += 1
-            print(f"{name}: no stored digests")
-            continue
-        for t, (a, b) in enumerate(zip(frames, ref.get(name, []), strict=False)):
-            diff = sorted(k for k in a if a[k] != b.get(k))
-            if diff:
-                bad += 1
-                print(f"{name} frame {t}: {', '.join(diff)}")
-    print("identical" if not bad else f"{bad} frame(s) differ")
+    if args.add_machine:
+        others = [e for e in sets if e["machine"] != machine]
+        if not others:
+            print("no other machine's digests to check against: use --write")
+            return 1
+        if not any(not differences(cur, e["cases"], ROUNDED) for e in others):
+            print("refused: this machine's results differ from every stored set beyond "
+                  f"the lights' floats ({', '.join(ROUNDED)})")
+            for line in differences(cur, others[0]["cases"], ROUNDED):
+                print(line)
+            return 1
+        _store([*others, {"machine": machine, "cases": cur}])
+        print(f"added this machine's digests to {DIGESTS} ({len(others) + 1} machines)")
+        return 0
+    ref = stored_for(machine)
+    if ref is None:
+        print(f"note: no digests of this machine ({machine}); comparing with another's, "
+              "whose lights' floats may differ in the last bit")
+        ref = sets[0]["cases"]
+    bad = differences(cur, ref)
+    for line in bad:
+        print(line)
+    print("identical" if not bad else f"{len(bad)} frame(s) differ")
     return 1 if bad else 0
 
 
