@@ -277,6 +277,52 @@ def test_shifted_cases_turn_every_frame_about_the_vertical_axis():
         "- Shifts (`--shift-columns=-1,0,1`)")
 
 
+def test_lattice_cases_give_tsp_another_seed_lattice_and_keep_the_case_they_draw():
+    """A lattice draw is its case with tsp's n_superpixels set; shifting it keeps the case it
+    is a draw of as its base, so the table over the draws groups every pair."""
+    case = cs.Case("room-reading_room", "room", "reading_room.xml")
+    assert cs.lattice_cases([case]) == (case,)
+    a, b = cs.lattice_cases([case], (290, 310))
+    assert (a.name, b.name) == ("room-reading_room-n290", "room-reading_room-n310")
+    assert (a.tsp_params, b.tsp_params) == ({"n_superpixels": 290}, {"n_superpixels": 310})
+    assert a.base == b.base == "room-reading_room" and case.tsp_params == {}
+    drawn = cs.shifted_cases([a, b], (0, 1))
+    assert [c.name for c in drawn] == ["room-reading_room-n290", "room-reading_room-n290-shift+1",
+                                       "room-reading_room-n310", "room-reading_room-n310-shift+1"]
+    assert {c.base for c in drawn} == {"room-reading_room"}
+    assert drawn[1].tsp_params == {"n_superpixels": 290} and drawn[1].shift == 1
+    lines = cs._shift_line([{"shift": 0, "tsp_params": {"n_superpixels": k}} for k in (310, 290)])
+    assert lines == ["- Lattices (`--lattices 290,310`): the case `<case>-n<k>` is `<case>` with "
+                     "tsp's `n_superpixels` at k (its seed lattice), the baselines at its counts."]
+
+
+@pytest.mark.parametrize("bad", ["0,30", "30,30", "thirty"])
+def test_lattices_must_be_distinct_positive_counts(bad, capsys):
+    assert main(["--lattices", bad, "--cases", "flame-grace_flame", "--quiet"]) == 2
+    assert "--lattices:" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_study_over_lattices_runs_tsp_at_each_count_and_tables_over_them(tmp_path, jit):
+    out = tmp_path / "res"
+    assert main(["--frames", "2", "--env-res", "32x16", "--res", "8x8", "--ref-spp", "4",
+                 "--cases", "flame-grace_flame", "--data", str(tmp_path), "--out", str(out),
+                 "--lattices", "20,40", "--quiet"]) == 0
+    summary = json.loads((out / "coherence.json").read_text())
+    assert {r["case"] for r in summary["rows"]} == {"flame-grace_flame-n20",
+                                                    "flame-grace_flame-n40"}
+    n = {c["name"]: c["tsp_params"]["n_superpixels"] for c in summary["config"]["cases"]}
+    assert n == {"flame-grace_flame-n20": 20, "flame-grace_flame-n40": 40}
+    # tsp ran on each lattice: the two draws are other strata (9.5 and 8 lights a frame; the
+    # merge-and-split, not the superpixel count, sets the count on flame)
+    lights = {r["case"]: r["lights"] for r in summary["rows"]
+              if r["run"] == "tsp" and r["reference"] == "pixels"}
+    assert lights["flame-grace_flame-n20"] != lights["flame-grace_flame-n40"]
+    over = summary["over_shifts"]
+    assert {r["case"] for r in over} == {"flame-grace_flame"} and {r["shifts"] for r in over} == {2}
+    assert "- Lattices (`--lattices 20,40`)" in (out / "COHERENCE.md").read_text()
+
+
 def test_over_shifts_counts_each_targets_verdicts_over_its_shifts():
     """The table over the shifts: a case's verdicts at each shift counted, tsp's and the best
     rival's values averaged; nothing when no case is shifted."""

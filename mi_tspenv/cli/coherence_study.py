@@ -46,6 +46,7 @@ def main_impl(argv: list[str]) -> int:
         TURNTABLE_DEGREES,
         CoherenceConfig,
         default_cases,
+        lattice_cases,
         shifted_cases,
         study,
         write,
@@ -83,6 +84,11 @@ def main_impl(argv: list[str]) -> int:
                    "vertical axis), to tell a change of a method from where single lights "
                    "happen to land; a table over the shifts is added (a list starting with a minus "
                    "needs the = form: --shift-columns=-1,0,1)")
+    p.add_argument("--lattices",
+                   help="comma-separated distinct superpixel counts: each case once with tsp's "
+                   "n_superpixels at each (its seed lattice, a lottery of its own), the "
+                   "baselines at its counts; with --shift-columns, every pair; the table over "
+                   "the shifts covers these draws too")
     p.add_argument("--out", default="results", help="output folder (default results)")
     args = p.parse_args(argv)
     n = positive_int(args.frames, "--frames")
@@ -94,7 +100,8 @@ def main_impl(argv: list[str]) -> int:
     if args.cases:
         names = name_list(args.cases, sorted(c.name for c in cases), "--cases")
         cases = tuple(c for c in cases if c.name in names)
-    cases = shifted_cases(cases, _shifts(args.shift_columns))
+    cases = shifted_cases(lattice_cases(cases, _lattices(args.lattices)),
+                          _shifts(args.shift_columns))
     cfg = CoherenceConfig(cases=cases, n_frames=n, film=parse_wxh(args.res, "--res"),
                           env_res=env_res, ref_spp=positive_int(args.ref_spp, "--ref-spp"),
                           sts_variants=dict(STS_SWEEP if args.sts_sweep else STS_BEFORE),
@@ -116,6 +123,19 @@ def _degrees(text: str) -> tuple[float, ...]:
         raise UsageError(f"--turntable-degrees: not numbers: {text!r}") from None
     if not all(0 < d < float("inf") for d in out) or len(set(out)) < len(out):
         raise UsageError(f"--turntable-degrees: positive, distinct numbers, got {text!r}")
+    return out
+
+
+def _lattices(text: str | None) -> tuple[int, ...]:
+    """``--lattices``: distinct positive integers (none: the study's own count)."""
+    if text is None:
+        return ()
+    try:
+        out = tuple(int(t) for t in text.split(","))
+    except ValueError:
+        raise UsageError(f"--lattices: integers, got {text!r}") from None
+    if not all(k >= 1 for k in out) or len(set(out)) < len(out):
+        raise UsageError(f"--lattices: distinct positive integers, got {text!r}")
     return out
 
 

@@ -140,7 +140,11 @@ class Case:
         (``numpy.roll`` along the longitude: the environment turned ``360 * shift / W``
         degrees about the vertical axis; :func:`shifted_cases`). 0: the frames as loaded.
     base
-        The name of the case at shift 0 (empty: ``name``).
+        The name of the case it is a draw of, at shift 0 and with the study's ``tsp`` (empty:
+        ``name``).
+    tsp_params
+        ``tsp`` parameters of this case alone, over the study's ``tsp_params``
+        (:func:`lattice_cases`: another superpixel count).
     """
 
     name: str
@@ -149,6 +153,7 @@ class Case:
     params: dict = field(default_factory=dict)
     shift: int = 0
     base: str = ""
+    tsp_params: dict = field(default_factory=dict)
 
 
 #: Degrees a frame of the ``museum`` and ``hall`` turntables of the issue's cases.
@@ -186,8 +191,28 @@ def shifted_cases(cases: Sequence[Case], shifts: Sequence[int] = (0,)) -> tuple[
     few shifts (its "Over the shifts" table) tells a change of a method from that lottery.
     """
     return tuple(replace(c, name=c.name if d == 0 else f"{c.name}-shift{d:+d}", shift=d,
-                         base=c.name)
+                         base=c.base or c.name)
                  for c in cases for d in shifts)
+
+
+def lattice_cases(cases: Sequence[Case], sizes: Sequence[int] = ()) -> tuple[Case, ...]:
+    """Each case with ``tsp``'s ``n_superpixels`` at each of ``sizes``, named ``<case>-n<k>``
+    (none: the cases as they are).
+
+    The superpixels are seeded on a Fibonacci lattice of ``n_superpixels`` points, and which
+    lattice a case gets is a lottery of its own: where the lattice's cells fall against a
+    scene's sharp transport (a floor's edge seen in a glossy sphere, a lamp's highlight) moves
+    ``tsp``'s RMSE and E(t) by tens of percent from one count to the next (on ``room`` at
+    290-310 superpixels, and on ``sunsky-spheres``, whose RMSE the default's 300 puts at its
+    worst). Over a few counts, as over a few turns (:func:`shifted_cases`), the study's table
+    over the draws tells a method's verdict from the lattice it drew. The baselines follow each
+    draw's ``tsp`` counts, as always.
+    """
+    if not sizes:
+        return tuple(cases)
+    return tuple(replace(c, name=f"{c.name}-n{k}", base=c.base or c.name,
+                         tsp_params={**c.tsp_params, "n_superpixels": int(k)})
+                 for c in cases for k in sizes)
 
 
 @dataclass
@@ -635,28 +660,37 @@ def _tsp_line(params: dict | None) -> str:
 
 
 def _shift_line(cases: Sequence[dict]) -> list[str]:
-    """The set-up line of a study with shifted cases (none without)."""
+    """The set-up lines of a study with shifted cases or other lattices (none without)."""
+    lines = []
     shifts = sorted({c.get("shift", 0) for c in cases})
-    if shifts in ([], [0]):
-        return []
-    return ["- Shifts (`--shift-columns=" + ",".join(str(d) for d in shifts) + "`): the case "
-            "`<case>-shift+d` is `<case>` with every frame rolled by d columns (the environment "
-            "turned about the vertical axis) before any method or reference saw it."]
+    if shifts not in ([], [0]):
+        lines.append("- Shifts (`--shift-columns=" + ",".join(str(d) for d in shifts) + "`): "
+                     "the case `<case>-shift+d` is `<case>` with every frame rolled by d "
+                     "columns (the environment turned about the vertical axis) before any "
+                     "method or reference saw it.")
+    sizes = sorted({c["tsp_params"]["n_superpixels"] for c in cases
+                    if "n_superpixels" in c.get("tsp_params", {})})
+    if sizes:
+        lines.append("- Lattices (`--lattices " + ",".join(str(k) for k in sizes) + "`): the "
+                     "case `<case>-n<k>` is `<case>` with tsp's `n_superpixels` at k (its seed "
+                     "lattice), the baselines at its counts.")
+    return lines
 
 
 def over_shifts(targets: Sequence[dict], cases: Sequence[dict]) -> list[dict]:
-    """The targets of each case, reference and metric over its shifts.
+    """The targets of each case, reference and metric over its draws: its shifts
+    (:func:`shifted_cases`) and lattices (:func:`lattice_cases`).
 
     Returns
     -------
     list of dict
         ``{"case", "reference", "metric", "shifts", "met", "tsp", "rival_value"}``: ``case`` the
-        name at shift 0, ``shifts`` how many shifts have a verdict, ``met`` at how many it was
-        met, ``tsp`` and ``rival_value`` the means over those shifts of tsp's value and of the
-        best rival's (whichever it was at each shift). Empty when no case is shifted.
+        name of the case drawn, ``shifts`` how many of its draws have a verdict, ``met`` at how
+        many it was met, ``tsp`` and ``rival_value`` the means over those draws of tsp's value
+        and of the best rival's (whichever it was at each). Empty when no case is a draw.
     """
     base = {c["name"]: c.get("base") or c["name"] for c in cases}
-    if all(c.get("shift", 0) == 0 for c in cases):
+    if all(b == name for name, b in base.items()):
         return []
     groups: dict[tuple, list[dict]] = {}
     for t in targets:
@@ -683,8 +717,9 @@ def shifts_table(rows: Sequence[dict]) -> list[str]:
         return f"{_f(r['tsp'])} / {_f(r['rival_value'])}: met at {r['met']} of {r['shifts']}"
 
     return ["## Over the shifts", "",
-            "Means over a case's shifts of tsp's value and of the best rival's at each shift, "
-            "and at how many shifts the target was met.", "",
+            "Means over a case's draws (its shifts and, with `--lattices`, tsp's superpixel "
+            "counts) of tsp's value and of the best rival's at each draw, and at how many "
+            "draws the target was met.", "",
             "| case | reference | E(t): tsp / best | E(t) / mean: tsp / best | RMSE: tsp / best |",
             "|---|---|---|---|---|",
             *(f"| {c} | {ref} | " + " | ".join(cell(by.get((c, ref, m)))
@@ -830,7 +865,7 @@ def study(cfg: CoherenceConfig, log: Callable[[str], None] = _log,
         t0 = time.perf_counter()
         frames = load_case_frames(case, cfg.n_frames, cfg.env_res)
         runs = sample_case(frames, cfg.baselines, cfg.paper, cfg.sts_variants,
-                           cfg.tsp_variants, cfg.tsp_params)
+                           cfg.tsp_variants, {**cfg.tsp_params, **case.tsp_params})
         log(f"{case.name}: sampled {len(runs)} runs ({time.perf_counter() - t0:.1f} s)")
         images, refs = render_case(case, frames, runs, cfg, log)
         r, fr = case_rows(case, runs, images, refs, frames[0].shape[0] * frames[0].shape[1])
