@@ -16,7 +16,7 @@ from mi_tspenv.sphere import (
 )
 from mi_tspenv.tsp.flow import backward_flow, log_level, warp_labels
 from mi_tspenv.tsp.strata import StrataParams, _Regions, merge_phase
-from mi_tspenv.tsp.superpixels import TemporalSuperpixels
+from mi_tspenv.tsp.superpixels import SuperpixelParams, TemporalSuperpixels
 
 H = 64  # 128 x 64 frames keep the suite fast
 
@@ -640,3 +640,52 @@ def test_spread_split_gives_a_stratum_cut_again_the_same_half_id():
     _, ids3 = cut_spread(lum, sa, res.labels, res.lights.ids, 1.2, half_ids,
                          lambda: next(counter))
     assert not np.isin(ids3[len(res.lights):], ids1).any()
+
+
+def test_horizon_warp_maps_the_sphere_onto_itself():
+    from mi_tspenv.tsp.superpixels import horizon_geometry, horizon_warp_y
+
+    y = np.linspace(-1.0, 1.0, 101)
+    g = horizon_warp_y(y, 2.0, 10.0)
+    assert abs(g[0] + 1.0) < 1e-12 and abs(g[-1] - 1.0) < 1e-12
+    assert np.all(np.diff(g) > 0)
+    np.testing.assert_allclose(g, -horizon_warp_y(-y, 2.0, 10.0), atol=1e-9)  # symmetric
+    np.testing.assert_allclose(horizon_warp_y(y, 1.0, 10.0), y, atol=1e-12)
+    x, sa = horizon_geometry(H, 2.0, 10.0)
+    assert abs(sa.sum() - 4.0 * np.pi) < 1e-9
+    np.testing.assert_allclose(np.linalg.norm(x, axis=1), 1.0, atol=1e-12)
+    ratio = sa.reshape(H, 2 * H)[:, 0] / pixel_solid_angles(H)[:, 0]
+    # twice the density per steradian at the horizon as at the poles
+    assert abs(ratio[H // 2] / ratio[0] - 2.0) < 0.05
+    with pytest.raises(ValueError, match="horizon_density"):
+        mi_tspenv.OnlineSampler("tsp", horizon_density=0.0)
+    with pytest.raises(ValueError, match="horizon_band"):
+        mi_tspenv.OnlineSampler("tsp", horizon_band=-1.0)
+
+
+def test_horizon_density_lays_smaller_superpixels_along_the_horizon():
+    # a uniform frame: off, the superpixels are of about equal solid angle everywhere; with
+    # horizon_density 2 those next to the horizon are about half the size of those far from it,
+    # the count is the same, and the lights still hold the frame's power
+    frame = np.ones((H, 2 * H, 3), np.float32)
+    sa = pixel_solid_angles(H).ravel()
+    rows = np.repeat(np.arange(H), 2 * H)
+
+    def sizes(**params):
+        sp = TemporalSuperpixels(SuperpixelParams(**params)).step(frame)
+        lab = sp.labels.ravel()
+        k = lab.max() + 1
+        area = np.bincount(lab, sa, k)
+        el = 90.0 - 180.0 * (np.bincount(lab, sa * (rows + 0.5), k) / area) / H
+        near = np.abs(el) < 6.0
+        far = np.abs(el) > 40.0
+        return k, area[near].mean() / area[far].mean()
+
+    k_off, r_off = sizes()
+    k_on, r_on = sizes(horizon_density=2.0)
+    assert 0.8 < r_off < 1.25
+    assert r_on < 0.7
+    assert abs(k_on - k_off) <= 0.05 * k_off
+    res = mi_tspenv.OnlineSampler("tsp", horizon_density=2.0).step(frame)
+    total = frame_power(frame)
+    assert np.all(np.abs(res.lights.total_power() - total) <= 1e-4 * total)

@@ -286,6 +286,33 @@ class SuperpixelParams:
         mismatched pixels): light switched on or off brightens or darkens a region, where
         content the flow lost (a sudden turn) leaves mismatches of both signs (measured:
         ``switch`` 1.00 at 64x32 .. 256x128, ``pan_fast``'s jump 0.62-0.88).
+    horizon_density
+        Off by default (None). ``c > 0``: the superpixels are laid out -- seeded, refined, born
+        and retired -- on a sphere whose up coordinate is warped (:func:`horizon_warp_y`,
+        :func:`horizon_geometry`) so that there are ``1 + (c - 1) exp(-el^2 / (2 band^2))``
+        times as many per steradian at elevation ``el`` (normalised: the count stays
+        ``n_superpixels``), ``c`` times more at the horizon than far from it; the strata and the
+        lights use the true solid angles. Where a stratum's one light stands for an area whose
+        light the scene sees unevenly -- a visibility edge, a glossy lobe that magnifies part of
+        it -- its error grows with its power; in scenes on a floor those edges sit near the
+        horizon, and the baselines' equal-area octahedral leaves are about 40 % smaller there
+        than elsewhere (q2-tree and STS on ``sunsky``: 25 msr next to the horizon, 45-48 below,
+        where tsp's equal-area superpixels are 42 msr everywhere). On the coherence study's
+        ``sunsky-spheres`` one tsp stratum held 69-81 % of tsp's squared error against one
+        light per pixel (shifts 0, -1, +1): a uniform ground superpixel of 20-22 pixels just
+        below the horizon over the point where the plastic sphere shows the floor's edge (the
+        transport's roughness peaks there), fixed in map pixels, so no column shift moves it:
+        whether tsp wins is a lottery of its seed lattice (over ``n_superpixels`` 270..330 in
+        steps of 5 and turns -1, 0, 1, tsp's RMSE over the best of STS and q2-tree at its
+        counts: mean 0.957, worst 1.574, below at 28 of 39; 300 is the worst lattice, 1.39).
+        With ``c = 1.7`` (band 10 degrees): mean 0.846, worst 1.194, below at 32 of 39, E(t)
+        over theirs 0.542 -> 0.488; ``1.5`` with band 15: 0.857, worst 1.141, 34 of 39; ``2``
+        with band 8: 0.876 (fewer lights: 287 against 306); ``2.5`` with band 8: 0.978 (274
+        lights). Warping only the seeds does little (``1.7``: 0.926): on a uniform area the
+        refinement relaxes them back to equal solid angles.
+    horizon_band
+        With ``horizon_density``: the width (standard deviation, degrees of elevation) of the
+        band about the horizon where the superpixels are denser; 10 by default.
     """
 
     n_superpixels: int = 300
@@ -313,6 +340,8 @@ class SuperpixelParams:
     reseed_sign: float = 0.95
     flow_gate: float | None = 0.5
     flow_gate_min: float = 1.0
+    horizon_density: float | None = None
+    horizon_band: float = 10.0
 
     def __post_init__(self) -> None:
         if int(self.n_superpixels) < 1:
@@ -344,6 +373,11 @@ class SuperpixelParams:
             raise ValueError(f"flow_rows: must be >= 1 or None, got {self.flow_rows}")
         if not 0 <= self.death_fraction < 1 < self.birth_fraction:
             raise ValueError("death_fraction and birth_fraction: need 0 <= death < 1 < birth")
+        if self.horizon_density is not None and not self.horizon_density > 0:
+            raise ValueError("horizon_density: must be > 0 or None, got "
+                             f"{self.horizon_density}")
+        if not self.horizon_band > 0:
+            raise ValueError(f"horizon_band: must be > 0, got {self.horizon_band}")
 
 
 @dataclass
@@ -381,6 +415,43 @@ def fibonacci_directions(n: int) -> np.ndarray:
     r = np.sqrt(np.maximum(0.0, 1.0 - y * y))
     phi = np.pi * (3.0 - np.sqrt(5.0)) * i
     return np.stack([r * np.sin(phi), y, -r * np.cos(phi)], axis=1)
+
+
+def horizon_warp_y(y: np.ndarray, density: float, band: float) -> np.ndarray:
+    """The up coordinate ``y`` (``cos`` of the polar angle, +y up) of the sphere that
+    ``SuperpixelParams.horizon_density`` lays the superpixels out on: ``G(y) = 2 F(y) - 1``,
+    ``F`` the cumulative of the density ``1 + (density - 1) exp(-el^2 / (2 band^2))`` over
+    ``y`` in ``[-1, 1]`` (``el = asin(y)``, the elevation in degrees, ``band`` in degrees),
+    normalised. An equal-area layout in ``G(y)`` (and the longitude) is one of ``density``
+    times more superpixels per steradian at the horizon than far from it."""
+    g = np.linspace(-1.0, 1.0, 20001)
+    el = np.degrees(np.arcsin(g))
+    rho = 1.0 + (float(density) - 1.0) * np.exp(-0.5 * (el / float(band)) ** 2)
+    cdf = np.concatenate([[0.0], np.cumsum(0.5 * (rho[1:] + rho[:-1]) * np.diff(g))])
+    return np.interp(np.asarray(y, dtype=np.float64), g, 2.0 * cdf / cdf[-1] - 1.0)
+
+
+@cache
+def horizon_geometry(height: int, density: float, band: float) -> tuple[np.ndarray, np.ndarray]:
+    """The pixel directions ``(H * 2H, 3)`` and solid angles ``(H * 2H,)`` of an ``H``-row map
+    on the sphere of :func:`horizon_warp_y` (the longitude kept, ``y`` warped; each row's
+    solid angle that of its band between its warped edges, so they sum to ``4 pi``), read-only:
+    what the superpixels' seeding, refinement, births and deaths measure with under
+    ``SuperpixelParams.horizon_density``."""
+    d = pixel_directions(height).reshape(-1, 3)
+    y = d[:, 1]
+    y2 = horizon_warp_y(y, density, band)
+    r = np.sqrt(np.maximum(0.0, 1.0 - y * y))
+    r2 = np.sqrt(np.maximum(0.0, 1.0 - y2 * y2))
+    scale = np.divide(r2, r, out=np.zeros_like(r), where=r > 0)
+    x = np.stack([d[:, 0] * scale, y2, d[:, 2] * scale], axis=1)
+    edges = np.cos(np.pi * np.arange(height + 1) / height)
+    w_edges = horizon_warp_y(edges, density, band)
+    row_sa = (w_edges[:-1] - w_edges[1:]) * (np.pi / height)
+    sa = np.repeat(row_sa, 2 * height)
+    x.setflags(write=False)
+    sa.setflags(write=False)
+    return x, sa
 
 
 def _mean(values: np.ndarray) -> np.floating:
@@ -588,6 +659,14 @@ class TemporalSuperpixels:
         j, hit = find_sorted(self._q_ids, pid)
         return float(self._q_mean[j]) if hit else None
 
+    def _geometry(self, height: int) -> tuple[np.ndarray, np.ndarray]:
+        """The pixel directions and solid angles the layout is measured with: the map's own,
+        or with ``horizon_density`` those of :func:`horizon_geometry`."""
+        p = self.params
+        if p.horizon_density is None:
+            return pixel_directions(height).reshape(-1, 3), flat_solid_angles(height)
+        return horizon_geometry(height, float(p.horizon_density), float(p.horizon_band))
+
     def _target_sa(self) -> float:
         # K is at most the pixel count (a tiny frame: one pixel per superpixel)
         return 4.0 * np.pi / getattr(self, "_k_eff", self.params.n_superpixels)
@@ -597,7 +676,7 @@ class TemporalSuperpixels:
 
         k = min(int(self.params.n_superpixels), 2 * height * height)
         centres = fibonacci_directions(k)
-        _, nearest = cKDTree(centres).query(pixel_directions(height).reshape(-1, 3))
+        _, nearest = cKDTree(centres).query(self._geometry(height)[0])
         ids = self._next_id + nearest.astype(np.int64)
         self._next_id += k
         return ids
@@ -651,8 +730,7 @@ class TemporalSuperpixels:
         from scipy.spatial import cKDTree
 
         k = min(int(self.params.n_superpixels), 2 * height * height)
-        _, nearest = cKDTree(fibonacci_directions(k)).query(
-            pixel_directions(height).reshape(-1, 3)[pix])
+        _, nearest = cKDTree(fibonacci_directions(k)).query(self._geometry(height)[0][pix])
         out = ids_map.copy()
         out[pix] = self._next_id + nearest.astype(np.int64)
         self._next_id += k
@@ -689,8 +767,8 @@ class TemporalSuperpixels:
         inv_m2 = 1.0 / self.params.compactness**2
         if weights is not None:
             contrast, inv_m2 = contrast / inv_m2, weights
-        refine(lab, feats, pixel_directions(height).reshape(-1, 3),
-               flat_solid_angles(height), height, int(n_iter),
+        x, sa = self._geometry(height)
+        refine(lab, feats, x, sa, height, int(n_iter),
                float(hysteresis), inv_m2,
                1.0 / self._target_sa(), contrast, float(self.params.hysteresis))
 
@@ -708,7 +786,11 @@ class TemporalSuperpixels:
         pixels_of = kernels.pixels_of
         region_sums = kernels.region_sums
 
-        wq_sum, sa, _ = region_sums(lab, wq, flat_solid_angles(height), ids.size)
+        sa_pix = flat_solid_angles(height)
+        if self.params.horizon_density is not None:  # sizes on the layout's sphere
+            sa_pix = self._geometry(height)[1]
+            wq = sa_pix * q
+        wq_sum, sa, _ = region_sums(lab, wq, sa_pix, ids.size)
         small = (sa < self.params.death_fraction * self._target_sa()).nonzero()[0]
         if small.size == 0 or small.size == ids.size:
             return lab, ids, 0, None
@@ -735,13 +817,13 @@ class TemporalSuperpixels:
         sums_min_max = kernels.sums_min_max
 
         k = ids.size
-        sa, q_min, q_max = sums_min_max(lab, flat_solid_angles(height), q, k)
+        sa, q_min, q_max = sums_min_max(lab, self._geometry(height)[1], q, k)
         big = sa > self.params.birth_fraction * self._target_sa()
         mixed = (q_max - q_min) > self.params.birth_contrast
         todo = (big | mixed).nonzero()[0]
         if todo.size == 0:
             return lab, ids, 0
-        x = pixel_directions(height).reshape(-1, 3)
+        x = self._geometry(height)[0]
         is_todo = np.zeros(k, dtype=bool)
         is_todo[todo] = True
         cut = pixels_of(lab, is_todo)  # the pixels of the superpixels to cut, in order
