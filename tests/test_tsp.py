@@ -661,6 +661,14 @@ def test_horizon_warp_maps_the_sphere_onto_itself():
         mi_tspenv.OnlineSampler("tsp", horizon_density=0.0)
     with pytest.raises(ValueError, match="horizon_band"):
         mi_tspenv.OnlineSampler("tsp", horizon_band=-1.0)
+    with pytest.raises(ValueError, match="horizon_side"):
+        mi_tspenv.OnlineSampler("tsp", horizon_side="above")
+    # below the horizon only: the density is even above it, twice as high just below it
+    _, sa_below = horizon_geometry(H, 2.0, 10.0, "below")
+    ratio = sa_below.reshape(H, 2 * H)[:, 0] / pixel_solid_angles(H)[:, 0]
+    np.testing.assert_allclose(ratio[: H // 2], ratio[0], rtol=1e-9)
+    assert abs(ratio[H // 2] / ratio[0] - 2.0) < 0.05
+    assert abs(sa_below.sum() - 4.0 * np.pi) < 1e-9
 
 
 def test_horizon_density_lays_smaller_superpixels_along_the_horizon():

@@ -59,7 +59,7 @@ class TSPSampler:
         ``subpixel_flow``, ``subpixel_flow_min``, ``flow_gate``, ``flow_gate_min``,
         ``death_fraction``, ``birth_fraction``, ``birth_contrast``, ``flow_preset``,
         ``flow_rows``, ``reseed_threshold``, ``reseed_local``, ``reseed_all``,
-        ``reseed_sign``) or of
+        ``reseed_sign``, ``horizon_density``, ``horizon_band``) or of
         :class:`~mi_tspenv.tsp.strata.StrataParams` (``a``, ``b``, ``alpha``, ``beta``,
         ``intensity_eps``, ``epsilon``, ``max_iter``, ``map_merged``, ``track_splits``,
         ``weighted_split``, ``steady_split``, ``max_lights``, ``eq8_whole_set``,
@@ -84,8 +84,8 @@ class TSPSampler:
         ``smooth_compactness`` with ``smooth_rule``, ``smooth_level`` and
         ``smooth_neighbours``) are on by default and off in ``preset="paper"``;
         ``decision_hysteresis``, ``relative_importance``,
-        ``max_count_drop``, ``direction_window``, ``stable_recut`` and ``spread_split`` are off
-        (measured mixed or no better, or not judged on every case);
+        ``max_count_drop``, ``direction_window``, ``stable_recut``, ``spread_split`` and
+        ``horizon_density`` are off (measured mixed or no better, or not judged on every case);
         ``results/FLICKER.md`` has what each one measurably does (``smooth_compactness``,
         judged on the rendered coherence study: its docstring).
 

@@ -287,32 +287,53 @@ class SuperpixelParams:
         content the flow lost (a sudden turn) leaves mismatches of both signs (measured:
         ``switch`` 1.00 at 64x32 .. 256x128, ``pan_fast``'s jump 0.62-0.88).
     horizon_density
-        Off by default (None). ``c > 0``: the superpixels are laid out -- seeded, refined, born
-        and retired -- on a sphere whose up coordinate is warped (:func:`horizon_warp_y`,
-        :func:`horizon_geometry`) so that there are ``1 + (c - 1) exp(-el^2 / (2 band^2))``
-        times as many per steradian at elevation ``el`` (normalised: the count stays
-        ``n_superpixels``), ``c`` times more at the horizon than far from it; the strata and the
-        lights use the true solid angles. Where a stratum's one light stands for an area whose
-        light the scene sees unevenly -- a visibility edge, a glossy lobe that magnifies part of
-        it -- its error grows with its power; in scenes on a floor those edges sit near the
-        horizon, and the baselines' equal-area octahedral leaves are about 40 % smaller there
-        than elsewhere (q2-tree and STS on ``sunsky``: 25 msr next to the horizon, 45-48 below,
-        where tsp's equal-area superpixels are 42 msr everywhere). On the coherence study's
-        ``sunsky-spheres`` one tsp stratum held 69-81 % of tsp's squared error against one
-        light per pixel (shifts 0, -1, +1): a uniform ground superpixel of 20-22 pixels just
-        below the horizon over the point where the plastic sphere shows the floor's edge (the
-        transport's roughness peaks there), fixed in map pixels, so no column shift moves it:
-        whether tsp wins is a lottery of its seed lattice (over ``n_superpixels`` 270..330 in
-        steps of 5 and turns -1, 0, 1, tsp's RMSE over the best of STS and q2-tree at its
-        counts: mean 0.957, worst 1.574, below at 28 of 39; 300 is the worst lattice, 1.39).
-        With ``c = 1.7`` (band 10 degrees): mean 0.846, worst 1.194, below at 32 of 39, E(t)
-        over theirs 0.542 -> 0.488; ``1.5`` with band 15: 0.857, worst 1.141, 34 of 39; ``2``
-        with band 8: 0.876 (fewer lights: 287 against 306); ``2.5`` with band 8: 0.978 (274
-        lights). Warping only the seeds does little (``1.7``: 0.926): on a uniform area the
-        refinement relaxes them back to equal solid angles.
+        Off by default (None), measured and left off. ``c > 0``: the superpixels are laid out
+        -- seeded, refined, born and retired -- on a sphere whose up coordinate is warped
+        (:func:`horizon_warp_y`, :func:`horizon_geometry`) so that there are
+        ``1 + (c - 1) exp(-el^2 / (2 band^2))`` times as many per steradian at elevation ``el``
+        (normalised: the count stays ``n_superpixels``), ``c`` times more at the horizon than
+        far from it; the strata and the lights use the true solid angles. Near the horizon the
+        superpixels are shorter in elevation, not narrower (only ``y`` is warped). A scene
+        prior: where a stratum's one light stands for an area the scene sees unevenly -- a
+        visibility edge, a glossy lobe magnifying part of it -- its error grows with its
+        power, and a floor puts such edges at or just below the horizon. Why it was tried: on
+        the coherence study's ``sunsky-spheres`` (its only missed targets) one tsp stratum held
+        69-81 % of tsp's squared error against one light per pixel on the turns -1, 0, +1: a
+        uniform ground superpixel of 20-22 pixels just below the horizon, over the 6 pixels
+        where the transport is sharpest (the rough-plastic sphere shows the floor's edge
+        there), fixed in map pixels, so no column turn moves it; q2-tree's and STS's
+        equal-area octahedral leaves are 25-31 msr within about 8 degrees of the horizon
+        against 45-48 msr below it, tsp's superpixels 42 msr everywhere. Whether tsp wins
+        there is a lottery of its seed lattice: over ``n_superpixels`` 270..330 in steps of 5
+        and the three turns (39 draws), tsp's RMSE over the best of STS and q2-tree at its
+        counts is 0.957 on average, at worst 1.574, below at 28 of 39 (300 is the worst
+        lattice: 1.39); with ``c = 1.7`` (band 10) 0.846, at worst 1.194, below at 32 of 39,
+        E(t) over theirs 0.542 -> 0.488; ``1.5`` with band 15 0.857 (34 of 39); ``2`` with
+        band 8 0.876 (287 lights instead of 306); ``2.5`` with band 8 0.978 (274 lights).
+        Warping only the seeds does little (``1.7``: 0.926): on a uniform area the refinement
+        relaxes them back to equal solid angles. The rendered study (``python
+        scripts/coherence_study.py --cases sunsky-spheres --shift-columns=-1,0,1
+        --tsp-params horizon_density=1.7``, Dec 24 19:35 UTC): RMSE against one light per
+        pixel 0.02958 -> 0.0165 (best rival 0.02213), met at 3 of 3 turns (0 of 3 off), E(t)
+        0.001363 -> 0.001032 (STS 0.002265), against ``envmap`` 0.09303 -> 0.08914 (HSW 0.0859,
+        out of reach: the exact light set scores 0.0875); 15 of 18 targets instead of 12. But
+        on ``flame-grace_flame``, ``room-reading_room``, ``sun-spheres`` and ``switch-spheres``
+        over the same turns it meets 61 of the 72 targets the default meets all of: ``room``'s
+        E(t) against one light per pixel 0.00408 -> 0.00786 (STS 0.0066, lost at every turn),
+        its RMSE 0.0366 -> 0.0609; ``sun``'s RMSE at turn -1 0.0151 -> 0.0280; ``flame``'s E(t)
+        at turn +1. ``room``'s margin is itself a lattice draw (``n_superpixels`` 290, 295,
+        305, 310: E(t) 0.00583, 0.00622, 0.00515, 0.0043 against about 0.0060; 0.00408 at
+        300), so any change of lattice risks it; gentler settings (``1.3``; ``1.7`` with band
+        5) meet 29 of 30 of the RMSE and E(t) targets against one light per pixel on the five
+        cases and three turns (the transport evaluator, STS and q2-tree as rivals; default 27),
+        each losing ``room``'s E(t) at one turn; ``horizon_side="below"`` 24 (``1.7``) and 27
+        (``2``).
     horizon_band
         With ``horizon_density``: the width (standard deviation, degrees of elevation) of the
         band about the horizon where the superpixels are denser; 10 by default.
+    horizon_side
+        With ``horizon_density``: ``"both"`` (default) sides of the horizon, or ``"below"`` it
+        only (the density is even above the horizon).
     """
 
     n_superpixels: int = 300
@@ -342,6 +363,7 @@ class SuperpixelParams:
     flow_gate_min: float = 1.0
     horizon_density: float | None = None
     horizon_band: float = 10.0
+    horizon_side: str = "both"
 
     def __post_init__(self) -> None:
         if int(self.n_superpixels) < 1:
@@ -378,6 +400,9 @@ class SuperpixelParams:
                              f"{self.horizon_density}")
         if not self.horizon_band > 0:
             raise ValueError(f"horizon_band: must be > 0, got {self.horizon_band}")
+        if self.horizon_side not in HORIZON_SIDES:
+            raise ValueError(f"horizon_side: {self.horizon_side!r} is not one of "
+                             f"{', '.join(HORIZON_SIDES)}")
 
 
 @dataclass
@@ -417,22 +442,31 @@ def fibonacci_directions(n: int) -> np.ndarray:
     return np.stack([r * np.sin(phi), y, -r * np.cos(phi)], axis=1)
 
 
-def horizon_warp_y(y: np.ndarray, density: float, band: float) -> np.ndarray:
+#: ``SuperpixelParams.horizon_side``: the band on both sides of the horizon, or below it only.
+HORIZON_SIDES = ("both", "below")
+
+
+def horizon_warp_y(y: np.ndarray, density: float, band: float,
+                   side: str = "both") -> np.ndarray:
     """The up coordinate ``y`` (``cos`` of the polar angle, +y up) of the sphere that
     ``SuperpixelParams.horizon_density`` lays the superpixels out on: ``G(y) = 2 F(y) - 1``,
     ``F`` the cumulative of the density ``1 + (density - 1) exp(-el^2 / (2 band^2))`` over
     ``y`` in ``[-1, 1]`` (``el = asin(y)``, the elevation in degrees, ``band`` in degrees),
-    normalised. An equal-area layout in ``G(y)`` (and the longitude) is one of ``density``
-    times more superpixels per steradian at the horizon than far from it."""
+    normalised (``side="below"``: the density is 1 above the horizon). An equal-area layout in
+    ``G(y)`` (and the longitude) is one of ``density`` times more superpixels per steradian at
+    the horizon than far from it."""
     g = np.linspace(-1.0, 1.0, 20001)
     el = np.degrees(np.arcsin(g))
     rho = 1.0 + (float(density) - 1.0) * np.exp(-0.5 * (el / float(band)) ** 2)
+    if side == "below":
+        rho = np.where(el < 0.0, rho, 1.0)
     cdf = np.concatenate([[0.0], np.cumsum(0.5 * (rho[1:] + rho[:-1]) * np.diff(g))])
     return np.interp(np.asarray(y, dtype=np.float64), g, 2.0 * cdf / cdf[-1] - 1.0)
 
 
 @cache
-def horizon_geometry(height: int, density: float, band: float) -> tuple[np.ndarray, np.ndarray]:
+def horizon_geometry(height: int, density: float, band: float,
+                     side: str = "both") -> tuple[np.ndarray, np.ndarray]:
     """The pixel directions ``(H * 2H, 3)`` and solid angles ``(H * 2H,)`` of an ``H``-row map
     on the sphere of :func:`horizon_warp_y` (the longitude kept, ``y`` warped; each row's
     solid angle that of its band between its warped edges, so they sum to ``4 pi``), read-only:
@@ -440,13 +474,13 @@ def horizon_geometry(height: int, density: float, band: float) -> tuple[np.ndarr
     ``SuperpixelParams.horizon_density``."""
     d = pixel_directions(height).reshape(-1, 3)
     y = d[:, 1]
-    y2 = horizon_warp_y(y, density, band)
+    y2 = horizon_warp_y(y, density, band, side)
     r = np.sqrt(np.maximum(0.0, 1.0 - y * y))
     r2 = np.sqrt(np.maximum(0.0, 1.0 - y2 * y2))
     scale = np.divide(r2, r, out=np.zeros_like(r), where=r > 0)
     x = np.stack([d[:, 0] * scale, y2, d[:, 2] * scale], axis=1)
     edges = np.cos(np.pi * np.arange(height + 1) / height)
-    w_edges = horizon_warp_y(edges, density, band)
+    w_edges = horizon_warp_y(edges, density, band, side)
     row_sa = (w_edges[:-1] - w_edges[1:]) * (np.pi / height)
     sa = np.repeat(row_sa, 2 * height)
     x.setflags(write=False)
@@ -665,7 +699,8 @@ class TemporalSuperpixels:
         p = self.params
         if p.horizon_density is None:
             return pixel_directions(height).reshape(-1, 3), flat_solid_angles(height)
-        return horizon_geometry(height, float(p.horizon_density), float(p.horizon_band))
+        return horizon_geometry(height, float(p.horizon_density), float(p.horizon_band),
+                                p.horizon_side)
 
     def _target_sa(self) -> float:
         # K is at most the pixel count (a tiny frame: one pixel per superpixel)
