@@ -59,7 +59,7 @@ class TSPSampler:
         ``subpixel_flow``, ``subpixel_flow_min``, ``flow_gate``, ``flow_gate_min``,
         ``death_fraction``, ``birth_fraction``, ``birth_contrast``, ``flow_preset``,
         ``flow_rows``, ``reseed_threshold``, ``reseed_local``, ``reseed_all``,
-        ``reseed_sign``, ``horizon_density``, ``horizon_band``) or of
+        ``reseed_sign``, ``horizon_density``, ``horizon_band``, ``horizon_side``) or of
         :class:`~mi_tspenv.tsp.strata.StrataParams` (``a``, ``b``, ``alpha``, ``beta``,
         ``intensity_eps``, ``epsilon``, ``max_iter``, ``map_merged``, ``track_splits``,
         ``weighted_split``, ``steady_split``, ``max_lights``, ``eq8_whole_set``,

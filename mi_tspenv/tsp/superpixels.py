@@ -327,7 +327,15 @@ class SuperpixelParams:
         5) meet 29 of 30 of the RMSE and E(t) targets against one light per pixel on the five
         cases and three turns (the transport evaluator, STS and q2-tree as rivals; default 27),
         each losing ``room``'s E(t) at one turn; ``horizon_side="below"`` 24 (``1.7``) and 27
-        (``2``).
+        (``2``). Rendered, ``1.3`` on those five cases over the three turns meets 81 of 90
+        targets (the default 84): ``sunsky``'s RMSE against one light per pixel met at every
+        turn (0.02958 -> 0.01803, best rival 0.02204), ``sun``'s RMSE 0.01458 -> 0.01125, but
+        six of ``room``'s lost (turn -1: E(t) against one light per pixel 0.00319 -> 0.00955,
+        STS 0.00571). Over ``n_superpixels`` 290, 300, 310 and the three turns (90 targets
+        against one light per pixel, the evaluator) the default meets 85, ``1.3`` 87 and
+        ``1.7`` with band 5 85, ``room``'s E(t) over the best rival's rising from 0.79 to 0.94
+        on average: the denser band trades ``sunsky``'s RMSE for ``room``'s E(t) (its bright
+        sources lie 0-22 degrees above the horizon) at every setting tried.
     horizon_band
         With ``horizon_density``: the width (standard deviation, degrees of elevation) of the
         band about the horizon where the superpixels are denser; 10 by default.
