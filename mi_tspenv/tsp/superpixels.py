@@ -297,45 +297,29 @@ class SuperpixelParams:
         prior: where a stratum's one light stands for an area the scene sees unevenly -- a
         visibility edge, a glossy lobe magnifying part of it -- its error grows with its
         power, and a floor puts such edges at or just below the horizon. Why it was tried: on
-        the coherence study's ``sunsky-spheres`` (its only missed targets) one tsp stratum held
-        69-81 % of tsp's squared error against one light per pixel on the turns -1, 0, +1: a
-        uniform ground superpixel of 20-22 pixels just below the horizon, over the 6 pixels
-        where the transport is sharpest (the rough-plastic sphere shows the floor's edge
-        there), fixed in map pixels, so no column turn moves it; q2-tree's and STS's
-        equal-area octahedral leaves are 25-31 msr within about 8 degrees of the horizon
-        against 45-48 msr below it, tsp's superpixels 42 msr everywhere. Whether tsp wins
-        there is a lottery of its seed lattice: over ``n_superpixels`` 270..330 in steps of 5
-        and the three turns (39 draws), tsp's RMSE over the best of STS and q2-tree at its
-        counts is 0.957 on average, at worst 1.574, below at 28 of 39 (300 is the worst
-        lattice: 1.39); with ``c = 1.7`` (band 10) 0.846, at worst 1.194, below at 32 of 39,
-        E(t) over theirs 0.542 -> 0.488; ``1.5`` with band 15 0.857 (34 of 39); ``2`` with
-        band 8 0.876 (287 lights instead of 306); ``2.5`` with band 8 0.978 (274 lights).
-        Warping only the seeds does little (``1.7``: 0.926): on a uniform area the refinement
-        relaxes them back to equal solid angles. The rendered study (``python
-        scripts/coherence_study.py --cases sunsky-spheres --shift-columns=-1,0,1
-        --tsp-params horizon_density=1.7``, Dec 24 19:35 UTC): RMSE against one light per
-        pixel 0.02958 -> 0.0165 (best rival 0.02213), met at 3 of 3 turns (0 of 3 off), E(t)
-        0.001363 -> 0.001032 (STS 0.002265), against ``envmap`` 0.09303 -> 0.08914 (HSW 0.0859,
-        out of reach: the exact light set scores 0.0875); 15 of 18 targets instead of 12. But
-        on ``flame-grace_flame``, ``room-reading_room``, ``sun-spheres`` and ``switch-spheres``
+        the coherence study's ``sunsky-spheres`` (its only missed targets) most of tsp's
+        squared error against one light per pixel sits on the rough-plastic sphere, under one
+        uniform ground superpixel just below the horizon, over the place where that sphere
+        shows the floor's edge; a column turn does not move it (on a uniform area the
+        superpixels stay where the seed lattice put them), and q2-tree's and STS's octahedral
+        leaves are smaller within a few degrees of the horizon than below it, where tsp's are
+        of one size everywhere (a diagnosis of Dec 24 with scripts outside the repository;
+        ``StrataParams.spread_split`` and ``b`` tried the same loss before). Rendered (``python
+        scripts/coherence_study.py --cases sunsky-spheres --shift-columns=-1,0,1 --tsp-params
+        horizon_density=1.7``, Dec 24 19:35 UTC): RMSE against one light per pixel 0.02958 ->
+        0.0165 (best rival 0.02213), met at 3 of 3 turns (0 of 3 off), E(t) 0.001363 ->
+        0.001032 (STS 0.002265), against ``envmap`` 0.09303 -> 0.08914 (HSW 0.0859, out of
+        reach: the exact light set scores 0.0875); 15 of 18 targets instead of 12. But on
+        ``flame-grace_flame``, ``room-reading_room``, ``sun-spheres`` and ``switch-spheres``
         over the same turns it meets 61 of the 72 targets the default meets all of: ``room``'s
         E(t) against one light per pixel 0.00408 -> 0.00786 (STS 0.0066, lost at every turn),
         its RMSE 0.0366 -> 0.0609; ``sun``'s RMSE at turn -1 0.0151 -> 0.0280; ``flame``'s E(t)
-        at turn +1. ``room``'s margin is itself a lattice draw (``n_superpixels`` 290, 295,
-        305, 310: E(t) 0.00583, 0.00622, 0.00515, 0.0043 against about 0.0060; 0.00408 at
-        300), so any change of lattice risks it; gentler settings (``1.3``; ``1.7`` with band
-        5) meet 29 of 30 of the RMSE and E(t) targets against one light per pixel on the five
-        cases and three turns (the transport evaluator, STS and q2-tree as rivals; default 27),
-        each losing ``room``'s E(t) at one turn; ``horizon_side="below"`` 24 (``1.7``) and 27
-        (``2``). Rendered, ``1.3`` on those five cases over the three turns meets 81 of 90
-        targets (the default 84): ``sunsky``'s RMSE against one light per pixel met at every
-        turn (0.02958 -> 0.01803, best rival 0.02204), ``sun``'s RMSE 0.01458 -> 0.01125, but
-        six of ``room``'s lost (turn -1: E(t) against one light per pixel 0.00319 -> 0.00955,
-        STS 0.00571). Over ``n_superpixels`` 290, 300, 310 and the three turns (90 targets
-        against one light per pixel, the evaluator) the default meets 85, ``1.3`` 87 and
-        ``1.7`` with band 5 85, ``room``'s E(t) over the best rival's rising from 0.79 to 0.94
-        on average: the denser band trades ``sunsky``'s RMSE for ``room``'s E(t) (its bright
-        sources lie 0-22 degrees above the horizon) at every setting tried.
+        at turn +1. ``1.3`` on those five cases over the three turns meets 81 of 90 targets
+        (the default 84): ``sunsky``'s RMSE against one light per pixel met at every turn
+        (0.02958 -> 0.01803, best rival 0.02204), ``sun``'s RMSE 0.01458 -> 0.01125, but six
+        of ``room``'s lost (turn -1: E(t) against one light per pixel 0.00319 -> 0.00955, STS
+        0.00571). The denser band trades ``sunsky``'s RMSE for ``room``'s E(t), whose bright
+        sources lie above the horizon.
     horizon_band
         With ``horizon_density``: the width (standard deviation, degrees of elevation) of the
         band about the horizon where the superpixels are denser; 10 by default.
