@@ -202,9 +202,10 @@ def lattice_cases(cases: Sequence[Case], sizes: Sequence[int] = ()) -> tuple[Cas
     The superpixels are seeded on a Fibonacci lattice of ``n_superpixels`` points, and which
     lattice a case gets is a lottery of its own: where the lattice's cells fall against a
     scene's sharp transport (a floor's edge seen in a glossy sphere, a lamp's highlight) moves
-    ``tsp``'s RMSE and E(t) by tens of percent from one count to the next (on ``room`` at
-    290-310 superpixels, and on ``sunsky-spheres``, whose RMSE the default's 300 puts at its
-    worst). Over a few counts, as over a few turns (:func:`shifted_cases`), the study's table
+    ``tsp``'s RMSE and E(t) by tens of percent from one count to the next (``room``'s E(t)
+    against one light per pixel over three turns: 0.00408 at the default's 300, 0.00583 at
+    290; ``sunsky-spheres``' RMSE misses at 300 and is met at 280 and 320: the README). Over a
+    few counts, as over a few turns (:func:`shifted_cases`), the study's table
     over the draws tells a method's verdict from the lattice it drew. The baselines follow each
     draw's ``tsp`` counts, as always.
     """
