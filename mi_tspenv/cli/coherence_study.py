@@ -128,25 +128,24 @@ def _degrees(text: str) -> tuple[float, ...]:
 
 def _lattices(text: str | None) -> tuple[int, ...]:
     """``--lattices``: distinct positive integers (none: the study's own count)."""
-    if text is None:
-        return ()
-    try:
-        out = tuple(int(t) for t in text.split(","))
-    except ValueError:
-        raise UsageError(f"--lattices: integers, got {text!r}") from None
-    if not all(k >= 1 for k in out) or len(set(out)) < len(out):
-        raise UsageError(f"--lattices: distinct positive integers, got {text!r}")
-    return out
+    return () if text is None else _distinct_ints(text, "--lattices", positive=True)
 
 
 def _shifts(text: str) -> tuple[int, ...]:
     """``--shift-columns``: distinct integers."""
+    return _distinct_ints(text, "--shift-columns")
+
+
+def _distinct_ints(text: str, option: str, positive: bool = False) -> tuple[int, ...]:
+    """A comma-separated list of distinct integers (``positive``: each >= 1), or a one-line
+    :class:`UsageError` that names ``option``."""
     try:
         out = tuple(int(t) for t in text.split(","))
     except ValueError:
-        raise UsageError(f"--shift-columns: integers, got {text!r}") from None
-    if len(set(out)) < len(out):
-        raise UsageError(f"--shift-columns: distinct integers, got {text!r}")
+        raise UsageError(f"{option}: integers, got {text!r}") from None
+    if (positive and min(out) < 1) or len(set(out)) < len(out):
+        kind = "positive integers" if positive else "integers"
+        raise UsageError(f"{option}: distinct {kind}, got {text!r}")
     return out
 
 
