@@ -163,11 +163,12 @@ def differences(cur: dict[str, list[dict]], ref: dict[str, list[dict]],
 
 
 def _store(sets: list[dict]) -> None:
-    """Write the digest sets, through a temporary file (never half-written)."""
+    """Write the digest sets (:func:`~mi_tspenv.fileio.atomic_write_bytes`: never
+    half-written)."""
+    from mi_tspenv.fileio import atomic_write_bytes
+
     DIGESTS.parent.mkdir(parents=True, exist_ok=True)
-    tmp = DIGESTS.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps({"machines": sets}, indent=1) + "\n")
-    tmp.replace(DIGESTS)
+    atomic_write_bytes(DIGESTS, (json.dumps({"machines": sets}, indent=1) + "\n").encode())
 
 
 def main(argv=None) -> int:
