@@ -813,9 +813,8 @@ class TemporalSuperpixels:
         pixels_of = kernels.pixels_of
         region_sums = kernels.region_sums
 
-        sa_pix = flat_solid_angles(height)
-        if self.params.horizon_density is not None:  # sizes on the layout's sphere
-            sa_pix = self._geometry(height)[1]
+        sa_pix = self._geometry(height)[1]  # sizes on the layout's sphere
+        if self.params.horizon_density is not None:
             wq = sa_pix * q
         wq_sum, sa, _ = region_sums(lab, wq, sa_pix, ids.size)
         small = (sa < self.params.death_fraction * self._target_sa()).nonzero()[0]
