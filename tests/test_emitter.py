@@ -401,10 +401,26 @@ def _kernel_hashes(change) -> set[str]:
         dr.set_flag(dr.JitFlag.KernelHistory, False)
 
 
+def kernels_only_with(first, second) -> set[str]:
+    """The JIT kernels (:func:`_kernel_hashes`) that both of two runs of ``second()`` launch and
+    none of three runs of ``first()``, run in turn (first, second, first, second, first).
+
+    A kernel holding a value of ``second`` as a constant is launched at every run of it and at
+    no run of ``first``; the set is empty where no kernel does. Which value-free kernels Dr.Jit
+    launches apart or fuses depends on what else is scheduled, and varied in the whole test
+    session: in one run of the suite in five, a run of ``second`` launched one kernel that two
+    runs of ``first`` had not. Such a kernel is left out unless it comes back at the next run
+    of ``second`` and at none of ``first``'s.
+    """
+    runs = [_kernel_hashes(f) for f in (first, second, first, second, first)]
+    return (runs[1] & runs[3]) - (runs[0] | runs[2] | runs[4])
+
+
 @pytest.mark.parametrize("key, value", [("scale", 2.5), ("to_world", "rotation")])
 @pytest.mark.parametrize("mode", ["lights", "strata"])
 def test_scale_and_to_world_never_recompile(tmp_path, jit, mode, key, value):
-    """A second value runs only kernels the first value ran: none holds the value as a constant.
+    """A second value launches no kernel that the first value does not: none holds the value
+    as a constant (:func:`kernels_only_with`).
 
     Judged by kernel hashes, not by Dr.Jit's cache hits: a kernel with the value baked in is a
     cache hit on a machine that rendered the same value before, and compiles on a fresh one.
@@ -424,17 +440,14 @@ def test_scale_and_to_world_never_recompile(tmp_path, jit, mode, key, value):
                          mi.ScalarTransform4f().rotate([0, 1, 0], 40))
     else:
         first, second = 0.5 * value, value
-    ran_first = _kernel_hashes(lambda: change(first))
-    ran_second = _kernel_hashes(lambda: change(second))
-    ran_first |= _kernel_hashes(lambda: change(first))
-    before, after, again = images
+    only_second = kernels_only_with(lambda: change(first), lambda: change(second))
+    before, after, again, after_again, last = images
     assert not np.allclose(after, before)  # the change took effect
-    assert np.array_equal(again, before)
+    assert np.array_equal(again, before) and np.array_equal(last, before)
+    assert np.array_equal(after_again, after)
     if key == "scale":
         assert np.allclose(after, 2.0 * before, rtol=1e-4, atol=1e-6)
-    # a kernel holding the second value as a constant runs only when that value is set; which
-    # value-free kernels Dr.Jit launches apart or fuses can vary, hence the first value twice
-    assert ran_second <= ran_first, ran_second - ran_first
+    assert not only_second, only_second
 
 
 @pytest.mark.parametrize("variant", ["scalar_spectral", "llvm_ad_spectral", "llvm_ad_mono"])

@@ -408,7 +408,7 @@ def test_path_vertices_draw_independent_numbers(tmp_path, jit):
 def test_frames_and_light_counts_reuse_the_kernels(tmp_path, jit):
     """A frame with another light set (and light count) runs only kernels the first frame ran:
     no table of the light set is a constant in a kernel."""
-    from test_emitter import _kernel_hashes
+    from test_emitter import kernels_only_with
 
     from mi_tspenv.render.loop import RenderConfig, open_session, render_frame
 
@@ -417,12 +417,11 @@ def test_frames_and_light_counts_reuse_the_kernels(tmp_path, jit):
                        cache_dir=str(tmp_path / "store"))
     session = open_session(cfg)
     assert str(session.scene.integrator()).startswith("ManyLights")
-    first = _kernel_hashes(lambda: render_frame(session, 0))
-    second = _kernel_hashes(lambda: render_frame(session, 3))
-    first |= _kernel_hashes(lambda: render_frame(session, 0))
+    only_second = kernels_only_with(lambda: render_frame(session, 0),
+                                    lambda: render_frame(session, 3))
     lights = {len(session.env.lights[t].lights) for t in (0, 3)}
     assert len(lights) == 2, lights  # the light count changed
-    assert second <= first, second - first
+    assert not only_second, only_second
 
 
 

@@ -319,7 +319,7 @@ def test_class_choice_renders_the_blend_at_any_multiple_of_four_samples(tmp_path
 
 
 def test_texel_frames_and_light_counts_reuse_the_kernels(tmp_path, jit):
-    from test_emitter import _kernel_hashes
+    from test_emitter import kernels_only_with
 
     from mi_tspenv.render.loop import RenderConfig, open_session, render_frame
 
@@ -330,11 +330,10 @@ def test_texel_frames_and_light_counts_reuse_the_kernels(tmp_path, jit):
                            cache_dir=str(tmp_path / "store"), integrator_props=props)
         s = open_session(cfg)
         assert "light_extent=texel" in str(s.scene.integrator())
-        first = _kernel_hashes(lambda s=s: render_frame(s, 0))
-        second = _kernel_hashes(lambda s=s: render_frame(s, 3))
-        first |= _kernel_hashes(lambda s=s: render_frame(s, 0))
+        only_second = kernels_only_with(lambda s=s: render_frame(s, 0),
+                                        lambda s=s: render_frame(s, 3))
         assert len({len(s.env.lights[t].lights) for t in (0, 3)}) == 2
-        assert second <= first, second - first
+        assert not only_second, only_second
         s.close()
 
 
