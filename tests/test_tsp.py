@@ -436,6 +436,47 @@ def test_the_flow_on_one_thread_is_the_flow_on_several():
         cv2.setNumThreads(threads)
 
 
+def test_the_flow_switches_reach_the_dis_instance():
+    # flow_refinement / flow_stride / flow_descent set the kept DIS instance's settings (None:
+    # the preset's own, the default flow bit for bit); flow_pad changes the seam padding only
+    from mi_tspenv.tsp import flow as fl
+
+    own = fl._new_dis("medium", H, fl.FLOW_ROWS)
+    dis = fl._dis("medium", H, fl.FLOW_ROWS, 1, 4, 12)
+    assert (dis.getVariationalRefinementIterations(), dis.getPatchStride(),
+            dis.getGradientDescentIterations()) == (1, 4, 12)
+    assert dis.getFinestScale() == own.getFinestScale()
+    kept = fl._dis("medium", H, fl.FLOW_ROWS, None, None, None)
+    assert kept is fl._dis("medium", H, fl.FLOW_ROWS)
+    assert (kept.getVariationalRefinementIterations(), kept.getPatchStride(),
+            kept.getGradientDescentIterations()) == (
+        own.getVariationalRefinementIterations(), own.getPatchStride(),
+        own.getGradientDescentIterations())
+    a, b = lights_frame(0), lights_frame(1)
+    flow = backward_flow(a, b)
+    assert np.array_equal(backward_flow(a, b, refinement=None, stride=None, descent=None,
+                                        pad=None), flow)
+    assert np.array_equal(backward_flow(a, b, pad=0.125), flow)  # W // 8 at W = 2 H
+    cheap = backward_flow(a, b, refinement=0, stride=4, descent=12, pad=1 / 16)
+    assert cheap.shape == flow.shape and not np.array_equal(cheap, flow)
+    # through the sampler's parameters
+    steps = []
+    for params in ({}, {"flow_refinement": 0, "flow_stride": 4}):
+        sp = TemporalSuperpixels(SuperpixelParams(**params))
+        sp.step(a)
+        sp.step(b)
+        steps.append(sp.last_flow)
+    assert not np.array_equal(*steps)
+
+
+@pytest.mark.parametrize("field, value", [("flow_refinement", -1), ("flow_stride", 0),
+                                          ("flow_descent", 0), ("flow_pad", 0.6),
+                                          ("flow_pad", -0.1)])
+def test_bad_flow_switches_raise(field, value):
+    with pytest.raises(ValueError, match=field):
+        SuperpixelParams(**{field: value})
+
+
 def test_superpixels_are_connected_and_persist():
     sp = TemporalSuperpixels()
     a = sp.step(lights_frame(0))

@@ -77,25 +77,30 @@ def tone_map_pair(prev: np.ndarray, cur: np.ndarray,
     return scale_to_u8(log_level(lp, ref), scale), scale_to_u8(log_level(lc, ref), scale)
 
 
-#: This thread's DIS instances, by (preset, height, flow_rows): see :func:`_dis`.
+#: This thread's DIS instances, by (preset, height, flow_rows, refinement, stride, descent): see
+#: :func:`_dis`.
 _DIS_INSTANCES = threading.local()
 
 
-def _dis(preset: str, height: int, flow_rows: int | None):
+def _dis(preset: str, height: int, flow_rows: int | None, refinement: int | None = None,
+         stride: int | None = None, descent: int | None = None):
     """A DIS instance of the preset, its finest level coarsened to about ``flow_rows`` rows
-    of an image ``height`` rows high (never finer than the preset's own).
+    of an image ``height`` rows high (never finer than the preset's own), with ``refinement``
+    variational refinement iterations per level, patch stride ``stride`` and ``descent``
+    gradient descent iterations per patch (each None: the preset's).
 
     Made once per thread and kept: a DIS instance holds no state from one ``calc`` to the next
     (without an initial flow, as here), so a kept one gives the flow a new one would, bit for
     bit, without the new instance and its buffers on every frame (``tests/test_tsp.py``)."""
-    key = (preset, height, flow_rows)
+    key = (preset, height, flow_rows, refinement, stride, descent)
     kept = vars(_DIS_INSTANCES)
     if key not in kept:
-        kept[key] = _new_dis(preset, height, flow_rows)
+        kept[key] = _new_dis(preset, height, flow_rows, refinement, stride, descent)
     return kept[key]
 
 
-def _new_dis(preset: str, height: int, flow_rows: int | None):
+def _new_dis(preset: str, height: int, flow_rows: int | None, refinement: int | None = None,
+             stride: int | None = None, descent: int | None = None):
     """A new DIS instance (see :func:`_dis`)."""
     import cv2
 
@@ -109,6 +114,12 @@ def _new_dis(preset: str, height: int, flow_rows: int | None):
     dis = cv2.DISOpticalFlow_create(presets[preset])
     if flow_rows is not None and height > flow_rows:
         dis.setFinestScale(max(dis.getFinestScale(), int(np.log2(height / flow_rows))))
+    if refinement is not None:
+        dis.setVariationalRefinementIterations(int(refinement))
+    if stride is not None:
+        dis.setPatchStride(int(stride))
+    if descent is not None:
+        dis.setGradientDescentIterations(int(descent))
     return dis
 
 
@@ -132,7 +143,9 @@ def _serial_calc(dis, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def backward_flow(prev: np.ndarray, cur: np.ndarray, preset: str = "medium",
                   tone_mapped: tuple[np.ndarray, np.ndarray] | None = None,
-                  flow_rows: int | None = FLOW_ROWS) -> np.ndarray:
+                  flow_rows: int | None = FLOW_ROWS, refinement: int | None = None,
+                  stride: int | None = None, descent: int | None = None,
+                  pad: float | None = None) -> np.ndarray:
     """Dense flow from the current frame back to the previous one, seam-aware.
 
     Parameters
@@ -152,6 +165,13 @@ def backward_flow(prev: np.ndarray, cur: np.ndarray, preset: str = "medium",
         half resolution) and the 256x128 working frames (``work_rows``) get a level of 32
         rows too, a quarter of their rows (64 before Dec 23). None: the
         preset's levels at every resolution.
+    refinement, stride, descent
+        DIS's variational refinement iterations per level, patch stride (pixels between the
+        patches it matches) and gradient descent iterations per patch; None: the preset's
+        (``medium``: 5, 3 and 25).
+    pad
+        Columns copied from across the seam onto each side of both images before the flow,
+        as a fraction of the width (at least 4 columns); None: an eighth (``W // 8``).
 
     Returns
     -------
@@ -165,10 +185,11 @@ def backward_flow(prev: np.ndarray, cur: np.ndarray, preset: str = "medium",
     if up > 1:
         gp, gc = (np.repeat(np.repeat(g, up, axis=0), up, axis=1) for g in (gp, gc))
     w = gc.shape[1]
-    pad = max(w // 8, 4)
+    pad = max(w // 8 if pad is None else int(round(w * pad)), 4)
     def wrap(img: np.ndarray) -> np.ndarray:
         return np.ascontiguousarray(np.concatenate([img[:, -pad:], img, img[:, :pad]], axis=1))
-    flow = _serial_calc(_dis(preset, gc.shape[0], flow_rows), wrap(gc), wrap(gp))
+    dis = _dis(preset, gc.shape[0], flow_rows, refinement, stride, descent)
+    flow = _serial_calc(dis, wrap(gc), wrap(gp))
     flow = flow[:, pad : pad + w]
     if up > 1:
         flow = flow.reshape(h0, up, w // up, up, 2).mean(axis=(1, 3)) / up

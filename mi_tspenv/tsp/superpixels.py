@@ -242,6 +242,14 @@ class SuperpixelParams:
         --cases room-reading_room,sunsky-spheres,flame-grace_flame``), against one light per
         pixel, E(t) / RMSE: ``room`` 0.0178 / 0.0764 -> 0.0139 / 0.0691, ``sunsky`` 0.0103
         / 0.0355 -> 0.0084 / 0.0300, ``flame`` 0.00049 / 0.0024 -> 0.00053 / 0.0026.
+    flow_refinement, flow_stride, flow_descent
+        DIS's variational refinement iterations per level, patch stride and gradient descent
+        iterations per patch (None: the preset's, ``medium``'s 5, 3 and 25); see
+        :func:`~mi_tspenv.tsp.flow.backward_flow`. A cheaper flow at the preset's finest level
+        (which ``fast``, ``ultrafast`` coarsen).
+    flow_pad
+        Seam padding of the flow's images, a fraction of the width (None: an eighth); see
+        :func:`~mi_tspenv.tsp.flow.backward_flow`.
     reseed_threshold
         Re-seed (forget the previous frame, as on the first frame) when more than this
         fraction of the sphere is not explained by the flow
@@ -347,6 +355,10 @@ class SuperpixelParams:
     birth_contrast: float = 2.0
     flow_preset: str = "medium"
     flow_rows: int | None = FLOW_ROWS
+    flow_refinement: int | None = None
+    flow_stride: int | None = None
+    flow_descent: int | None = None
+    flow_pad: float | None = None
     reseed_threshold: float = 0.2
     reseed_local: float | None = 0.5
     reseed_all: float = 0.6
@@ -385,6 +397,15 @@ class SuperpixelParams:
             raise ValueError(f"reseed_local: must be in [0, 1] or None, got {self.reseed_local}")
         if self.flow_rows is not None and int(self.flow_rows) < 1:
             raise ValueError(f"flow_rows: must be >= 1 or None, got {self.flow_rows}")
+        if self.flow_refinement is not None and not int(self.flow_refinement) >= 0:
+            raise ValueError("flow_refinement: must be >= 0 or None, got "
+                             f"{self.flow_refinement}")
+        if self.flow_stride is not None and not int(self.flow_stride) >= 1:
+            raise ValueError(f"flow_stride: must be >= 1 or None, got {self.flow_stride}")
+        if self.flow_descent is not None and not int(self.flow_descent) >= 1:
+            raise ValueError(f"flow_descent: must be >= 1 or None, got {self.flow_descent}")
+        if self.flow_pad is not None and not 0 <= self.flow_pad <= 0.5:
+            raise ValueError(f"flow_pad: must be in [0, 0.5] or None, got {self.flow_pad}")
         if not 0 <= self.death_fraction < 1 < self.birth_fraction:
             raise ValueError("death_fraction and birth_fraction: need 0 <= death < 1 < birth")
         if self.horizon_density is not None and not self.horizon_density > 0:
@@ -609,8 +630,9 @@ class TemporalSuperpixels:
         n_local = 0
         if self._prev_frame is not None:
             images = tone_map_pair(self._prev_frame, frame, (self._prev_lum, lum))
-            flow = backward_flow(self._prev_frame, frame, self.params.flow_preset, images,
-                                 self.params.flow_rows)
+            p = self.params
+            flow = backward_flow(self._prev_frame, frame, p.flow_preset, images, p.flow_rows,
+                                 p.flow_refinement, p.flow_stride, p.flow_descent, p.flow_pad)
             gate_min = (self.params.flow_gate_min if self.params.flow_gate is not None
                         else np.inf)
             # the residual, the vectors' lengths and the flow gate's sums in one pass
