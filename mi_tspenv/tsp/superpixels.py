@@ -243,13 +243,39 @@ class SuperpixelParams:
         pixel, E(t) / RMSE: ``room`` 0.0178 / 0.0764 -> 0.0139 / 0.0691, ``sunsky`` 0.0103
         / 0.0355 -> 0.0084 / 0.0300, ``flame`` 0.00049 / 0.0024 -> 0.00053 / 0.0026.
     flow_refinement, flow_stride, flow_descent
+        Off by default (None: the preset's, ``medium``'s 5, 3 and 25), measured and left off.
         DIS's variational refinement iterations per level, patch stride and gradient descent
-        iterations per patch (None: the preset's, ``medium``'s 5, 3 and 25); see
-        :func:`~mi_tspenv.tsp.flow.backward_flow`. A cheaper flow at the preset's finest level
-        (which ``fast``, ``ultrafast`` coarsen).
+        iterations per patch (see :func:`~mi_tspenv.tsp.flow.backward_flow`): a cheaper flow
+        at the preset's finest level, which ``fast`` and ``ultrafast`` coarsen. Tried for
+        issue 12's 128x64 cost target (tsp's time per frame at most 3 times q2-tree's;
+        ``flame`` 3.3-3.5 in the same runs). tsp's time over the default's on the same frames,
+        ``flame`` / ``room`` / ``sunsky`` (``python scripts/bench.py --resolutions 128x64
+        --methods tsp,q2tree --no-render --memory none --flow-rows-change off --sequences
+        flame,room,sunsky --tsp-variant ...``, Dec 24 21:38-22:18 UTC): refinement 0, stride 4
+        and ``flow_pad`` 1/16 0.787 / 0.787 / 0.768 (``flame`` about 2.6 times q2-tree's);
+        refinement 0 alone 0.826 / 0.853 / 0.849; refinement 1, stride 4, pad 1/16 0.846 /
+        0.875 / 0.826; refinement 3 0.938 / 0.973 / 0.952; descent 12 0.968 / 0.980 / 0.960.
+        Every one that saves enough loses coherence targets: the refinement smooths the flow on
+        smooth skies and bright sources, where the flow gate and the labels' tracking depend
+        on it. Rendered (``python scripts/coherence_study.py --data ../shared/data
+        --shift-columns=-1,0,1 --cases room-reading_room,sunsky-reading_room,sun-spheres,
+        sunsky-spheres --tsp-params '{"flow_refinement": 0, "flow_stride": 4, "flow_pad":
+        0.0625}'``, its tsp and baseline rows, Dec 24 22:17-22:21 UTC): 57 of those four
+        cases' 72 targets against the default's 66; ``room``'s E(t) against one light per
+        pixel 0.00408 -> 0.00629 (STS 0.00579), its RMSE +54 %, against ``envmap`` +31-32 %
+        (9 of 18 targets, the default 18); ``sunsky-reading_room``'s E(t) +37 % (16 of 18);
+        ``sun``'s +69 % (still met); only ``sunsky-spheres`` gains (RMSE against one light per
+        pixel 0.02959 -> 0.02147, met at 2 of 3 turns, its E(t) +26 %). The milder settings
+        (refinement 3, descent 12) lose less and save 3-6 % (a screen of the study's
+        renders against one light per pixel over lattices 290, 300, 310 outside the
+        repository).
     flow_pad
-        Seam padding of the flow's images, a fraction of the width (None: an eighth); see
-        :func:`~mi_tspenv.tsp.flow.backward_flow`.
+        Off by default (None: an eighth of the width, 16 columns at 128x64), measured and left
+        off. Seam padding of the flow's images, a fraction of the width; see
+        :func:`~mi_tspenv.tsp.flow.backward_flow`. 1/16 (8 columns at 128x64): tsp's time 0.971
+        / 0.980 / 0.971 of the default's on ``flame`` / ``room`` / ``sunsky`` (the ``bench.py``
+        command above), but a flow change near the seam alone moves ``room``'s E(t) (a lottery
+        there, not a saving worth taking).
     reseed_threshold
         Re-seed (forget the previous frame, as on the first frame) when more than this
         fraction of the sphere is not explained by the flow
