@@ -469,9 +469,40 @@ def test_the_flow_switches_reach_the_dis_instance():
     assert not np.array_equal(*steps)
 
 
+def test_flow_still_skips_the_flow_of_still_frames_only():
+    # flow_still: no flow (zeros, DIS not run) where the tone-mapped pair barely differs; a
+    # moving light is followed as without it
+    from mi_tspenv.tsp import flow as fl
+
+    a = lights_frame(0)
+    b = a * np.float32(1.01)  # 1 % brighter: no tone-mapped pixel moves by 16 levels
+    assert fl.still_pair(fl.tone_map_pair(a, b), 0.0, 16, 128)
+    c = lights_frame(1)  # the lights moved
+    assert not fl.still_pair(fl.tone_map_pair(a, c), 1 / 128, 16, 128)
+    calls = []
+    dis = fl._serial_calc
+    try:
+        fl._serial_calc = lambda *args: calls.append(1) or dis(*args)
+        flows = {}
+        for still in (None, 1 / 128):
+            sp = TemporalSuperpixels(SuperpixelParams(flow_still=still))
+            for frame in (a, b, c):
+                sp.step(frame)
+                flows[still, len(calls)] = sp.last_flow
+        # off: a flow for b and for c; on: for c only
+        assert len(calls) == 3
+    finally:
+        fl._serial_calc = dis
+    assert not np.any(flows[1 / 128, 2])  # b after a: no flow (calls still at 2 after it)
+    assert np.array_equal(flows[None, 2], flows[1 / 128, 3])  # c after b: DIS's flow, as off
+
+
 @pytest.mark.parametrize("field, value", [("flow_refinement", -1), ("flow_stride", 0),
                                           ("flow_descent", 0), ("flow_pad", 0.6),
-                                          ("flow_pad", -0.1)])
+                                          ("flow_pad", -0.1), ("flow_still", -0.1),
+                                          ("flow_still", 2),
+                                          ("flow_still_levels", 200),
+                                          ("flow_still_max", 300)])
 def test_bad_flow_switches_raise(field, value):
     with pytest.raises(ValueError, match=field):
         SuperpixelParams(**{field: value})

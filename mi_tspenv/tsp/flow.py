@@ -196,6 +196,16 @@ def backward_flow(prev: np.ndarray, cur: np.ndarray, preset: str = "medium",
     return np.ascontiguousarray(flow, dtype=np.float32)
 
 
+def still_pair(tone_mapped: tuple[np.ndarray, np.ndarray], fraction: float, levels: int,
+               largest: int) -> bool:
+    """Whether two frames look still: at most ``fraction`` of the pixels of
+    :func:`tone_map_pair`'s images differ by more than ``levels`` (of 255), and none by more
+    than ``largest`` (``SuperpixelParams.flow_still``)."""
+    gp, gc = tone_mapped
+    d = np.abs(gp.astype(np.int16) - gc.astype(np.int16))
+    return bool(d.max() <= largest and np.count_nonzero(d > levels) <= fraction * d.size)
+
+
 def flow_residual(prev: np.ndarray, cur: np.ndarray, flow: np.ndarray,
                   levels: int = RESIDUAL_LEVELS,
                   tone_mapped: tuple[np.ndarray, np.ndarray] | None = None) -> float:

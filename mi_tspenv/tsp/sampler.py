@@ -58,7 +58,9 @@ class TSPSampler:
         ``n_iter``, ``hysteresis``, ``track_hysteresis``, ``hysteresis_contrast``,
         ``subpixel_flow``, ``subpixel_flow_min``, ``flow_gate``, ``flow_gate_min``,
         ``death_fraction``, ``birth_fraction``, ``birth_contrast``, ``flow_preset``,
-        ``flow_rows``, ``reseed_threshold``, ``reseed_local``, ``reseed_all``,
+        ``flow_rows``, ``flow_refinement``, ``flow_stride``, ``flow_descent``, ``flow_pad``,
+        ``flow_still``, ``flow_still_levels``, ``flow_still_max``, ``reseed_threshold``,
+        ``reseed_local``, ``reseed_all``,
         ``reseed_sign``, ``horizon_density``, ``horizon_band``, ``horizon_side``) or of
         :class:`~mi_tspenv.tsp.strata.StrataParams` (``a``, ``b``, ``alpha``, ``beta``,
         ``intensity_eps``, ``epsilon``, ``max_iter``, ``map_merged``, ``track_splits``,

@@ -52,6 +52,7 @@ from .flow import (
     flow_checks,
     flow_difference,
     log_level,
+    still_pair,
     tone_map_pair,
     warp_labels,
 )
@@ -276,6 +277,31 @@ class SuperpixelParams:
         / 0.980 / 0.971 of the default's on ``flame`` / ``room`` / ``sunsky`` (the ``bench.py``
         command above), but a flow change near the seam alone moves ``room``'s E(t) (a lottery
         there, not a saving worth taking).
+    flow_still
+        Off by default (None). No flow on still frames: where at most this fraction of the
+        pixels of :func:`~.flow.tone_map_pair`'s images of the two frames differ by more than
+        ``flow_still_levels`` (of 255) and none by more than ``flow_still_max``
+        (:func:`~.flow.still_pair`), the flow is taken as zero and DIS is not run. On such a
+        pair DIS finds sub-pixel noise: on ``flame``, whose flame flickers, at most 27 of the
+        8192 pixels of the 128x64 frames differ by more than 16 levels, none by more than 85,
+        and the flow is 0.1-0.7 pixels long, which moves no label or one by a pixel. Motion
+        exceeds it on every moving case of the coherence study: a moving sun (sun and sky:
+        195-237 levels), the 2-degree turntables (249-616 pixels beyond 16 levels), a lamp
+        switching on (498 pixels, 240 levels). 1/128 (64 pixels at 128x64, with 16 and 128):
+        tsp's time 0.619 / 0.657 / 0.982 of the default's on ``flame`` / ``room`` / ``sunsky``
+        (``python scripts/bench.py --resolutions 128x64 --methods tsp,q2tree --no-render
+        --memory none --flow-rows-change off --sequences flame,room,sunsky --tsp-variant
+        flow_still=0.0078125``, Dec 24 22:45 UTC: ``flame`` 2.8 -> 1.7 ms a frame, tsp over
+        q2-tree 3.94 in that run, about 2.4 with it; issue 12's target is 3). Rendered
+        (``python scripts/coherence_study.py --data ../shared/data --shift-columns=-1,0,1
+        --tsp-params flow_still=0.0078125``, its tsp and baseline rows, Dec 24 22:34-22:44
+        UTC, as a count of 64): 210 of the 216 targets, as the default; identical on every
+        case but ``flame-grace_flame`` and ``flame-spheres`` (E(t) 0.1-0.6 % lower) and
+        ``room-reading_room`` (every target met; E(t) against one light per pixel 0.00408 ->
+        0.00426, best rival 0.00579; its RMSE +1.7 %; against ``envmap`` E(t) +3.1 %, RMSE +1.0 %).
+    flow_still_levels, flow_still_max
+        With ``flow_still``: the tone-mapped levels beyond which a pixel counts as changed, and
+        the largest change of a still pair; 16 and 128 by default.
     reseed_threshold
         Re-seed (forget the previous frame, as on the first frame) when more than this
         fraction of the sphere is not explained by the flow
@@ -385,6 +411,9 @@ class SuperpixelParams:
     flow_stride: int | None = None
     flow_descent: int | None = None
     flow_pad: float | None = None
+    flow_still: float | None = None
+    flow_still_levels: int = 16
+    flow_still_max: int = 128
     reseed_threshold: float = 0.2
     reseed_local: float | None = 0.5
     reseed_all: float = 0.6
@@ -432,6 +461,11 @@ class SuperpixelParams:
             raise ValueError(f"flow_descent: must be >= 1 or None, got {self.flow_descent}")
         if self.flow_pad is not None and not 0 <= self.flow_pad <= 0.5:
             raise ValueError(f"flow_pad: must be in [0, 0.5] or None, got {self.flow_pad}")
+        if self.flow_still is not None and not 0 <= self.flow_still <= 1:
+            raise ValueError(f"flow_still: must be in [0, 1] or None, got {self.flow_still}")
+        if not 0 <= int(self.flow_still_levels) <= int(self.flow_still_max) <= 255:
+            raise ValueError("flow_still_levels and flow_still_max: need 0 <= levels <= max "
+                             f"<= 255, got {self.flow_still_levels} and {self.flow_still_max}")
         if not 0 <= self.death_fraction < 1 < self.birth_fraction:
             raise ValueError("death_fraction and birth_fraction: need 0 <= death < 1 < birth")
         if self.horizon_density is not None and not self.horizon_density > 0:
@@ -657,8 +691,14 @@ class TemporalSuperpixels:
         if self._prev_frame is not None:
             images = tone_map_pair(self._prev_frame, frame, (self._prev_lum, lum))
             p = self.params
-            flow = backward_flow(self._prev_frame, frame, p.flow_preset, images, p.flow_rows,
-                                 p.flow_refinement, p.flow_stride, p.flow_descent, p.flow_pad)
+            if p.flow_still is not None and still_pair(images, float(p.flow_still),
+                                                        int(p.flow_still_levels),
+                                                        int(p.flow_still_max)):
+                flow = np.zeros(frame.shape[:2] + (2,), np.float32)  # nothing to follow
+            else:
+                flow = backward_flow(self._prev_frame, frame, p.flow_preset, images,
+                                     p.flow_rows, p.flow_refinement, p.flow_stride,
+                                     p.flow_descent, p.flow_pad)
             gate_min = (self.params.flow_gate_min if self.params.flow_gate is not None
                         else np.inf)
             # the residual, the vectors' lengths and the flow gate's sums in one pass
