@@ -86,8 +86,10 @@ class TSPSampler:
         ``smooth_compactness`` with ``smooth_rule``, ``smooth_level`` and
         ``smooth_neighbours``) are on by default and off in ``preset="paper"``;
         ``decision_hysteresis``, ``relative_importance``,
-        ``max_count_drop``, ``direction_window``, ``stable_recut``, ``spread_split`` and
-        ``horizon_density`` are off (measured mixed or no better, or not judged on every case);
+        ``max_count_drop``, ``direction_window``, ``stable_recut``, ``spread_split``,
+        ``horizon_density`` and the flow's ``flow_refinement``, ``flow_stride``,
+        ``flow_descent``, ``flow_pad`` and ``flow_still`` are off (measured mixed or no
+        better, or not judged on every case);
         ``results/FLICKER.md`` has what each one measurably does (``smooth_compactness``,
         judged on the rendered coherence study: its docstring).
 
