@@ -287,18 +287,22 @@ class SuperpixelParams:
         and the flow is 0.1-0.7 pixels long, which moves no label or one by a pixel. Motion
         exceeds it on every moving case of the coherence study: a moving sun (sun and sky:
         195-237 levels), the 2-degree turntables (249-616 pixels beyond 16 levels), a lamp
-        switching on (498 pixels, 240 levels). 1/128 (64 pixels at 128x64, with 16 and 128):
-        tsp's time 0.619 / 0.657 / 0.982 of the default's on ``flame`` / ``room`` / ``sunsky``
-        (``python scripts/bench.py --resolutions 128x64 --methods tsp,q2tree --no-render
-        --memory none --flow-rows-change off --sequences flame,room,sunsky --tsp-variant
-        flow_still=0.0078125``, Dec 24 22:45 UTC: ``flame`` 2.8 -> 1.7 ms a frame, tsp over
-        q2-tree 3.94 in that run, about 2.4 with it; issue 12's target is 3). Rendered
-        (``python scripts/coherence_study.py --data ../shared/data --shift-columns=-1,0,1
-        --tsp-params flow_still=0.0078125``, its tsp and baseline rows, Dec 24 22:34-22:44
-        UTC, as a count of 64): 210 of the 216 targets, as the default; identical on every
-        case but ``flame-grace_flame`` and ``flame-spheres`` (E(t) 0.1-0.6 % lower) and
-        ``room-reading_room`` (every target met; E(t) against one light per pixel 0.00408 ->
-        0.00426, best rival 0.00579; its RMSE +1.7 %; against ``envmap`` E(t) +3.1 %, RMSE +1.0 %).
+        switching on (498 pixels, 240 levels); ``room``'s still frames have 32-59 pixels
+        beyond 16 levels. 1/256 (32 pixels at 128x64, with 16 and 128): tsp's time 0.625 /
+        0.968 / 0.967 of the default's on ``flame`` / ``room`` / ``sunsky`` (``python
+        scripts/bench.py --resolutions 128x64 --methods tsp,q2tree --no-render --memory none
+        --flow-rows-change off --sequences flame,room,sunsky --tsp-variant
+        flow_still=0.00390625``, Dec 24 23:10 UTC: tsp over q2-tree on ``flame`` 3.24, about
+        2.0 with it; issue 12's target is 3). Rendered (``python
+        scripts/coherence_study.py --data ../shared/data --shift-columns=-1,0,1
+        --tsp-params flow_still=0.00390625``, its tsp and baseline rows, Dec 24 23:10-23:21
+        UTC): 210 of the 216 targets, as the default, every value the same but
+        ``flame-grace_flame``'s and ``flame-spheres``' E(t), 0.1-0.6 % lower. 1/128 (64
+        pixels, which skips ``room``'s still frames too): tsp 0.62 / 0.66 / 0.98 of the
+        default's, but ``room-reading_room`` 0.4-4.5 % worse at every lattice (E(t) against one
+        light per pixel 0.00408 -> 0.00426 at 300), 594 of 648 targets over lattices 290, 300
+        and 310 and three turns (``--lattices 290,300,310``) against the default's 597, all
+        three lost on ``room``.
     flow_still_levels, flow_still_max
         With ``flow_still``: the tone-mapped levels beyond which a pixel counts as changed, and
         the largest change of a still pair; 16 and 128 by default.
