@@ -297,7 +297,13 @@ class SuperpixelParams:
         scripts/coherence_study.py --data ../shared/data --shift-columns=-1,0,1
         --tsp-params flow_still=0.00390625``, its tsp and baseline rows, Dec 24 23:10-23:21
         UTC): 210 of the 216 targets, as the default, every value the same but
-        ``flame-grace_flame``'s and ``flame-spheres``' E(t), 0.1-0.6 % lower. 1/128 (64
+        ``flame-grace_flame``'s and ``flame-spheres``' E(t), 0.1-0.6 % lower; at lattices
+        290 and 310 (``--lattices``) on the five cases with still pairs (``flame`` and
+        ``room`` on both scenes, ``hall.hdr`` at 0.5 degree) 75 and 87 of their 90 targets, as
+        the default. Not yet the default: a pixel-difference test cannot tell a slow turn of
+        smooth content from a still frame, which the 128x64 study cannot see (there flows
+        under ``subpixel_flow_min`` move no label anyway) but the 256x128 working frames of
+        larger inputs, where such flows are followed, would. 1/128 (64
         pixels, which skips ``room``'s still frames too): tsp 0.62 / 0.66 / 0.98 of the
         default's, but ``room-reading_room`` 0.4-4.5 % worse at every lattice (E(t) against one
         light per pixel 0.00408 -> 0.00426 at 300), 594 of 648 targets over lattices 290, 300
