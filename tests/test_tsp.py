@@ -495,6 +495,11 @@ def test_flow_still_skips_the_flow_of_still_frames_only():
         fl._serial_calc = dis
     assert not np.any(flows[1 / 128, 2])  # b after a: no flow (calls still at 2 after it)
     assert np.array_equal(flows[None, 2], flows[1 / 128, 3])  # c after b: DIS's flow, as off
+    # the frame's stats say where DIS was skipped
+    stats = [r.stats["flow_still"]
+             for r in mi_tspenv.sample_sequence([a, b, c], "tsp", flow_still=1 / 128)]
+    assert stats == [False, True, False]
+    assert not any(r.stats["flow_still"] for r in mi_tspenv.sample_sequence([a, b, c], "tsp"))
 
 
 @pytest.mark.parametrize("field, value", [("flow_refinement", -1), ("flow_stride", 0),

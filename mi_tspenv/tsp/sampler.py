@@ -99,9 +99,11 @@ class TSPSampler:
     again, at no cost: nothing in it is new to track. After a scene cut or a motion the flow
     could not follow, the superpixels are seeded afresh and the strata start over (no mapping
     from the previous frame): ``stats["reseeded"]`` says so, and ``stats["flow_residual"]`` is
-    the measure that decided (:func:`~mi_tspenv.tsp.flow.flow_residual`). Besides the lights,
-    :meth:`step` keeps the last frame's intermediate results for pictures:
-    ``last_superpixels`` and ``last_strata`` (their label maps at the input resolution).
+    the measure that decided (:func:`~mi_tspenv.tsp.flow.flow_residual`);
+    ``stats["flow_still"]`` says whether the flow was taken as zero without running DIS
+    (``flow_still``). Besides the lights, :meth:`step` keeps the last frame's intermediate
+    results for pictures: ``last_superpixels`` and ``last_strata`` (their label maps at the
+    input resolution).
     """
 
     def __init__(self, preset: str = "default", **params) -> None:
@@ -159,7 +161,8 @@ class TSPSampler:
         if self.superpixels.reseeded:
             self.state = StrataState()
         reseed = {"reseeded": self.superpixels.reseeded,
-                  "flow_residual": self.superpixels.flow_residual}
+                  "flow_residual": self.superpixels.flow_residual,
+                  "flow_still": self.superpixels.flow_skipped}
         lum = lum2d.ravel()
         sa_pix = flat_solid_angles(work.shape[0])
         timings = dict(self.superpixels.timings_ms)

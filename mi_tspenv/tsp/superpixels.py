@@ -300,10 +300,14 @@ class SuperpixelParams:
         ``flame-grace_flame``'s and ``flame-spheres``' E(t), 0.1-0.6 % lower; at lattices
         290 and 310 (``--lattices``) on the five cases with still pairs (``flame`` and
         ``room`` on both scenes, ``hall.hdr`` at 0.5 degree) 75 and 87 of their 90 targets, as
-        the default. Not yet the default: a pixel-difference test cannot tell a slow turn of
-        smooth content from a still frame, which the 128x64 study cannot see (there flows
-        under ``subpixel_flow_min`` move no label anyway) but the 256x128 working frames of
-        larger inputs, where such flows are followed, would. 1/128 (64
+        the default. The frames whose flow was skipped: ``stats["flow_still"]``; at 1/256
+        ``flame`` 23 of 23 pairs at 128x64 and at 512x256 (its 256x128 working frames),
+        ``room`` 2 of 23 and 0 of 23, ``sunsky`` none (``python scripts/sample_seq.py
+        --sequence room --env-res 512x256 --n-frames 24 --params flow_still=0.00390625 --out
+        DIR``, the per-frame reports' stats). Not yet the default: a pixel-difference test
+        cannot tell a slow turn of smooth content from a still frame, which the 128x64 study
+        cannot see (there flows under ``subpixel_flow_min`` move no label anyway) but the
+        256x128 working frames of larger inputs, where such flows are followed, would. 1/128 (64
         pixels, which skips ``room``'s still frames too): tsp 0.62 / 0.66 / 0.98 of the
         default's, but ``room-reading_room`` 0.4-4.5 % worse at every lattice (E(t) against one
         light per pixel 0.00408 -> 0.00426 at 300), 594 of 648 targets over lattices 290, 300
@@ -664,6 +668,8 @@ class TemporalSuperpixels:
         self.reseeded = False
         #: The last step's :func:`~mi_tspenv.tsp.flow.flow_residual` (0: none).
         self.flow_residual = 0.0
+        #: Whether the last step took the flow as zero without running DIS (``flow_still``).
+        self.flow_skipped = False
         #: The ``(H, W, 2)`` backward flow the last :meth:`step` carried the labels with (None
         #: when it seeded them afresh).
         self.last_flow: np.ndarray | None = None
@@ -696,6 +702,7 @@ class TemporalSuperpixels:
         if self._prev_frame is not None and self._prev_frame.shape != frame.shape:
             self.reset()
         self.reseeded, self.flow_residual, self.last_flow = False, 0.0, None
+        self.flow_skipped = False
         local = None  # pixels to seed afresh (reseed_local)
         n_local = 0
         if self._prev_frame is not None:
@@ -705,6 +712,7 @@ class TemporalSuperpixels:
                                                         int(p.flow_still_levels),
                                                         int(p.flow_still_max)):
                 flow = np.zeros(frame.shape[:2] + (2,), np.float32)  # nothing to follow
+                self.flow_skipped = True
             else:
                 flow = backward_flow(self._prev_frame, frame, p.flow_preset, images,
                                      p.flow_rows, p.flow_refinement, p.flow_stride,
