@@ -499,7 +499,39 @@ def test_flow_still_skips_the_flow_of_still_frames_only():
     stats = [r.stats["flow_still"]
              for r in mi_tspenv.sample_sequence([a, b, c], "tsp", flow_still=1 / 128)]
     assert stats == [False, True, False]
-    assert not any(r.stats["flow_still"] for r in mi_tspenv.sample_sequence([a, b, c], "tsp"))
+    # on by default (1/256), off in the paper preset and with None
+    assert [r.stats["flow_still"]
+            for r in mi_tspenv.sample_sequence([a, b, c], "tsp")] == [False, True, False]
+    for off in ({"flow_still": None}, {"preset": "paper"}):
+        assert not any(r.stats["flow_still"]
+                       for r in mi_tspenv.sample_sequence([a, b, c], "tsp", **off))
+
+
+def test_flow_still_on_a_turning_smooth_sky():
+    # A pixel-difference test takes a smooth sky turning 4 degrees a frame at 128x64 (1.4
+    # pixels) for still: the strata stay where they are instead of following the sky. On such
+    # content that flickers far less (E(t) on the flicker study's probe against one light per
+    # pixel) and costs little error (its RMSE)
+    from mi_tspenv.generators._util import shift_u
+    from mi_tspenv.studies import flicker as fl
+
+    sky = np.asarray(mi_tspenv.load_sequence("sunsky", resolution=(128, 64), n_frames=10,
+                                             sun_scale=0.0)[4], dtype=np.float32)
+    frames = [np.ascontiguousarray(shift_u(sky, 4.0 * i / 360), dtype=np.float32)
+              for i in range(12)]
+    probe = fl.default_probe(n_plane=20, n_sphere=6)
+    ref = [probe.transport(fl.pixel_directions(64).reshape(-1, 3)) @ fl.pixel_power(f) for f in frames]
+    measured = {}
+    for still in (1 / 256, None):
+        res = mi_tspenv.sample_sequence(frames, "tsp", flow_still=still)
+        x = [fl.light_values(r, probe) for r in res]
+        measured[still] = (sum(r.stats["flow_still"] for r in res),
+                           float(fl.inconsistency(x, ref).mean()),
+                           float(np.mean([np.sqrt(np.mean((a - b) ** 2)) for a, b in zip(x, ref)])))
+    (skipped, e_still, rmse_still), (_, e_flow, rmse_flow) = measured[1 / 256], measured[None]
+    assert skipped == len(frames) - 1
+    assert e_still < e_flow / 10
+    assert rmse_still < 1.05 * rmse_flow
 
 
 @pytest.mark.parametrize("field, value", [("flow_refinement", -1), ("flow_stride", 0),

@@ -39,7 +39,8 @@ PRESETS: dict[str, dict] = {
               "eq8_whole_set": True, "subpixel_directions": False, "track_hysteresis": None,
               "steady_generators": False, "subpixel_flow": False, "steady_merge": False,
               "reseed_local": None, "relit_merge_base": False,
-              "merge_cap": False, "flow_gate": None, "smooth_compactness": None},
+              "merge_cap": False, "flow_gate": None, "smooth_compactness": None,
+              "flow_still": None},
 }
 
 
@@ -84,12 +85,13 @@ class TSPSampler:
         ``steady_merge``, ``reseed_local``, ``relit_merge_base``, ``subpixel_flow`` with
         ``subpixel_flow_min``, ``merge_cap``, ``flow_gate`` with ``flow_gate_min``,
         ``smooth_compactness`` with ``smooth_rule``, ``smooth_level`` and
-        ``smooth_neighbours``) are on by default and off in ``preset="paper"``;
+        ``smooth_neighbours``) are on by default and off in ``preset="paper"``, as is
+        ``flow_still`` (no flow on still frames: a saving of time);
         ``decision_hysteresis``, ``relative_importance``,
         ``max_count_drop``, ``direction_window``, ``stable_recut``, ``spread_split``,
         ``horizon_density`` and the flow's ``flow_refinement``, ``flow_stride``,
-        ``flow_descent``, ``flow_pad`` and ``flow_still`` are off (measured mixed or no
-        better, or not judged on every case);
+        ``flow_descent`` and ``flow_pad`` are off (measured mixed or no better, or not
+        judged on every case);
         ``results/FLICKER.md`` has what each one measurably does (``smooth_compactness``,
         judged on the rendered coherence study: its docstring).
 

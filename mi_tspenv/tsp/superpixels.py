@@ -278,7 +278,8 @@ class SuperpixelParams:
         command above), but a flow change near the seam alone moves ``room``'s E(t) (a lottery
         there, not a saving worth taking).
     flow_still
-        Off by default (None). No flow on still frames: where at most this fraction of the
+        1/256 by default (was None: off; the paper preset keeps it off, a flow on every
+        frame). No flow on still frames: where at most this fraction of the
         pixels of :func:`~.flow.tone_map_pair`'s images of the two frames differ by more than
         ``flow_still_levels`` (of 255) and none by more than ``flow_still_max``
         (:func:`~.flow.still_pair`), the flow is taken as zero and DIS is not run. On such a
@@ -288,28 +289,29 @@ class SuperpixelParams:
         exceeds it on every moving case of the coherence study: a moving sun (sun and sky:
         195-237 levels), the 2-degree turntables (249-616 pixels beyond 16 levels), a lamp
         switching on (498 pixels, 240 levels); ``room``'s still frames have 32-59 pixels
-        beyond 16 levels. 1/256 (32 pixels at 128x64, with 16 and 128): tsp's time 0.625 /
-        0.968 / 0.967 of the default's on ``flame`` / ``room`` / ``sunsky`` (``python
+        beyond 16 levels. 1/256 (32 pixels at 128x64, with 16 and 128), measured on Dec 24
+        while it was off: tsp's time 0.625 / 0.968 / 0.967 of tsp's without it on ``flame`` / ``room`` / ``sunsky`` (``python
         scripts/bench.py --resolutions 128x64 --methods tsp,q2tree --no-render --memory none
         --flow-rows-change off --sequences flame,room,sunsky --tsp-variant
         flow_still=0.00390625``, Dec 24 23:10 UTC: tsp over q2-tree on ``flame`` 3.24, about
         2.0 with it; issue 12's target is 3). Rendered (``python
         scripts/coherence_study.py --data ../shared/data --shift-columns=-1,0,1
         --tsp-params flow_still=0.00390625``, its tsp and baseline rows, Dec 24 23:10-23:21
-        UTC): 210 of the 216 targets, as the default, every value the same but
+        UTC): 210 of the 216 targets, as without it, every value the same but
         ``flame-grace_flame``'s and ``flame-spheres``' E(t), 0.1-0.6 % lower; at lattices
         290 and 310 (``--lattices``) on the five cases with still pairs (``flame`` and
         ``room`` on both scenes, ``hall.hdr`` at 0.5 degree) 75 and 87 of their 90 targets, as
-        the default. The frames whose flow was skipped: ``stats["flow_still"]``; at 1/256
+        without it. The frames whose flow was skipped: ``stats["flow_still"]``; at 1/256
         ``flame`` 23 of 23 pairs at 128x64 and at 512x256 (its 256x128 working frames),
         ``room`` 2 of 23 and 0 of 23, ``sunsky`` none (``python scripts/sample_seq.py
         --sequence room --env-res 512x256 --n-frames 24 --params flow_still=0.00390625 --out
-        DIR``, the per-frame reports' stats). Not yet the default: a pixel-difference test
-        cannot tell a slow turn of smooth content from a still frame, which the 128x64 study
-        cannot see (there flows under ``subpixel_flow_min`` move no label anyway) but the
-        256x128 working frames of larger inputs, where such flows are followed, would. 1/128 (64
-        pixels, which skips ``room``'s still frames too): tsp 0.62 / 0.66 / 0.98 of the
-        default's, but ``room-reading_room`` 0.4-4.5 % worse at every lattice (E(t) against one
+        DIR``, the per-frame reports' stats). A pixel-difference test cannot tell a turn of
+        smooth content from a still frame: a smooth sky (``sunsky``'s sky without its sun)
+        turning 4 degrees a frame at 128x64 (1.4 pixels) is skipped on every pair, so its
+        strata stay where they are instead of following the sky, which on such content lowers
+        E(t) on the flicker probe more than tenfold and raises the RMSE by under 5 %
+        (``tests/test_tsp.py::test_flow_still_on_a_turning_smooth_sky``). 1/128 (64 pixels,
+        which skips ``room``'s still frames too): tsp 0.62 / 0.66 / 0.98 of the default's, but ``room-reading_room`` 0.4-4.5 % worse at every lattice (E(t) against one
         light per pixel 0.00408 -> 0.00426 at 300), 594 of 648 targets over lattices 290, 300
         and 310 and three turns (``--lattices 290,300,310``) against the default's 597, all
         three lost on ``room``.
@@ -425,7 +427,7 @@ class SuperpixelParams:
     flow_stride: int | None = None
     flow_descent: int | None = None
     flow_pad: float | None = None
-    flow_still: float | None = None
+    flow_still: float | None = 1 / 256
     flow_still_levels: int = 16
     flow_still_max: int = 128
     reseed_threshold: float = 0.2
