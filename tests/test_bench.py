@@ -118,9 +118,12 @@ def test_flow_rows_change_compares_the_two_flows():
     assert r.agreement == pytest.approx(1.0)  # 64 rows: the preset's own levels
     for side in (r.before, r.after):
         assert 0 <= side.ids_kept <= 1 and side.lights_median >= 1
-    # 128 rows (the working frames): a level of 32 rows, not the preset's 64
-    (r,) = bench.flow_rows_change(["flame"], (256, 128), 3)
+    # 128 rows (the working frames): a level of 32 rows, not the preset's 64, on a sequence
+    # whose frames move (flame's are still: flow_still skips the flow of both runs)
+    (r,) = bench.flow_rows_change(["sunsky"], (256, 128), 3)
     assert r.agreement < 1.0
+    (r,) = bench.flow_rows_change(["flame"], (256, 128), 3)
+    assert r.agreement == pytest.approx(1.0)
 
 
 RESULTS = Path(__file__).resolve().parents[1] / "results"
