@@ -168,6 +168,7 @@ def test_tsp_before_is_the_default_with_every_remedy_off():
     assert before == {k: PRESETS["paper"][k] for k in remedies}
     impl = mi_tspenv.OnlineSampler("tsp", **before)._impl
     assert impl.st_params.track_splits and impl.sp_params.smooth_compactness is None
+    assert impl.sp_params.flow_still == mi_tspenv.OnlineSampler("tsp")._impl.sp_params.flow_still
 
 
 def test_presets():
@@ -559,6 +560,28 @@ def test_run_case_with_the_bilinear_light_model_reports_it_against_the_same_mode
     assert "(light model `bilinear`)." in md
     with pytest.raises(ValueError, match="light_models"):
         flicker.run_case(case, runs, light_models=("disc",))
+
+
+def test_cli_tsp_params_set_the_tsp_run_and_the_baselines_counts(tmp_path, capsys):
+    from mi_tspenv.cli.flicker import main
+
+    rows = {}
+    for extra in ([], ["--tsp-params", "n_superpixels=40"]):
+        out = tmp_path / str(len(extra))
+        assert main(["--cases", "flame", "--runs", "tsp,q2tree", "--env-res", "64x32",
+                     "--out", str(out), "--quiet", *extra]) == 0
+        lines = (out / "flicker.csv").read_text().splitlines()
+        cols = lines[0].split(",")
+        rows[len(extra)] = [dict(zip(cols, line.split(","), strict=True)) for line in lines[1:]]
+        if extra:
+            assert "--tsp-params n_superpixels=40" in (out / "FLICKER.md").read_text()
+    for run in ("tsp", "q2tree"):
+        counts = [[r["n"] for r in rows[k] if r["run"] == run] for k in (0, 2)]
+        assert counts[0] != counts[1]  # fewer superpixels: fewer lights, for q2tree too
+    tsp_n = [r["n"] for r in rows[2] if r["run"] == "tsp"]
+    assert [r["n"] for r in rows[2] if r["run"] == "q2tree"] == tsp_n
+    assert main(["--tsp-params", "n_superpixels=-1", "--out", str(tmp_path)]) == 2
+    assert "--tsp-params" in capsys.readouterr().err
 
 
 def test_cli_rejects_an_unknown_light_model(capsys):

@@ -4,7 +4,7 @@
 
     python scripts/flicker.py [--cases flame,room,...] [--runs tsp,q2tree,...]
         [--env-res 128x64] [--data ../shared/data] [--light-models point,bilinear]
-        [--validate] [--out results]
+        [--tsp-params k=v,...] [--validate] [--out results]
 
 Writes ``OUT/flicker.csv`` and ``OUT/FLICKER.md`` (see :mod:`mi_tspenv.studies.flicker`).
 """
@@ -16,7 +16,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from .args import Parser, UsageError, name_list, parse_env_res, run_main
+from .args import Parser, UsageError, name_list, parse_env_res, run_main, tsp_params_arg
 
 PROG = "flicker"
 
@@ -42,6 +42,8 @@ def main_impl(argv: list[str]) -> int:
     p.add_argument("--env-res", default="128x64",
                    help="environment WxH of every case (default 128x64)")
     p.add_argument("--data", help="folder with museum.exr / hall.hdr (default ../shared/data)")
+    p.add_argument("--tsp-params", help="added to the tsp run's parameters, k=v,k=v or a JSON "
+                   "object (the baselines then get that tsp's light counts)")
     p.add_argument("--validate", action="store_true",
                    help="also compare the probe's E(t) with rendered E(t) (needs Mitsuba)")
     p.add_argument("--out", default="results", help="output folder (default results)")
@@ -57,8 +59,10 @@ def main_impl(argv: list[str]) -> int:
     picked = name_list(args.cases, list(cases), "--cases")
     runs = {k: RUNS[k] for k in name_list(args.runs, list(RUNS), "--runs")}
     models = name_list(args.light_models, list(LIGHT_MODELS), "--light-models")
+    tsp_params = tsp_params_arg(args.tsp_params, "--tsp-params")
     say = None if args.quiet else (lambda s: print(s, file=sys.stderr))
-    results = {name: run_case(cases[name], runs, progress=say, light_models=models)
+    results = {name: run_case(cases[name], runs, progress=say, light_models=models,
+                              tsp_params=tsp_params)
                for name in picked}
     check = validate() if args.validate else None
     command = ("python scripts/flicker.py " + " ".join(argv)).strip()

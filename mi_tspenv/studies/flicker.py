@@ -325,8 +325,10 @@ BUILTIN_CASES = (Case("flame", "flame"), Case("room", "room"), Case("sunsky", "s
 #: Run name -> (method, parameters, budget mode): what :func:`run_case` compares. Budget
 #: ``own``: the method's own count (tsp); ``tsp``: tsp's per-frame count; ``mean``: its mean.
 #: ``preset="paper"``'s settings that read the paper literally rather than turn a flicker
-#: remedy off (``tsp-before`` keeps them at the default).
-PAPER_READING = ("track_splits", "steady_split", "weighted_split", "eq8_whole_set")
+#: remedy off (``tsp-before`` keeps them at the default): ``flow_still`` saves time, a flow
+#: on every frame is the paper's reading.
+PAPER_READING = ("track_splits", "steady_split", "weighted_split", "eq8_whole_set",
+                 "flow_still")
 #: ``tsp-before``: the default ``tsp`` with every flicker remedy off (all that
 #: ``preset="paper"`` sets but :data:`PAPER_READING`).
 RUNS: dict[str, tuple[str, dict, str]] = {
@@ -356,20 +358,26 @@ def default_cases(data: Path | None = None) -> list[Case]:
 
 def run_case(case: Case, runs: dict[str, tuple[str, dict, str]] | None = None,
              progress: Callable[[str], None] | None = None,
-             light_models: Sequence[str] = ("point",)) -> dict[str, list[dict]]:
+             light_models: Sequence[str] = ("point",),
+             tsp_params: dict | None = None) -> dict[str, list[dict]]:
     """Sample one case with every run and decompose it: run name -> per-frame rows (each row
     also holds ``ms``, the run's mean sampling time per frame).
 
     Every run is decomposed under each of ``light_models`` (:data:`LIGHT_MODELS`): the
     ``point`` rows under the run's name, the others as ``<run>@<model>`` (the same light
-    sets, shaded otherwise)."""
+    sets, shaded otherwise). ``tsp_params`` are added to the ``tsp`` run's parameters, and
+    so set the light counts the baselines get (budgets ``tsp`` and ``mean``)."""
     import mi_tspenv
 
     for m in light_models:
         if m not in LIGHT_MODELS:
             raise ValueError(f"light_models: unknown {m!r} (choose from "
                              f"{', '.join(LIGHT_MODELS)})")
-    runs = runs or RUNS
+    runs = dict(runs or RUNS)
+    tsp_params = dict(tsp_params or {})
+    if "tsp" in runs:
+        method, params, budget = runs["tsp"]
+        runs["tsp"] = (method, {**params, **tsp_params}, budget)
     frames = case.load()
     ref = reference_values(frames)
     counts = None
@@ -378,7 +386,8 @@ def run_case(case: Case, runs: dict[str, tuple[str, dict, str]] | None = None,
         n_lights = None
         if budget != "own":
             if counts is None:
-                counts = [max(1, len(r.lights)) for r in mi_tspenv.sample_sequence(frames, "tsp")]
+                counts = [max(1, len(r.lights))
+                          for r in mi_tspenv.sample_sequence(frames, "tsp", **tsp_params)]
             n_lights = counts if budget == "tsp" else [max(1, round(np.mean(counts)))] * len(counts)
         t0 = time.perf_counter()
         results = mi_tspenv.sample_sequence(frames, method, n_lights=n_lights, **params)
