@@ -499,7 +499,7 @@ def test_flow_still_skips_the_flow_of_still_frames_only():
     stats = [r.stats["flow_still"]
              for r in mi_tspenv.sample_sequence([a, b, c], "tsp", flow_still=1 / 128)]
     assert stats == [False, True, False]
-    # on by default (1/256), off in the paper preset and with None
+    # on by default (1/512), off in the paper preset and with None
     assert [r.stats["flow_still"]
             for r in mi_tspenv.sample_sequence([a, b, c], "tsp")] == [False, True, False]
     for off in ({"flow_still": None}, {"preset": "paper"}):
@@ -520,15 +520,17 @@ def test_flow_still_on_a_turning_smooth_sky():
     frames = [np.ascontiguousarray(shift_u(sky, 4.0 * i / 360), dtype=np.float32)
               for i in range(12)]
     probe = fl.default_probe(n_plane=20, n_sphere=6)
-    ref = [probe.transport(fl.pixel_directions(64).reshape(-1, 3)) @ fl.pixel_power(f) for f in frames]
+    transport = probe.transport(fl.pixel_directions(64).reshape(-1, 3))
+    ref = [transport @ fl.pixel_power(f) for f in frames]
     measured = {}
-    for still in (1 / 256, None):
-        res = mi_tspenv.sample_sequence(frames, "tsp", flow_still=still)
+    for still in ("default", None):
+        params = {} if still == "default" else {"flow_still": still}
+        res = mi_tspenv.sample_sequence(frames, "tsp", **params)
         x = [fl.light_values(r, probe) for r in res]
+        rmse = [np.sqrt(np.mean((a - b) ** 2)) for a, b in zip(x, ref, strict=True)]
         measured[still] = (sum(r.stats["flow_still"] for r in res),
-                           float(fl.inconsistency(x, ref).mean()),
-                           float(np.mean([np.sqrt(np.mean((a - b) ** 2)) for a, b in zip(x, ref)])))
-    (skipped, e_still, rmse_still), (_, e_flow, rmse_flow) = measured[1 / 256], measured[None]
+                           float(fl.inconsistency(x, ref).mean()), float(np.mean(rmse)))
+    (skipped, e_still, rmse_still), (_, e_flow, rmse_flow) = measured["default"], measured[None]
     assert skipped == len(frames) - 1
     assert e_still < e_flow / 10
     assert rmse_still < 1.05 * rmse_flow

@@ -278,43 +278,48 @@ class SuperpixelParams:
         command above), but a flow change near the seam alone moves ``room``'s E(t) (a lottery
         there, not a saving worth taking).
     flow_still
-        1/256 by default (was None: off; the paper preset keeps it off, a flow on every
-        frame). No flow on still frames: where at most this fraction of the
-        pixels of :func:`~.flow.tone_map_pair`'s images of the two frames differ by more than
+        1/512 by default (was None: off; the paper preset keeps it off, a flow on every
+        frame). No flow on still frames: where at most this fraction of the pixels of
+        :func:`~.flow.tone_map_pair`'s images of the two frames differ by more than
         ``flow_still_levels`` (of 255) and none by more than ``flow_still_max``
         (:func:`~.flow.still_pair`), the flow is taken as zero and DIS is not run. On such a
-        pair DIS finds sub-pixel noise: on ``flame``, whose flame flickers, at most 27 of the
-        8192 pixels of the 128x64 frames differ by more than 16 levels, none by more than 85,
-        and the flow is 0.1-0.7 pixels long, which moves no label or one by a pixel. Motion
+        pair DIS finds sub-pixel noise: on ``flame``, whose flame flickers, at most 27 of the 8192
+        pixels of the 128x64 frames differ by more than 16 levels, none by more than 85, and
+        the flow is 0.1-0.7 pixels long, which moves no label or one by a pixel. Motion
         exceeds it on every moving case of the coherence study: a moving sun (sun and sky:
         195-237 levels), the 2-degree turntables (249-616 pixels beyond 16 levels), a lamp
-        switching on (498 pixels, 240 levels); ``room``'s still frames have 32-59 pixels
-        beyond 16 levels. 1/256 (32 pixels at 128x64, with 16 and 128), measured on Dec 24
-        while it was off: tsp's time 0.625 / 0.968 / 0.967 of tsp's without it on ``flame`` / ``room`` / ``sunsky`` (``python
-        scripts/bench.py --resolutions 128x64 --methods tsp,q2tree --no-render --memory none
-        --flow-rows-change off --sequences flame,room,sunsky --tsp-variant
-        flow_still=0.00390625``, Dec 24 23:10 UTC: tsp over q2-tree on ``flame`` 3.24, about
-        2.0 with it; issue 12's target is 3). Rendered (``python
-        scripts/coherence_study.py --data ../shared/data --shift-columns=-1,0,1
-        --tsp-params flow_still=0.00390625``, its tsp and baseline rows, Dec 24 23:10-23:21
-        UTC): 210 of the 216 targets, as without it, every value the same but
-        ``flame-grace_flame``'s and ``flame-spheres``' E(t), 0.1-0.6 % lower; at lattices
-        290 and 310 (``--lattices``) on the five cases with still pairs (``flame`` and
-        ``room`` on both scenes, ``hall.hdr`` at 0.5 degree) 75 and 87 of their 90 targets, as
-        without it. The frames whose flow was skipped: ``stats["flow_still"]``; at 1/256
-        ``flame`` 23 of 23 pairs at 128x64 and at 512x256 (its 256x128 working frames),
-        ``room`` 2 of 23 and 0 of 23, ``sunsky`` none (``python scripts/sample_seq.py
-        --sequence room --env-res 512x256 --n-frames 24 --params flow_still=0.00390625 --out
-        DIR``, the per-frame reports' stats). A pixel-difference test cannot tell a turn of
+        switching on (498 pixels, 240 levels); ``room``, which turns 0.75 degree a frame, has
+        32-59 pixels beyond 16 levels on its quiet pairs. 1/512 is 16 pixels at 128x64, half
+        of ``room``'s fewest: tsp takes 0.65 / 0.82 / 0.89 of its time without it on
+        ``flame`` at 128x64 / 256x128 / 512x256, and ``room`` and ``sunsky``, which have no
+        still pair, as before (``python scripts/bench.py --resolutions 128x64,256x128,512x256
+        --methods tsp,q2tree --no-render --memory none --flow-rows-change off --sequences
+        flame,room,sunsky --tsp-variant '{"flow_still": null}'``, Dec 25 00:44 UTC); tsp over
+        q2-tree on the same frames on ``flame`` at 128x64 2.2-2.55 with it, 3.61 without it
+        on Dec 24 (issue 12's target is 3). Rendered (``python
+        scripts/coherence_study.py --data ../shared/data``, Dec 25, against the study of Dec 24
+        without it): 70 of 72 targets, as without it, every value the same but ``flame``'s two
+        cases' E(t), 0.2-1.4 % lower. The frames whose flow was skipped:
+        ``stats["flow_still"]`` (at 1/512, 22 of ``flame``'s 23 pairs at 128x64 and at 512x256
+        (its 256x128 working frames), none of ``room``'s or ``sunsky``'s: ``python
+        scripts/sample_seq.py --sequence SEQ --env-res RES --n-frames 24 --out DIR``, the
+        per-frame reports' stats). A pixel-difference test cannot tell a turn of
         smooth content from a still frame: a smooth sky (``sunsky``'s sky without its sun)
         turning 4 degrees a frame at 128x64 (1.4 pixels) is skipped on every pair, so its
         strata stay where they are instead of following the sky, which on such content lowers
         E(t) on the flicker probe more than tenfold and raises the RMSE by under 5 %
-        (``tests/test_tsp.py::test_flow_still_on_a_turning_smooth_sky``). 1/128 (64 pixels,
-        which skips ``room``'s still frames too): tsp 0.62 / 0.66 / 0.98 of the default's, but ``room-reading_room`` 0.4-4.5 % worse at every lattice (E(t) against one
-        light per pixel 0.00408 -> 0.00426 at 300), 594 of 648 targets over lattices 290, 300
-        and 310 and three turns (``--lattices 290,300,310``) against the default's 597, all
-        three lost on ``room``.
+        (``tests/test_tsp.py::test_flow_still_on_a_turning_smooth_sky``). Against tsp without
+        it, 1/256 (32 pixels) skips ``room``'s quietest pairs too, which the rendered coherence
+        study did not see (Dec 24: 210 of 216 targets over three turns, as without it; at
+        lattices 290 and 310 on the five cases with still pairs 75 and 87 of 90, as without
+        it) but the flicker probe does (Dec 25: ``room``'s E(t) 0.00336 -> 0.00341, above
+        ``sts-const``'s 0.003403: ``python scripts/flicker.py --data ../shared/data
+        --tsp-params flow_still=0.00390625``); 1/128 (64 pixels; Dec 24): tsp 0.62 / 0.66 /
+        0.98 of its time on
+        ``flame`` / ``room`` / ``sunsky`` but ``room-reading_room`` 0.4-4.5 % worse at every
+        lattice, 594 of 648 targets over lattices 290, 300 and 310 and three turns
+        (``python scripts/coherence_study.py --data ../shared/data --shift-columns=-1,0,1
+        --lattices 290,300,310 --tsp-params flow_still=0.0078125``) against 597 without it.
     flow_still_levels, flow_still_max
         With ``flow_still``: the tone-mapped levels beyond which a pixel counts as changed, and
         the largest change of a still pair; 16 and 128 by default.
@@ -427,7 +432,7 @@ class SuperpixelParams:
     flow_stride: int | None = None
     flow_descent: int | None = None
     flow_pad: float | None = None
-    flow_still: float | None = 1 / 256
+    flow_still: float | None = 1 / 512
     flow_still_levels: int = 16
     flow_still_max: int = 128
     reseed_threshold: float = 0.2
