@@ -45,7 +45,7 @@ from __future__ import annotations
 import heapq
 import logging
 from dataclasses import dataclass, field, replace
-from functools import lru_cache
+from functools import cached_property, lru_cache
 
 import numpy as np
 
@@ -154,14 +154,28 @@ class IrradianceCells:
         ``(P, 3)`` ``sum(Y dOmega w)`` over the same pixels.
     directions
         ``(P, 3)`` unit ``moments`` (the cell's centre where it is black).
-    cosines
-        ``(N, P)`` float32 ``max(0, n . d)`` of every normal and cell direction.
+    n_normals
+        Number of Fibonacci normals of :attr:`cosines`.
+    centres_of
+        The rows of the map whose pixel centres ``directions`` are (their cosines are
+        cached across frames), or None: directions of this frame.
     """
 
     power: np.ndarray
     moments: np.ndarray
     directions: np.ndarray
-    cosines: np.ndarray
+    n_normals: int
+    centres_of: int | None = None
+
+    @cached_property
+    def cosines(self) -> np.ndarray:
+        """``(N, P)`` float32 ``max(0, n . d)`` of every normal and cell direction (computed
+        on first use: merges need only the moments)."""
+        if self.centres_of is not None:
+            return _cosines(self.n_normals, self.centres_of)
+        normals = fibonacci_directions(self.n_normals).astype(np.float32)
+        cos = normals @ self.directions.T.astype(np.float32)
+        return np.maximum(cos, 0.0, out=cos)
 
     def irradiance(self) -> np.ndarray:
         """``(N,)`` the frame's irradiance at each normal."""
@@ -185,7 +199,7 @@ def irradiance_cells(frame: np.ndarray, height: int, n_normals: int) -> Irradian
     y = (frame.reshape(-1, 3).astype(np.float64) @ LUMINANCE) * flat_solid_angles(big)
     dirs = pixel_directions(big).reshape(-1, 3)
     if big == height:
-        return IrradianceCells(y, y[:, None] * dirs, dirs, _cosines(int(n_normals), height))
+        return IrradianceCells(y, y[:, None] * dirs, dirs, int(n_normals), height)
     rows = np.minimum(((np.arange(big) + 0.5) * height / big).astype(np.int64), height - 1)
     cols = np.minimum(((np.arange(2 * big) + 0.5) * height / big).astype(np.int64),
                       2 * height - 1)
@@ -197,9 +211,7 @@ def irradiance_cells(frame: np.ndarray, height: int, n_normals: int) -> Irradian
     norm = np.linalg.norm(moments, axis=1, keepdims=True)
     directions = np.where(norm > 0, moments / np.maximum(norm, 1e-300),
                           pixel_directions(height).reshape(-1, 3))
-    normals = fibonacci_directions(int(n_normals)).astype(np.float32)
-    cos = normals @ directions.T.astype(np.float32)
-    return IrradianceCells(power, moments, directions, np.maximum(cos, 0.0, out=cos))
+    return IrradianceCells(power, moments, directions, int(n_normals))
 
 
 def reference_irradiance(frame: np.ndarray, n_normals: int,
