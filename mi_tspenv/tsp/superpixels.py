@@ -299,7 +299,12 @@ class SuperpixelParams:
         on Dec 24 (issue 12's target is 3). Rendered (``python
         scripts/coherence_study.py --data ../shared/data``, Dec 25, against the study of Dec 24
         without it): 70 of 72 targets, as without it, every value the same but ``flame``'s two
-        cases' E(t), 0.2-1.4 % lower. The frames whose flow was skipped:
+        cases' E(t), 0.2-1.4 % lower. Over lattices 290, 300 and 310 and three turns
+        (``--cases flame-grace_flame,flame-spheres,hall-0.5deg --lattices 290,300,310
+        --shift-columns=-1,0,1``) the three cases with still pairs meet 153 of their 162
+        targets, each one as without it (``hall.hdr``'s values the same, ``flame``'s E(t) -1.4
+        to +0.03 %, RMSE -0.1 to +0.5 %); the other cases never skip a flow (whether a pair
+        is skipped depends on its frames alone). The frames whose flow was skipped:
         ``stats["flow_still"]`` (at 1/512, 22 of ``flame``'s 23 pairs at 128x64 and at 512x256
         (its 256x128 working frames), none of ``room``'s or ``sunsky``'s: ``python
         scripts/sample_seq.py --sequence SEQ --env-res RES --n-frames 24 --out DIR``, the
