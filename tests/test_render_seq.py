@@ -246,3 +246,19 @@ def test_rerun_after_the_scene_changed_is_refused(tmp_path, capsys):
     scene.write_text(SPHERES.read_text().replace("</scene>", "<!-- edited -->\n</scene>"))
     assert _render_files(tmp_path, folder, out, scene) == 2
     assert "scene_digest" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv, demo", [([], True), (["-q"], True), (["-v"], True),
+                                        (["--quiet", "--verbose"], True),
+                                        (["-q", "--spp", "2"], False)])
+def test_no_arguments_or_only_output_flags_render_the_demo(argv, demo):
+    from mi_tspenv.cli.render_seq import DEMO_SCENE, config_from_args
+
+    _, args, is_demo = config_from_args(argv)
+    assert is_demo is demo
+    if demo:
+        assert args.out == "out/demo" and args.frames == (0, 120, 1) and args.mp4
+        assert args.scene is None and DEMO_SCENE == "grace_flame.xml"
+        assert args.quiet == ("-q" in argv or "--quiet" in argv)
+    else:
+        assert args.out is None and args.spp == 2

@@ -2,7 +2,7 @@
 
 ::
 
-    python scripts/render_seq.py              # the default demo: flame on grace_flame.xml
+    python scripts/render_seq.py [-q]         # the default demo: flame on grace_flame.xml
     python scripts/render_seq.py --scene XML --sequence SPEC --method M --mode lights|strata \\
         --integrator manylights|direct|path --frames A:B --res WxH --spp N --env-res WxH \\
         --seed N|frame --out DIR --variant V [--n-lights N] [--params k=v,...] [--mp4] ...
@@ -40,6 +40,8 @@ SCENES = scenes_dir()
 DEMO_SCENE = "grace_flame.xml"
 DEMO = ("--out", "out/demo", "--frames", "0:120", "--res", "160x160", "--spp", "4",
         "--env-res", "256x128", "--mp4")
+#: Flags that only change what is printed: given alone, they still render the demo.
+OUTPUT_FLAGS = frozenset({"-q", "--quiet", "-v", "-vv", "--verbose"})
 
 log = logging.getLogger("mi_tspenv.cli.render_seq")
 
@@ -68,7 +70,8 @@ def build_parser() -> Parser:
     from ..render.outputs import TONEMAPS
 
     p = Parser(prog=PROG, description="Render an HDR environment sequence on a scene: one "
-               "EXR, PNG and JSON per frame (resumable). No arguments: the default demo.")
+               "EXR, PNG and JSON per frame (resumable). No arguments (or only -q / -v): "
+               "the default demo.")
     p.add_argument("--scene", help="scene XML with a tspenvmap emitter "
                    f"(default: {DEMO_SCENE} of the project's scenes/)")
     p.add_argument("--sequence", help="sequence spec: a built-in name, a printf pattern, a "
@@ -156,8 +159,8 @@ def config_from_args(argv: Sequence[str]):
     """Parse and check the arguments; returns ``(RenderConfig, args, is_demo)``."""
     from ..render.loop import RenderConfig
 
-    demo = len(argv) == 0
-    args = build_parser().parse_args(list(DEMO if demo else argv))
+    demo = all(a in OUTPUT_FLAGS for a in argv)
+    args = build_parser().parse_args([*DEMO, *argv] if demo else list(argv))
     scene = Path(args.scene) if args.scene else SCENES / DEMO_SCENE
     if not args.scene and not scene.is_file():
         raise UsageError(f"--scene: the default scene {scene} is missing (pass --scene)")
