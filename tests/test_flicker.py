@@ -574,7 +574,10 @@ def test_cli_tsp_params_set_the_tsp_run_and_the_baselines_counts(tmp_path, capsy
         cols = lines[0].split(",")
         rows[len(extra)] = [dict(zip(cols, line.split(","), strict=True)) for line in lines[1:]]
         if extra:
-            assert "--tsp-params n_superpixels=40" in (out / "FLICKER.md").read_text()
+            md = (out / "FLICKER.md").read_text()
+            assert "--tsp-params n_superpixels=40" in md
+            assert "default sampler (every measured flicker remedy on; here with " \
+                   "`n_superpixels=40`)" in md
     for run in ("tsp", "q2tree"):
         counts = [[r["n"] for r in rows[k] if r["run"] == run] for k in (0, 2)]
         assert counts[0] != counts[1]  # fewer superpixels: fewer lights, for q2tree too

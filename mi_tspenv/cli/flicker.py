@@ -66,7 +66,7 @@ def main_impl(argv: list[str]) -> int:
                for name in picked}
     check = validate() if args.validate else None
     command = ("python scripts/flicker.py " + " ".join(argv)).strip()
-    _, md = write(results, Path(args.out), command, check, env_res)
+    _, md = write(results, Path(args.out), command, check, env_res, tsp_params)
     print(f"{PROG}: wrote {md}", file=sys.stderr)
     return 0
 
