@@ -392,6 +392,8 @@ def run_case(case: Case, runs: dict[str, tuple[str, dict, str]] | None = None,
         t0 = time.perf_counter()
         results = mi_tspenv.sample_sequence(frames, method, n_lights=n_lights, **params)
         ms = (time.perf_counter() - t0) * 1e3 / len(frames)
+        if counts is None and method == "tsp" and n_lights is None and params == tsp_params:
+            counts = [max(1, len(r.lights)) for r in results]  # the baselines' budgets
         for model in light_models:
             key = name if model == "point" else f"{name}@{model}"
             rows = decompose(frames, results, ref, model)
