@@ -249,7 +249,8 @@ def test_rerun_after_the_scene_changed_is_refused(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, demo", [([], True), (["-q"], True), (["-v"], True),
-                                        (["--quiet", "--verbose"], True),
+                                        (["--quiet", "--verbose"], True), (["-vvv"], True),
+                                        (["-qv"], True), (["--verb"], True),
                                         (["-q", "--spp", "2"], False)])
 def test_no_arguments_or_only_output_flags_render_the_demo(argv, demo):
     from mi_tspenv.cli.render_seq import DEMO_SCENE, config_from_args
@@ -259,6 +260,15 @@ def test_no_arguments_or_only_output_flags_render_the_demo(argv, demo):
     if demo:
         assert args.out == "out/demo" and args.frames == (0, 120, 1) and args.mp4
         assert args.scene is None and DEMO_SCENE == "grace_flame.xml"
-        assert args.quiet == ("-q" in argv or "--quiet" in argv)
+        assert args.quiet == any(a.startswith(("-q", "--q")) for a in argv)
     else:
         assert args.out is None and args.spp == 2
+
+
+def test_an_output_flag_glued_to_another_letter_is_an_error_not_the_demo():
+    from mi_tspenv.cli.args import UsageError, only_output_flags
+    from mi_tspenv.cli.render_seq import config_from_args
+
+    assert not only_output_flags(["-qx"])
+    with pytest.raises(UsageError, match="--quiet"):
+        config_from_args(["-qx"])

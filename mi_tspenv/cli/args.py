@@ -28,6 +28,7 @@ __all__ = [
     "configure_logging",
     "info_lines",
     "invoked_as",
+    "only_output_flags",
     "non_negative_int",
     "parse_env_res",
     "parse_frames",
@@ -83,6 +84,37 @@ def configure_logging(prog: str, verbosity: int = 0) -> None:
     logger.propagate = False
 
 
+def _add_output_flags(group) -> None:
+    """``-v/--verbose`` and ``-q/--quiet``, the flags that only change what is printed."""
+    group.add_argument("-v", "--verbose", action="count", default=0,
+                       help="more messages (-v: debug)")
+    group.add_argument("-q", "--quiet", action="store_true",
+                       help="warnings and errors only, no progress bar")
+
+
+def only_output_flags(argv: Sequence[str]) -> bool:
+    """Whether ``argv`` holds nothing but ``-v/--verbose`` and ``-q/--quiet``, in any spelling
+    argparse takes (``-vvv``, ``-qv``, ``--verb``; none at all counts too).
+
+    Parameters
+    ----------
+    argv
+        The arguments, without the program name.
+
+    Returns
+    -------
+    bool
+        True when every argument is an output flag.
+    """
+    parser = argparse.ArgumentParser(add_help=False, exit_on_error=False)
+    _add_output_flags(parser)
+    try:
+        _, rest = parser.parse_known_args(list(argv))
+    except argparse.ArgumentError:  # e.g. -vx: an output flag glued to another
+        return False
+    return not rest
+
+
 class Parser(argparse.ArgumentParser):
     """An ``ArgumentParser`` whose errors are one line (raised as :class:`UsageError`), with
     ``-v/--verbose`` and ``-q/--quiet``, which configure :func:`configure_logging` when the
@@ -93,11 +125,7 @@ class Parser(argparse.ArgumentParser):
             kwargs["prog"] = program(kwargs["prog"])
         kwargs.setdefault("conflict_handler", "resolve")
         super().__init__(*args, **kwargs)
-        g = self.add_argument_group("output")
-        g.add_argument("-v", "--verbose", action="count", default=0,
-                       help="more messages (-v: debug)")
-        g.add_argument("-q", "--quiet", action="store_true",
-                       help="warnings and errors only, no progress bar")
+        _add_output_flags(self.add_argument_group("output"))
 
     def parse_known_args(self, args=None, namespace=None):  # noqa: D102 - argparse API
         ns, rest = super().parse_known_args(args, namespace)

@@ -22,6 +22,7 @@ from ..resources import scenes_dir
 from .args import (
     Parser,
     UsageError,
+    only_output_flags,
     parse_env_res,
     parse_frames,
     parse_params,
@@ -40,8 +41,6 @@ SCENES = scenes_dir()
 DEMO_SCENE = "grace_flame.xml"
 DEMO = ("--out", "out/demo", "--frames", "0:120", "--res", "160x160", "--spp", "4",
         "--env-res", "256x128", "--mp4")
-#: Flags that only change what is printed: given alone, they still render the demo.
-OUTPUT_FLAGS = frozenset({"-q", "--quiet", "-v", "-vv", "--verbose"})
 
 log = logging.getLogger("mi_tspenv.cli.render_seq")
 
@@ -159,7 +158,7 @@ def config_from_args(argv: Sequence[str]):
     """Parse and check the arguments; returns ``(RenderConfig, args, is_demo)``."""
     from ..render.loop import RenderConfig
 
-    demo = all(a in OUTPUT_FLAGS for a in argv)
+    demo = only_output_flags(argv)  # -q / -v alone still render the demo
     args = build_parser().parse_args([*DEMO, *argv] if demo else list(argv))
     scene = Path(args.scene) if args.scene else SCENES / DEMO_SCENE
     if not args.scene and not scene.is_file():
