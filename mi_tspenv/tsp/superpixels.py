@@ -705,9 +705,10 @@ class TemporalSuperpixels:
         region_sums = kernels.region_sums
         renumber = kernels.renumber
         zero_still = kernels.zero_still
+        p = self.params
 
         h = frame.shape[0]
-        self._k_eff = min(int(self.params.n_superpixels), 2 * h * h)
+        self._k_eff = min(int(p.n_superpixels), 2 * h * h)
         if lum is None:
             lum = luminance(frame)
         t0 = time.perf_counter()
@@ -719,7 +720,6 @@ class TemporalSuperpixels:
         n_local = 0
         if self._prev_frame is not None:
             images = tone_map_pair(self._prev_frame, frame, (self._prev_lum, lum))
-            p = self.params
             if p.flow_still is not None and still_pair(images, float(p.flow_still),
                                                         int(p.flow_still_levels),
                                                         int(p.flow_still_max)):
@@ -729,30 +729,28 @@ class TemporalSuperpixels:
                 flow = backward_flow(self._prev_frame, frame, p.flow_preset, images,
                                      p.flow_rows, p.flow_refinement, p.flow_stride,
                                      p.flow_descent, p.flow_pad)
-            gate_min = (self.params.flow_gate_min if self.params.flow_gate is not None
-                        else np.inf)
+            gate_min = p.flow_gate_min if p.flow_gate is not None else np.inf
             # the residual, the vectors' lengths and the flow gate's sums in one pass
             self.flow_residual, length, still, moved = flow_checks(flow, images, gate_min)
-            if self.flow_residual > self.params.reseed_threshold:
-                if (self.params.reseed_local is not None
-                        and self.flow_residual <= self.params.reseed_all):
+            if self.flow_residual > p.reseed_threshold:
+                if p.reseed_local is not None and self.flow_residual <= p.reseed_all:
                     local = self._local_reseed(warp_labels(self._prev_ids_map, flow).ravel(),
                                                flow_difference(flow, images).ravel(), h)
                 if local is None:
                     self.reset()  # a scene cut, or a motion the flow could not follow
                     self.reseeded = True
-        hysteresis = self.params.hysteresis
+        hysteresis = p.hysteresis
         contrast = np.inf
         if self._prev_frame is None:
             ids_map = self._seed(h)
-            n_iter = self.params.n_iter_first
+            n_iter = p.n_iter_first
         else:
-            if self.params.flow_gate is not None:
+            if p.flow_gate is not None:
                 flow, length = self._gate_flow(flow, length, still, moved)
-            if self.params.subpixel_flow:
+            if p.subpixel_flow:
                 moving = None
-                if self.params.subpixel_flow_min > 0:
-                    moving = length >= self.params.subpixel_flow_min
+                if p.subpixel_flow_min > 0:
+                    moving = length >= p.subpixel_flow_min
                 if self._carry is not None:
                     flow = flow + self._carry
                 self._carry = flow - np.rint(flow)
@@ -760,20 +758,20 @@ class TemporalSuperpixels:
                     zero_still(self._carry, moving)
             ids_map = warp_labels(self._prev_ids_map, flow).ravel()
             self.last_flow = flow
-            n_iter = self.params.n_iter
+            n_iter = p.n_iter
             if local is not None and local.size:
                 ids_map, n_local = self._seed_pixels(ids_map, local, h)
-                n_iter = self.params.n_iter_first
-            if self.params.track_hysteresis is not None:
-                hysteresis = self.params.track_hysteresis
-                if self.params.hysteresis_contrast is not None:
-                    contrast = float(self.params.hysteresis_contrast)
+                n_iter = p.n_iter_first
+            if p.track_hysteresis is not None:
+                hysteresis = p.track_hysteresis
+                if p.hysteresis_contrast is not None:
+                    contrast = float(p.hysteresis_contrast)
         t1 = time.perf_counter()
         ids, lab = unique_inverse(ids_map)
         mean_lum = float(_mean(lum))
         q = log_level(lum.ravel(), max(mean_lum, 1e-12))
         self._refine(lab, colour_features(frame, mean_lum), h, n_iter, hysteresis, contrast,
-                     None if self.params.smooth_compactness is None
+                     None if p.smooth_compactness is None
                      else self._colour_weights(lab, q, h, ids.size))
         enforce_connectivity(lab, h)
         sa_pix = flat_solid_angles(h)
