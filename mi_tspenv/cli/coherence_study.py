@@ -51,6 +51,7 @@ def main_impl(argv: list[str]) -> int:
         study,
         write,
     )
+    from ..studies.error_bands import check_bands, parse_bands
 
     p = Parser(prog=PROG, description="Coherence study: E(t) (raw and normalised) and RMSE "
                "of every light-set method, baselines at per-frame and constant budgets, "
@@ -89,6 +90,11 @@ def main_impl(argv: list[str]) -> int:
                    "n_superpixels at each (its seed lattice, a lottery of its own), the "
                    "baselines at its counts; with --shift-columns, every pair; the table over "
                    "the shifts covers these draws too")
+    p.add_argument("--error-bands",
+                   help="comma-separated bands of rows a:b of the map (rows a .. b-1): for "
+                   "each, tsp and its RMSE rival against one light per pixel rendered again "
+                   "with their own lights only where they lie in the band (with their strata) "
+                   "and one light per pixel elsewhere, to show which lights hold the error")
     p.add_argument("--out", default="results", help="output folder (default results)")
     args = p.parse_args(argv)
     n = positive_int(args.frames, "--frames")
@@ -96,6 +102,8 @@ def main_impl(argv: list[str]) -> int:
         raise UsageError(f"--frames: E(t) needs at least 2 frames, got {n}")
     env_res = parse_env_res(args.env_res)
     tsp_params = tsp_params_arg(args.tsp_params, "--tsp-params")
+    bands = () if args.error_bands is None else parse_bands(args.error_bands)
+    check_bands(bands, env_res[1])
     cases = default_cases(Path(args.data), _degrees(args.turntable_degrees))
     if args.cases:
         names = name_list(args.cases, sorted(c.name for c in cases), "--cases")
@@ -106,7 +114,8 @@ def main_impl(argv: list[str]) -> int:
                           env_res=env_res, ref_spp=positive_int(args.ref_spp, "--ref-spp"),
                           sts_variants=dict(STS_SWEEP if args.sts_sweep else STS_BEFORE),
                           light_extent=args.light_extent, tap_choice=args.tap_choice,
-                          spp=positive_int(args.spp, "--spp"), tsp_params=tsp_params)
+                          spp=positive_int(args.spp, "--spp"), tsp_params=tsp_params,
+                          error_bands=bands)
     command = ("python scripts/coherence_study.py " + " ".join(argv)).strip()
     log = info_lines(PROG)
     summary, frame_rows = study(cfg, log=log, command=command)

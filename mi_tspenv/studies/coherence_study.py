@@ -41,6 +41,7 @@ import numpy as np
 
 from ..lights import check_light_extent, check_tap_choice
 from ..methods import LIGHTSET_KINDS, METHODS
+from .error_bands import band_table
 
 #: Where the shared real maps live, relative to a checkout.
 DATA = Path(__file__).resolve().parents[3] / "shared" / "data"
@@ -256,6 +257,11 @@ class CoherenceConfig:
         Mitsuba sampler of their sample numbers (``texel`` draws one per light and sample;
         ``multijitter`` stratifies them over a pixel's samples). Point lights draw none: their
         images are the same at every ``spp`` and with every sampler.
+    error_bands
+        Bands of rows ``(a, b)`` of the map: for each, ``tsp`` and its RMSE rival against
+        ``pixels`` are rendered again with their own lights only where they lie in rows
+        ``a .. b-1`` (with their strata) and one light per pixel elsewhere
+        (:mod:`.error_bands`; none: not done).
     """
 
     cases: tuple[Case, ...]
@@ -272,6 +278,7 @@ class CoherenceConfig:
     spp: int = DEFAULT_SPP
     tap_choice: str = DEFAULT_TAP_CHOICE
     sampler: str = "multijitter"
+    error_bands: tuple[tuple[int, int], ...] = ()
 
 
 def _log(msg: str) -> None:
@@ -385,9 +392,11 @@ def light_kind(light_extent: str, tap_choice: str = "class") -> str:
 
 
 def render_case(case: Case, frames: Sequence[np.ndarray], runs: dict[str, dict],
-                cfg: CoherenceConfig, log: Callable[[str], None] = _log
+                cfg: CoherenceConfig, log: Callable[[str], None] = _log,
+                references: bool = True
                 ) -> tuple[dict[str, list[np.ndarray]], dict[str, list[np.ndarray]]]:
-    """The renders of every run and the two references: ``(images, references)``."""
+    """The renders of every run and (unless ``references`` is False: none) the two
+    references: ``(images, references)``."""
     from .experiment import StudyConfig, StudyScenes, pixel_lights, scene_path
 
     n = len(frames)
@@ -404,6 +413,8 @@ def render_case(case: Case, frames: Sequence[np.ndarray], runs: dict[str, dict],
             images[name] = [scenes.render(kind, t, frames[t], run["results"][t], cfg.spp, 0,
                                           cfg.sampler)[0] for t in range(n)]
             log(f"{case.name}: {name} ({time.perf_counter() - t0:.1f} s)")
+        if not references:
+            return images, refs
         refs["pixels"] = [scenes.render("lights", t, frames[t], pixel_lights(frames[t]))[0]
                           for t in range(n)]
         t0 = time.perf_counter()
@@ -776,6 +787,7 @@ def markdown(summary: dict) -> str:
         *targets_table(targets),
         "",
         *shifts_table(summary.get("over_shifts", [])),
+        *band_table(summary.get("error_bands", [])),
         "## Every run, per case",
         "",
         "`STS cell frames`: the mean over frames of the mean number of frames the frame's STS "
@@ -862,6 +874,7 @@ def study(cfg: CoherenceConfig, log: Callable[[str], None] = _log,
     t_start = time.perf_counter()
     rows: list[dict] = []
     frame_rows: list[dict] = []
+    band_rows: list[dict] = []
     for case in cfg.cases:
         t0 = time.perf_counter()
         frames = load_case_frames(case, cfg.n_frames, cfg.env_res)
@@ -872,10 +885,49 @@ def study(cfg: CoherenceConfig, log: Callable[[str], None] = _log,
         r, fr = case_rows(case, runs, images, refs, frames[0].shape[0] * frames[0].shape[1])
         rows += r
         frame_rows += fr
+        if cfg.error_bands:
+            band_rows += case_band_rows(case, frames, runs, r, refs["pixels"], cfg, log)
     summary = {"config": {**asdict(cfg), "cases": [asdict(c) for c in cfg.cases]},
                "command": command, "paper_params": paper_params() if cfg.paper else None,
                "wall_s": time.perf_counter() - t_start, "rows": rows,
                "targets": all_targets(rows)}
     summary["over_shifts"] = over_shifts(summary["targets"], summary["config"]["cases"])
+    summary["error_bands"] = band_rows
     return summary, frame_rows
+
+
+def case_band_rows(case: Case, frames: Sequence[np.ndarray], runs: dict[str, dict],
+                   rows: Sequence[dict], pixels: Sequence[np.ndarray], cfg: CoherenceConfig,
+                   log: Callable[[str], None] = _log) -> list[dict]:
+    """:attr:`CoherenceConfig.error_bands` of one case: ``tsp`` and its RMSE rival against
+    ``pixels`` (the references' renders ``pixels``), each band's renders scored against them.
+
+    Returns
+    -------
+    list of dict
+        ``{"case", "band", "tsp", "rival", "rival_run"}`` (RMSE against ``pixels``), first
+        ``band`` ``"all"`` (the runs' own values from ``rows``), then one per band, which
+        also has ``tsp_lights``, ``tsp_columns``, ``rival_lights`` and ``rival_columns``
+        (:func:`~.error_bands.band_shape`, means over the frames).
+    """
+    from .error_bands import band_name, band_runs, band_shape, check_bands
+
+    check_bands(cfg.error_bands, frames[0].shape[0])
+    mine = [r for r in rows if r["reference"] == "pixels"]
+    rmse = next(t for t in check_targets(mine) if t["metric"] == "rmse")
+    rival = f"{rmse['rival']}-{rmse['rival_mode']}"
+    out = [{"case": case.name, "band": "all", "tsp": rmse["tsp"],
+            "rival": rmse["rival_value"], "rival_run": rival}]
+    for band in cfg.error_bands:
+        hybrid = band_runs(runs, ("tsp", rival), frames, band)
+        images, _ = render_case(case, frames, hybrid, cfg, log, references=False)
+        value = {name.split("@")[0]: float(np.mean(frame_metrics(v, pixels)["rmse"]))
+                 for name, v in images.items()}
+        row = {"case": case.name, "band": band_name(band), "tsp": value["tsp"],
+               "rival": value[rival], "rival_run": rival}
+        for key, name in (("tsp", "tsp"), ("rival", rival)):
+            shapes = np.array([band_shape(r, band) for r in runs[name]["results"]])
+            row[f"{key}_lights"], row[f"{key}_columns"] = (float(v) for v in shapes.mean(0))
+        out.append(row)
+    return out
 
