@@ -272,3 +272,48 @@ def _run_chromium(browser: str, args: list[str]) -> str:
         shutil.rmtree(profile, ignore_errors=True)
     assert proc.returncode == 0, (proc.stdout + proc.stderr)[-2000:]
     return proc.stdout + proc.stderr
+
+
+def test_a_study_page_shows_the_coherence_studies_beside_it(results, tmp_path):
+    """With the coherence and flicker studies' files in the results folder (as in the
+    project's results/), the study's page gets the coherence section: the targets, the
+    sources of tsp's flicker before the remedies and after, and both studies' per-frame E(t)
+    charts, inlined without clashing ids."""
+    from mi_tspenv.cli.coherence_study import main as coherence
+    from mi_tspenv.cli.dashboard import main
+    from mi_tspenv.cli.flicker import main as flicker
+
+    folder = tmp_path / "results"
+    shutil.copytree(results, folder)
+    assert coherence(["--frames", "2", "--env-res", "32x16", "--res", "8x8", "--ref-spp", "4",
+                      "--cases", "flame-grace_flame", "--data", str(tmp_path), "--out",
+                      str(folder), "--quiet"]) == 0
+    assert flicker(["--cases", "flame", "--runs", "tsp,tsp-before,tsp-paper,q2tree",
+                    "--env-res", "32x16", "--out", str(folder), "--quiet"]) == 0
+    out = tmp_path / "dash.html"
+    assert main(["--results", str(folder), "--out", str(out)]) == 0
+    html = out.read_text()
+    assert '<a href="#coherence">coherence</a>' in html and '<h2 id="coherence">' in html
+    summary = json.loads((folder / "coherence.json").read_text())
+    met = [t for t in summary["targets"] if t["met"] is not None]
+    assert f"Met: {sum(t['met'] for t in met)} of {len(met)}." in html
+    section = html[html.index('<h2 id="coherence">'):]
+    for ref in ("envmap", "pixels"):
+        assert f"<td class='l'>flame-grace_flame</td><td class='l'>{ref}</td>" in section
+    # the breakdown: the probe's three tsp runs, their E(t) the flicker study's means
+    rows = [r.split(",") for r in (folder / "flicker.csv").read_text().splitlines()]
+    cols = rows[0]
+    for run, name in (("tsp-before", "tsp before the remedies"), ("tsp", "tsp"),
+                      ("tsp-paper", "tsp (paper)")):
+        e = np.mean([float(r[cols.index("E")]) for r in rows[1:] if r[1] == run])
+        assert f"<td class='l'>flame</td><td class='l'>{name}</td><td>{e:.4g}</td>" in section
+    assert "<td class='l'>flame</td><td class='l'>q2tree" not in section  # tsp's runs only
+    # 14 study charts, 2 of the coherence study, 1 of the flicker study; every id once
+    assert html.count("<svg") == 14 + 2 + 1
+    assert "flame-grace_flame: E(t) against pixels" in section
+    assert "flame: E(t) per frame (probe)" in section
+    ids = re.findall(r'\bid="([^"]+)"', html)
+    assert len(ids) == len(set(ids))
+    # a results folder without the two studies: no section (the study's page as before)
+    assert main(["--results", str(results), "--out", str(tmp_path / "plain.html")]) == 0
+    assert 'id="coherence"' not in (tmp_path / "plain.html").read_text()

@@ -23,6 +23,7 @@ from urllib.parse import quote
 
 from ..fileio import atomic_write_bytes
 from . import charts, tables
+from .coherence_section import coherence_section, section_charts
 from .evaluate import read_csv
 
 CSS = """
@@ -55,12 +56,13 @@ def _data_url(path: Path) -> str:
     return f"data:image/{kind};base64," + base64.b64encode(path.read_bytes()).decode("ascii")
 
 
-def inline_svgs(svgs: dict[str, str]) -> dict[str, str]:
+def inline_svgs(svgs: dict[str, str], prefix: str = "c") -> dict[str, str]:
     """The charts made fit to share one page: every ``id`` (and every reference to one) of
-    the ``i``-th chart gets the prefix ``c<i>-``, so no chart uses another's definitions."""
+    the ``i``-th chart gets the prefix ``<prefix><i>-``, so no chart uses another's
+    definitions (charts inlined by separate calls need separate prefixes)."""
     out = {}
     for i, (name, svg) in enumerate(svgs.items()):
-        p = f"c{i}-"
+        p = f"{prefix}{i}-"
         svg = re.sub(r'\bid="', f'id="{p}', svg)
         svg = svg.replace('href="#', f'href="#{p}').replace("url(#", f"url(#{p}")
         out[name] = svg
@@ -200,7 +202,9 @@ def build_dashboard(results: str | Path, out: str | Path) -> Path:
     results
         A study's results folder (``summary.json``, ``frames.csv``, ``figures/``) or
         ``evaluate``'s output folder (``summary.json``, ``frames.csv``): its runs get the
-        per-frame and speed-accuracy charts and the table.
+        per-frame and speed-accuracy charts and the table. A study's page also gets the
+        coherence section where the folder holds the coherence and flicker studies' files
+        (:mod:`~mi_tspenv.report.coherence_section`).
     out
         The HTML file to write; the videos go to :func:`video_dir` of it.
 
@@ -228,6 +232,7 @@ def build_dashboard(results: str | Path, out: str | Path) -> Path:
                              "summary (combos) nor evaluate's (runs)")
         return _write(out, _runs_page(summary, rows, results, Path(out)))
     svgs = inline_svgs(charts.study_charts(summary, rows))
+    coherence = coherence_section(results, inline_svgs(section_charts(results), prefix="k"))
     cfg = summary["config"]
     ref = summary["reference"]
     seqs = list(dict.fromkeys(c["sequence"] for c in summary["combos"]))
@@ -246,7 +251,8 @@ def build_dashboard(results: str | Path, out: str | Path) -> Path:
          f"<code>{escape(summary.get('command') or '')}</code>. Built "
          f"{time.strftime('%Y-%m-%d %H:%M')}.</p>",
          "<nav>" + "".join(f'<a href="#{escape(c["combo"])}">{escape(c["combo"])}</a>'
-                           for c in summary["combos"]) + "</nav>",
+                           for c in summary["combos"])
+         + ('<a href="#coherence">coherence</a>' if coherence else "") + "</nav>",
          "<h2>Summary per sequence: budget x1, against the continuous reference (means over "
          "scenes)</h2>",
          '<p class="note">tsp vs it: a metric is a win of tsp (lights mode) when tsp is better '
@@ -275,6 +281,7 @@ def build_dashboard(results: str | Path, out: str | Path) -> Path:
             f"<td>{_f(r[m])}</td>" for m in ("pixels_rmse", "pixels_pu_ssim", "pixels2_rmse",
                                              "pixels2_pu_ssim")) + "</tr>")
     h.append("</table>")
+    h += coherence
     figures = summary.get("figures", {})
     for c in summary["combos"]:
         name = c["combo"]
