@@ -102,18 +102,22 @@ def test_a_study_with_error_bands_reports_them(tmp_path, jit):
                  "--error-bands", "0:16,0:8", "--quiet"]) == 0
     summary = json.loads((out / "coherence.json").read_text())
     rows = summary["error_bands"]
-    assert [r["band"] for r in rows] == ["all", "0:16", "0:8"]
-    target = next(t for t in summary["targets"]
-                  if t["reference"] == "pixels" and t["metric"] == "rmse")
-    assert rows[0]["rival_run"] == f"{target['rival']}-{target['rival_mode']}"
-    # every row's band holds every light: the same light sets, the same renders
-    assert rows[1]["tsp"] == pytest.approx(rows[0]["tsp"], rel=1e-12)
-    assert rows[1]["rival"] == pytest.approx(rows[0]["rival"], rel=1e-12)
-    tsp_lights = next(r["lights"] for r in summary["rows"]
-                      if r["run"] == "tsp" and r["reference"] == "pixels")
-    assert rows[1]["tsp_lights"] == pytest.approx(tsp_lights)
-    # the upper half alone: fewer of the run's lights, the others exact
-    assert 0 < rows[2]["tsp_lights"] < rows[1]["tsp_lights"]
-    assert 0 < rows[2]["tsp"] < float("inf")
+    rivals = {f"{t['rival']}-{t['rival_mode']}" for t in summary["targets"]
+              if t["reference"] == "pixels" and t["metric"] in ("rmse", "E")}
+    runs = ["tsp", *sorted(rivals - {"tsp"})]
+    assert sorted(r["run"] for r in rows if r["band"] == "all") == sorted(runs)
+    assert [r["band"] for r in rows] == [b for b in ("all", "0:16", "0:8")
+                                          for _ in runs]
+    own = {r["run"]: r for r in summary["rows"] if r["reference"] == "pixels"}
+    by = {(r["band"], r["run"]): r for r in rows}
+    for run in runs:
+        assert by["all", run]["rmse"] == own[run]["rmse"]
+        # a band of every row holds every light: the same light sets, the same renders
+        assert by["0:16", run]["rmse"] == pytest.approx(own[run]["rmse"], rel=1e-12)
+        assert by["0:16", run]["E"] == pytest.approx(own[run]["E"], rel=1e-12)
+        assert by["0:16", run]["lights"] == pytest.approx(own[run]["lights"])
+        # the upper half alone: fewer of the run's lights, the others exact
+        assert 0 < by["0:8", run]["lights"] < by["0:16", run]["lights"]
+        assert 0 < by["0:8", run]["rmse"] < float("inf")
     md = (out / "COHERENCE.md").read_text()
-    assert "## Error by band of rows" in md and "| sunsky-spheres | 0:8 |" in md
+    assert "## Error by band of rows" in md and "| sunsky-spheres | 0:8 | tsp |" in md

@@ -92,9 +92,10 @@ def main_impl(argv: list[str]) -> int:
                    "the shifts covers these draws too")
     p.add_argument("--error-bands",
                    help="comma-separated bands of rows a:b of the map (rows a .. b-1): for "
-                   "each, tsp and its RMSE rival against one light per pixel rendered again "
-                   "with their own lights only where they lie in the band (with their strata) "
-                   "and one light per pixel elsewhere, to show which lights hold the error")
+                   "each, tsp and its RMSE and E(t) rivals against one light per pixel "
+                   "rendered again with their own lights only where they lie in the band (with "
+                   "their strata) and one light per pixel elsewhere, to show which lights hold "
+                   "the error")
     p.add_argument("--out", default="results", help="output folder (default results)")
     args = p.parse_args(argv)
     n = positive_int(args.frames, "--frames")

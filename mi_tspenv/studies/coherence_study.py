@@ -258,8 +258,8 @@ class CoherenceConfig:
         ``multijitter`` stratifies them over a pixel's samples). Point lights draw none: their
         images are the same at every ``spp`` and with every sampler.
     error_bands
-        Bands of rows ``(a, b)`` of the map: for each, ``tsp`` and its RMSE rival against
-        ``pixels`` are rendered again with their own lights only where they lie in rows
+        Bands of rows ``(a, b)`` of the map: for each, ``tsp`` and its RMSE and E(t) rivals
+        against ``pixels`` are rendered again with their own lights only where they lie in rows
         ``a .. b-1`` (with their strata) and one light per pixel elsewhere
         (:mod:`.error_bands`; none: not done).
     """
@@ -899,35 +899,38 @@ def study(cfg: CoherenceConfig, log: Callable[[str], None] = _log,
 def case_band_rows(case: Case, frames: Sequence[np.ndarray], runs: dict[str, dict],
                    rows: Sequence[dict], pixels: Sequence[np.ndarray], cfg: CoherenceConfig,
                    log: Callable[[str], None] = _log) -> list[dict]:
-    """:attr:`CoherenceConfig.error_bands` of one case: ``tsp`` and its RMSE rival against
-    ``pixels`` (the references' renders ``pixels``), each band's renders scored against them.
+    """:attr:`CoherenceConfig.error_bands` of one case: ``tsp`` and its rivals against
+    ``pixels`` (the baseline runs of its RMSE and E(t) targets, :func:`check_targets`), each
+    band's renders scored against the references' renders ``pixels``.
 
     Returns
     -------
     list of dict
-        ``{"case", "band", "tsp", "rival", "rival_run"}`` (RMSE against ``pixels``), first
-        ``band`` ``"all"`` (the runs' own values from ``rows``), then one per band, which
-        also has ``tsp_lights``, ``tsp_columns``, ``rival_lights`` and ``rival_columns``
-        (:func:`~.error_bands.band_shape`, means over the frames).
+        ``{"case", "band", "run", "rmse", "E", "lights", "columns"}`` per band and run: first
+        ``band`` ``"all"`` (the runs' own values from ``rows``, their mean count of lights and
+        ``columns`` None), then each band (RMSE and E(t) against ``pixels``, and
+        :func:`~.error_bands.band_shape`'s lights in the band and columns they span, means
+        over the frames).
     """
     from .error_bands import band_name, band_runs, band_shape, check_bands
 
     check_bands(cfg.error_bands, frames[0].shape[0])
     mine = [r for r in rows if r["reference"] == "pixels"]
-    rmse = next(t for t in check_targets(mine) if t["metric"] == "rmse")
-    rival = f"{rmse['rival']}-{rmse['rival_mode']}"
-    out = [{"case": case.name, "band": "all", "tsp": rmse["tsp"],
-            "rival": rmse["rival_value"], "rival_run": rival}]
+    rivals = [f"{t['rival']}-{t['rival_mode']}" for t in check_targets(mine)
+              if t["metric"] in ("rmse", "E") and t["rival"] is not None]
+    names = list(dict.fromkeys(["tsp", *rivals]))
+    own = {r["run"]: r for r in mine}
+    out = [{"case": case.name, "band": "all", "run": name, "rmse": own[name]["rmse"],
+            "E": own[name]["E"], "lights": own[name]["lights"], "columns": None}
+           for name in names]
     for band in cfg.error_bands:
-        hybrid = band_runs(runs, ("tsp", rival), frames, band)
+        hybrid = band_runs(runs, names, frames, band)
         images, _ = render_case(case, frames, hybrid, cfg, log, references=False)
-        value = {name.split("@")[0]: float(np.mean(frame_metrics(v, pixels)["rmse"]))
-                 for name, v in images.items()}
-        row = {"case": case.name, "band": band_name(band), "tsp": value["tsp"],
-               "rival": value[rival], "rival_run": rival}
-        for key, name in (("tsp", "tsp"), ("rival", rival)):
-            shapes = np.array([band_shape(r, band) for r in runs[name]["results"]])
-            row[f"{key}_lights"], row[f"{key}_columns"] = (float(v) for v in shapes.mean(0))
-        out.append(row)
+        for name in names:
+            fm = frame_metrics(images[f"{name}@{band_name(band)}"], pixels)
+            lights, columns = np.array([band_shape(r, band)
+                                        for r in runs[name]["results"]]).mean(axis=0)
+            out.append({"case": case.name, "band": band_name(band), "run": name,
+                        "rmse": _mean(fm["rmse"]), "E": _mean(fm["E"]),
+                        "lights": float(lights), "columns": float(columns)})
     return out
-

@@ -7,18 +7,22 @@ reference (``pixels``). So a light set made of a run's own lights that lie in a 
 other pixel renders with only those lights' error: its RMSE against ``pixels`` says how much
 of the run's error they hold. Every light lies in one row, so bands that do not overlap split
 a run's lights; the RMSE of a sum is not the sum of the RMSEs, so the bands' values do not add
-up to the run's. The study scores ``tsp`` and its RMSE rival against ``pixels`` (the baseline
-run of the lowest RMSE, :func:`~mi_tspenv.studies.coherence_study.check_targets`) this way.
+up to the run's; nor do the E(t). The study scores ``tsp`` and its rivals against ``pixels``
+(the baseline runs of its RMSE and E(t) targets,
+:func:`~mi_tspenv.studies.coherence_study.check_targets`) this way.
 
-Measured with it (Dec 25, ``python scripts/coherence_study.py --cases sunsky-spheres
---error-bands 0:28,28:32,32:36,36:64 --out results/coherence_bands``, rows of the 64-row map,
-the horizon between rows 31 and 32, STS at a constant budget the rival): ``tsp``'s lights in
-the sky above row 28 score 0.0100 against STS's 0.0189 and those below row 36 0.0011 against
-0.0071, but those in the four rows on either side of the horizon 0.0145 and 0.0183 against
-0.0086 and 0.0072. The RMSE target ``tsp`` misses on ``sunsky-spheres`` (0.0292 against
-0.0225) is lost at the horizon alone, where STS has more lights (88 a frame in rows 28-35
-against 74) and cells half as wide (3.0 columns against 5.4-5.7): what the glossy spheres'
-grazing lobes, which reflect the horizon, resolve.
+Measured with it (Dec 25, ``python scripts/coherence_study.py --data ../shared/data --cases
+sunsky-spheres,hall-2deg --error-bands 0:28,28:32,32:36,36:64 --out results/coherence_bands``;
+rows of the 64-row map, the horizon between rows 31 and 32): on ``sunsky-spheres`` ``tsp``'s
+lights in the sky above row 28 score an RMSE of 0.0100 against STS's 0.0189 (its rival there)
+and those below row 36 0.0011 against 0.0071, but those in the four rows on either side of the
+horizon 0.0145 and 0.0183 against 0.0086 and 0.0072. The RMSE target ``tsp`` misses there
+(0.0292 against 0.0225) is lost at the horizon alone, where STS has more lights (88 a frame in
+rows 28-35 against 74) in cells half as wide (3.0 columns against 5.4-5.7): what the glossy
+spheres' rims, which reflect the horizon, resolve. On ``hall.hdr`` turning 2 degrees a frame,
+whose E(t) target ``tsp`` meets by 5 % (0.00249 against STS's 0.00262), the four rows above
+the horizon are the one band where the baselines flicker less (0.00116 against 0.00096 and
+0.00108), again with cells narrower than ``tsp``'s (2.0 columns against 3.1).
 """
 
 from __future__ import annotations
@@ -156,24 +160,23 @@ def band_runs(runs: dict[str, dict], names: Sequence[str], frames: Sequence[np.n
 
 
 def band_table(rows: Sequence[dict]) -> list[str]:
-    """The report's section: per case and band, the RMSE against ``pixels`` of ``tsp`` and of
-    its rival with only that band's strata (``all``: the runs themselves). Empty without
-    rows."""
+    """The report's section: per case, band and run (``tsp`` and its rivals against
+    ``pixels``), the RMSE and E(t) against ``pixels`` with only that band's lights the run's
+    own (``all``: the runs themselves). Empty without rows."""
     if not rows:
         return []
     out = ["## Error by band of rows", "",
-           "RMSE against one light per pixel of `tsp` and of its RMSE rival against it, each "
-           "with its own lights only where they lie in the band's rows of the map (with their "
-           "strata) and one light per pixel elsewhere (`mi_tspenv/studies/error_bands.py`): "
-           "how much of the run's error those lights hold (`all`: the run itself; the bands' "
-           "values do not add up to it).", "",
-           "`lights`: the run's lights a frame in the band, `columns`: the mean number of "
-           "the map's columns their strata span (means over the frames).", "",
-           "| case | rows | tsp | lights | columns | rival | lights | columns | rival's run |",
-           "|---|---|---|---|---|---|---|---|---|"]
+           "RMSE and E(t) against one light per pixel of `tsp` and of its rivals for those "
+           "targets, each with its own lights only where they lie in the band's rows of the "
+           "map (with their strata) and one light per pixel elsewhere "
+           "(`mi_tspenv/studies/error_bands.py`): how much of the run's error those lights "
+           "hold (`all`: the run itself; the bands' values do not add up to it). `lights`: "
+           "the run's lights a frame in the band (`all`: in all), `columns`: the mean number "
+           "of the map's columns their strata span (means over the frames).", "",
+           "| case | rows | run | RMSE | E(t) | lights | columns |",
+           "|---|---|---|---|---|---|---|"]
     for r in rows:
-        shape = [f"{r[k]:.1f}" if r.get(k) is not None else "-"
-                 for k in ("tsp_lights", "tsp_columns", "rival_lights", "rival_columns")]
-        out.append(f"| {r['case']} | {r['band']} | {r['tsp']:.4g} | {shape[0]} | {shape[1]} | "
-                   f"{r['rival']:.4g} | {shape[2]} | {shape[3]} | {r['rival_run']} |")
+        cells = [f"{r[k]:.4g}" if r.get(k) is not None else "-" for k in ("rmse", "E")]
+        cells += [f"{r[k]:.1f}" if r.get(k) is not None else "-" for k in ("lights", "columns")]
+        out.append(f"| {r['case']} | {r['band']} | {r['run']} | {' | '.join(cells)} |")
     return [*out, ""]
