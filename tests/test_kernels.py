@@ -1567,3 +1567,149 @@ def test_signed_axis_equals_the_numpy_code():
         got = np.array(stk._signed_axis(*v))
         np.testing.assert_array_equal(got, want)
         assert (np.signbit(got) == np.signbit(want)).all(), v
+
+
+def ref_merge_to_target(labels, ids, power, dirs, moments, centres, ref, params, state):
+    """``tsp.target.merge_to_target`` as it was before ``_target_kernels.greedy_merge``: the
+    greedy merge as a Python loop over a heap, with adjacency sets."""
+    import heapq
+
+    from mi_tspenv.sphere import direction_to_pixel
+    from mi_tspenv.tsp import target as tg
+    from mi_tspenv.tsp.strata import contract_edges
+    from mi_tspenv.tsp.superpixels import fibonacci_directions
+
+    normals = fibonacci_directions(int(params.error_normals))
+    k = ids.size
+    own_power = np.asarray(power, np.float64)
+    power = own_power.copy()
+    mean = np.array(moments, np.float64)
+    lobes = tg._lobes(power, dirs, normals)
+    total = lobes.sum(axis=0)
+    before = err = tg.relative_error(total, ref)
+    target = float(params.target_error)
+    parent = np.arange(k)
+    adj = [set() for _ in range(k)]
+    for a, b in label_adjacency(labels).tolist():
+        adj[a].add(b)
+        adj[b].add(a)
+    last = [state.group_of.get(int(s), -1 - i) for i, s in enumerate(ids.tolist())]
+    version = np.zeros(k, np.int64)
+    merges = 0
+    h = labels.shape[0]
+
+    def root(s):
+        while parent[s] != s:
+            parent[s] = parent[parent[s]]
+            s = parent[s]
+        return s
+
+    def merged(i, j):
+        m = mean[i] + mean[j]
+        norm = np.sqrt(m @ m)
+        if not norm > 0:
+            return np.zeros(len(normals)), True
+        r, c = direction_to_pixel(m / norm, h)
+        d = m / norm if centres is None else centres[r, c]
+        lobe = np.maximum(normals @ d, 0.0) * (power[i] + power[j])
+        return lobe, root(int(labels[r, c])) in (i, j)
+
+    def entry(i, j):
+        delta = merged(i, j)[0] - lobes[i] - lobes[j]
+        return (last[i] != last[j], float(np.sqrt(delta @ delta)), i, j, version[i],
+                version[j])
+
+    heap = []
+    if err <= target:
+        pairs = np.array([(i, j) for i in range(k) for j in adj[i] if i < j], np.int64)
+        if pairs.size:
+            a, b = pairs[:, 0], pairs[:, 1]
+            m = mean[a] + mean[b]
+            norm = np.sqrt((m * m).sum(axis=1))
+            d = np.where(norm[:, None] > 0, m / np.maximum(norm, 1e-300)[:, None], dirs[b])
+            delta = (np.maximum(d @ normals.T, 0.0) * (power[a] + power[b])[:, None]
+                     - lobes[a] - lobes[b])
+            cost = np.sqrt((delta * delta).sum(axis=1))
+            heap = [(last[i] != last[j], c, i, j, 0, 0)
+                    for i, j, c in zip(a.tolist(), b.tolist(), cost.tolist(), strict=True)]
+    heapq.heapify(heap)
+    while heap:
+        new, _, i, j, vi, vj = heapq.heappop(heap)
+        if version[i] != vi or version[j] != vj or parent[i] != i or parent[j] != j:
+            continue
+        if power[i] > power[j]:
+            i, j = j, i
+        lobe, ok = merged(i, j)
+        trial = total - lobes[i] - lobes[j] + lobe
+        e = tg.relative_error(trial, ref)
+        if not ok or e > (tg.NEW_MERGE_MARGIN * target if new else target):
+            continue
+        total, err = trial, e
+        power[j] += power[i]
+        mean[j] += mean[i]
+        lobes[j] = lobe
+        parent[i] = j
+        version[j] += 1
+        contract_edges(adj, i, j)
+        for n in adj[j]:
+            heapq.heappush(heap, entry(min(j, n), max(j, n)))
+        merges += 1
+    while True:
+        nxt = parent[parent]
+        if np.array_equal(nxt, parent):
+            break
+        parent = nxt
+    roots, group = np.unique(parent, return_inverse=True)
+    best = np.full(roots.size, -1)
+    for s in np.argsort(-own_power, kind="stable").tolist():
+        if best[group[s]] < 0:
+            best[group[s]] = s
+    led = np.array([state.group_of.get(int(s)) == int(s) for s in ids.tolist()], bool)
+    for s in np.flatnonzero(led).tolist():
+        lead = best[group[s]]
+        if not led[lead] or own_power[s] > own_power[lead]:
+            best[group[s]] = s
+    new_ids = ids[best]
+    new_state = tg.TargetState({int(ids[s]): int(new_ids[group[s]]) for s in range(k)})
+    stats = {"irradiance_error": err, "irradiance_error_before": before,
+             "target_merges": merges, "target_splits": 0, "target_floor": False,
+             "n_strata_before_target": k, "n_strata": int(roots.size)}
+    return group[labels].astype(np.int32), new_ids, stats, new_state
+
+
+@pytest.mark.parametrize("sequence, res, target", [
+    ("flame", (128, 64), 0.01), ("flame", (512, 256), 0.001), ("sunsky", (256, 128), 0.003),
+    ("room", (1024, 512), 0.01)])
+def test_greedy_merge_equals_the_python_loop(monkeypatch, sequence, res, target):
+    """``merge_to_target`` with ``_target_kernels.greedy_merge`` gives what the Python loop it
+    replaced gave, on every call of a target run of a built-in sequence (at the working
+    resolution and above it, where merged lights sit at the anchors' directions): the same
+    strata, ids, stats and state, so the same lights (compared too)."""
+    from mi_tspenv.methods import OnlineSampler
+    from mi_tspenv.sequence import load_sequence
+    from mi_tspenv.tsp import target as tg
+
+    frames = [np.asarray(f) for f in load_sequence(sequence, res, n_frames=6)]
+    calls = []
+    kernel = tg.merge_to_target
+
+    def both(*args):
+        got = kernel(*args)
+        want = ref_merge_to_target(*args)
+        calls.append(got[2]["target_merges"])
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1])
+        assert got[2] == want[2] and got[3] == want[3]
+        return got
+
+    runs = []
+    for merge in (both, ref_merge_to_target):
+        monkeypatch.setattr(tg, "merge_to_target", merge)
+        sampler = OnlineSampler("tsp", target_error=target)
+        runs.append([sampler.step(f) for f in frames])
+    for a, b in zip(*runs, strict=True):
+        np.testing.assert_array_equal(a.labels, b.labels)
+        np.testing.assert_array_equal(a.lights.ids, b.lights.ids)
+        np.testing.assert_array_equal(a.lights.power, b.lights.power)
+        np.testing.assert_array_equal(a.lights.directions, b.lights.directions)
+    assert sum(calls) > 20  # the merges were made, not skipped

@@ -45,7 +45,7 @@ from __future__ import annotations
 import heapq
 import logging
 from dataclasses import dataclass, field, replace
-from functools import cached_property, lru_cache
+from functools import cache, cached_property, lru_cache
 
 import numpy as np
 
@@ -57,10 +57,17 @@ from ..sphere import (
     label_adjacency,
     pixel_directions,
 )
-from .strata import contract_edges
 from .superpixels import fibonacci_directions
 
 log = logging.getLogger(__name__)
+
+
+@cache
+def _target_kernels():
+    """:mod:`._target_kernels`, imported on the first call (numba loads lazily) and kept."""
+    from . import _target_kernels
+
+    return _target_kernels
 
 #: Rows (at most) of the cells the reference irradiance is computed from: every pixel of a
 #: frame of up to 512x256 (against every pixel of a 1024x512 frame, cells of 256 rows differ by
@@ -182,6 +189,23 @@ class IrradianceCells:
         return (self.cosines @ self.power.astype(np.float32)).astype(np.float64)
 
 
+@lru_cache(maxsize=8)
+def _cells_of(big: int, height: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """For the pixels of a ``big``-row map in the cells of a ``height``-row one: each pixel's
+    cell ``(P,)``, the pixels in the order of their cells (a stable argsort), and the cells and
+    pixel directions in that order, read-only and cached (they depend on the two sizes only;
+    the sort was most of the cost of :func:`irradiance_cells` at 512x256)."""
+    rows = np.minimum(((np.arange(big) + 0.5) * height / big).astype(np.int64), height - 1)
+    cols = np.minimum(((np.arange(2 * big) + 0.5) * height / big).astype(np.int64),
+                      2 * height - 1)
+    cell = (rows[:, None] * (2 * height) + cols[None, :]).ravel()
+    order = np.argsort(cell, kind="stable")
+    out = (cell, order, cell[order], pixel_directions(big).reshape(-1, 3)[order])
+    for a in out:
+        a.setflags(write=False)
+    return out
+
+
 def irradiance_cells(frame: np.ndarray, height: int, n_normals: int) -> IrradianceCells:
     """:class:`IrradianceCells` of a ``height x 2 height`` map for ``frame`` ``(H, 2H, 3)``,
     ``H >= height``.
@@ -197,17 +221,13 @@ def irradiance_cells(frame: np.ndarray, height: int, n_normals: int) -> Irradian
 
     big = frame.shape[0]
     y = (frame.reshape(-1, 3).astype(np.float64) @ LUMINANCE) * flat_solid_angles(big)
-    dirs = pixel_directions(big).reshape(-1, 3)
     if big == height:
+        dirs = pixel_directions(big).reshape(-1, 3)
         return IrradianceCells(y, y[:, None] * dirs, dirs, int(n_normals), height)
-    rows = np.minimum(((np.arange(big) + 0.5) * height / big).astype(np.int64), height - 1)
-    cols = np.minimum(((np.arange(2 * big) + 0.5) * height / big).astype(np.int64),
-                      2 * height - 1)
-    cell = (rows[:, None] * (2 * height) + cols[None, :]).ravel()
+    cell, order, cell_sorted, dirs_sorted = _cells_of(big, height)
     n_cells = 2 * height * height
     power = np.bincount(cell, y, minlength=n_cells)
-    order = np.argsort(cell, kind="stable")
-    moments = weighted_label_sums(cell[order], y[order], dirs[order], n_cells)
+    moments = weighted_label_sums(cell_sorted, y[order], dirs_sorted, n_cells)
     norm = np.linalg.norm(moments, axis=1, keepdims=True)
     directions = np.where(norm > 0, moments / np.maximum(norm, 1e-300),
                           pixel_directions(height).reshape(-1, 3))
@@ -296,76 +316,25 @@ def merge_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
     before = err = relative_error(total, ref)
     target = float(params.target_error)
     parent = np.arange(k)
-    adj: list[set[int]] = [set() for _ in range(k)]
-    for a, b in label_adjacency(labels).tolist():
-        adj[a].add(b)
-        adj[b].add(a)
-    last = [state.group_of.get(int(s), -1 - i) for i, s in enumerate(ids.tolist())]
-    version = np.zeros(k, np.int64)
     merges = 0
-    h = labels.shape[0]
-
-    def root(s: int) -> int:
-        while parent[s] != s:
-            parent[s] = parent[parent[s]]
-            s = parent[s]
-        return s
-
-    def merged(i: int, j: int) -> tuple[np.ndarray, bool]:
-        """The merged light of ``i`` and ``j``, at the centre of the pixel holding their mean
-        direction (where :func:`~mi_tspenv.lights.lights_from_labels` puts it), and whether
-        that pixel is in one of them."""
-        m = mean[i] + mean[j]
-        norm = np.sqrt(m @ m)
-        if not norm > 0:  # a black pair: no light to place
-            return np.zeros(len(normals)), True
-        r, c = direction_to_pixel(m / norm, h)
-        d = m / norm if centres is None else centres[r, c]
-        lobe = np.maximum(normals @ d, 0.0) * (power[i] + power[j])
-        return lobe, root(int(labels[r, c])) in (i, j)
-
-    def entry(i: int, j: int) -> tuple:
-        """Heap entry of merging ``i`` and ``j``: the irradiance it changes (merges made on
-        the last frame first)."""
-        delta = merged(i, j)[0] - lobes[i] - lobes[j]
-        return (last[i] != last[j], float(np.sqrt(delta @ delta)), i, j, version[i],
-                version[j])
-
-    heap = []
-    if err <= target:
-        pairs = np.array([(i, j) for i in range(k) for j in adj[i] if i < j], np.int64)
-        if pairs.size:
-            a, b = pairs[:, 0], pairs[:, 1]
-            m = mean[a] + mean[b]
-            norm = np.sqrt((m * m).sum(axis=1))
-            d = np.where(norm[:, None] > 0, m / np.maximum(norm, 1e-300)[:, None], dirs[b])
-            delta = (np.maximum(d @ normals.T, 0.0) * (power[a] + power[b])[:, None]
-                     - lobes[a] - lobes[b])
-            cost = np.sqrt((delta * delta).sum(axis=1))
-            heap = [(last[i] != last[j], c, i, j, 0, 0)
-                    for i, j, c in zip(a.tolist(), b.tolist(), cost.tolist(), strict=True)]
-    heapq.heapify(heap)
-    while heap:
-        new, _, i, j, vi, vj = heapq.heappop(heap)
-        if version[i] != vi or version[j] != vj or parent[i] != i or parent[j] != j:
-            continue
-        if power[i] > power[j]:  # the more powerful one absorbs the other
-            i, j = j, i
-        lobe, ok = merged(i, j)
-        trial = total - lobes[i] - lobes[j] + lobe
-        e = relative_error(trial, ref)
-        if not ok or e > (NEW_MERGE_MARGIN * target if new else target):
-            continue
-        total, err = trial, e
-        power[j] += power[i]
-        mean[j] += mean[i]
-        lobes[j] = lobe
-        parent[i] = j
-        version[j] += 1
-        contract_edges(adj, i, j)
-        for n in adj[j]:
-            heapq.heappush(heap, entry(min(j, n), max(j, n)))
-        merges += 1
+    pairs = label_adjacency(labels).astype(np.int64)  # i < j
+    if err <= target and pairs.size:
+        a, b = pairs[:, 0], pairs[:, 1]
+        m = mean[a] + mean[b]
+        norm = np.sqrt((m * m).sum(axis=1))
+        d = np.where(norm[:, None] > 0, m / np.maximum(norm, 1e-300)[:, None], dirs[b])
+        delta = (np.maximum(d @ normals.T, 0.0) * (power[a] + power[b])[:, None]
+                 - lobes[a] - lobes[b])
+        cost = np.sqrt((delta * delta).sum(axis=1))
+        last = np.array([state.group_of.get(int(s), -1 - i)
+                         for i, s in enumerate(ids.tolist())], np.int64)
+        use_centres = centres is not None
+        at = (np.ascontiguousarray(centres, np.float64).reshape(-1, 3) if use_centres
+              else np.zeros((1, 3)))
+        parent, total, err, merges = _target_kernels().greedy_merge(
+            pairs, cost, last, power, mean, lobes, total, err, ref,
+            np.ascontiguousarray(normals), labels.ravel().astype(np.int64), labels.shape[0],
+            at, use_centres, target, NEW_MERGE_MARGIN)
     while True:  # every stratum to its group's root
         nxt = parent[parent]
         if np.array_equal(nxt, parent):
