@@ -17,6 +17,7 @@ from mi_tspenv.studies.error_bands import (
     band_lights,
     band_shape,
     check_bands,
+    has_strata,
     in_band,
     parse_bands,
 )
@@ -79,6 +80,14 @@ def test_lights_outside_the_band_become_one_light_per_pixel(frame_and_lights):
         np.testing.assert_allclose(again.power, out.lights.power, rtol=1e-12, atol=0)
     # bands that do not overlap split the run's lights
     assert int(in_band(fl, (0, 8)).sum()) + int(in_band(fl, (8, 16)).sum()) == len(fl.lights)
+
+
+def test_runs_without_strata_are_told_apart(frame_and_lights):
+    frame, fl = frame_and_lights
+    hsw = sample_sequence([frame], "hsw", n_lights=len(fl.lights))
+    assert has_strata([fl]) and not has_strata(hsw)
+    with pytest.raises(ValueError, match="no strata"):
+        band_lights(frame, hsw[0], (0, 8))
 
 
 def test_band_shape_counts_lights_and_the_columns_their_strata_span():

@@ -900,8 +900,9 @@ def case_band_rows(case: Case, frames: Sequence[np.ndarray], runs: dict[str, dic
                    rows: Sequence[dict], pixels: Sequence[np.ndarray], cfg: CoherenceConfig,
                    log: Callable[[str], None] = _log) -> list[dict]:
     """:attr:`CoherenceConfig.error_bands` of one case: ``tsp`` and its rivals against
-    ``pixels`` (the baseline runs of its RMSE and E(t) targets, :func:`check_targets`), each
-    band's renders scored against the references' renders ``pixels``.
+    ``pixels`` (the baseline runs of its RMSE and E(t) targets, :func:`check_targets`; a run
+    without strata left out, :func:`~.error_bands.has_strata`), each band's renders scored
+    against the references' renders ``pixels``.
 
     Returns
     -------
@@ -912,13 +913,13 @@ def case_band_rows(case: Case, frames: Sequence[np.ndarray], runs: dict[str, dic
         :func:`~.error_bands.band_shape`'s lights in the band and columns they span, means
         over the frames).
     """
-    from .error_bands import band_name, band_runs, band_shape, check_bands
+    from .error_bands import band_name, band_runs, band_shape, check_bands, has_strata
 
     check_bands(cfg.error_bands, frames[0].shape[0])
     mine = [r for r in rows if r["reference"] == "pixels"]
     rivals = [f"{t['rival']}-{t['rival_mode']}" for t in check_targets(mine)
               if t["metric"] in ("rmse", "E") and t["rival"] is not None]
-    names = list(dict.fromkeys(["tsp", *rivals]))
+    names = [n for n in dict.fromkeys(["tsp", *rivals]) if has_strata(runs[n]["results"])]
     own = {r["run"]: r for r in mine}
     out = [{"case": case.name, "band": "all", "run": name, "rmse": own[name]["rmse"],
             "E": own[name]["E"], "lights": own[name]["lights"], "columns": None}

@@ -145,6 +145,13 @@ def band_shape(fl: FrameLights, band: tuple[int, int]) -> tuple[int, float]:
     return int(keep.sum()), float(spans.mean())
 
 
+def has_strata(results: Sequence[FrameLights]) -> bool:
+    """Whether every frame of a run has strata (``labels``): a run without them (``hsw``'s
+    points, a black frame's empty set) has no lights of a band to keep apart from the
+    others' pixels, so the study leaves it out of the bands."""
+    return all(r.labels is not None for r in results)
+
+
 def band_runs(runs: dict[str, dict], names: Sequence[str], frames: Sequence[np.ndarray],
               band: tuple[int, int]) -> dict[str, dict]:
     """The runs ``names`` of ``runs`` with each frame's lights made by :func:`band_lights`,
@@ -170,7 +177,8 @@ def band_table(rows: Sequence[dict]) -> list[str]:
            "targets, each with its own lights only where they lie in the band's rows of the "
            "map (with their strata) and one light per pixel elsewhere "
            "(`mi_tspenv/studies/error_bands.py`): how much of the run's error those lights "
-           "hold (`all`: the run itself; the bands' values do not add up to it). `lights`: "
+           "hold (`all`: the run itself; the bands' values do not add up to it; a rival "
+           "without strata, HSW, is left out). `lights`: "
            "the run's lights a frame in the band (`all`: in all), `columns`: the mean number "
            "of the map's columns their strata span (means over the frames).", "",
            "| case | rows | run | RMSE | E(t) | lights | columns |",
