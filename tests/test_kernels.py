@@ -1713,3 +1713,170 @@ def test_greedy_merge_equals_the_python_loop(monkeypatch, sequence, res, target)
         np.testing.assert_array_equal(a.lights.power, b.lights.power)
         np.testing.assert_array_equal(a.lights.directions, b.lights.directions)
     assert sum(calls) > 20  # the merges were made, not skipped
+
+
+def ref_split_in_two(d, wts):
+    """``tsp.target._split_in_two`` as it was before ``_target_kernels._split_in_two``."""
+    m = wts @ d / wts.sum()
+    x = d - m
+    _, vec = np.linalg.eigh((x * wts[:, None]).T @ x)
+    side = x @ vec[:, -1] > 0.0
+    for _ in range(2):
+        if side.all() or not side.any():
+            return None
+        ca, cb = wts[side] @ d[side], wts[~side] @ d[~side]
+        side = d @ ca / np.linalg.norm(ca) >= d @ cb / np.linalg.norm(cb)
+    return None if side.all() or not side.any() else side
+
+
+def ref_split_to_target(labels, ids, power, dirs, cells, centres, ref, params, state, new_id,
+                        max_strata):
+    """``tsp.target.split_to_target`` as it was before ``_target_kernels.greedy_split``: the
+    greedy split as a Python loop over a heap."""
+    import heapq
+
+    from mi_tspenv.sphere import direction_to_pixel, flat_solid_angles
+    from mi_tspenv.tsp.superpixels import fibonacci_directions
+    from mi_tspenv.tsp.target import (
+        FLOOR_GAIN,
+        FLOOR_WINDOW,
+        TargetState,
+        _lobes,
+        relative_error,
+    )
+
+    normals = fibonacci_directions(int(params.error_normals))
+    h, w = labels.shape
+    k = ids.size
+    flat = labels.ravel()
+    pix_dirs, y, cos = cells.directions, cells.power, cells.cosines
+    sa = flat_solid_angles(h)
+    order = np.argsort(flat, kind="stable")
+    starts = np.searchsorted(flat[order], np.arange(k + 1))
+    members = [order[starts[i]:starts[i + 1]] for i in range(k)]
+    pw = [float(p) for p in np.asarray(power, np.float64)]
+    lobes = list(_lobes(np.asarray(power, np.float64), dirs, normals))
+    total = np.sum(lobes, axis=0)
+    before = err = relative_error(total, ref)
+    target = float(params.target_error)
+
+    def own_error(idx, lobe):
+        e = cos[:, idx] @ y[idx].astype(np.float32) - lobe
+        return float(np.sqrt(e @ e))
+
+    def lit(idx, p):
+        """The irradiance of a light of power ``p`` for the pixels ``idx``, placed as a merged
+        one."""
+        wts = np.maximum(y[idx], 0.0)
+        m = (wts if wts.sum() > 0 else sa[idx]) @ pix_dirs[idx]
+        norm = np.sqrt(m @ m)
+        if not norm > 0:
+            return np.zeros(len(normals))
+        r, c = direction_to_pixel(m / norm, h)
+        d = m / norm if centres is None else centres[r, c]
+        return np.maximum(normals @ d, 0.0) * p
+
+    heap = [(-own_error(members[i], lobes[i]), i) for i in range(k) if members[i].size > 1]
+    heapq.heapify(heap)
+    new_ids = [int(s) for s in ids.tolist()]
+    used = set(new_ids)
+    count = {s: 0 for s in new_ids}
+    children = {}
+    splits = 0
+    history = [err]  # the error after each split
+    floor = False
+    while heap and err > target and len(members) < max_strata:
+        _, i = heapq.heappop(heap)
+        idx = members[i]
+        wts = np.maximum(y[idx], 0.0)
+        side = ref_split_in_two(pix_dirs[idx], wts if wts.sum() > 0 else sa[idx])
+        if side is None:
+            continue
+        a, b = idx[side], idx[~side]
+        ya, yb = wts[side].sum(), wts[~side].sum()
+        if ya < yb:
+            a, b, ya, yb = b, a, yb, ya
+        # the parts share the light's power (exact at the input resolution) as the working
+        # pixels share it
+        pa = pw[i] * (ya / (ya + yb)) if ya + yb > 0 else pw[i] * (a.size / idx.size)
+        la, lb = lit(a, pa), lit(b, pw[i] - pa)
+        trial = total - lobes[i] + la + lb
+        e = relative_error(trial, ref)
+        if not e < err:
+            continue
+        total, err = trial, e
+        members[i], lobes[i] = a, la
+        members.append(b)
+        lobes.append(lb)
+        pw.append(pw[i] - pa)
+        pw[i] = pa
+        parent = new_ids[i]
+        prev = state.children.get(parent, [])
+        n_done = count.get(parent, 0)
+        child = prev[n_done] if n_done < len(prev) and prev[n_done] not in used else new_id()
+        used.add(child)
+        count[parent] = n_done + 1
+        children.setdefault(parent, []).append(child)
+        new_ids.append(child)
+        for j, part in ((i, a), (len(members) - 1, b)):
+            if part.size > 1:
+                heapq.heappush(heap, (-own_error(part, lobes[j]), j))
+        splits += 1
+        history.append(err)
+        then = int(np.ceil((k + splits) / FLOOR_WINDOW)) - k
+        if then >= 0 and err > (1.0 - FLOOR_GAIN) * history[then]:
+            floor = True
+            break
+    out = np.empty(h * w, np.int32)
+    for j, idx in enumerate(members):
+        out[idx] = j
+    stats = {"irradiance_error": err, "irradiance_error_before": before, "target_merges": 0,
+             "target_splits": splits, "target_floor": floor, "n_strata_before_target": k,
+             "n_strata": len(members)}
+    return (out.reshape(h, w), np.array(new_ids, dtype=ids.dtype), stats,
+            TargetState({s: s for s in new_ids}, children=children))
+
+
+@pytest.mark.parametrize("sequence, res, target", [
+    ("flame", (128, 64), 0.001), ("room", (512, 256), 0.0003), ("sunsky", (256, 128), 0.0003),
+    ("flame", (1024, 512), 0.0003)])
+def test_greedy_split_equals_the_python_loop(monkeypatch, sequence, res, target):
+    """``split_to_target`` with ``_target_kernels.greedy_split`` gives what the Python loop it
+    replaced gave, on every call of a target run below the strata's own error (at the working
+    resolution and above it): the same strata, ids, stats and state, so the same lights."""
+    from mi_tspenv.methods import OnlineSampler
+    from mi_tspenv.sequence import load_sequence
+    from mi_tspenv.tsp import target as tg
+
+    frames = [np.asarray(f) for f in load_sequence(sequence, res, n_frames=5)]
+    calls = []
+    kernel = tg.split_to_target
+
+    def both(labels, ids, power, dirs, cells, centres, ref, params, state, new_id, limit):
+        taken = []
+
+        def once():  # the same fresh ids for both
+            taken.append(int(new_id()))
+            return taken[-1]
+
+        got = kernel(labels, ids, power, dirs, cells, centres, ref, params, state, once, limit)
+        fresh = iter(taken)
+        want = ref_split_to_target(labels, ids, power, dirs, cells, centres, ref, params,
+                                   state, lambda: next(fresh), limit)
+        calls.append(got[2]["target_splits"])
+        np.testing.assert_array_equal(got[0], want[0])
+        np.testing.assert_array_equal(got[1], want[1])
+        assert got[2] == want[2] and got[3] == want[3]
+        return got
+
+    runs = []
+    for split in (both, ref_split_to_target):
+        monkeypatch.setattr(tg, "split_to_target", split)
+        sampler = OnlineSampler("tsp", target_error=target)
+        runs.append([sampler.step(f) for f in frames])
+    for a, b in zip(*runs, strict=True):
+        np.testing.assert_array_equal(a.labels, b.labels)
+        np.testing.assert_array_equal(a.lights.ids, b.lights.ids)
+        np.testing.assert_array_equal(a.lights.power, b.lights.power)
+        np.testing.assert_array_equal(a.lights.directions, b.lights.directions)
+    assert sum(calls) > 20  # the splits were made, not skipped

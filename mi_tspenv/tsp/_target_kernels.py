@@ -1,12 +1,17 @@
-"""Compiled kernel (numba) of :mod:`mi_tspenv.tsp.target`: the greedy merge of
-:func:`~mi_tspenv.tsp.target.merge_to_target`, its heap of pairs, its union-find and its
-contracted adjacency in one loop.
+"""Compiled kernels (numba) of :mod:`mi_tspenv.tsp.target`: the greedy merge of
+:func:`~mi_tspenv.tsp.target.merge_to_target` (its heap of pairs, its union-find and its
+contracted adjacency in one loop) and the greedy split of
+:func:`~mi_tspenv.tsp.target.split_to_target` (its heap of strata, the 2-means cuts and the
+strata's own irradiance).
 
 It follows the rules of the other kernel modules (``docs/architecture.md``): the float64
 operations of the Python loop it replaced, in its order, and its matrix products through
-numba's ``numpy.dot`` (``dgemv`` for the lobes, ``ddot`` for the norms, the BLAS routines
-numpy's ``@`` and ``numpy.linalg.norm`` call for these shapes). One difference is left: the
-pixel that holds a merged light's mean direction is found with the C library's ``atan2`` and
+numba's ``numpy.dot`` (``dgemv`` for the lobes, ``ddot`` for the norms, ``dgemm`` for the
+cuts' moments, ``sgemv`` on columns gathered in numpy's layout for a stratum's own irradiance:
+the BLAS routines numpy's ``@`` and ``numpy.linalg.norm`` call for these shapes), numba's
+``numpy.linalg.eigh`` (LAPACK's, as numpy's) and numpy's pairwise summation for ``sum``
+(:func:`_pairwise_sum`). One difference is left: the pixel that holds a merged light's mean
+direction is found with the C library's ``atan2`` and
 ``acos``, where numpy's may round the last bit differently (its AVX-512 loops: about one value
 in twelve differs by one unit in the last place here), so a merge could go another way only
 where a mean direction lies within that of a pixel's edge. ``tests/test_kernels.py`` checks
@@ -157,3 +162,190 @@ def greedy_merge(pairs: np.ndarray, costs: np.ndarray, last: np.ndarray, power: 
                                       float(version[a]), float(version[b])))
         merges += 1
     return parent, total, err, merges
+
+
+@njit(cache=True)
+def _pairwise_sum(a: np.ndarray) -> float:
+    """``a.sum()`` of a contiguous float64 array as numpy adds it (pairwise: blocks of up to
+    128 summed in 8 running sums, halves of longer runs at multiples of 8), bit for bit."""
+    n = a.size
+    if n < 8:
+        res = 0.0
+        for i in range(n):
+            res += a[i]
+        return res
+    if n <= 128:
+        r = a[:8].copy()
+        i = 8
+        while i < n - (n % 8):
+            for j in range(8):
+                r[j] += a[i + j]
+            i += 8
+        res = ((r[0] + r[1]) + (r[2] + r[3])) + ((r[4] + r[5]) + (r[6] + r[7]))
+        while i < n:
+            res += a[i]
+            i += 1
+        return res
+    n2 = n // 2
+    n2 -= n2 % 8
+    return _pairwise_sum(a[:n2]) + _pairwise_sum(a[n2:])
+
+
+@njit(cache=True)
+def _own_error(cos: np.ndarray, y: np.ndarray, idx: np.ndarray, lobe: np.ndarray) -> float:
+    """The norm over the normals of a stratum's own irradiance (its cells ``idx``) less its
+    light's ``lobe``: numpy's ``cos[:, idx] @ y[idx].astype(float32) - lobe``, the gathered
+    columns laid out as numpy lays them (Fortran order, so the same ``sgemv``)."""
+    sub = np.empty((idx.size, cos.shape[0]), np.float32)
+    for c in range(idx.size):
+        sub[c] = cos[:, idx[c]]
+    e = np.dot(sub.T, y[idx].astype(np.float32)) - lobe
+    return np.sqrt(np.dot(e, e))
+
+
+@njit(cache=True)
+def _pixel_of(d: np.ndarray, height: int) -> int:
+    """The pixel (row-major) of a ``height``-row map holding the unit direction ``d``
+    (``sphere.direction_to_pixel``, with the C library's ``atan2`` and ``acos``)."""
+    width = 2 * height
+    u = math.atan2(d[0], -d[2]) / (2.0 * np.pi)
+    if u < 0.0:
+        u = u + 1.0
+    v = math.acos(min(max(d[1], -1.0), 1.0)) / np.pi
+    return min(int(v * height), height - 1) * width + min(int(u * width), width - 1)
+
+
+@njit(cache=True)
+def _lit(idx: np.ndarray, p: float, y: np.ndarray, sa: np.ndarray, pix_dirs: np.ndarray,
+         normals: np.ndarray, height: int, centres: np.ndarray, use_centres: bool
+         ) -> np.ndarray:
+    """The irradiance of a light of power ``p`` for the cells ``idx``, placed as a merged one
+    (at the pixel holding their luminance-weighted mean direction)."""
+    wts = np.maximum(y[idx], 0.0)
+    m = np.dot(wts if _pairwise_sum(wts) > 0 else sa[idx], pix_dirs[idx])
+    norm = np.sqrt(np.dot(m, m))
+    if not norm > 0:
+        return np.zeros(normals.shape[0])
+    d = m / norm
+    at = centres[_pixel_of(d, height)] if use_centres else d
+    return np.maximum(np.dot(normals, at), 0.0) * p
+
+
+@njit(cache=True)
+def _split_in_two(d: np.ndarray, wts: np.ndarray) -> np.ndarray:
+    """Sides (bool) of a weighted 2-means of the directions ``d`` ``(P, 3)``: started on the
+    plane through their weighted mean across their widest spread, two Lloyd steps; an empty
+    array when a side is empty."""
+    m = np.dot(wts, d) / _pairwise_sum(wts)
+    x = d - m
+    xw = x * wts.reshape(-1, 1)
+    vec = np.linalg.eigh(np.dot(xw.T, x))[1]
+    side = np.dot(x, vec[:, -1]) > 0.0
+    for _ in range(2):
+        if side.all() or not side.any():
+            return np.empty(0, np.bool_)
+        ca, cb = np.dot(wts[side], d[side]), np.dot(wts[~side], d[~side])
+        side = np.dot(d, ca) / np.sqrt(np.dot(ca, ca)) >= np.dot(d, cb) / np.sqrt(np.dot(cb, cb))
+    if side.all() or not side.any():
+        return np.empty(0, np.bool_)
+    return side
+
+
+@njit(cache=True)
+def greedy_split(order: np.ndarray, starts: np.ndarray, power: np.ndarray, lobes0: np.ndarray,
+                 total: np.ndarray, err: float, ref: np.ndarray, normals: np.ndarray,
+                 cos: np.ndarray, y: np.ndarray, sa: np.ndarray, pix_dirs: np.ndarray,
+                 height: int, centres: np.ndarray, use_centres: bool, target: float,
+                 max_strata: int, floor_window: float, floor_gain: float
+                 ) -> tuple[np.ndarray, np.ndarray, float, bool]:
+    """Split strata while the error is above the target and falls
+    (:func:`~mi_tspenv.tsp.target.split_to_target`, its loop).
+
+    Parameters
+    ----------
+    order, starts
+        The cells of stratum ``i`` are ``order[starts[i]:starts[i + 1]]`` (ascending).
+    power, lobes0, total, err
+        ``(K,)`` power and ``(K, N)`` irradiance of each stratum's light, their sum and its
+        error.
+    ref, normals
+        The frame's irradiance at the normals.
+    cos, y, sa, pix_dirs
+        ``(N, P)`` float32 cosines, ``(P,)`` power, solid angle and ``(P, 3)`` direction of
+        every cell.
+    height, centres, use_centres
+        As for :func:`greedy_merge`.
+    target, max_strata, floor_window, floor_gain
+        The target, the most strata, :data:`~mi_tspenv.tsp.target.FLOOR_WINDOW` and
+        :data:`~mi_tspenv.tsp.target.FLOOR_GAIN`.
+
+    Returns
+    -------
+    labels, split_of, err, floor
+        ``(P,)`` int32 stratum of every cell (the split parts numbered ``K ..`` in the order
+        of the splits), ``(S,)`` the stratum each split cut, the error after them and
+        whether they stopped at the error's floor.
+    """
+    k = power.size
+    n_norm = normals.shape[0]
+    cap = max(max_strata, k)
+    members = []
+    for i in range(k):
+        members.append(order[starts[i]:starts[i + 1]].copy())
+    pw = np.zeros(cap)
+    pw[:k] = power
+    lobes = np.zeros((cap, n_norm))
+    lobes[:k] = lobes0
+    ref_norm = np.sqrt(np.dot(ref, ref))
+    heap = [(0.0, -1.0)]
+    heap.pop()
+    for i in range(k):
+        if members[i].size > 1:
+            heap.append((-_own_error(cos, y, members[i], lobes[i]), float(i)))
+    heapq.heapify(heap)
+    split_of = np.empty(cap, np.int64)
+    history = np.empty(cap + 1)
+    history[0] = err
+    splits = 0
+    floor = False
+    while len(heap) > 0 and err > target and len(members) < max_strata:
+        i = int(heapq.heappop(heap)[1])
+        idx = members[i]
+        wts = np.maximum(y[idx], 0.0)
+        side = _split_in_two(pix_dirs[idx], wts if _pairwise_sum(wts) > 0 else sa[idx])
+        if side.size == 0:
+            continue
+        a, b = idx[side], idx[~side]
+        ya, yb = _pairwise_sum(wts[side]), _pairwise_sum(wts[~side])
+        if ya < yb:
+            a, b, ya, yb = b, a, yb, ya
+        pa = pw[i] * (ya / (ya + yb)) if ya + yb > 0 else pw[i] * (a.size / idx.size)
+        la = _lit(a, pa, y, sa, pix_dirs, normals, height, centres, use_centres)
+        lb = _lit(b, pw[i] - pa, y, sa, pix_dirs, normals, height, centres, use_centres)
+        trial = total - lobes[i] + la + lb
+        e = _relative_error(trial, ref, ref_norm)
+        if not e < err:
+            continue
+        total, err = trial, e
+        j = len(members)
+        members[i] = a
+        members.append(b)
+        lobes[i] = la
+        lobes[j] = lb
+        pw[j] = pw[i] - pa
+        pw[i] = pa
+        split_of[splits] = i
+        if a.size > 1:
+            heapq.heappush(heap, (-_own_error(cos, y, a, lobes[i]), float(i)))
+        if b.size > 1:
+            heapq.heappush(heap, (-_own_error(cos, y, b, lobes[j]), float(j)))
+        splits += 1
+        history[splits] = err
+        then = int(math.ceil((k + splits) / floor_window)) - k
+        if then >= 0 and err > (1.0 - floor_gain) * history[then]:
+            floor = True
+            break
+    labels = np.empty(y.size, np.int32)
+    for j in range(len(members)):
+        labels[members[j]] = j
+    return labels, split_of[:splits].copy(), err, floor

@@ -42,7 +42,6 @@ lights made are.
 
 from __future__ import annotations
 
-import heapq
 import logging
 from dataclasses import dataclass, field, replace
 from functools import cache, cached_property, lru_cache
@@ -52,7 +51,6 @@ import numpy as np
 from ..lights import LightSet
 from ..sphere import (
     LUMINANCE,
-    direction_to_pixel,
     flat_solid_angles,
     label_adjacency,
     pixel_directions,
@@ -362,22 +360,6 @@ def merge_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
 
 
 
-def _split_in_two(d: np.ndarray, wts: np.ndarray) -> np.ndarray | None:
-    """Sides (bool) of a weighted 2-means of the directions ``d`` ``(P, 3)``: started on the
-    plane through their weighted mean across their widest spread, two Lloyd steps; None when
-    a side is empty."""
-    m = wts @ d / wts.sum()
-    x = d - m
-    _, vec = np.linalg.eigh((x * wts[:, None]).T @ x)
-    side = x @ vec[:, -1] > 0.0
-    for _ in range(2):
-        if side.all() or not side.any():
-            return None
-        ca, cb = wts[side] @ d[side], wts[~side] @ d[~side]
-        side = d @ ca / np.linalg.norm(ca) >= d @ cb / np.linalg.norm(cb)
-    return None if side.all() or not side.any() else side
-
-
 def split_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs: np.ndarray,
                     cells: IrradianceCells, centres: np.ndarray | None, ref: np.ndarray,
                     params: TargetParams, state: TargetState, new_id, max_strata: int
@@ -386,7 +368,8 @@ def split_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
 
     The stratum whose own light is furthest from its own irradiance (the norm over the normals
     of ``E_s - E_light``) is cut in two (a luminance-weighted 2-means of its pixel directions,
-    :func:`_split_in_two`), each part lit by one light at its mean direction (placed as
+    started on the plane through their weighted mean across their widest spread, two Lloyd
+    steps), each part lit by one light at its mean direction (placed as
     :func:`merge_to_target` places a merged one), and so on while the error is above the
     target, the split lowers it and there are fewer than ``max_strata`` strata. A split that
     does not lower the error is undone and that stratum left whole. The splits stop early
@@ -417,67 +400,26 @@ def split_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
     h, w = labels.shape
     k = ids.size
     flat = labels.ravel()
-    pix_dirs, y, cos = cells.directions, cells.power, cells.cosines
-    sa = flat_solid_angles(h)
     order = np.argsort(flat, kind="stable")
     starts = np.searchsorted(flat[order], np.arange(k + 1))
-    members = [order[starts[i]:starts[i + 1]] for i in range(k)]
-    pw = [float(p) for p in np.asarray(power, np.float64)]
-    lobes = list(_lobes(np.asarray(power, np.float64), dirs, normals))
-    total = np.sum(lobes, axis=0)
+    power = np.asarray(power, np.float64)
+    lobes = _lobes(power, dirs, normals)
+    total = lobes.sum(axis=0)
     before = err = relative_error(total, ref)
-    target = float(params.target_error)
-
-    def own_error(idx: np.ndarray, lobe: np.ndarray) -> float:
-        e = cos[:, idx] @ y[idx].astype(np.float32) - lobe
-        return float(np.sqrt(e @ e))
-
-    def lit(idx: np.ndarray, p: float) -> np.ndarray:
-        """The irradiance of a light of power ``p`` for the pixels ``idx``, placed as a merged
-        one."""
-        wts = np.maximum(y[idx], 0.0)
-        m = (wts if wts.sum() > 0 else sa[idx]) @ pix_dirs[idx]
-        norm = np.sqrt(m @ m)
-        if not norm > 0:
-            return np.zeros(len(normals))
-        r, c = direction_to_pixel(m / norm, h)
-        d = m / norm if centres is None else centres[r, c]
-        return np.maximum(normals @ d, 0.0) * p
-
-    heap = [(-own_error(members[i], lobes[i]), i) for i in range(k) if members[i].size > 1]
-    heapq.heapify(heap)
+    use_centres = centres is not None
+    at = (np.ascontiguousarray(centres, np.float64).reshape(-1, 3) if use_centres
+          else np.zeros((1, 3)))
+    out, split_of, err, floor = _target_kernels().greedy_split(
+        order, starts, power, lobes, total, err, ref, np.ascontiguousarray(normals),
+        cells.cosines, cells.power, flat_solid_angles(h), np.ascontiguousarray(cells.directions),
+        h, at, use_centres, float(params.target_error), int(max_strata), FLOOR_WINDOW,
+        FLOOR_GAIN)
+    # the parts' ids, split by split: the one the same split gave on the last frame, else new
     new_ids = [int(s) for s in ids.tolist()]
     used = set(new_ids)
     count = {s: 0 for s in new_ids}
     children: dict[int, list[int]] = {}
-    splits = 0
-    history = [err]  # the error after each split
-    floor = False
-    while heap and err > target and len(members) < max_strata:
-        _, i = heapq.heappop(heap)
-        idx = members[i]
-        wts = np.maximum(y[idx], 0.0)
-        side = _split_in_two(pix_dirs[idx], wts if wts.sum() > 0 else sa[idx])
-        if side is None:
-            continue
-        a, b = idx[side], idx[~side]
-        ya, yb = wts[side].sum(), wts[~side].sum()
-        if ya < yb:
-            a, b, ya, yb = b, a, yb, ya
-        # the parts share the light's power (exact at the input resolution) as the working
-        # pixels share it
-        pa = pw[i] * (ya / (ya + yb)) if ya + yb > 0 else pw[i] * (a.size / idx.size)
-        la, lb = lit(a, pa), lit(b, pw[i] - pa)
-        trial = total - lobes[i] + la + lb
-        e = relative_error(trial, ref)
-        if not e < err:
-            continue
-        total, err = trial, e
-        members[i], lobes[i] = a, la
-        members.append(b)
-        lobes.append(lb)
-        pw.append(pw[i] - pa)
-        pw[i] = pa
+    for i in split_of.tolist():
         parent = new_ids[i]
         prev = state.children.get(parent, [])
         n_done = count.get(parent, 0)
@@ -486,21 +428,10 @@ def split_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
         count[parent] = n_done + 1
         children.setdefault(parent, []).append(child)
         new_ids.append(child)
-        for j, part in ((i, a), (len(members) - 1, b)):
-            if part.size > 1:
-                heapq.heappush(heap, (-own_error(part, lobes[j]), j))
-        splits += 1
-        history.append(err)
-        then = int(np.ceil((k + splits) / FLOOR_WINDOW)) - k
-        if then >= 0 and err > (1.0 - FLOOR_GAIN) * history[then]:
-            floor = True
-            break
-    out = np.empty(h * w, np.int32)
-    for j, idx in enumerate(members):
-        out[idx] = j
+    splits = int(split_of.size)
     stats = {"irradiance_error": err, "irradiance_error_before": before, "target_merges": 0,
-             "target_splits": splits, "target_floor": floor, "n_strata_before_target": k,
-             "n_strata": len(members)}
+             "target_splits": splits, "target_floor": bool(floor), "n_strata_before_target": k,
+             "n_strata": len(new_ids)}
     return (out.reshape(h, w), np.array(new_ids, dtype=ids.dtype), stats,
             TargetState({s: s for s in new_ids}, children=children))
 
