@@ -1677,6 +1677,33 @@ def ref_merge_to_target(labels, ids, power, dirs, moments, centres, ref, params,
     return group[labels].astype(np.int32), new_ids, stats, new_state
 
 
+def _same_target_step(got, want):
+    """Two results of ``merge_to_target`` / ``split_to_target``: the same strata, ids, stats
+    and state."""
+    np.testing.assert_array_equal(got[0], want[0])
+    np.testing.assert_array_equal(got[1], want[1])
+    assert got[2] == want[2] and got[3] == want[3]
+
+
+def _target_runs_agree(monkeypatch, name, checked, reference, frames, target):
+    """A target run of ``frames`` with ``tsp.target.<name>`` replaced by ``checked`` (which
+    compares the kernel with the reference on every call) and one with the ``reference``
+    itself: the same lights on every frame."""
+    from mi_tspenv.methods import OnlineSampler
+    from mi_tspenv.tsp import target as tg
+
+    runs = []
+    for step in (checked, reference):
+        monkeypatch.setattr(tg, name, step)
+        sampler = OnlineSampler("tsp", target_error=target)
+        runs.append([sampler.step(f) for f in frames])
+    for a, b in zip(*runs, strict=True):
+        np.testing.assert_array_equal(a.labels, b.labels)
+        np.testing.assert_array_equal(a.lights.ids, b.lights.ids)
+        np.testing.assert_array_equal(a.lights.power, b.lights.power)
+        np.testing.assert_array_equal(a.lights.directions, b.lights.directions)
+
+
 @pytest.mark.parametrize("sequence, res, target", [
     ("flame", (128, 64), 0.01), ("flame", (512, 256), 0.001), ("sunsky", (256, 128), 0.003),
     ("room", (1024, 512), 0.01)])
@@ -1685,7 +1712,6 @@ def test_greedy_merge_equals_the_python_loop(monkeypatch, sequence, res, target)
     replaced gave, on every call of a target run of a built-in sequence (at the working
     resolution and above it, where merged lights sit at the anchors' directions): the same
     strata, ids, stats and state, so the same lights (compared too)."""
-    from mi_tspenv.methods import OnlineSampler
     from mi_tspenv.sequence import load_sequence
     from mi_tspenv.tsp import target as tg
 
@@ -1695,23 +1721,12 @@ def test_greedy_merge_equals_the_python_loop(monkeypatch, sequence, res, target)
 
     def both(*args):
         got = kernel(*args)
-        want = ref_merge_to_target(*args)
+        _same_target_step(got, ref_merge_to_target(*args))
         calls.append(got[2]["target_merges"])
-        np.testing.assert_array_equal(got[0], want[0])
-        np.testing.assert_array_equal(got[1], want[1])
-        assert got[2] == want[2] and got[3] == want[3]
         return got
 
-    runs = []
-    for merge in (both, ref_merge_to_target):
-        monkeypatch.setattr(tg, "merge_to_target", merge)
-        sampler = OnlineSampler("tsp", target_error=target)
-        runs.append([sampler.step(f) for f in frames])
-    for a, b in zip(*runs, strict=True):
-        np.testing.assert_array_equal(a.labels, b.labels)
-        np.testing.assert_array_equal(a.lights.ids, b.lights.ids)
-        np.testing.assert_array_equal(a.lights.power, b.lights.power)
-        np.testing.assert_array_equal(a.lights.directions, b.lights.directions)
+    _target_runs_agree(monkeypatch, "merge_to_target", both, ref_merge_to_target, frames,
+                       target)
     assert sum(calls) > 20  # the merges were made, not skipped
 
 
@@ -1844,7 +1859,6 @@ def test_greedy_split_equals_the_python_loop(monkeypatch, sequence, res, target)
     """``split_to_target`` with ``_target_kernels.greedy_split`` gives what the Python loop it
     replaced gave, on every call of a target run below the strata's own error (at the working
     resolution and above it): the same strata, ids, stats and state, so the same lights."""
-    from mi_tspenv.methods import OnlineSampler
     from mi_tspenv.sequence import load_sequence
     from mi_tspenv.tsp import target as tg
 
@@ -1861,22 +1875,12 @@ def test_greedy_split_equals_the_python_loop(monkeypatch, sequence, res, target)
 
         got = kernel(labels, ids, power, dirs, cells, centres, ref, params, state, once, limit)
         fresh = iter(taken)
-        want = ref_split_to_target(labels, ids, power, dirs, cells, centres, ref, params,
-                                   state, lambda: next(fresh), limit)
+        _same_target_step(got, ref_split_to_target(labels, ids, power, dirs, cells, centres,
+                                                   ref, params, state, lambda: next(fresh),
+                                                   limit))
         calls.append(got[2]["target_splits"])
-        np.testing.assert_array_equal(got[0], want[0])
-        np.testing.assert_array_equal(got[1], want[1])
-        assert got[2] == want[2] and got[3] == want[3]
         return got
 
-    runs = []
-    for split in (both, ref_split_to_target):
-        monkeypatch.setattr(tg, "split_to_target", split)
-        sampler = OnlineSampler("tsp", target_error=target)
-        runs.append([sampler.step(f) for f in frames])
-    for a, b in zip(*runs, strict=True):
-        np.testing.assert_array_equal(a.labels, b.labels)
-        np.testing.assert_array_equal(a.lights.ids, b.lights.ids)
-        np.testing.assert_array_equal(a.lights.power, b.lights.power)
-        np.testing.assert_array_equal(a.lights.directions, b.lights.directions)
+    _target_runs_agree(monkeypatch, "split_to_target", both, ref_split_to_target, frames,
+                       target)
     assert sum(calls) > 20  # the splits were made, not skipped
