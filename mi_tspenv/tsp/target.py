@@ -67,6 +67,7 @@ def _target_kernels():
 
     return _target_kernels
 
+
 #: Rows (at most) of the cells the reference irradiance is computed from: every pixel of a
 #: frame of up to 512x256 (against every pixel of a 1024x512 frame, cells of 256 rows differ by
 #: 0.3e-5 to 3e-5, of 128 rows by 1e-5 to 1e-4, of 64 rows by up to 4e-4).
