@@ -314,6 +314,15 @@ def test_a_study_page_shows_the_coherence_studies_beside_it(results, tmp_path):
     assert "flame: E(t) per frame (probe)" in section
     ids = re.findall(r'\bid="([^"]+)"', html)
     assert len(ids) == len(set(ids))
+    # a real browser parses it: every chart an element of the page, the console silent
+    browser = _chromium()
+    if browser is not None or os.environ.get("CI", "").lower() == "true":
+        assert browser is not None, "chromium is not installed (CI must install it)"
+        log = _run_chromium(browser, ["--enable-logging=stderr", "--v=0", "--dump-dom",
+                                      out.resolve().as_uri()])
+        assert not [ln for ln in log.splitlines() if ":CONSOLE" in ln or "Uncaught" in ln]
+        dom = log[log.index("<html"):]
+        assert dom.count("<svg") == 14 + 2 + 1 and '<h2 id="coherence">' in dom
     # a results folder without the two studies: no section (the study's page as before)
     assert main(["--results", str(results), "--out", str(tmp_path / "plain.html")]) == 0
     assert 'id="coherence"' not in (tmp_path / "plain.html").read_text()
