@@ -10,12 +10,11 @@ numba's ``numpy.dot`` (``dgemv`` for the lobes, ``ddot`` for the norms, ``dgemm`
 cuts' moments, ``sgemv`` on columns gathered in numpy's layout for a stratum's own irradiance:
 the BLAS routines numpy's ``@`` and ``numpy.linalg.norm`` call for these shapes), numba's
 ``numpy.linalg.eigh`` (LAPACK's, as numpy's) and numpy's pairwise summation for ``sum``
-(:func:`_pairwise_sum`). One difference is left: the pixel that holds a merged light's mean
-direction is found with the C library's ``atan2`` and
-``acos``, where numpy's may round the last bit differently (its AVX-512 loops: about one value
-in twelve differs by one unit in the last place here), so a merge could go another way only
-where a mean direction lies within that of a pixel's edge. ``tests/test_kernels.py`` checks
-the kernel against the Python loop on real frames.
+(:func:`_pairwise_sum`). One difference is left: the pixel that holds a light's mean
+direction is found with the C library's ``atan2`` and ``acos``, where numpy's may round the
+last bit differently (its AVX-512 loops), so a merge or a split could go another way only
+where a mean direction lies within one unit in the last place of a pixel's edge.
+``tests/test_kernels.py`` checks both kernels against the Python loops on real frames.
 """
 
 from __future__ import annotations
