@@ -17,14 +17,13 @@ Only data files are read (JSON, CSV, SVG), never the studies' code: this is the 
 
 from __future__ import annotations
 
-import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from html import escape
 from pathlib import Path
 
 from .charts import LABELS
-from .evaluate import read_csv
+from .evaluate import read_csv, read_json
 
 #: The runs of the flicker breakdown shown, and their names in the table.
 BREAKDOWN_RUNS = {"tsp-before": "tsp before the remedies", "tsp": "tsp",
@@ -33,29 +32,11 @@ BREAKDOWN_RUNS = {"tsp-before": "tsp before the remedies", "tsp": "tsp",
 TARGET_METRICS = {"E": "E(t)", "E_norm": "E(t) / mean", "rmse": "RMSE"}
 
 
-def section_charts(results: Path) -> dict[str, str]:
-    """The SVG text of the charts the section shows, by file stem: the coherence study's
-    ``charts/coherence_<case>_<reference>.svg`` in the order of its cases, then the flicker
-    study's ``charts/flicker_<case>.svg`` in the order of its (none for a study whose files
-    are not in ``results``, or a chart file that is not there)."""
-    names = []
-    if (results / "coherence.json").is_file():
-        targets = _coherence(results / "coherence.json").get("targets", [])
-        names += [f"coherence_{c}_{r}" for c, r in
-                  dict.fromkeys((t["case"], t["reference"]) for t in targets)]
-    if (results / "flicker.csv").is_file():
-        names += [f"flicker_{c}" for c in
-                  dict.fromkeys(str(r["case"]) for r in read_csv(results / "flicker.csv"))]
+def _charts(results: Path, names: Sequence[str]) -> dict[str, str]:
+    """The SVG text of ``charts/<name>.svg`` of ``results`` for each of ``names`` that is
+    there, by name."""
     return {n: (results / "charts" / f"{n}.svg").read_text() for n in names
             if (results / "charts" / f"{n}.svg").is_file()}
-
-
-def _coherence(path: Path) -> dict:
-    """``coherence.json``, or a one-line ValueError naming it."""
-    try:
-        return json.loads(path.read_text())
-    except ValueError as e:
-        raise ValueError(f"--results: {path}: not JSON ({e})") from None
 
 
 def _num(v) -> str:
@@ -114,15 +95,18 @@ def breakdown_rows(rows: Sequence[dict]) -> list[str]:
     return out
 
 
-def coherence_section(results: Path, svgs: dict[str, str]) -> list[str]:
+def coherence_section(results: Path,
+                      inline: Callable[[dict[str, str]], dict[str, str]]) -> list[str]:
     """The section's HTML lines (none when ``results`` has neither study's files).
 
     Parameters
     ----------
     results
-        The results folder.
-    svgs
-        :func:`section_charts` of it, made fit to share the page
+        The results folder; each study's files are read once.
+    inline
+        Makes the section's charts (SVG text by file stem: the coherence study's
+        ``charts/coherence_<case>_<reference>.svg`` in the order of its cases, then the flicker
+        study's ``charts/flicker_<case>.svg`` in the order of its) fit to share the page
         (:func:`~mi_tspenv.report.dashboard.inline_svgs`).
 
     Raises
@@ -130,11 +114,19 @@ def coherence_section(results: Path, svgs: dict[str, str]) -> list[str]:
     ValueError
         When ``coherence.json`` is not JSON (one line naming it).
     """
-    h: list[str] = []
     path = results / "coherence.json"
-    if path.is_file():
-        summary = _coherence(path)
-        targets = summary.get("targets", [])
+    summary = read_json(path) if path.is_file() else None
+    path = results / "flicker.csv"
+    flicker = read_csv(path) if path.is_file() else None
+    if summary is None and flicker is None:
+        return []
+    targets = [] if summary is None else summary.get("targets", [])
+    coherence = [f"coherence_{c}_{r}" for c, r in
+                 dict.fromkeys((t["case"], t["reference"]) for t in targets)]
+    probe = [f"flicker_{c}" for c in dict.fromkeys(str(r["case"]) for r in flicker or [])]
+    svgs = inline(_charts(results, coherence + probe))
+    h = ['<h2 id="coherence">Coherence: flicker on a fair comparison</h2>']
+    if summary is not None:
         met = [t for t in targets if t.get("met") is not None]
         h += ["<h3>Flicker and accuracy on a fair comparison (rendered; COHERENCE.md)</h3>",
               f'<p class="note">tsp against q2-tree and STS (E(t), each in its better budget '
@@ -144,9 +136,8 @@ def coherence_section(results: Path, svgs: dict[str, str]) -> list[str]:
               f"Command: <code>{escape(summary.get('command') or '')}</code>.</p>",
               *targets_rows(targets),
               "<h3>E(t) per frame, rendered</h3>", '<div class="charts">',
-              *[svg for name, svg in svgs.items() if name.startswith("coherence_")], "</div>"]
-    path = results / "flicker.csv"
-    if path.is_file():
+              *[svgs[n] for n in coherence if n in svgs], "</div>"]
+    if flicker is not None:
         h += ["<h3>Where tsp's flicker comes from, before the flicker remedies and after "
               "(the diffuse probe; FLICKER.md)</h3>",
               '<p class="note">Means over the frames of E(t) against one light per pixel on '
@@ -155,9 +146,7 @@ def coherence_section(results: Path, svgs: dict[str, str]) -> list[str]:
               "retired; direction: kept lights moving; boundary: power a kept light gained or "
               "lost with its stratum's pixels; representation: the rest, the map's own "
               "change.</p>",
-              *breakdown_rows(read_csv(path)),
+              *breakdown_rows(flicker),
               "<h3>E(t) per frame on the probe</h3>", '<div class="charts">',
-              *[svg for name, svg in svgs.items() if name.startswith("flicker_")], "</div>"]
-    if not h:
-        return []
-    return ['<h2 id="coherence">Coherence: flicker on a fair comparison</h2>', *h]
+              *[svgs[n] for n in probe if n in svgs], "</div>"]
+    return h

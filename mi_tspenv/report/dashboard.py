@@ -13,7 +13,6 @@ videos at x1, an evaluation's of every run), made from the render folders that
 from __future__ import annotations
 
 import base64
-import json
 import re
 import time
 from collections.abc import Sequence
@@ -23,8 +22,8 @@ from urllib.parse import quote
 
 from ..fileio import atomic_write_bytes
 from . import charts, tables
-from .coherence_section import coherence_section, section_charts
-from .evaluate import read_csv
+from .coherence_section import coherence_section
+from .evaluate import read_csv, read_json
 
 CSS = """
 body { font-family: Helvetica, Arial, sans-serif; margin: 18px 28px; color: #222;
@@ -221,10 +220,7 @@ def build_dashboard(results: str | Path, out: str | Path) -> Path:
         When ``summary.json`` is neither kind of summary.
     """
     results = check_results(results)
-    try:
-        summary = json.loads((results / "summary.json").read_text())
-    except ValueError as e:
-        raise ValueError(f"--results: {results / 'summary.json'}: not JSON ({e})") from None
+    summary = read_json(results / "summary.json")
     rows = read_csv(results / "frames.csv")
     if "combos" not in summary:
         if not isinstance(summary.get("runs"), list):
@@ -232,7 +228,7 @@ def build_dashboard(results: str | Path, out: str | Path) -> Path:
                              "summary (combos) nor evaluate's (runs)")
         return _write(out, _runs_page(summary, rows, results, Path(out)))
     svgs = inline_svgs(charts.study_charts(summary, rows))
-    coherence = coherence_section(results, inline_svgs(section_charts(results), prefix="k"))
+    coherence = coherence_section(results, lambda c: inline_svgs(c, prefix="k"))
     cfg = summary["config"]
     ref = summary["reference"]
     seqs = list(dict.fromkeys(c["sequence"] for c in summary["combos"]))

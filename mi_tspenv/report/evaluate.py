@@ -329,6 +329,20 @@ def read_csv(path: str | Path) -> list[dict]:
     return out
 
 
+def read_json(path: str | Path, option: str = "--results"):
+    """The JSON file ``path``.
+
+    Raises
+    ------
+    ValueError
+        One line naming ``option`` and the file when it is not JSON.
+    """
+    try:
+        return json.loads(Path(path).read_text())
+    except ValueError as e:
+        raise ValueError(f"{option}: {path}: not JSON ({e})") from None
+
+
 def _parse(v: str):
     if v == "":
         return float("nan")
