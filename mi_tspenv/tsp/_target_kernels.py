@@ -36,6 +36,18 @@ def _root(parent: np.ndarray, s: int) -> int:
 
 
 @njit(cache=True)
+def _pixel_of(d: np.ndarray, height: int) -> int:
+    """The pixel (row-major) of a ``height``-row map holding the unit direction ``d``
+    (``sphere.direction_to_pixel``, with the C library's ``atan2`` and ``acos``)."""
+    width = 2 * height
+    u = math.atan2(d[0], -d[2]) / (2.0 * np.pi)
+    if u < 0.0:
+        u = u + 1.0
+    v = math.acos(min(max(d[1], -1.0), 1.0)) / np.pi
+    return min(int(v * height), height - 1) * width + min(int(u * width), width - 1)
+
+
+@njit(cache=True)
 def _merged(i: int, j: int, power: np.ndarray, mean: np.ndarray, normals: np.ndarray,
             labels: np.ndarray, height: int, centres: np.ndarray, use_centres: bool,
             parent: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -46,14 +58,7 @@ def _merged(i: int, j: int, power: np.ndarray, mean: np.ndarray, normals: np.nda
     if not norm > 0:  # a black pair: no light to place
         return np.zeros(normals.shape[0]), True
     d = m / norm
-    width = 2 * height
-    u = math.atan2(d[0], -d[2]) / (2.0 * np.pi)
-    if u < 0.0:
-        u = u + 1.0
-    v = math.acos(min(max(d[1], -1.0), 1.0)) / np.pi
-    col = min(int(u * width), width - 1)
-    row = min(int(v * height), height - 1)
-    pixel = row * width + col
+    pixel = _pixel_of(d, height)
     at = centres[pixel] if use_centres else d
     lobe = np.maximum(np.dot(normals, at), 0.0) * (power[i] + power[j])
     r = _root(parent, labels[pixel])
@@ -200,18 +205,6 @@ def _own_error(cos: np.ndarray, y: np.ndarray, idx: np.ndarray, lobe: np.ndarray
         sub[c] = cos[:, idx[c]]
     e = np.dot(sub.T, y[idx].astype(np.float32)) - lobe
     return np.sqrt(np.dot(e, e))
-
-
-@njit(cache=True)
-def _pixel_of(d: np.ndarray, height: int) -> int:
-    """The pixel (row-major) of a ``height``-row map holding the unit direction ``d``
-    (``sphere.direction_to_pixel``, with the C library's ``atan2`` and ``acos``)."""
-    width = 2 * height
-    u = math.atan2(d[0], -d[2]) / (2.0 * np.pi)
-    if u < 0.0:
-        u = u + 1.0
-    v = math.acos(min(max(d[1], -1.0), 1.0)) / np.pi
-    return min(int(v * height), height - 1) * width + min(int(u * width), width - 1)
 
 
 @njit(cache=True)
