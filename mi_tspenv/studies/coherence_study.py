@@ -924,9 +924,11 @@ def case_band_rows(case: Case, frames: Sequence[np.ndarray], runs: dict[str, dic
     out = [{"case": case.name, "band": "all", "run": name, "rmse": own[name]["rmse"],
             "E": own[name]["E"], "lights": own[name]["lights"], "columns": None}
            for name in names]
+    hybrid = {}  # every band's runs, rendered in one session
     for band in cfg.error_bands:
-        hybrid = band_runs(runs, names, frames, band)
-        images, _ = render_case(case, frames, hybrid, cfg, log, references=False)
+        hybrid.update(band_runs(runs, names, frames, band))
+    images, _ = render_case(case, frames, hybrid, cfg, log, references=False)
+    for band in cfg.error_bands:
         for name in names:
             fm = frame_metrics(images[f"{name}@{band_name(band)}"], pixels)
             lights, columns = np.array([band_shape(r, band)
