@@ -147,6 +147,7 @@ def test_cli_bad_input(capsys):
     assert main(["--light-extent", "area"]) == 2
     assert main(["--tap-choice", "parity"]) == 2
     assert main(["--spp", "0"]) == 2
+    assert main(["--subpixels", "0"]) == 2
     assert main(["--tsp-params", "n_superpixels"]) == 2
     assert main(["--tsp-params", "bogus=3"]) == 2
     assert main(["--tsp-params", "n_superpixels=0"]) == 2
@@ -160,7 +161,7 @@ def test_cli_bad_input(capsys):
     assert "--shift-columns: distinct integers, got '1,0,1'" in err
     assert "--shift-columns: distinct integers, got '-1,2,-1'" in err
     assert "--frames" in err and "--env-res" in err and "nope" in err
-    assert "--light-extent" in err and "--spp" in err
+    assert "--light-extent" in err and "--spp" in err and "--subpixels" in err
     assert "--tap-choice: unknown 'parity' (choose from weight, class)" in err
     assert err.count("--tsp-params") == 3 and "bogus" in err and "n_superpixels" in err
     assert "Traceback" not in err
@@ -225,6 +226,27 @@ def test_texel_lights_change_only_the_runs_off_pixel_centres(jit):
     assert cs.light_kind("point", "weight") == "lights"
     with pytest.raises(ValueError, match="tap_choice: unknown 'parity'"):
         cs.light_kind("texel", "parity")
+
+
+def test_subpixels_render_every_run_and_reference_as_the_finer_film_box_filtered(jit):
+    """The study's images at ``subpixels=2`` are its images on a film twice as fine through
+    pixel centres, averaged 2 x 2: every light set and both references."""
+    frames = moving_discs(n=2)
+    runs = cs.sample_case(frames, baselines=("q2tree",), paper=False)
+    case = cs.Case("discs", "flame", "spheres.xml")
+    out = {}
+    for film, k in (((6, 6), 2), ((12, 12), 1)):
+        cfg = cs.CoherenceConfig(cases=(case,), n_frames=2, film=film, env_res=(32, 16),
+                                 ref_spp=4, spp=4, subpixels=k)
+        out[k] = cs.render_case(case, frames, runs, cfg, log=lambda m: None)
+    for grid, fine in zip(out[2], out[1], strict=True):
+        assert set(grid) == set(fine) and grid
+        for name in grid:
+            for a, b in zip(grid[name], fine[name], strict=True):
+                assert a.shape == (6, 6, 3)
+                box = b.reshape(6, 2, 6, 2, 3).mean(axis=(1, 3))
+                assert np.allclose(a, box, rtol=1e-5, atol=1e-6), name
+    assert "4x4 grid" in cs.rays_line(4) and cs.rays_line(1) == "through pixel centres"
 
 
 def test_turntable_degrees_make_the_turntable_cases(tmp_path):

@@ -144,6 +144,38 @@ def test_pixel_centres_deterministic_and_converging():
         render_centres(scene, 0)
 
 
+def test_pixel_centres_on_a_grid_are_the_finer_film_box_filtered():
+    """``subpixels=k`` traces the pixel centres of the film ``k`` times as fine, each with the
+    same samples, and averages them ``k x k``; 1 is the pixel centre itself."""
+    import mitsuba as mi
+
+    from mi_tspenv.report.pixelcentres import render_centres
+
+    def scene(w: int, h: int):
+        return mi.load_dict({
+            "type": "scene", "integrator": {"type": "direct"},
+            "sensor": {"type": "perspective", "fov": 40,
+                       "to_world": mi.ScalarTransform4f().look_at(
+                           origin=[0, 0, 4], target=[0, 0, 0], up=[0, 1, 0]),
+                       "film": {"type": "hdrfilm", "width": w, "height": h}},
+            "sphere": {"type": "sphere", "bsdf": {"type": "diffuse"}},
+            "light": {"type": "constant", "radiance": {"type": "rgb", "value": 1.0}},
+        })
+
+    coarse, fine = scene(8, 6), scene(24, 18)
+    for spp, sampler in ((1, "independent"), (16, "multijitter")):
+        a = render_centres(coarse, spp, 5, sampler=sampler, subpixels=3)
+        b = render_centres(fine, spp, 5, sampler=sampler).reshape(6, 3, 8, 3, 3).mean(axis=(1, 3))
+        assert a.shape == (6, 8, 3)
+        assert np.allclose(a, b, rtol=1e-5, atol=1e-6)
+        # the sphere's edge pixels are part sky, part sphere: not any one point's value
+        centre = render_centres(coarse, spp, 5, sampler=sampler)
+        assert not np.allclose(a, centre, atol=1e-3)
+    assert np.array_equal(render_centres(coarse, 4, 2, subpixels=1), render_centres(coarse, 4, 2))
+    with pytest.raises(ValueError, match="subpixels: must be >= 1, got 0"):
+        render_centres(coarse, 4, subpixels=0)
+
+
 @pytest.mark.slow
 def test_quick_study(tmp_path):
     from mi_tspenv.cli.experiment import main

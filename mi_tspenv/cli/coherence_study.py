@@ -3,7 +3,7 @@
 ::
 
     python scripts/coherence_study.py [--frames 24] [--env-res 128x64] [--res 48x48]
-        [--ref-spp 1024] [--cases flame-grace_flame,...] [--data ../shared/data]
+        [--subpixels 4] [--ref-spp 1024] [--cases flame-grace_flame,...] [--data ../shared/data]
         [--sts-sweep] [--light-extent texel|point] [--tap-choice class|weight] [--spp 16]
         [--tsp-params k=v,...] [--turntable-degrees 0.5,2] [--shift-columns=-1,0,1]
         [--out results]
@@ -40,6 +40,7 @@ def main_impl(argv: list[str]) -> int:
         DATA,
         DEFAULT_LIGHT_EXTENT,
         DEFAULT_SPP,
+        DEFAULT_SUBPIXELS,
         DEFAULT_TAP_CHOICE,
         STS_BEFORE,
         STS_SWEEP,
@@ -59,6 +60,9 @@ def main_impl(argv: list[str]) -> int:
     p.add_argument("--frames", default="24", help="frames per case (default 24, >= 2)")
     p.add_argument("--env-res", default="128x64", help="environment WxH (default 128x64)")
     p.add_argument("--res", default="48x48", help="film WxH (default 48x48)")
+    p.add_argument("--subpixels", default=str(DEFAULT_SUBPIXELS),
+                   help="camera rays of a pixel through the centres of a k x k grid of it, the "
+                        f"pixel their mean (default {DEFAULT_SUBPIXELS}; 1: its centre)")
     p.add_argument("--ref-spp", default="1024", help="envmap reference spp (default 1024)")
     p.add_argument("--cases", help="comma-separated subset of the case names")
     p.add_argument("--data", default=str(DATA),
@@ -112,6 +116,7 @@ def main_impl(argv: list[str]) -> int:
     cases = shifted_cases(lattice_cases(cases, _lattices(args.lattices)),
                           _shifts(args.shift_columns))
     cfg = CoherenceConfig(cases=cases, n_frames=n, film=parse_wxh(args.res, "--res"),
+                          subpixels=positive_int(args.subpixels, "--subpixels"),
                           env_res=env_res, ref_spp=positive_int(args.ref_spp, "--ref-spp"),
                           sts_variants=dict(STS_SWEEP if args.sts_sweep else STS_BEFORE),
                           light_extent=args.light_extent, tap_choice=args.tap_choice,

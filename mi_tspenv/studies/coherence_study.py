@@ -120,6 +120,17 @@ DEFAULT_SPP = 16
 #: 0.0195 -> 0.0196), still the lowest. Lights at pixel centres render as before; ``hsw``'s
 #: (off centre) change a little. At 4 spp ``class`` gives these images too.
 DEFAULT_TAP_CHOICE = "class"
+#: Every image of the study is the mean of a 4 x 4 grid of points in each pixel (the pixel
+#: centres of a film four times as fine, box-filtered back: ``render_centres``' ``subpixels``).
+#: Through pixel centres alone the RMSE of ``sunsky-spheres`` is decided by where single lights
+#: land in a dozen pixels: the glossy spheres' grazing top rims, which carry 90-96 % of a
+#: frame's squared error, and the verdict flips with the film's size. Measured on Dec 25
+#: (main 7ab88f7, ``--cases sunsky-spheres --res WxW --subpixels 1``): ``tsp``'s RMSE against
+#: one light per pixel against the best baseline's, 48: 0.02916 / 0.02248 (missed), 64:
+#: 0.02469 / 0.02633, 96: 0.02803 / 0.03782, 128: 0.03043 / 0.02736 (missed), 192: 0.02591 /
+#: 0.02794. A pixel's area smooths that lottery out: at 48x48 with a 2 x 2 grid 0.01490 /
+#: 0.02137, with 4 x 4 0.01153 / 0.01377.
+DEFAULT_SUBPIXELS = 4
 
 
 @dataclass(frozen=True)
@@ -229,6 +240,10 @@ class CoherenceConfig:
         Frames of each sequence.
     film
         Film ``(width, height)``.
+    subpixels
+        Every image of the study rendered through the centres of a ``subpixels x subpixels``
+        grid of each pixel, ``spp`` (``ref_spp``) samples through each point, the pixel their
+        mean (:func:`~mi_tspenv.report.pixelcentres.render_centres`; :data:`DEFAULT_SUBPIXELS`).
     env_res
         Environment ``(W, H)``.
     ref_spp
@@ -267,6 +282,7 @@ class CoherenceConfig:
     cases: tuple[Case, ...]
     n_frames: int = 24
     film: tuple[int, int] = (48, 48)
+    subpixels: int = DEFAULT_SUBPIXELS
     env_res: tuple[int, int] = (128, 64)
     ref_spp: int = 1024
     baselines: tuple[str, ...] = BASELINES
@@ -402,6 +418,7 @@ def render_case(case: Case, frames: Sequence[np.ndarray], runs: dict[str, dict],
     n = len(frames)
     # the emitter is loaded with a built-in sequence and then handed the case's frames
     scfg = StudyConfig(name="coherence", combos=(), n_frames=n, film=tuple(cfg.film),
+                       subpixels=cfg.subpixels,
                        env_res=tuple(cfg.env_res))
     images: dict[str, list[np.ndarray]] = {}
     refs: dict[str, list[np.ndarray]] = {}
@@ -649,6 +666,14 @@ ROOM_NOTE = (
 )
 
 
+def rays_line(subpixels: int) -> str:
+    """Where the study's camera rays go, for its set-up line."""
+    if subpixels == 1:
+        return "through pixel centres"
+    return (f"through the centres of a {subpixels}x{subpixels} grid in each pixel, every "
+            "sample count below through each point, the pixel their mean (a box filter)")
+
+
 def extent_line(cfg: dict) -> str:
     """The set-up's words for the light extent and samples of the light-set renders."""
     extent, spp = cfg.get("light_extent", "point"), int(cfg.get("spp", 1))
@@ -759,7 +784,7 @@ def markdown(summary: dict) -> str:
         f"- {cfg['n_frames']} frames per case, film {cfg['film'][0]}x{cfg['film'][1]}, "
         f"environment {cfg['env_res'][0]}x{cfg['env_res'][1]}; light sets rendered with "
         "`manylights` with `light_set_only` (every light, one shadow ray each, no BSDF "
-        "sampling) through pixel centres, " + extent_line(cfg),
+        f"sampling) {rays_line(cfg.get('subpixels', 1))}, " + extent_line(cfg),
         f"- `tsp`: {_tsp_line(cfg.get('tsp_params'))}.",
         *_shift_line(cfg.get("cases", ())),
         "- Budgets: `tsp` and `tsp (paper)` choose their own counts; every baseline runs with "

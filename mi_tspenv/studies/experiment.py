@@ -86,6 +86,10 @@ class StudyConfig:
         Film ``(width, height)``.
     env_res
         Environment ``(W, H)``.
+    subpixels
+        Camera rays of a pixel through the centres of a ``subpixels x subpixels`` grid of it,
+        the pixel their mean (:func:`~mi_tspenv.report.pixelcentres.render_centres`); 1: its
+        centre.
     budgets
         Budget factors ``k`` (1: ``tsp``'s own count).
     methods
@@ -111,6 +115,7 @@ class StudyConfig:
     n_frames: int
     film: tuple[int, int]
     env_res: tuple[int, int]
+    subpixels: int = 1
     budgets: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0)
     methods: tuple[str, ...] = LIGHTSET_METHODS
     budget_modes: tuple[str, ...] = BUDGET_MODES
@@ -397,7 +402,7 @@ class StudyScenes:
                                env_resolution=tuple(self.cfg.env_res),
                                n_frames=self.cfg.n_frames, cache_dir="none")
             session = open_session(cfg)
-            render_centres(session.scene, WARM_SPP[kind], 0)
+            render_centres(session.scene, WARM_SPP[kind], 0, subpixels=self.cfg.subpixels)
             self._open[kind] = session
         return self._open[kind]
 
@@ -411,7 +416,7 @@ class StudyScenes:
         from ..report.pixelcentres import render_centres
 
         def centres(scene, s: int) -> np.ndarray:
-            return render_centres(scene, spp, s, sampler=sampler)
+            return render_centres(scene, spp, s, sampler=sampler, subpixels=self.cfg.subpixels)
 
         return render_frame(self.get(kind), t, lights, image=image, seed=seed, render=centres)
 
