@@ -10,13 +10,16 @@ present, and the stress sequences ``sun`` and ``switch``) it
    (:func:`mi_tspenv.studies.experiment.mode_budgets`): ``frame``, ``tsp``'s count of each frame
    (the paper's protocol), and ``constant``, its mean over the sequence;
 2. renders every light set with ``manylights`` (``light_set_only``: every light, one shadow ray
-   each, no BSDF sampling) through pixel centres, as point lights (deterministic) or, with
+   each, no BSDF sampling) through the centres of a 4 x 4 grid in each pixel, the pixel their
+   mean (:data:`DEFAULT_SUBPIXELS`; ``subpixels=1``: through pixel centres, the protocol of
+   every measurement quoted in this package's docstrings before Dec 25, main 7ab88f7 and
+   earlier), as point lights (deterministic) or, with
    ``light_extent="texel"``, as lights of one texel's extent (each light one of its four pixel
    centres per sample, by default the one of a pixel class with its weight as a factor,
    ``tap_choice="class"``: :mod:`~mi_tspenv.render.integrator`, :data:`DEFAULT_TAP_CHOICE`),
    every method at the same ``spp`` and with the same sample numbers, and the two references:
-   Mitsuba's ``envmap`` with ``direct`` at ``ref_spp`` samples per pixel (one seed for every
-   frame) and one light per environment pixel;
+   Mitsuba's ``envmap`` with ``direct`` at ``ref_spp`` samples through each point (one seed for
+   every frame) and one light per environment pixel;
 3. reports, per case, reference and run, the mean RMSE, E(t) (Eq. 9) and E(t) normalised by the
    reference's mean luminance, with the share of E(t) held by its 2 % most flickering pixels
    (:func:`hot_share`), and checks the targets (:func:`check_targets`): ``tsp``'s E(t) at
@@ -123,13 +126,16 @@ DEFAULT_TAP_CHOICE = "class"
 #: Every image of the study is the mean of a 4 x 4 grid of points in each pixel (the pixel
 #: centres of a film four times as fine, box-filtered back: ``render_centres``' ``subpixels``).
 #: Through pixel centres alone the RMSE of ``sunsky-spheres`` is decided by where single lights
-#: land in a dozen pixels: the glossy spheres' grazing top rims, which carry 90-96 % of a
+#: land in a dozen pixels, the glossy spheres' grazing top rims, which carry 90-96 % of a
 #: frame's squared error, and the verdict flips with the film's size. Measured on Dec 25
-#: (main 7ab88f7, ``--cases sunsky-spheres --res WxW --subpixels 1``): ``tsp``'s RMSE against
-#: one light per pixel against the best baseline's, 48: 0.02916 / 0.02248 (missed), 64:
-#: 0.02469 / 0.02633, 96: 0.02803 / 0.03782, 128: 0.03043 / 0.02736 (missed), 192: 0.02591 /
-#: 0.02794. A pixel's area smooths that lottery out: at 48x48 with a 2 x 2 grid 0.01490 /
-#: 0.02137, with 4 x 4 0.01153 / 0.01377.
+#: (main 7ab88f7, ``--cases sunsky-spheres --res WxW``, through pixel centres): ``tsp``'s RMSE
+#: against one light per pixel against the best baseline's, 48: 0.02916 / 0.02248 (missed),
+#: 64: 0.02469 / 0.02633, 96: 0.02803 / 0.03782, 128: 0.03043 / 0.02736 (missed), 192:
+#: 0.02591 / 0.02794. A pixel's area averages over the lights such a rim sees: at 48x48
+#: (``--subpixels k``) 0.01490 / 0.02137 with a 2 x 2 grid, 0.01291 / 0.01319 with 3 x 3,
+#: 0.01153 / 0.01377 with 4 x 4; against ``envmap`` 0.07154 / 0.07269, 0.06899 / 0.06880
+#: (missed by 0.3 %) and 0.06793 / 0.06814, a tie. The grid costs 16 times the rays: the whole
+#: study took 58 minutes here (its first 25 beside another render) instead of 8.
 DEFAULT_SUBPIXELS = 4
 
 
@@ -247,7 +253,7 @@ class CoherenceConfig:
     env_res
         Environment ``(W, H)``.
     ref_spp
-        Samples per pixel of the ``envmap`` reference.
+        Samples of the ``envmap`` reference through each point of a pixel (``subpixels``).
     baselines
         The baselines (each in both budget modes).
     paper
@@ -265,7 +271,7 @@ class CoherenceConfig:
     light_extent
         ``manylights``' ``light_extent`` for every light-set run: ``point`` or ``texel``.
     spp
-        Samples per pixel of every light-set run (one seed for every frame).
+        Samples of every light-set run through each point of a pixel (one seed for every frame).
     tap_choice
         ``manylights``' ``tap_choice`` of ``texel`` lights (:data:`DEFAULT_TAP_CHOICE`).
     sampler

@@ -11,18 +11,22 @@ up to the run's; nor do the E(t). The study scores ``tsp`` and its rivals agains
 (the baseline runs of its RMSE and E(t) targets,
 :func:`~mi_tspenv.studies.coherence_study.check_targets`) this way.
 
-Measured with it (Dec 25, ``python scripts/coherence_study.py --data ../shared/data --cases
-sunsky-spheres,hall-2deg --error-bands 0:28,28:32,32:36,36:64 --out results/coherence_bands``;
-rows of the 64-row map, the horizon between rows 31 and 32): on ``sunsky-spheres`` ``tsp``'s
-lights in the sky above row 28 score an RMSE of 0.0100 against STS's 0.0189 (its rival there)
-and those below row 36 0.0011 against 0.0071, but those in the four rows on either side of the
-horizon 0.0145 and 0.0183 against 0.0086 and 0.0072. The RMSE target ``tsp`` misses there
+Measured with it through pixel centres (Dec 25, main 7ab88f7, before the study's 4 x 4 grid of
+rays a pixel, ``coherence_study.DEFAULT_SUBPIXELS``; ``python scripts/coherence_study.py --data
+../shared/data --cases sunsky-spheres,hall-2deg --error-bands 0:28,28:32,32:36,36:64
+--subpixels 1 --out results/coherence_bands``; rows of the 64-row map, the horizon between rows
+31 and 32): on ``sunsky-spheres`` ``tsp``'s lights in the sky above row 28 score an RMSE of
+0.0100 against STS's 0.0189 (its rival there) and those below row 36 0.0011 against 0.0071,
+but those in the four rows on either side of the horizon 0.0145 and 0.0183 against 0.0086 and
+0.0072. The RMSE target ``tsp`` misses there
 (0.0292 against 0.0225) is lost at the horizon alone, where STS has more lights (88 a frame in
 rows 28-35 against 74) in cells half as wide (3.0 columns against 5.4-5.7): what the glossy
 spheres' rims, which reflect the horizon, resolve. On ``hall.hdr`` turning 2 degrees a frame,
 whose E(t) target ``tsp`` meets by 5 % (0.00249 against STS's 0.00262), the four rows above
 the horizon are the one band where the baselines flicker less (0.00116 against 0.00096 and
-0.00108), again with cells narrower than ``tsp``'s (2.0 columns against 3.1).
+0.00108), again with cells narrower than ``tsp``'s (2.0 columns against 3.1). Through the
+grid, which averages a rim pixel over the lights it reflects, ``tsp`` meets both targets
+(``sunsky-spheres`` 0.01153 against STS's 0.01377; ``hall.hdr`` 0.00169 against 0.00217).
 """
 
 from __future__ import annotations
