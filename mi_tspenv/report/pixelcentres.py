@@ -31,7 +31,8 @@ PASS_SPP = 1024
 
 def render_centres(scene, spp: int = 1, seed: int = 0, sampler: str = "independent",
                    pass_spp: int = PASS_SPP, integrator=None, subpixels: int = 1) -> np.ndarray:
-    """Render ``scene`` with all camera rays through pixel centres.
+    """Render ``scene`` with all camera rays through pixel centres (or through the centres of a
+    grid in each pixel).
 
     Parameters
     ----------
@@ -52,8 +53,9 @@ def render_centres(scene, spp: int = 1, seed: int = 0, sampler: str = "independe
         Integrator to use (default: the scene's).
     subpixels
         ``k``: the camera rays of a pixel go through the centres of a ``k x k`` grid of it,
-        ``spp`` samples through each (each point's samples a complete pattern of the sampler),
-        and the pixel is their mean. 1 (default): its centre.
+        ``spp`` samples through each (a pass's samples at a point are a complete pattern of
+        the sampler; a pass holds at most ``pass_spp / k^2`` of them), and the pixel is their
+        mean. 1 (default): its centre.
 
     Returns
     -------
