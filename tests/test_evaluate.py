@@ -117,20 +117,26 @@ def test_cli(runs, capsys):
     assert main(["--runs", str(small), "--reference", str(ref), "--out", str(tmp / "y")]) == 2
 
 
-def test_pixel_centres_deterministic_and_converging():
+def _sphere_under_sky(width: int, height: int):
+    """A diffuse sphere (albedo 0.5) under a unit constant sky, ``direct``, on a film of
+    ``width x height``."""
     import mitsuba as mi
 
-    from mi_tspenv.report.pixelcentres import render_centres
-
-    scene = mi.load_dict({
+    return mi.load_dict({
         "type": "scene", "integrator": {"type": "direct"},
         "sensor": {"type": "perspective", "fov": 40,
                    "to_world": mi.ScalarTransform4f().look_at(origin=[0, 0, 4], target=[0, 0, 0],
                                                               up=[0, 1, 0]),
-                   "film": {"type": "hdrfilm", "width": 16, "height": 12}},
+                   "film": {"type": "hdrfilm", "width": width, "height": height}},
         "sphere": {"type": "sphere", "bsdf": {"type": "diffuse"}},
         "light": {"type": "constant", "radiance": {"type": "rgb", "value": 1.0}},
     })
+
+
+def test_pixel_centres_deterministic_and_converging():
+    from mi_tspenv.report.pixelcentres import render_centres
+
+    scene = _sphere_under_sky(16, 12)
     a = render_centres(scene, 64, 3)
     assert a.shape == (12, 16, 3)
     assert np.array_equal(a, render_centres(scene, 64, 3))
@@ -147,22 +153,9 @@ def test_pixel_centres_deterministic_and_converging():
 def test_pixel_centres_on_a_grid_are_the_finer_film_box_filtered():
     """``subpixels=k`` traces the pixel centres of the film ``k`` times as fine, each with the
     same samples, and averages them ``k x k``; 1 is the pixel centre itself."""
-    import mitsuba as mi
-
     from mi_tspenv.report.pixelcentres import render_centres
 
-    def scene(w: int, h: int):
-        return mi.load_dict({
-            "type": "scene", "integrator": {"type": "direct"},
-            "sensor": {"type": "perspective", "fov": 40,
-                       "to_world": mi.ScalarTransform4f().look_at(
-                           origin=[0, 0, 4], target=[0, 0, 0], up=[0, 1, 0]),
-                       "film": {"type": "hdrfilm", "width": w, "height": h}},
-            "sphere": {"type": "sphere", "bsdf": {"type": "diffuse"}},
-            "light": {"type": "constant", "radiance": {"type": "rgb", "value": 1.0}},
-        })
-
-    coarse, fine = scene(8, 6), scene(24, 18)
+    coarse, fine = _sphere_under_sky(8, 6), _sphere_under_sky(24, 18)
     for spp, sampler in ((1, "independent"), (16, "multijitter")):
         a = render_centres(coarse, spp, 5, sampler=sampler, subpixels=3)
         b = render_centres(fine, spp, 5, sampler=sampler).reshape(6, 3, 8, 3, 3).mean(axis=(1, 3))
