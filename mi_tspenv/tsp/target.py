@@ -68,6 +68,15 @@ def _target_kernels():
     return _target_kernels
 
 
+def _centre_table(centres: np.ndarray | None) -> tuple[np.ndarray, bool]:
+    """What the target kernels take for the lights' pixel centres: ``(H * W, 3)`` float64
+    directions and True, or a placeholder row and False when the lights keep their mean
+    directions (``centres`` None)."""
+    if centres is None:
+        return np.zeros((1, 3)), False
+    return np.ascontiguousarray(centres, np.float64).reshape(-1, 3), True
+
+
 #: Rows (at most) of the cells the reference irradiance is computed from: every pixel of a
 #: frame of up to 512x256 (against every pixel of a 1024x512 frame, cells of 256 rows differ by
 #: 0.3e-5 to 3e-5, of 128 rows by 1e-5 to 1e-4, of 64 rows by up to 4e-4).
@@ -327,9 +336,7 @@ def merge_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
         cost = np.sqrt((delta * delta).sum(axis=1))
         last = np.array([state.group_of.get(int(s), -1 - i)
                          for i, s in enumerate(ids.tolist())], np.int64)
-        use_centres = centres is not None
-        at = (np.ascontiguousarray(centres, np.float64).reshape(-1, 3) if use_centres
-              else np.zeros((1, 3)))
+        at, use_centres = _centre_table(centres)
         parent, total, err, merges = _target_kernels().greedy_merge(
             pairs, cost, last, power, mean, lobes, total, err, ref,
             np.ascontiguousarray(normals), labels.ravel().astype(np.int64), labels.shape[0],
@@ -407,9 +414,7 @@ def split_to_target(labels: np.ndarray, ids: np.ndarray, power: np.ndarray, dirs
     lobes = _lobes(power, dirs, normals)
     total = lobes.sum(axis=0)
     before = err = relative_error(total, ref)
-    use_centres = centres is not None
-    at = (np.ascontiguousarray(centres, np.float64).reshape(-1, 3) if use_centres
-          else np.zeros((1, 3)))
+    at, use_centres = _centre_table(centres)
     out, split_of, err, floor = _target_kernels().greedy_split(
         order, starts, power, lobes, total, err, ref, np.ascontiguousarray(normals),
         cells.cosines, cells.power, flat_solid_angles(h), np.ascontiguousarray(cells.directions),
